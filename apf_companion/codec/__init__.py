@@ -1,0 +1,1 @@
+"""Bytes and plain data <-> domain values. Pure: no sockets, no clocks, no pymavlink, no zenoh."""

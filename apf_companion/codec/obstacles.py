@@ -1,0 +1,102 @@
+"""Obstacle dicts (scenario files and JSON reports, CONTRACT section 3) -> `Primitive`. Pure."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from apf_companion.errors import InputError
+from apf_companion.geometry import KINDS, Primitive
+
+# The keys each obstacle type takes: (required, optional). "type" is always required.
+_KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
+    "point": (frozenset({"p"}), frozenset({"r"})),
+    "sphere": (frozenset({"c", "r"}), frozenset()),
+    "segment": (frozenset({"a", "b"}), frozenset({"r"})),
+    "polyline": (frozenset({"points"}), frozenset({"r"})),
+    "polygon": (frozenset({"points"}), frozenset()),
+    "cloud": (frozenset({"points"}), frozenset()),
+}
+_MIN_POINTS = {"polyline": 2, "polygon": 3, "cloud": 1}
+
+
+def parse_number(value: Any, path: str, error: type[InputError]) -> float:
+    """A finite real number (bools are not numbers here)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(path, f"expected a number, got {type(value).__name__}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise error(path, "must be finite (NaN and inf are rejected)")
+    return number
+
+
+def parse_point(value: Any, path: str, error: type[InputError]) -> list[float]:
+    """A point: a list of 2 or 3 finite numbers."""
+    if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
+        raise error(path, f"expected a point [x, y] or [x, y, z], got {type(value).__name__}")
+    if len(value) not in (2, 3):
+        raise error(path, f"a point has 2 or 3 coordinates, got {len(value)}")
+    return [parse_number(v, f"{path}[{i}]", error) for i, v in enumerate(value)]
+
+
+def parse_points(
+    value: Any, path: str, error: type[InputError], min_points: int, max_points: int | None
+) -> np.ndarray:
+    """A list of points of one dimension, as an (K, d) array."""
+    if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
+        raise error(path, f"expected a list of points, got {type(value).__name__}")
+    if len(value) < min_points:
+        raise error(path, f"needs at least {min_points} points, got {len(value)}")
+    if max_points is not None and len(value) > max_points:
+        raise error(path, f"too many points: {len(value)} > limit {max_points}")
+    pts = [parse_point(p, f"{path}[{i}]", error) for i, p in enumerate(value)]
+    dims = {len(p) for p in pts}
+    if len(dims) != 1:
+        raise error(path, "all points of one obstacle must have the same dimension")
+    return np.asarray(pts, dtype=np.float64)
+
+
+def parse_radius(value: Any, path: str, error: type[InputError], positive: bool) -> float:
+    r = parse_number(value, path, error)
+    if r < 0 or (positive and r == 0):
+        raise error(path, "radius must be > 0" if positive else "radius must be >= 0")
+    return r
+
+
+def parse_obstacle(
+    obj: Any, path: str, error: type[InputError], max_points: int | None = None
+) -> Primitive:
+    """One obstacle dict -> `Primitive`; anything wrong raises ``error`` naming the field."""
+    if not isinstance(obj, Mapping):
+        raise error(path, f"an obstacle is an object with a 'type', got {type(obj).__name__}")
+    kind = obj.get("type")
+    if kind is None:
+        raise error(f"{path}.type", "missing")
+    if kind not in KINDS:
+        raise error(f"{path}.type", f"unknown obstacle type {kind!r} (one of {', '.join(KINDS)})")
+    required, optional = _KEYS[kind]
+    for key in obj:
+        if key != "type" and key not in required and key not in optional:
+            raise error(f"{path}.{key}", f"unknown key for a {kind}")
+    for key in sorted(required):
+        if key not in obj:
+            raise error(f"{path}.{key}", f"missing (a {kind} needs {', '.join(sorted(required))})")
+    radius = 0.0
+    if "r" in obj:
+        radius = parse_radius(obj["r"], f"{path}.r", error, positive=kind == "sphere")
+    if kind == "point":
+        pts = np.asarray([parse_point(obj["p"], f"{path}.p", error)])
+    elif kind == "sphere":
+        pts = np.asarray([parse_point(obj["c"], f"{path}.c", error)])
+    elif kind == "segment":
+        a = parse_point(obj["a"], f"{path}.a", error)
+        b = parse_point(obj["b"], f"{path}.b", error)
+        if len(a) != len(b):
+            raise error(f"{path}.b", "a and b must have the same dimension")
+        pts = np.asarray([a, b])
+    else:
+        pts = parse_points(obj["points"], f"{path}.points", error, _MIN_POINTS[kind], max_points)
+    return Primitive(kind, pts, radius)
