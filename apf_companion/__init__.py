@@ -1,3 +1,3 @@
-"""apf-companion: companion-computer obstacle avoidance with the modified artificial potential field."""
+"""apf-companion: companion-computer obstacle avoidance with the modified APF planner."""
 
 __version__ = "0.1.0"

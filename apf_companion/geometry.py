@@ -21,7 +21,7 @@ KINDS: tuple[Kind, ...] = ("point", "sphere", "segment", "polyline", "polygon", 
 
 @dataclass(frozen=True, eq=False)
 class Primitive:
-    """One obstacle as reported: its kind, its vertices (K, d) with d in {2, 3}, its inflation radius.
+    """One obstacle as reported: kind, vertices (K, d) with d in {2, 3}, inflation radius.
 
     - point: K = 1; sphere: K = 1 (the centre), ``radius`` > 0 is the sphere's (a disc in 2-D);
     - segment: K = 2; polyline: K >= 2, closed (a ring wall) when the last vertex repeats the first;
@@ -59,4 +59,5 @@ class Primitive:
 
     def translated(self, offset: FloatArray) -> Primitive:
         """The same primitive moved by ``offset`` (only its first ``dim`` components are used)."""
-        return Primitive(self.kind, self.points + np.asarray(offset, float)[: self.dim], self.radius)
+        shift = np.asarray(offset, dtype=np.float64)[: self.dim]
+        return Primitive(self.kind, self.points + shift, self.radius)
