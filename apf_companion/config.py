@@ -1,11 +1,75 @@
-"""The daemon's configuration: frozen dataclasses and the one loader (CONTRACT section 6). Pure."""
+"""The daemon's configuration: frozen dataclasses and the one loader (CONTRACT section 6). Pure.
+
+``parse_config(data)`` turns a decoded YAML document into a :class:`Config`; ``load_config(path)``
+reads the file first. Every problem is collected (unknown keys, wrong types, out-of-range values),
+each a :class:`ConfigError` naming its key path, and all of them are raised together as one
+:class:`ConfigErrors`, so that ``check-config`` can print every one. Files named in the config
+(the Zenoh JSON5 config, the signing key) are only resolved against the config's directory here;
+they are opened by the links that use them.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from apf_companion.errors import ConfigError, InputError
+from apf_companion.planner import PlannerParams
 
 SourcePolicy = Literal["required", "optional"]
+YawPolicy = Literal["hold", "travel"]
+Point = tuple[float, ...]
+
+
+class ConfigErrors(ConfigError):  # noqa: N818  # the name the brief and check-config use
+    """Every problem found in one config document; ``errors`` lists them in document order."""
+
+    def __init__(self, errors: Sequence[ConfigError]) -> None:
+        self.errors: list[ConfigError] = list(errors)
+        first = self.errors[0] if self.errors else ConfigError("", "invalid config")
+        super().__init__(first.path, first.reason)
+        # The message lists all of them, one a line, so a plain str(exc) is already complete.
+        self.args = ("\n".join(str(error) for error in self.errors),)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 message signing (``vehicle.signing.*``); off while ``key_file`` is None."""
+
+    key_file: str | None = None  # 64 hex digits (32-byte secret key); never the key itself
+    link_id: int = 0  # our signing link id, 0..255 (the MAVLink signing spec's link ID)
+
+    @property
+    def enabled(self) -> bool:
+        return self.key_file is not None
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The vehicle and its MAVLink link (``vehicle.*``)."""
+
+    id: str = "vehicle1"  # <vid> in Zenoh keys
+    mavlink_url: str = (
+        "udpin:127.0.0.1:14540"  # pymavlink URL: udpin:, udpout:, udp:, tcp:, /dev/tty*
+    )
+    baud: int = 921600  # serial URLs only, bit/s
+    system_id: int = 1  # our MAVLink system id (a companion shares its vehicle's system)
+    component_id: int = 191  # our component id: MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int = 1  # the autopilot's system id: only it is believed
+    target_component: int = 1  # the autopilot's component id: MAV_COMP_ID_AUTOPILOT1
+    link_timeout_s: float = 3.0  # no heartbeat for this long means the link is lost, s
+    radius_m: float = 0.5  # the vehicle's own radius (a sphere around it), m
+    auto_mode: bool = False  # switch to GUIDED (ArduPilot) / OFFBOARD (PX4) by itself
+    auto_arm: bool = False  # arm and take off by itself
+    signing: SigningConfig = field(default_factory=SigningConfig)
 
 
 @dataclass(frozen=True)
@@ -41,3 +105,521 @@ class FeedsConfig:
     max_points: int = 300000  # points in one report (a 128-beam 3-D lidar scan is ~262,000)
     max_payload_bytes: int = 8 * 1024 * 1024  # a larger payload is rejected before decoding
     max_future_s: float = 2.0  # a stamp further ahead of our clock than this is rejected, s
+
+
+@dataclass(frozen=True)
+class GeofenceConfig:
+    """Where setpoints may go (``control.geofence.*``); each part optional. Altitudes are
+    metres up from the local origin (altitude = -z in NED)."""
+
+    polygon: tuple[tuple[float, float], ...] | None = None  # local NED x/y vertices, m (>= 3)
+    min_altitude_m: float | None = None  # lowest setpoint altitude, m up
+    max_altitude_m: float | None = None  # highest setpoint altitude, m up
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The setpoint stream and its safety limits (``control.*``)."""
+
+    rate_hz: float = 20.0  # SET_POSITION_TARGET_LOCAL_NED rate, Hz
+    max_speed_m_s: float = 2.0  # velocity feed-forward and travel speed limit, m/s
+    max_accel_m_s2: float = 2.0  # braking the stopping distance is computed with, m/s^2
+    position_timeout_s: float = 0.5  # a LOCAL_POSITION_NED older than this is stale (hold), s
+    safety_margin_m: float = 0.5  # clearance kept beyond vehicle.radius_m, m
+    yaw: YawPolicy = "hold"  # hold the current heading, or face the direction of travel
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Goals from the config (``mission.*``); Zenoh goal commands replace them at run time."""
+
+    goal: Point | None = None  # one goal, local NED [x, y] or [x, y, z], m
+    waypoints: tuple[Point, ...] = ()  # flown in order (instead of goal)
+    goal_tolerance_m: float | None = None  # reached within this, m; None: the planner's tolerance
+    takeoff_altitude_m: float = 5.0  # auto_arm on the ground takes off to this altitude, m up
+
+
+@dataclass(frozen=True)
+class StatusConfig:
+    """The status publication (``status.*``)."""
+
+    rate_hz: float = 5.0  # apf/<vid>/status rate, Hz
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole daemon config. ``planner.robot_radius_m`` is ``vehicle.radius_m`` plus
+    ``control.safety_margin_m``: the clearance every planner step keeps from obstacle surfaces."""
+
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    status: StatusConfig = field(default_factory=StatusConfig)
+    feeds: FeedsConfig = field(default_factory=FeedsConfig)
+
+
+_SECTIONS = ("vehicle", "zenoh", "planner", "control", "mission", "status", "feeds")
+# Characters with a meaning in Zenoh key expressions: not allowed in one chunk of ours.
+_KEYEXPR_SPECIAL = frozenset("/*$?#")
+
+
+class _Reader:
+    """Collects errors while reading values; each getter returns the default after an error, so
+    that the rest of the document is still checked."""
+
+    def __init__(self) -> None:
+        self.errors: list[ConfigError] = []
+
+    def fail(self, path: str, reason: str) -> None:
+        self.errors.append(ConfigError(path, reason))
+
+    def section(self, data: Any, path: str, keys: Sequence[str]) -> dict[str, Any]:
+        if data is None:
+            return {}
+        if not isinstance(data, Mapping):
+            self.fail(path, f"expected a mapping, got {_kind(data)}")
+            return {}
+        known: dict[str, Any] = {}
+        for key, value in data.items():
+            if not isinstance(key, str):
+                self.fail(f"{path}.{key}", "keys must be strings")
+            elif key not in keys:
+                self.fail(f"{path}.{key}", f"unknown key (one of {', '.join(keys)})")
+            else:
+                known[key] = value
+        return known
+
+    def number(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        path: str,
+        default: float,
+        *,
+        minimum: float | None = None,
+        exclusive: bool = False,
+        maximum: float | None = None,
+    ) -> float:
+        if key not in data:
+            return default
+        value = self.real(data[key], f"{path}.{key}", minimum=minimum, exclusive=exclusive)
+        if value is None:
+            return default
+        if maximum is not None and value > maximum:
+            self.fail(f"{path}.{key}", f"must be <= {maximum}, got {value}")
+            return default
+        return value
+
+    def optional_number(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        path: str,
+        *,
+        minimum: float | None = None,
+        exclusive: bool = False,
+    ) -> float | None:
+        if data.get(key) is None:
+            return None
+        return self.real(data[key], f"{path}.{key}", minimum=minimum, exclusive=exclusive)
+
+    def real(
+        self, value: Any, where: str, *, minimum: float | None = None, exclusive: bool = False
+    ) -> float | None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(where, f"expected a number, got {_kind(value)}")
+            return None
+        number = float(value)
+        if not math.isfinite(number):
+            self.fail(where, f"must be finite, got {number}")
+            return None
+        if minimum is not None:
+            if exclusive and number <= minimum:
+                self.fail(where, f"must be > {_fmt(minimum)}, got {_fmt(number)}")
+                return None
+            if not exclusive and number < minimum:
+                self.fail(where, f"must be >= {_fmt(minimum)}, got {_fmt(number)}")
+                return None
+        return number
+
+    def integer(
+        self, data: Mapping[str, Any], key: str, path: str, default: int, low: int, high: int
+    ) -> int:
+        if key not in data:
+            return default
+        value = data[key]
+        where = f"{path}.{key}"
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(where, f"expected a whole number, got {_kind(value)}")
+            return default
+        if not low <= value <= high:
+            self.fail(where, f"must be in {low}..{high}, got {value}")
+            return default
+        return value
+
+    def boolean(self, data: Mapping[str, Any], key: str, path: str, default: bool) -> bool:
+        if key not in data:
+            return default
+        value = data[key]
+        if not isinstance(value, bool):
+            self.fail(f"{path}.{key}", f"must be true or false, got {_kind(value)}")
+            return default
+        return value
+
+    def string(
+        self, data: Mapping[str, Any], key: str, path: str, default: str, *, chunk: bool = False
+    ) -> str:
+        if key not in data:
+            return default
+        value = self.text(data[key], f"{path}.{key}", chunk=chunk)
+        return default if value is None else value
+
+    def text(self, value: Any, where: str, *, chunk: bool = False) -> str | None:
+        if not isinstance(value, str):
+            self.fail(where, f"expected a string, got {_kind(value)}")
+            return None
+        if not value.strip():
+            self.fail(where, "must not be empty")
+            return None
+        if chunk and (_KEYEXPR_SPECIAL & set(value) or value != value.strip()):
+            self.fail(where, f"must be one Zenoh key chunk (no / * $ ? # or spaces), got {value!r}")
+            return None
+        return value
+
+    def choice(
+        self, data: Mapping[str, Any], key: str, path: str, default: str, options: Sequence[str]
+    ) -> str:
+        if key not in data:
+            return default
+        value = data[key]
+        if not isinstance(value, str) or value not in options:
+            listed = " | ".join(options)
+            self.fail(f"{path}.{key}", f"must be one of {listed}, got {value!r}")
+            return default
+        return value
+
+    def strings(
+        self, data: Mapping[str, Any], key: str, path: str, default: tuple[str, ...]
+    ) -> tuple[str, ...]:
+        if key not in data:
+            return default
+        value = data[key]
+        where = f"{path}.{key}"
+        if value is None:
+            return ()
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            self.fail(where, f"expected a list of strings, got {_kind(value)}")
+            return default
+        items: list[str] = []
+        for index, item in enumerate(value):
+            text = self.text(item, f"{where}[{index}]")
+            if text is None:
+                continue
+            if "/" not in text:
+                self.fail(
+                    f"{where}[{index}]",
+                    f"expected a Zenoh endpoint like tcp/host:port, got {text!r}",
+                )
+                continue
+            items.append(text)
+        return tuple(items)
+
+    def point(self, value: Any, where: str) -> Point | None:
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            self.fail(where, f"expected a point [x, y] or [x, y, z], got {_kind(value)}")
+            return None
+        if len(value) not in (2, 3):
+            self.fail(where, f"expected 2 or 3 numbers, got {len(value)}")
+            return None
+        numbers = [self.real(item, f"{where}[{index}]") for index, item in enumerate(value)]
+        if any(number is None for number in numbers):
+            return None
+        return tuple(float(number) for number in numbers if number is not None)
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"boolean {value}".lower()
+    if isinstance(value, (int, float, str)):
+        return f"{type(value).__name__} {value!r}"
+    return type(value).__name__
+
+
+def _fmt(number: float) -> str:
+    return f"{number:g}"
+
+
+def _resolve(path_text: str | None, base_dir: Path | None) -> str | None:
+    if path_text is None or base_dir is None:
+        return path_text
+    path = Path(path_text).expanduser()
+    return str(path if path.is_absolute() else base_dir / path)
+
+
+def _vehicle(r: _Reader, data: Any, base_dir: Path | None) -> VehicleConfig:
+    path = "vehicle"
+    keys = (
+        "id", "mavlink_url", "baud", "system_id", "component_id", "target_system",
+        "target_component", "link_timeout_s", "radius_m", "auto_mode", "auto_arm", "signing",
+    )  # fmt: skip
+    d = r.section(data, path, keys)
+    base = VehicleConfig()
+    url = r.string(d, "mavlink_url", path, base.mavlink_url)
+    if "mavlink_url" in d and url != base.mavlink_url:
+        _check_url(r, url, f"{path}.mavlink_url")
+    signing_data = r.section(d.get("signing"), f"{path}.signing", ("key_file", "link_id"))
+    key_file: str | None = None
+    if signing_data.get("key_file") is not None:
+        key_file = r.text(signing_data["key_file"], f"{path}.signing.key_file")
+    return VehicleConfig(
+        id=r.string(d, "id", path, base.id, chunk=True),
+        mavlink_url=url,
+        baud=r.integer(d, "baud", path, base.baud, 50, 20_000_000),
+        system_id=r.integer(d, "system_id", path, base.system_id, 1, 255),
+        component_id=r.integer(d, "component_id", path, base.component_id, 1, 255),
+        target_system=r.integer(d, "target_system", path, base.target_system, 1, 255),
+        target_component=r.integer(d, "target_component", path, base.target_component, 1, 255),
+        link_timeout_s=r.number(
+            d, "link_timeout_s", path, base.link_timeout_s, minimum=0.0, exclusive=True
+        ),
+        radius_m=r.number(d, "radius_m", path, base.radius_m, minimum=0.0),
+        auto_mode=r.boolean(d, "auto_mode", path, base.auto_mode),
+        auto_arm=r.boolean(d, "auto_arm", path, base.auto_arm),
+        signing=SigningConfig(
+            key_file=_resolve(key_file, base_dir),
+            link_id=r.integer(signing_data, "link_id", f"{path}.signing", 0, 0, 255),
+        ),
+    )
+
+
+_URL_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:")
+
+
+def _check_url(r: _Reader, url: str, where: str) -> None:
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        return
+    for prefix in _URL_PREFIXES:
+        if url.startswith(prefix):
+            host, sep, port = url[len(prefix) :].rpartition(":")
+            if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+                r.fail(where, f"expected {prefix}HOST:PORT, got {url!r}")
+            return
+    r.fail(where, f"expected udpin:, udpout:, udp:, tcp: HOST:PORT or a serial device, got {url!r}")
+
+
+def _zenoh(r: _Reader, data: Any, base_dir: Path | None) -> ZenohConfig:
+    path = "zenoh"
+    d = r.section(data, path, ("prefix", "mode", "listen", "connect", "config_file"))
+    base = ZenohConfig()
+    config_file: str | None = None
+    if d.get("config_file") is not None:
+        config_file = r.text(d["config_file"], f"{path}.config_file")
+    mode = r.choice(d, "mode", path, base.mode, ("peer", "client", "router"))
+    return ZenohConfig(
+        prefix=r.string(d, "prefix", path, base.prefix, chunk=True),
+        mode=mode,  # type: ignore[arg-type]  # checked by choice()
+        listen=r.strings(d, "listen", path, base.listen),
+        connect=r.strings(d, "connect", path, base.connect),
+        config_file=_resolve(config_file, base_dir),
+    )
+
+
+def _control(r: _Reader, data: Any) -> ControlConfig:
+    path = "control"
+    keys = (
+        "rate_hz", "max_speed_m_s", "max_accel_m_s2", "position_timeout_s", "safety_margin_m",
+        "yaw", "geofence",
+    )  # fmt: skip
+    d = r.section(data, path, keys)
+    base = ControlConfig()
+
+    def positive(key: str, default: float, maximum: float | None = None) -> float:
+        return r.number(d, key, path, default, minimum=0.0, exclusive=True, maximum=maximum)
+
+    return ControlConfig(
+        rate_hz=positive("rate_hz", base.rate_hz, maximum=1000.0),
+        max_speed_m_s=positive("max_speed_m_s", base.max_speed_m_s),
+        max_accel_m_s2=positive("max_accel_m_s2", base.max_accel_m_s2),
+        position_timeout_s=positive("position_timeout_s", base.position_timeout_s),
+        safety_margin_m=r.number(d, "safety_margin_m", path, base.safety_margin_m, minimum=0.0),
+        yaw=r.choice(d, "yaw", path, base.yaw, ("hold", "travel")),  # type: ignore[arg-type]
+        geofence=_geofence(r, d.get("geofence"), f"{path}.geofence"),
+    )
+
+
+def _geofence(r: _Reader, data: Any, path: str) -> GeofenceConfig:
+    d = r.section(data, path, ("polygon", "min_altitude_m", "max_altitude_m"))
+    polygon: tuple[tuple[float, float], ...] | None = None
+    raw = d.get("polygon")
+    if raw is not None:
+        where = f"{path}.polygon"
+        if isinstance(raw, str) or not isinstance(raw, Sequence):
+            r.fail(where, f"expected a list of [x, y] points, got {_kind(raw)}")
+        elif len(raw) < 3:
+            r.fail(where, f"needs at least 3 points, got {len(raw)}")
+        else:
+            vertices: list[tuple[float, float]] = []
+            for index, item in enumerate(raw):
+                point = r.point(item, f"{where}[{index}]")
+                if point is not None and len(point) != 2:
+                    r.fail(f"{where}[{index}]", "a geofence vertex is [x, y] (local NED, m)")
+                elif point is not None:
+                    vertices.append((point[0], point[1]))
+            polygon = tuple(vertices) if len(vertices) == len(raw) else None
+    low = r.optional_number(d, "min_altitude_m", path)
+    high = r.optional_number(d, "max_altitude_m", path)
+    if low is not None and high is not None and low >= high:
+        r.fail(f"{path}.max_altitude_m", f"must be > min_altitude_m ({low:g}), got {high:g}")
+    return GeofenceConfig(polygon=polygon, min_altitude_m=low, max_altitude_m=high)
+
+
+def _mission(r: _Reader, data: Any) -> MissionConfig:
+    path = "mission"
+    d = r.section(data, path, ("goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m"))
+    base = MissionConfig()
+    goal = None if d.get("goal") is None else r.point(d["goal"], f"{path}.goal")
+    waypoints: list[Point] = []
+    raw = d.get("waypoints")
+    if raw is not None:
+        where = f"{path}.waypoints"
+        if isinstance(raw, str) or not isinstance(raw, Sequence):
+            r.fail(where, f"expected a list of points, got {_kind(raw)}")
+        else:
+            for index, item in enumerate(raw):
+                point = r.point(item, f"{where}[{index}]")
+                if point is not None:
+                    waypoints.append(point)
+            if goal is not None and raw:
+                r.fail(where, "give mission.goal or mission.waypoints, not both")
+    return MissionConfig(
+        goal=goal,
+        waypoints=tuple(waypoints),
+        goal_tolerance_m=r.optional_number(
+            d, "goal_tolerance_m", path, minimum=0.0, exclusive=True
+        ),
+        takeoff_altitude_m=r.number(
+            d, "takeoff_altitude_m", path, base.takeoff_altitude_m, minimum=0.0, exclusive=True
+        ),
+    )
+
+
+def _status(r: _Reader, data: Any) -> StatusConfig:
+    d = r.section(data, "status", ("rate_hz",))
+    rate = r.number(d, "rate_hz", "status", 5.0, minimum=0.0, exclusive=True, maximum=1000.0)
+    return StatusConfig(rate_hz=rate)
+
+
+def _feeds(r: _Reader, data: Any) -> FeedsConfig:
+    path = "feeds"
+    keys = (
+        "default_ttl_s", "sources", "other_vehicle_radius_m", "max_sources", "max_primitives",
+        "max_points", "max_payload_bytes", "max_future_s",
+    )  # fmt: skip
+    d = r.section(data, path, keys)
+    base = FeedsConfig()
+    sources: dict[str, SourceConfig] = {}
+    raw = d.get("sources")
+    if raw is not None and not isinstance(raw, Mapping):
+        r.fail(f"{path}.sources", f"expected a mapping of source names, got {_kind(raw)}")
+    elif raw is not None:
+        for name, body in raw.items():
+            where = f"{path}.sources.{name}"
+            if r.text(name, where, chunk=True) is None:
+                continue
+            s = r.section(body, where, ("policy", "ttl_s"))
+            sources[name] = SourceConfig(
+                policy=r.choice(s, "policy", where, "optional", ("required", "optional")),  # type: ignore[arg-type]
+                ttl_s=r.optional_number(s, "ttl_s", where, minimum=0.0, exclusive=True),
+            )
+    big = 2**31 - 1
+    return FeedsConfig(
+        default_ttl_s=r.number(
+            d, "default_ttl_s", path, base.default_ttl_s, minimum=0.0, exclusive=True
+        ),
+        sources=sources,
+        other_vehicle_radius_m=r.number(
+            d, "other_vehicle_radius_m", path, base.other_vehicle_radius_m, minimum=0.0
+        ),
+        max_sources=r.integer(d, "max_sources", path, base.max_sources, 1, big),
+        max_primitives=r.integer(d, "max_primitives", path, base.max_primitives, 1, big),
+        max_points=r.integer(d, "max_points", path, base.max_points, 1, big),
+        max_payload_bytes=r.integer(d, "max_payload_bytes", path, base.max_payload_bytes, 1, big),
+        max_future_s=r.number(d, "max_future_s", path, base.max_future_s, minimum=0.0),
+    )
+
+
+def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
+    """A decoded YAML document -> Config. Relative file names in it (``zenoh.config_file``,
+    ``vehicle.signing.key_file``) are taken relative to ``base_dir`` when given. Raises
+    :class:`ConfigErrors` with every problem found."""
+    if data is None:
+        raise ConfigErrors(
+            [ConfigError("", "the config is empty (expected a mapping of sections)")]
+        )
+    if not isinstance(data, Mapping):
+        raise ConfigErrors([ConfigError("", f"the top level must be a mapping, got {_kind(data)}")])
+    base = None if base_dir is None else Path(base_dir)
+    r = _Reader()
+    for key in data:
+        if key not in _SECTIONS:
+            r.fail(str(key), f"unknown section (one of {', '.join(_SECTIONS)})")
+    vehicle = _vehicle(r, data.get("vehicle"), base)
+    control = _control(r, data.get("control"))
+    planner = PlannerParams(robot_radius_m=vehicle.radius_m + control.safety_margin_m)
+    planner_data = data.get("planner")
+    if planner_data is not None and not isinstance(planner_data, Mapping):
+        r.fail("planner", f"expected a mapping, got {_kind(planner_data)}")
+    elif planner_data is not None:
+        # PlannerParams.from_mapping stops at the first problem; give it one key at a time so
+        # that every bad planner key is reported, then build from the good ones.
+        good: dict[str, Any] = {}
+        for key, value in planner_data.items():
+            try:
+                PlannerParams.from_mapping({key: value}, "planner", ConfigError)
+            except InputError as error:
+                r.errors.append(ConfigError(error.path, error.reason))
+            else:
+                good[key] = value
+        planner = PlannerParams.from_mapping(
+            good, "planner", ConfigError, robot_radius_m=planner.robot_radius_m
+        )
+    config = Config(
+        vehicle=vehicle,
+        zenoh=_zenoh(r, data.get("zenoh"), base),
+        planner=planner,
+        control=control,
+        mission=_mission(r, data.get("mission")),
+        status=_status(r, data.get("status")),
+        feeds=_feeds(r, data.get("feeds")),
+    )
+    if r.errors:
+        raise ConfigErrors(r.errors)
+    return config
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and parse a YAML config file; YAML syntax errors name the line and column."""
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigErrors([ConfigError("", f"cannot read {file}: {error.strerror}")]) from error
+    except UnicodeDecodeError as error:
+        raise ConfigErrors([ConfigError("", f"{file} is not UTF-8 text")]) from error
+    try:
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = error.problem or error.context or "invalid YAML"
+        raise ConfigErrors(
+            [ConfigError("", f"{file}: YAML syntax error{where}: {problem}")]
+        ) from error
+    except yaml.YAMLError as error:
+        raise ConfigErrors([ConfigError("", f"{file}: YAML error: {error}")]) from error
+    return parse_config(data, base_dir=file.parent)
