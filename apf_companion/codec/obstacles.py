@@ -27,7 +27,11 @@ def parse_number(value: Any, path: str, error: type[InputError]) -> float:
     """A finite real number (bools are not numbers here)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise error(path, f"expected a number, got {type(value).__name__}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        # a JSON integer literal with hundreds of digits is valid JSON but no float
+        raise error(path, "must be finite (number out of range)") from None
     if not math.isfinite(number):
         raise error(path, "must be finite (NaN and inf are rejected)")
     return number
@@ -100,3 +104,21 @@ def parse_obstacle(
     else:
         pts = parse_points(obj["points"], f"{path}.points", error, _MIN_POINTS[kind], max_points)
     return Primitive(kind, pts, radius)
+
+
+def primitive_to_dict(p: Primitive) -> dict[str, Any]:
+    """The obstacle dict of CONTRACT section 3 for ``p``: the inverse of `parse_obstacle`."""
+    out: dict[str, Any] = {"type": p.kind}
+    points = p.points.tolist()
+    if p.kind == "point":
+        out["p"] = points[0]
+    elif p.kind == "sphere":
+        out["c"] = points[0]
+    elif p.kind == "segment":
+        out["a"], out["b"] = points[0], points[1]
+    else:
+        out["points"] = points
+    # sphere's r is mandatory; point, segment and polyline carry r only when inflated
+    if p.kind == "sphere" or (p.kind in ("point", "segment", "polyline") and p.radius > 0):
+        out["r"] = p.radius
+    return out

@@ -1,0 +1,264 @@
+"""Obstacle reports on Zenoh (CONTRACT section 3): bytes <-> `ObstacleReport`. Pure.
+
+Two encodings are understood:
+
+- ``application/json``: the JSON report, UTF-8. ``zenoh/bytes`` and ``zenoh/string`` (what a
+  publisher sends when it sets no encoding, e.g. ``z_put``) and ``text/plain`` / ``text/json`` are
+  read as JSON too.
+- ``application/octet-stream``: a binary point cloud, little-endian float32 ``x, y, z`` triples,
+  with the JSON metadata ``{"frame", "stamp", "ttl"}`` (all optional) in the Zenoh attachment.
+
+Every malformed input is rejected whole with a `ReportError` whose path names the field.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from apf_companion.codec.obstacles import parse_number, parse_obstacle, primitive_to_dict
+from apf_companion.config import FeedsConfig
+from apf_companion.errors import ReportError
+from apf_companion.geometry import Primitive
+
+Frame = Literal["local_ned", "body_frd"]
+FRAMES: tuple[Frame, ...] = ("local_ned", "body_frd")
+
+JSON_ENCODINGS = frozenset(
+    {"application/json", "text/json", "text/plain", "zenoh/bytes", "zenoh/string", ""}
+)
+BINARY_ENCODINGS = frozenset({"application/octet-stream"})
+
+_REPORT_KEYS = frozenset({"frame", "stamp", "ttl", "obstacles"})
+_META_KEYS = frozenset({"frame", "stamp", "ttl"})
+_POINT_BYTES = 12  # three little-endian float32
+_CLOUD_DTYPE = np.dtype("<f4")
+
+
+@dataclass(frozen=True)
+class ReportLimits:
+    """What one report may hold; anything larger is rejected whole (``feeds.*`` limits)."""
+
+    max_primitives: int = 20000  # primitives in one report
+    max_points: int = 300000  # points in one report, over all its primitives
+    max_payload_bytes: int = 8 * 1024 * 1024  # checked before any decoding
+    max_future_s: float = 2.0  # a stamp further ahead of the receiver's clock is rejected, s
+
+    @classmethod
+    def from_feeds(cls, feeds: FeedsConfig) -> ReportLimits:
+        return cls(
+            feeds.max_primitives, feeds.max_points, feeds.max_payload_bytes, feeds.max_future_s
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleReport:
+    """One decoded, validated report: its frame, stamp (unix s), ttl (s; None: the source's
+    default) and primitives in that frame."""
+
+    frame: Frame
+    stamp: float
+    ttl: float | None
+    obstacles: tuple[Primitive, ...]
+
+    @property
+    def count(self) -> int:
+        """Primitives held, a cloud counting its points (the status ``count``)."""
+        return sum(p.points.shape[0] if p.kind == "cloud" else 1 for p in self.obstacles)
+
+
+def encode_report(
+    obstacles: Sequence[Primitive],
+    frame: str = "local_ned",
+    stamp: float | None = None,
+    ttl: float | None = None,
+) -> bytes:
+    """The JSON report (UTF-8) for ``obstacles``; stamp and ttl are left out when None."""
+    body: dict[str, Any] = {"frame": frame}
+    if stamp is not None:
+        body["stamp"] = stamp
+    if ttl is not None:
+        body["ttl"] = ttl
+    body["obstacles"] = [primitive_to_dict(p) for p in obstacles]
+    return json.dumps(body, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+def encode_cloud(
+    points: np.ndarray,
+    frame: str = "local_ned",
+    stamp: float | None = None,
+    ttl: float | None = None,
+) -> tuple[bytes, bytes]:
+    """A binary cloud: (payload of little-endian float32 xyz, attachment of JSON metadata)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"a binary cloud is (N, 3), got shape {pts.shape}")
+    meta: dict[str, Any] = {"frame": frame}
+    if stamp is not None:
+        meta["stamp"] = stamp
+    if ttl is not None:
+        meta["ttl"] = ttl
+    payload = np.ascontiguousarray(pts, dtype=_CLOUD_DTYPE).tobytes()
+    return payload, json.dumps(meta, allow_nan=False).encode("utf-8")
+
+
+def decode_report(
+    payload: bytes,
+    encoding: str,
+    attachment: bytes | None,
+    now: float,
+    limits: ReportLimits,
+) -> ObstacleReport:
+    """Decode and validate one report received at ``now`` (unix s); `ReportError` if unusable."""
+    if len(payload) > limits.max_payload_bytes:
+        raise ReportError(
+            "payload", f"too large: {len(payload)} bytes > limit {limits.max_payload_bytes}"
+        )
+    base = encoding.split(";", 1)[0].strip().lower()
+    if base in BINARY_ENCODINGS:
+        return _decode_cloud(payload, attachment, now, limits)
+    if base in JSON_ENCODINGS:
+        return _decode_json(payload, now, limits)
+    raise ReportError(
+        "encoding",
+        f"unsupported encoding {encoding!r} (application/json or application/octet-stream)",
+    )
+
+
+def _load_json(data: bytes, path: str) -> Any:
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ReportError(path, f"not UTF-8: {exc.reason} at byte {exc.start}") from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise ReportError(
+            path, f"bad JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        ) from None
+    except RecursionError:
+        raise ReportError(path, "bad JSON: nested too deeply") from None
+    except ValueError as exc:
+        # e.g. an integer literal beyond Python's int-to-str digit limit
+        raise ReportError(path, f"bad JSON: {exc}") from None
+
+
+def _reject_constant(name: str) -> Any:
+    raise ReportError("payload", f"bad JSON: {name} is not a number JSON allows")
+
+
+def _header(
+    obj: Mapping[str, Any], path: str, now: float, limits: ReportLimits
+) -> tuple[Frame, float, float | None]:
+    """frame, stamp and ttl of a report or of a cloud's metadata, validated."""
+    prefix = f"{path}." if path else ""
+    frame = obj.get("frame", "local_ned")
+    if frame not in FRAMES:
+        raise ReportError(f"{prefix}frame", f"unknown frame {frame!r} (local_ned or body_frd)")
+    stamp = now
+    if obj.get("stamp") is not None:
+        stamp = parse_number(obj["stamp"], f"{prefix}stamp", ReportError)
+        if stamp > now + limits.max_future_s:
+            raise ReportError(
+                f"{prefix}stamp",
+                f"{stamp - now:.3f} s in the future (limit {limits.max_future_s} s): clocks apart?",
+            )
+    ttl: float | None = None
+    if obj.get("ttl") is not None:
+        ttl = parse_number(obj["ttl"], f"{prefix}ttl", ReportError)
+        if ttl <= 0:
+            raise ReportError(f"{prefix}ttl", "must be > 0")
+    return frame, stamp, ttl
+
+
+def _decode_json(payload: bytes, now: float, limits: ReportLimits) -> ObstacleReport:
+    obj = _load_json(payload, "payload")
+    if not isinstance(obj, dict):
+        raise ReportError("payload", f"a report is a JSON object, got {type(obj).__name__}")
+    for key in obj:
+        if key not in _REPORT_KEYS:
+            raise ReportError(str(key), "unknown key (frame, stamp, ttl, obstacles)")
+    if "obstacles" not in obj:
+        raise ReportError("obstacles", "missing (use [] to clear this source)")
+    frame, stamp, ttl = _header(obj, "", now, limits)
+    items = obj["obstacles"]
+    if not isinstance(items, list):
+        raise ReportError("obstacles", f"expected a list, got {type(items).__name__}")
+    if len(items) > limits.max_primitives:
+        raise ReportError(
+            "obstacles", f"too many primitives: {len(items)} > limit {limits.max_primitives}"
+        )
+    # JSON has no other booleans in a report, so without "true"/"false" in the text a numeric
+    # numpy array can hold only JSON numbers: that makes the vectorised cloud path exact.
+    numbers_only = b"true" not in payload and b"false" not in payload
+    obstacles: list[Primitive] = []
+    total_points = 0
+    for i, item in enumerate(items):
+        path = f"obstacles[{i}]"
+        prim = _fast_cloud(item, path, limits) if numbers_only else None
+        if prim is None:
+            prim = parse_obstacle(item, path, ReportError, max_points=limits.max_points)
+        total_points += prim.points.shape[0]
+        if total_points > limits.max_points:
+            raise ReportError(
+                path, f"too many points in the report: over limit {limits.max_points}"
+            )
+        obstacles.append(prim)
+    return ObstacleReport(frame, stamp, ttl, tuple(obstacles))
+
+
+def _fast_cloud(item: Any, path: str, limits: ReportLimits) -> Primitive | None:
+    """A well-formed JSON cloud built without a Python loop over its points; None: take the
+    slow path of `parse_obstacle` (which also finds the exact error)."""
+    if (
+        not isinstance(item, dict)
+        or item.get("type") != "cloud"
+        or item.keys() != {"type", "points"}
+    ):
+        return None
+    raw = item["points"]
+    if not isinstance(raw, list) or not raw or len(raw) > limits.max_points:
+        return None
+    try:
+        arr = np.array(raw)
+    except (ValueError, OverflowError):
+        return None
+    if arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] not in (2, 3):
+        return None
+    pts = arr.astype(np.float64)
+    if not np.isfinite(pts).all():
+        return None
+    return Primitive("cloud", pts, 0.0)
+
+
+def _decode_cloud(
+    payload: bytes, attachment: bytes | None, now: float, limits: ReportLimits
+) -> ObstacleReport:
+    meta: Any = {}
+    if attachment:
+        meta = _load_json(attachment, "attachment")
+        if not isinstance(meta, dict):
+            raise ReportError("attachment", f"expected a JSON object, got {type(meta).__name__}")
+        for key in meta:
+            if key not in _META_KEYS:
+                raise ReportError(f"attachment.{key}", "unknown key (frame, stamp, ttl)")
+    frame, stamp, ttl = _header(meta, "attachment", now, limits)
+    if len(payload) % _POINT_BYTES:
+        raise ReportError(
+            "payload", f"binary cloud length {len(payload)} is not a multiple of 12 (float32 xyz)"
+        )
+    count = len(payload) // _POINT_BYTES
+    if count > limits.max_points:
+        raise ReportError("payload", f"too many points: {count} > limit {limits.max_points}")
+    if count == 0:
+        return ObstacleReport(frame, stamp, ttl, ())
+    pts = np.frombuffer(payload, dtype=_CLOUD_DTYPE).reshape(count, 3)
+    finite = np.isfinite(pts).all(axis=1)
+    if not finite.all():
+        first = int(np.argmin(finite))
+        raise ReportError(f"points[{first}]", "must be finite (NaN and inf are rejected)")
+    return ObstacleReport(frame, stamp, ttl, (Primitive("cloud", pts.astype(np.float64), 0.0),))
