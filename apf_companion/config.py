@@ -154,7 +154,8 @@ class Config:
 
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
-    planner: PlannerParams = field(default_factory=PlannerParams)
+    # The default vehicle.radius_m + control.safety_margin_m, as parse_config sets it.
+    planner: PlannerParams = field(default_factory=lambda: PlannerParams(robot_radius_m=1.0))
     control: ControlConfig = field(default_factory=ControlConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     status: StatusConfig = field(default_factory=StatusConfig)

@@ -1,0 +1,73 @@
+# apf-companion daemon config: every key, its unit and its default. Every key is optional; an
+# unknown key is an error. Check a file with:  apf-companion check-config FILE
+# Positions are local NED (x north, y east, z down), metres; a point is [x, y] or [x, y, z].
+
+vehicle:
+  id: vehicle1                        # <vid> in the Zenoh keys apf/<vid>/...; default vehicle1
+  # pymavlink URL: udpin:HOST:PORT (listen), udpout:HOST:PORT (send to), udp:HOST:PORT (listen),
+  # tcp:HOST:PORT, or a serial device /dev/ttyAMA0 (with baud). Default udpin:127.0.0.1:14540.
+  mavlink_url: udpin:127.0.0.1:14540
+  baud: 921600                        # serial URLs only, bit/s; default 921600
+  system_id: 1                        # our MAVLink system id (the vehicle's own); default 1
+  component_id: 191                   # our component id, MAV_COMP_ID_ONBOARD_COMPUTER; default 191
+  target_system: 1                    # the autopilot's system id; nothing else is believed; default 1
+  target_component: 1                 # the autopilot's component id; default 1
+  link_timeout_s: 3.0                 # no HEARTBEAT for this long -> failsafe, s; default 3.0
+  radius_m: 0.5                       # the vehicle's own radius, m; default 0.5
+  auto_mode: false                    # switch to GUIDED (ArduPilot) / OFFBOARD (PX4) itself; default false
+  auto_arm: false                     # arm and take off itself (see mission.takeoff_altitude_m); default false
+  signing:
+    # MAVLink 2 signing: a file holding the 32-byte key as 64 hex digits, mode 0600 or stricter
+    # (refused if group or others may read or write it). Relative to this file. Default: no signing.
+    key_file: null
+    link_id: 0                        # our signing link id, 0..255; default 0
+
+zenoh:
+  prefix: apf                         # first chunk of every key expression; default apf
+  mode: peer                          # peer | client | router; default peer
+  listen: [tcp/127.0.0.1:0]           # endpoints to listen on; default [tcp/127.0.0.1:0] (any free port)
+  connect: []                         # endpoints to connect to (routers, peers); default []
+  config_file: null                   # a full Zenoh JSON5 config (TLS, access control); relative to this file
+
+planner:                              # as in scenario files; every key optional
+  kind: modified                      # apf (classic) | modified (the paper's); default modified
+  k_s: 1.1                            # attraction gain; default 1.1
+  z: null                             # repulsion gain; default (null) k_s * g0^(4 - m)
+  g0: 1.0                             # influence distance, m: no repulsion beyond it; default 1.0
+  m: 2.0                              # regulative exponent (modified only); default 2.0
+  step: 0.1                           # step length, m; default 0.1
+  goal_tolerance: null                # planner's reached distance, m; default (null) step
+  escape: true                        # leave local minima; default true
+  max_steps: 10000                    # offline runs give up after this many steps; default 10000
+
+control:
+  rate_hz: 20                         # SET_POSITION_TARGET_LOCAL_NED rate, Hz; default 20
+  max_speed_m_s: 2.0                  # speed limit and velocity feed-forward bound, m/s; default 2.0
+  max_accel_m_s2: 2.0                 # braking used for stopping distances (v^2 / 2a), m/s^2; default 2.0
+  position_timeout_s: 0.5             # LOCAL_POSITION_NED older than this -> holding, s; default 0.5
+  safety_margin_m: 0.5                # clearance beyond vehicle.radius_m, m; default 0.5
+  yaw: hold                           # hold (keep heading) | travel (face the direction of travel); default hold
+  geofence:                           # every part optional; setpoints never leave it
+    polygon: null                     # [[x, y], ...] local NED vertices, m, at least 3; default none
+    min_altitude_m: null              # lowest setpoint altitude, m up (-z); default none
+    max_altitude_m: null              # highest setpoint altitude, m up (-z); default none
+
+mission:
+  goal: null                          # [x, y] or [x, y, z], m; default none (idle until a Zenoh goal)
+  waypoints: []                       # [[x, y, z], ...] flown in order, instead of goal; default []
+  goal_tolerance_m: null              # reached within this, m; default (null) planner's tolerance
+  takeoff_altitude_m: 5.0             # with auto_arm on the ground, take off to this, m up; default 5.0
+
+status:
+  rate_hz: 5                          # apf/<vid>/status publication rate, Hz; default 5
+
+feeds:
+  default_ttl_s: 1.0                  # validity of a report without ttl, s; default 1.0
+  sources: {}                         # per feed: <src>: {policy: required | optional, ttl_s: S}
+  #  lidar: {policy: required, ttl_s: 0.5}   # required: hold while it is silent or expired
+  other_vehicle_radius_m: 1.0         # other vehicles are spheres of this radius, m; default 1.0
+  max_sources: 64                     # distinct sources accepted; default 64
+  max_primitives: 20000               # primitives in one report; default 20000
+  max_points: 300000                  # points in one report; default 300000
+  max_payload_bytes: 8388608          # larger payloads are rejected before decoding, bytes; default 8 MiB
+  max_future_s: 2.0                   # stamps further ahead of our clock are rejected, s; default 2.0
