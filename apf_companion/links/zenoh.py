@@ -1,0 +1,305 @@
+"""The Zenoh edge of the service: one session, the feeds in, status and state out (CONTRACT 3, 4).
+
+`ZenohLink` owns the session and everything declared on it. It decodes nothing: subscriber
+callbacks copy each sample's bytes into bounded buffers and set `wakeup`; the control loop calls
+`drain()` and hands the raw reports to `codec.reports` and `fusion` on its own thread.
+
+The traps of zenoh-python 1.x, and how this module keeps out of each:
+
+- *A slow callback, or a channel nobody drains, stalls every other subscription of the session*:
+  callbacks run on Zenoh's own threads and a FIFO channel that fills blocks them. Here every
+  callback is O(1) (copy bytes, one dict store under a lock, set an event) and every buffer is
+  latest-wins or a bounded deque that drops its oldest entry, so nothing ever waits on the
+  control loop. Drops are counted and returned by `drain()`.
+- *A session that is never closed keeps the interpreter from exiting* (its threads hold the
+  runtime): `ZenohLink` is a context manager and `close()` undeclares everything and closes the
+  session in ``finally`` blocks, idempotently; the daemon closes it on every exit path.
+- *``put`` drops under congestion by default*: for status and state that is right (both are
+  periodic and the next sample supersedes the last; blocking would stall the control loop on a
+  slow network), so both publishers declare ``CongestionControl.DROP`` explicitly. Feeds that
+  must not lose a clearing ``[]`` report may publish with BLOCK on their side; we only read.
+- *Samples sent before a subscription has propagated are lost*: nothing here relies on the first
+  sample (feeds repeat at their rate and a required source holds the vehicle until heard), and
+  tests wait for the route with the publisher's ``matching_status`` before they publish.
+  Liveliness is subscribed with ``history=True`` so tokens declared before us are seen.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType, TracebackType
+from typing import Any
+
+import zenoh
+
+from apf_companion.config import ZenohConfig
+
+_DEFAULT = ZenohConfig()
+MAX_GOALS = 16  # pending goal commands kept, oldest dropped first
+MAX_LIVELINESS = 256  # pending liveliness changes kept, oldest dropped first
+
+
+@dataclass(frozen=True)
+class RawReport:
+    """An obstacle report as received: source name, shared (``apf/shared/...``) or ours, Zenoh
+    encoding string, payload and attachment bytes, receipt time (unix s)."""
+
+    source: str
+    shared: bool
+    encoding: str
+    payload: bytes
+    attachment: bytes | None
+    received_at: float
+
+
+@dataclass(frozen=True)
+class RawGoal:
+    payload: bytes
+    received_at: float
+
+
+@dataclass(frozen=True)
+class RawState:
+    vehicle_id: str
+    payload: bytes
+    received_at: float
+
+
+@dataclass(frozen=True)
+class LivelinessChange:
+    """A feed's liveliness token appeared (alive) or disappeared, at ``at`` (unix s)."""
+
+    source: str
+    shared: bool
+    alive: bool
+    at: float
+
+
+@dataclass(frozen=True)
+class Inbound:
+    """Everything pending since the last `ZenohLink.drain`, in arrival order where it matters."""
+
+    reports: tuple[RawReport, ...]  # the latest per source
+    goals: tuple[RawGoal, ...]  # in order
+    states: tuple[RawState, ...]  # the latest per other vehicle
+    liveliness: tuple[LivelinessChange, ...]  # in order
+    dropped: MappingProxyType[str, int]  # overwritten or refused by the buffers since last drain
+
+
+def session_config(config: ZenohConfig) -> zenoh.Config:
+    """The zenoh.Config for ``config``: the JSON5 file first (if any), then ``mode``, ``listen``
+    and ``connect``; with a file, only the values that differ from our defaults override it.
+    Multicast scouting is off unless the file mentions it."""
+    if config.config_file is not None:
+        path = Path(config.config_file)
+        conf = zenoh.Config.from_file(str(path))
+        mentions_multicast = "multicast" in path.read_text(encoding="utf-8")
+        override_mode = config.mode != _DEFAULT.mode
+        override_listen = config.listen != _DEFAULT.listen
+        override_connect = config.connect != _DEFAULT.connect
+    else:
+        conf = zenoh.Config()
+        mentions_multicast = False
+        override_mode = override_listen = override_connect = True
+    if override_mode:
+        conf.insert_json5("mode", json.dumps(config.mode))
+    if override_listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(config.listen)))
+    if override_connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(config.connect)))
+    if not mentions_multicast:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+class ZenohLink:
+    """The session and its subscribers, publishers and liveliness token, for one vehicle."""
+
+    def __init__(
+        self,
+        config: ZenohConfig,
+        vehicle_id: str,
+        *,
+        max_sources: int = 64,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.prefix = config.prefix
+        self.vehicle_id = vehicle_id
+        self.wakeup = threading.Event()  # set by every callback: the control loop may replan now
+        self._clock = clock
+        self._max_sources = max_sources
+        self._lock = threading.Lock()
+        self._reports: dict[tuple[bool, str], RawReport] = {}
+        self._goals: deque[RawGoal] = deque()
+        self._states: dict[str, RawState] = {}
+        self._liveliness: deque[LivelinessChange] = deque()
+        self._dropped: dict[str, int] = {}
+        self._declared: list[Any] = []
+        self._closed = False
+        self._own_state_key = f"{self.prefix}/{vehicle_id}/state"
+        self._own_obstacles = f"{self.prefix}/{vehicle_id}/obstacles/"
+        self._shared_obstacles = f"{self.prefix}/shared/obstacles/"
+        self.session = zenoh.open(session_config(config))
+        try:
+            self._declare()
+        except BaseException:
+            self.close()
+            raise
+
+    def _declare(self) -> None:
+        s = self.session
+        p, vid = self.prefix, self.vehicle_id
+        self._declared.append(s.declare_subscriber(f"{p}/{vid}/obstacles/*", self._on_report))
+        self._declared.append(s.declare_subscriber(f"{p}/shared/obstacles/*", self._on_report))
+        self._declared.append(s.declare_subscriber(f"{p}/{vid}/goal", self._on_goal))
+        self._declared.append(s.declare_subscriber(f"{p}/*/state", self._on_state))
+        live = s.liveliness()
+        for key in (f"{p}/{vid}/obstacles/*", f"{p}/shared/obstacles/*"):
+            self._declared.append(live.declare_subscriber(key, self._on_liveliness, history=True))
+        drop = zenoh.CongestionControl.DROP
+        self._status_pub = s.declare_publisher(
+            f"{p}/{vid}/status", encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=drop
+        )
+        self._declared.append(self._status_pub)
+        self._state_pub = s.declare_publisher(
+            self._own_state_key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=drop
+        )
+        self._declared.append(self._state_pub)
+        self._declared.append(live.declare_token(self._own_state_key))
+
+    # --- callbacks: Zenoh threads; O(1), never block -------------------------------------------
+
+    def _count(self, reason: str) -> None:
+        self._dropped[reason] = self._dropped.get(reason, 0) + 1
+
+    def _source_of(self, key: str) -> tuple[bool, str] | None:
+        if key.startswith(self._own_obstacles):
+            return False, key[len(self._own_obstacles) :]
+        if key.startswith(self._shared_obstacles):
+            return True, key[len(self._shared_obstacles) :]
+        return None
+
+    def _on_report(self, sample: zenoh.Sample) -> None:
+        where = self._source_of(str(sample.key_expr))
+        if where is None or sample.kind != zenoh.SampleKind.PUT:
+            return
+        shared, source = where
+        attachment = sample.attachment
+        report = RawReport(
+            source,
+            shared,
+            str(sample.encoding),
+            sample.payload.to_bytes(),
+            attachment.to_bytes() if attachment is not None else None,
+            self._clock(),
+        )
+        with self._lock:
+            if where in self._reports:
+                self._count("reports_superseded")
+            elif len(self._reports) >= self._max_sources:
+                self._count("reports_sources")
+                return
+            self._reports[where] = report
+        self.wakeup.set()
+
+    def _on_goal(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        goal = RawGoal(sample.payload.to_bytes(), self._clock())
+        with self._lock:
+            if len(self._goals) >= MAX_GOALS:
+                self._goals.popleft()
+                self._count("goals")
+            self._goals.append(goal)
+        self.wakeup.set()
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if key == self._own_state_key or sample.kind != zenoh.SampleKind.PUT:
+            return
+        vid = key[len(self.prefix) + 1 : -len("/state")]
+        if vid == "shared":
+            return
+        state = RawState(vid, sample.payload.to_bytes(), self._clock())
+        with self._lock:
+            if vid in self._states:
+                self._count("states_superseded")
+            elif len(self._states) >= self._max_sources:
+                self._count("states_vehicles")
+                return
+            self._states[vid] = state
+        self.wakeup.set()
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        where = self._source_of(str(sample.key_expr))
+        if where is None:
+            return
+        change = LivelinessChange(
+            where[1], where[0], sample.kind == zenoh.SampleKind.PUT, self._clock()
+        )
+        with self._lock:
+            if len(self._liveliness) >= MAX_LIVELINESS:
+                self._liveliness.popleft()
+                self._count("liveliness")
+            self._liveliness.append(change)
+        self.wakeup.set()
+
+    # --- the control loop's side --------------------------------------------------------------
+
+    def drain(self) -> Inbound:
+        """Everything pending, without blocking; clears the buffers and `wakeup`."""
+        with self._lock:
+            self.wakeup.clear()
+            inbound = Inbound(
+                tuple(self._reports.values()),
+                tuple(self._goals),
+                tuple(self._states.values()),
+                tuple(self._liveliness),
+                MappingProxyType(dict(self._dropped)),
+            )
+            self._reports.clear()
+            self._goals.clear()
+            self._states.clear()
+            self._liveliness.clear()
+            self._dropped.clear()
+        return inbound
+
+    def publish_status(self, payload: bytes) -> None:
+        """Put ``payload`` (status JSON) on ``<prefix>/<vid>/status``; dropped if congested."""
+        self._status_pub.put(payload)
+
+    def publish_state(self, payload: bytes) -> None:
+        """Put ``payload`` (state JSON) on ``<prefix>/<vid>/state``; dropped if congested."""
+        self._state_pub.put(payload)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent), so the process can exit."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            for entity in reversed(self._declared):
+                # already gone with a failing session: closing below must still run
+                with contextlib.suppress(zenoh.ZError):
+                    entity.undeclare()
+            self._declared.clear()
+        finally:
+            self.session.close()
+
+    def __enter__(self) -> ZenohLink:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
