@@ -1,0 +1,368 @@
+"""Obstacle report decoding: every malformed input rejected whole with its field named."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apf_companion.codec.reports import (
+    ObstacleReport,
+    ReportLimits,
+    decode_report,
+    encode_cloud,
+    encode_report,
+)
+from apf_companion.config import FeedsConfig
+from apf_companion.errors import ReportError
+from apf_companion.geometry import Primitive
+
+NOW = 1_765_500_000.0
+LIMITS = ReportLimits()
+JSON = "application/json"
+BIN = "application/octet-stream"
+
+CONTRACT_EXAMPLE = {
+    "frame": "local_ned",
+    "stamp": NOW - 0.25,
+    "ttl": 1.0,
+    "obstacles": [
+        {"type": "point", "p": [3.0, 1.0, -2.0]},
+        {"type": "sphere", "c": [5.0, 0.0], "r": 0.5},
+        {"type": "segment", "a": [4, 4], "b": [4, 7]},
+        {"type": "polyline", "points": [[0, 4], [2, 4], [2, 6]]},
+        {"type": "polygon", "points": [[0, 0], [1, 0], [1, 1]]},
+        {"type": "cloud", "points": [[1, 2, -2], [1.1, 2, -2]]},
+    ],
+}
+
+
+def decode_obj(obj: Any, limits: ReportLimits = LIMITS) -> ObstacleReport:
+    return decode_report(json.dumps(obj).encode(), JSON, None, NOW, limits)
+
+
+def error_of(obj: Any, limits: ReportLimits = LIMITS) -> ReportError:
+    with pytest.raises(ReportError) as info:
+        decode_obj(obj, limits)
+    return info.value
+
+
+def with_obstacle(obstacle: Any) -> dict[str, Any]:
+    return {"obstacles": [{"type": "point", "p": [0, 0]}, obstacle]}
+
+
+class TestValidJson:
+    def test_contract_example_decodes(self) -> None:
+        """The report of CONTRACT section 3 decodes into its six primitives, header kept."""
+        report = decode_obj(CONTRACT_EXAMPLE)
+        assert [p.kind for p in report.obstacles] == [
+            "point",
+            "sphere",
+            "segment",
+            "polyline",
+            "polygon",
+            "cloud",
+        ]
+        assert (report.frame, report.stamp, report.ttl) == ("local_ned", NOW - 0.25, 1.0)
+
+    def test_count_counts_cloud_points(self) -> None:
+        """`count` is primitives, a cloud counting its points (5 + 2 here)."""
+        assert decode_obj(CONTRACT_EXAMPLE).count == 7
+
+    def test_stamp_defaults_to_receipt_time_and_ttl_to_none(self) -> None:
+        """Without stamp the receipt time is used; without ttl it is left to the source default."""
+        report = decode_obj({"obstacles": []})
+        assert report.stamp == NOW and report.ttl is None and report.obstacles == ()
+
+    def test_round_trip_of_encode_report(self) -> None:
+        """encode_report then decode_report gives back the same primitives."""
+        prims = [
+            Primitive("sphere", np.array([[1.0, 2.0, 3.0]]), 0.5),
+            Primitive("polyline", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]), 0.2),
+            Primitive("cloud", np.arange(30, dtype=float).reshape(10, 3)),
+        ]
+        report = decode_report(encode_report(prims, "body_frd", NOW, 0.5), JSON, None, NOW, LIMITS)
+        assert report.frame == "body_frd" and report.ttl == 0.5
+        for got, want in zip(report.obstacles, prims, strict=True):
+            assert got.kind == want.kind and got.radius == want.radius
+            np.testing.assert_array_equal(got.points, want.points)
+
+    def test_default_zenoh_encoding_is_read_as_json(self) -> None:
+        """A publisher that sets no encoding (zenoh/bytes) is read as JSON."""
+        report = decode_report(b'{"obstacles": []}', "zenoh/bytes", None, NOW, LIMITS)
+        assert report.obstacles == ()
+
+    def test_limits_from_feeds_config(self) -> None:
+        """ReportLimits.from_feeds takes the four limits of the feeds section."""
+        feeds = FeedsConfig(max_primitives=3, max_points=4, max_payload_bytes=5, max_future_s=6.0)
+        assert ReportLimits.from_feeds(feeds) == ReportLimits(3, 4, 5, 6.0)
+
+
+class TestRejectedJson:
+    @pytest.mark.parametrize(
+        ("obj", "path", "words"),
+        [
+            (with_obstacle({"type": "sphere", "c": [0, 0], "r": -1}), "obstacles[1].r", "radius"),
+            (with_obstacle({"type": "cube", "c": [0, 0]}), "obstacles[1].type", "unknown"),
+            (with_obstacle({"type": "point"}), "obstacles[1].p", "missing"),
+            (with_obstacle({"type": "point", "p": [0, 0], "q": 1}), "obstacles[1].q", "unknown"),
+            (with_obstacle({"type": "point", "p": [0, 0, 0, 0]}), "obstacles[1].p", "coordinates"),
+            (
+                with_obstacle({"type": "polygon", "points": [[0, 0], [1, 1]]}),
+                "obstacles[1].points",
+                "at least 3",
+            ),
+            (
+                with_obstacle({"type": "cloud", "points": [[0, 0], [1, 1, 1]]}),
+                "obstacles[1].points",
+                "same dimension",
+            ),
+            (
+                with_obstacle({"type": "cloud", "points": [[0, True]]}),
+                "obstacles[1].points[0][1]",
+                "number",
+            ),
+            (with_obstacle({"type": "point", "p": [0, "1"]}), "obstacles[1].p[1]", "number"),
+            ({"obstacles": [], "colour": "red"}, "colour", "unknown key"),
+            ({"frame": "local_ned"}, "obstacles", "missing"),
+            ({"obstacles": {}}, "obstacles", "list"),
+            ({"frame": "map", "obstacles": []}, "frame", "unknown frame"),
+            ({"ttl": 0, "obstacles": []}, "ttl", "> 0"),
+            ({"stamp": NOW + 60, "obstacles": []}, "stamp", "future"),
+            ({"stamp": "now", "obstacles": []}, "stamp", "number"),
+            ([], "payload", "object"),
+        ],
+    )
+    def test_rejected_with_field_named(self, obj: Any, path: str, words: str) -> None:
+        """Each malformed report raises ReportError with the field's path and the reason."""
+        err = error_of(obj)
+        assert err.path == path
+        assert words in err.reason
+
+    def test_huge_integer_literal_rejected_not_crashing(self) -> None:
+        """An integer literal beyond float range is a ReportError, not an OverflowError."""
+        payload = b'{"obstacles": [{"type": "point", "p": [1' + b"0" * 400 + b", 0]}]}"
+        with pytest.raises(ReportError) as info:
+            decode_report(payload, JSON, None, NOW, LIMITS)
+        assert info.value.path == "obstacles[0].p[0]"
+
+    @pytest.mark.parametrize("literal", [b"NaN", b"Infinity", b"-Infinity"])
+    def test_non_finite_literals_rejected(self, literal: bytes) -> None:
+        """Python's json would accept NaN/Infinity; the decoder refuses them."""
+        payload = b'{"obstacles": [{"type": "point", "p": [' + literal + b", 0]}]}"
+        with pytest.raises(ReportError, match=r"NaN|Infinity"):
+            decode_report(payload, JSON, None, NOW, LIMITS)
+
+    def test_bad_utf8_rejected(self) -> None:
+        """Bytes that are not UTF-8 are named as such."""
+        with pytest.raises(ReportError, match="UTF-8"):
+            decode_report(b'{"obstacles": ["\xff"]}', JSON, None, NOW, LIMITS)
+
+    def test_bad_json_rejected(self) -> None:
+        """Truncated JSON is a ReportError saying bad JSON."""
+        with pytest.raises(ReportError, match="bad JSON"):
+            decode_report(b'{"obstacles": [', JSON, None, NOW, LIMITS)
+
+    def test_deep_nesting_rejected(self) -> None:
+        """Pathologically nested JSON is rejected, never a RecursionError."""
+        with pytest.raises(ReportError):
+            decode_report(b"[" * 100_000 + b"]" * 100_000, JSON, None, NOW, LIMITS)
+
+    def test_too_many_primitives(self) -> None:
+        """More primitives than max_primitives is rejected."""
+        obj = {"obstacles": [{"type": "point", "p": [0, 0]}] * 4}
+        assert "too many primitives" in error_of(obj, ReportLimits(max_primitives=3)).reason
+
+    def test_too_many_points_in_one_cloud(self) -> None:
+        """A cloud over max_points is rejected."""
+        obj = {"obstacles": [{"type": "cloud", "points": [[0, 0]] * 11}]}
+        assert "too many points" in error_of(obj, ReportLimits(max_points=10)).reason
+
+    def test_too_many_points_over_the_report(self) -> None:
+        """The points limit is over the whole report, not per primitive."""
+        cloud = {"type": "cloud", "points": [[0, 0]] * 6}
+        err = error_of({"obstacles": [cloud, cloud]}, ReportLimits(max_points=10))
+        assert err.path == "obstacles[1]" and "too many points" in err.reason
+
+    def test_oversize_payload_rejected_before_decoding(self) -> None:
+        """A payload over max_payload_bytes is rejected even though it is not even JSON."""
+        with pytest.raises(ReportError, match="too large"):
+            decode_report(b"x" * 101, JSON, None, NOW, ReportLimits(max_payload_bytes=100))
+
+    def test_unknown_encoding(self) -> None:
+        """An encoding that is neither JSON nor octet-stream is named."""
+        with pytest.raises(ReportError) as info:
+            decode_report(b"{}", "image/png", None, NOW, LIMITS)
+        assert info.value.path == "encoding"
+
+
+class TestBinaryCloud:
+    def test_round_trip(self) -> None:
+        """encode_cloud then decode_report gives the float32 points and the metadata."""
+        pts = np.random.default_rng(1).normal(size=(10_000, 3))
+        payload, attachment = encode_cloud(pts, "body_frd", NOW - 1, 2.0)
+        report = decode_report(payload, BIN, attachment, NOW, LIMITS)
+        assert (report.frame, report.stamp, report.ttl, report.count) == (
+            "body_frd",
+            NOW - 1,
+            2.0,
+            10_000,
+        )
+        np.testing.assert_array_equal(report.obstacles[0].points, pts.astype(np.float32))
+
+    def test_without_attachment_uses_defaults(self) -> None:
+        """No attachment: local_ned, stamped at receipt, source-default ttl."""
+        report = decode_report(np.zeros(6, "<f4").tobytes(), BIN, None, NOW, LIMITS)
+        assert (report.frame, report.stamp, report.ttl, report.count) == ("local_ned", NOW, None, 2)
+
+    def test_empty_payload_clears(self) -> None:
+        """A zero-length cloud is a report with no obstacles (it clears the source)."""
+        assert decode_report(b"", BIN, None, NOW, LIMITS).obstacles == ()
+
+    @pytest.mark.parametrize("length", [1, 11, 13, 25])
+    def test_length_not_multiple_of_12(self, length: int) -> None:
+        """A payload that is not whole float32 triples is rejected."""
+        with pytest.raises(ReportError, match="multiple of 12"):
+            decode_report(b"\0" * length, BIN, None, NOW, LIMITS)
+
+    @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+    def test_non_finite_point_named(self, bad: float) -> None:
+        """A NaN/inf float32 is rejected, naming the first bad point."""
+        pts = np.zeros((5, 3), "<f4")
+        pts[3, 1] = bad
+        with pytest.raises(ReportError) as info:
+            decode_report(pts.tobytes(), BIN, None, NOW, LIMITS)
+        assert info.value.path == "points[3]"
+
+    def test_too_many_points(self) -> None:
+        """More float32 triples than max_points is rejected."""
+        with pytest.raises(ReportError, match="too many points"):
+            decode_report(b"\0" * 12 * 11, BIN, None, NOW, ReportLimits(max_points=10))
+
+    @pytest.mark.parametrize(
+        ("attachment", "path"),
+        [
+            (b'{"frame": "enu"}', "attachment.frame"),
+            (b'{"ttl": -1}', "attachment.ttl"),
+            (b'{"colour": 1}', "attachment.colour"),
+            (b"[1]", "attachment"),
+            (b"{", "attachment"),
+        ],
+    )
+    def test_bad_metadata(self, attachment: bytes, path: str) -> None:
+        """Bad attachment metadata is rejected naming the attachment's field."""
+        with pytest.raises(ReportError) as info:
+            decode_report(b"\0" * 12, BIN, attachment, NOW, LIMITS)
+        assert info.value.path == path
+
+
+def assert_valid(report: ObstacleReport, limits: ReportLimits) -> None:
+    """The invariants of an accepted report."""
+    assert report.frame in ("local_ned", "body_frd")
+    assert math.isfinite(report.stamp) and report.stamp <= NOW + limits.max_future_s
+    assert report.ttl is None or (math.isfinite(report.ttl) and report.ttl > 0)
+    assert len(report.obstacles) <= limits.max_primitives
+    assert sum(p.points.shape[0] for p in report.obstacles) <= limits.max_points
+    for p in report.obstacles:
+        assert np.isfinite(p.points).all() and p.points.shape[1] in (2, 3)
+        assert p.radius >= 0
+
+
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(10**20), max_value=10**20),
+    st.booleans(),
+    st.text(max_size=3),
+    st.none(),
+)
+points = st.lists(numbers, min_size=0, max_size=4)
+obstacle = st.fixed_dictionaries(
+    {"type": st.sampled_from(["point", "sphere", "segment", "polyline", "polygon", "cloud", "x"])},
+    optional={
+        "p": points,
+        "c": points,
+        "r": numbers,
+        "a": points,
+        "b": points,
+        "points": st.lists(points, max_size=6),
+        "zz": numbers,
+    },
+)
+report_obj = st.fixed_dictionaries(
+    {"obstacles": st.lists(obstacle, max_size=5)},
+    optional={
+        "frame": st.sampled_from(["local_ned", "body_frd", "enu"]),
+        "stamp": numbers,
+        "ttl": numbers,
+    },
+)
+SMALL = ReportLimits(max_primitives=4, max_points=8, max_payload_bytes=4096, max_future_s=1.0)
+
+
+def json_dump(obj: Any) -> bytes:
+    # allow_nan so that NaN/Infinity literals reach the decoder
+    return json.dumps(obj, allow_nan=True).encode()
+
+
+class TestProperties:
+    @settings(max_examples=300, deadline=None)
+    @given(report_obj)
+    def test_random_reports_valid_or_report_error(self, obj: dict[str, Any]) -> None:
+        """Random report-shaped JSON either decodes into a valid report or raises ReportError."""
+        try:
+            report = decode_report(json_dump(obj), JSON, None, NOW, SMALL)
+        except ReportError as err:
+            assert err.path or err.reason
+        else:
+            assert_valid(report, SMALL)
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.data())
+    def test_mutated_bytes_valid_or_report_error(self, data: st.DataObject) -> None:
+        """The contract example with bytes flipped, cut or inserted: report or ReportError."""
+        raw = bytearray(json_dump(CONTRACT_EXAMPLE))
+        for _ in range(data.draw(st.integers(1, 5))):
+            op = data.draw(st.sampled_from(["flip", "cut", "insert"]))
+            at = data.draw(st.integers(0, len(raw) - 1))
+            if op == "flip":
+                raw[at] = data.draw(st.integers(0, 255))
+            elif op == "cut":
+                del raw[at:]
+                if not raw:
+                    break
+            else:
+                raw[at:at] = data.draw(st.binary(min_size=1, max_size=4))
+        try:
+            report = decode_report(bytes(raw), JSON, None, NOW, LIMITS)
+        except ReportError:
+            return
+        assert_valid(report, LIMITS)
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.binary(max_size=200), st.one_of(st.none(), st.binary(max_size=40)))
+    def test_random_binary_valid_or_report_error(
+        self, payload: bytes, attachment: bytes | None
+    ) -> None:
+        """Any bytes as a binary cloud (with any attachment): report or ReportError."""
+        try:
+            report = decode_report(payload, BIN, attachment, NOW, SMALL)
+        except ReportError:
+            return
+        assert_valid(report, SMALL)
+
+    @settings(max_examples=100, deadline=None)
+    @given(
+        st.lists(st.tuples(*[st.floats(-1e6, 1e6, width=32)] * 3), min_size=1, max_size=50).map(
+            np.array
+        )
+    )
+    def test_json_cloud_fast_path_equals_encoded_points(self, pts: np.ndarray) -> None:
+        """JSON clouds (vectorised path) decode to exactly the points encoded."""
+        payload = encode_report([Primitive("cloud", pts)])
+        report = decode_report(payload, JSON, None, NOW, LIMITS)
+        np.testing.assert_array_equal(report.obstacles[0].points, pts)
