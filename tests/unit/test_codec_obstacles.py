@@ -8,14 +8,14 @@ from hypothesis import strategies as st
 
 from apf_companion.codec.obstacles import parse_obstacle, primitive_to_dict
 from apf_companion.errors import ReportError
-from apf_companion.geometry import Primitive
+from apf_companion.geometry import KINDS, Kind, Primitive
 
 coord = st.floats(-1e6, 1e6)
 
 
 @st.composite
 def primitives(draw: st.DrawFn) -> Primitive:
-    kind = draw(st.sampled_from(["point", "sphere", "segment", "polyline", "polygon", "cloud"]))
+    kind: Kind = draw(st.sampled_from(KINDS))
     dim = 2 if kind == "polygon" else draw(st.sampled_from([2, 3]))
     count = {"point": 1, "sphere": 1, "segment": 2}.get(kind) or draw(
         st.integers(3 if kind == "polygon" else 2 if kind == "polyline" else 1, 8)
