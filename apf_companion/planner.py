@@ -6,11 +6,17 @@ the forces and potentials, the step rule, stall detection and the escape.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import numpy.typing as npt
 
 from apf_companion.errors import InputError
+
+FloatArray = npt.NDArray[np.float64]
 
 PlannerKind = Literal["apf", "modified"]
 
@@ -112,3 +118,425 @@ def _number(value: Any, where: str, error: type[InputError]) -> float:
     if number != number or number in (float("inf"), float("-inf")):
         raise error(where, "must be finite")
     return number
+
+
+# ---------------------------------------------------------------------------------------------
+# The obstacle snapshot the planner reads (geometry.ObstacleSet satisfies it structurally).
+
+
+class Obstacles(Protocol):
+    """What the planner needs from an obstacle snapshot: local queries and a segment check."""
+
+    def query(self, position: FloatArray, radius_m: float) -> Any:
+        """Nearest(points, distances, normals) of every field primitive within ``radius_m``."""
+
+    def segment_clearance(self, a: FloatArray, b: FloatArray) -> float:
+        """The smallest signed surface distance anywhere on the segment a -> b."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Forces and potentials (ALGORITHM.md, "Forces"): pure functions of nearest points.
+
+
+@dataclass(frozen=True, eq=False)
+class Field:
+    """Attraction and summed repulsion at one position: force vectors and potential energies."""
+
+    f_att: FloatArray
+    f_rep: FloatArray
+    u_att: float
+    u_rep: float
+
+    @property
+    def force(self) -> FloatArray:
+        """The total force F_att + F_rep."""
+        return self.f_att + self.f_rep
+
+
+def attraction(position: FloatArray, goal: FloatArray, k_s: float) -> tuple[FloatArray, float]:
+    """F_att = k_s rho_g e_RG = k_s (goal - x) and U_att = 1/2 k_s rho_g^2 (both planners)."""
+    offset = goal - position
+    return k_s * offset, 0.5 * k_s * float(offset @ offset)
+
+
+def evaluate_field(
+    position: FloatArray,
+    goal: FloatArray,
+    distances: FloatArray,
+    normals: FloatArray,
+    params: PlannerParams,
+) -> Field:
+    """The field of the planner ``params.kind`` at ``position``, one repulsion per primitive.
+
+    ``distances`` (P,) are the signed surface distances rho and ``normals`` (P, d) the unit vectors
+    e_OR (obstacle -> robot) of the field primitives; those beyond g0 contribute nothing.
+    """
+    f_att, u_att = attraction(position, goal, params.k_s)
+    g0 = params.g0
+    z = params.z_effective
+    inside = distances < g0
+    if not inside.any():
+        return Field(f_att, np.zeros_like(position), u_att, 0.0)
+    # Inside an obstacle (rho <= 0) the field is undefined; the step rule never goes there, and a
+    # floor keeps the numbers finite if a moving obstacle overlaps the vehicle.
+    rho = np.maximum(distances[inside], _RHO_FLOOR_FRACTION * g0)
+    excess = 1.0 / rho - 1.0 / g0
+    # Eq. 8 prints Z(1/R_R - 1/R_R^3)(1/R_R^3), without G0 and negative below 1 m (it would
+    # attract); the gradient of U_rep = 1/2 z (1/rho - 1/g0)^2 is z (1/rho - 1/g0) / rho^2 e_OR.
+    magnitudes = z * excess / (rho * rho)
+    # Eqs. 9-10 and 22-23 project on the robot->obstacle angle; the force points obstacle->robot.
+    direction_sum = magnitudes @ normals[inside]
+    energy = 0.5 * z * float(excess @ excess)
+    if params.kind == "apf":
+        return Field(f_att, direction_sum, u_att, energy)
+    rho_g = float(np.sqrt(u_att * 2.0 / params.k_s))
+    if rho_g == 0.0:
+        return Field(f_att, np.zeros_like(position), u_att, 0.0)
+    m = params.m
+    e_rg = (goal - position) / rho_g
+    # Eqs. 20-21 add the two parts as scalars, divide F_R1 by R_A^3 and use R_A^M in F_R2; the
+    # exact gradient of U_rep = 1/2 z (1/rho - 1/g0)^2 rho_g^m is F_rep1 e_OR + F_rep2 e_RG:
+    f_rep1 = direction_sum * rho_g**m
+    f_rep2 = (0.5 * m * z * float(excess @ excess) * rho_g ** (m - 1.0)) * e_rg
+    return Field(f_att, f_rep1 + f_rep2, u_att, energy * rho_g**m)
+
+
+def field_at(
+    position: FloatArray, goal: FloatArray, obstacles: Obstacles, params: PlannerParams
+) -> Field:
+    """The field at ``position`` from the primitives within g0 of it (for plots and traces)."""
+    near = obstacles.query(position, params.g0)
+    return evaluate_field(position, goal, near.distances, near.normals, params)
+
+
+# ---------------------------------------------------------------------------------------------
+# The step rule, stall detection and the escape.
+
+Status = Literal["moving", "reached", "stalled", "escaping", "blocked"]
+Mode = Literal["field", "follow", "direct"]
+
+# Stall: no improvement of the best distance to the goal by STALL_PROGRESS_STEPS step lengths
+# within STALL_WINDOW_STEPS steps. A step-length-relative window keeps it scale-free.
+STALL_WINDOW_STEPS = 60
+STALL_PROGRESS_STEPS = 0.5
+# A reversal (heading turned by more than 90 degrees) is damped by stepping along the mean of the
+# two headings; when the mean is shorter than this fraction of a step the walker is sitting on an
+# equilibrium (period-2 oscillation) and the stall is declared at once.
+_EQUILIBRIUM_FRACTION = 1e-3
+_RHO_FLOOR_FRACTION = 1e-9
+# Rotations tried, in this order, when the step along the heading is not safe (degrees).
+_ROTATIONS_DEG = (
+    0,
+    15,
+    -15,
+    30,
+    -30,
+    45,
+    -45,
+    60,
+    -60,
+    75,
+    -75,
+    90,
+    -90,
+    120,
+    -120,
+    150,
+    -150,
+    180,
+)
+_SHORTENINGS = (1.0, 0.5, 0.25)
+# Boundary following gives up (blocked) after this many steps of one escape; it also ends
+# (blocked) when it comes back to its hit point without a way to the goal.
+FOLLOW_MAX_STEPS = 4000
+
+
+@dataclass(frozen=True)
+class PlannerState:
+    """What the planner remembers between steps (small, immutable, tuples only).
+
+    - ``best_distance_m``/``since_progress``: stall detection on the best distance to the goal;
+    - ``last_heading``: the direction of the last step taken, to damp reversals;
+    - ``mode``: ``field`` (APF), ``follow`` (boundary following) or ``direct`` (line to the goal);
+    - ``hit_*``: where boundary following started (Bug2's hit point) and its distance to the goal.
+    """
+
+    steps: int = 0
+    best_distance_m: float = math.inf
+    since_progress: int = 0
+    last_heading: tuple[float, ...] | None = None
+    mode: Mode = "field"
+    hit_point: tuple[float, ...] | None = None
+    hit_distance_m: float = math.inf
+    follow_side: int = 1
+    follow_standoff_m: float = 0.0
+    follow_steps: int = 0
+    left_hit: bool = False
+    stuck_events: int = 0
+
+    @classmethod
+    def initial(cls) -> PlannerState:
+        """The state before the first step."""
+        return cls()
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """One planner step: the next setpoint, its heading, the field where it started, the status,
+    the next state and the clearance (smallest surface distance along the step)."""
+
+    setpoint: FloatArray
+    heading: FloatArray
+    f_att: FloatArray
+    f_rep: FloatArray
+    u_att: float
+    u_rep: float
+    status: Status
+    state: PlannerState
+    clearance: float
+
+
+def plan_step(
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+) -> StepResult:
+    """The next setpoint from ``position`` towards ``goal`` (ALGORITHM.md, "The step rule").
+
+    Pure: the same inputs give the same result. Only obstacles within g0 (or the step's reach)
+    are queried, so the cost does not depend on the size of the map.
+    """
+    x = np.asarray(position, dtype=np.float64)
+    g = np.asarray(goal, dtype=np.float64)
+    step_m = params.step
+    reach = max(params.g0, step_m + params.robot_radius_m)
+    near = obstacles.query(x, reach)
+    fld = evaluate_field(x, g, near.distances, near.normals, params)
+    offset = g - x
+    rho_g = float(np.sqrt(offset @ offset))
+    zero = np.zeros_like(x)
+
+    def result(
+        setpoint: FloatArray, heading: FloatArray, status: Status, new: PlannerState, clr: float
+    ) -> StepResult:
+        return StepResult(
+            setpoint, heading, fld.f_att, fld.f_rep, fld.u_att, fld.u_rep, status, new, clr
+        )
+
+    # Converged: the final step onto the goal (without it a fixed-step walker chatters).
+    if rho_g <= params.tolerance:
+        clr = obstacles.segment_clearance(x, g) if rho_g > 0 else _nearest(near)
+        if clr > params.robot_radius_m:
+            heading = offset / rho_g if rho_g > 0 else zero
+            return result(g.copy(), heading, "reached", _advance(state, rho_g, step_m), clr)
+
+    if state.mode == "direct":
+        return _direct_step(x, g, obstacles, params, state, near, result)
+    if state.mode == "follow":
+        return _follow_step(x, g, obstacles, params, state, near, result)
+
+    # Field mode. Eqs. 15 and 28 use arctan plus pi when Fx <= 0 (at Fx = +0 that steers away
+    # from the goal); the heading is the unit force vector, atan2 in 2-D.
+    force = fld.force
+    norm = float(np.sqrt(force @ force))
+    heading = force / norm if norm > 0 else zero
+    scale = 1.0
+    equilibrium = norm == 0.0
+    if state.last_heading is not None and not equilibrium:
+        last = np.asarray(state.last_heading)
+        if float(heading @ last) < 0.0:
+            # A reversal: period-2 oscillation in front of an obstacle end, or a zig-zag along a
+            # wall. Step along the mean of both headings; near an equilibrium that step vanishes.
+            mean = 0.5 * (heading + last)
+            scale = float(np.sqrt(mean @ mean))
+            if scale < _EQUILIBRIUM_FRACTION:
+                equilibrium = True
+            else:
+                heading = mean / scale
+    new = _advance(state, rho_g, step_m)
+    if equilibrium:
+        new = replace(new, since_progress=STALL_WINDOW_STEPS)
+    if new.since_progress >= STALL_WINDOW_STEPS:
+        return _on_stall(x, g, obstacles, params, new, near, result)
+    length = min(step_m * scale, rho_g)
+    found = _safe_step(x, heading, length, obstacles, params)
+    if found is None:
+        return result(x.copy(), heading, "blocked", new, _nearest(near))
+    target, direction, clr = found
+    new = replace(new, last_heading=tuple(direction.tolist()))
+    return result(target, direction, "moving", new, clr)
+
+
+_ResultFn = Callable[[FloatArray, FloatArray, Status, PlannerState, float], StepResult]
+
+
+def _advance(state: PlannerState, rho_g: float, step_m: float) -> PlannerState:
+    """Count one step; progress is an improvement of the best distance by a part of a step."""
+    if rho_g < state.best_distance_m - STALL_PROGRESS_STEPS * step_m:
+        return replace(state, steps=state.steps + 1, best_distance_m=rho_g, since_progress=0)
+    return replace(state, steps=state.steps + 1, since_progress=state.since_progress + 1)
+
+
+def _nearest(near: Any) -> float:
+    return float(near.distances.min()) if len(near.distances) else math.inf
+
+
+def _standoff(params: PlannerParams) -> float:
+    """The distance kept from the surface while following it: a step, or a quarter of g0."""
+    return params.robot_radius_m + max(params.step, 0.25 * params.g0)
+
+
+def _follow_radius(params: PlannerParams) -> float:
+    return _standoff(params) + params.g0 + 2.0 * params.step
+
+
+def _rotate(vector: FloatArray, angle_rad: float) -> FloatArray:
+    """``vector`` turned by ``angle_rad`` about the vertical axis (counter-clockwise in x-y)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    out = vector.copy()
+    out[0] = c * vector[0] - s * vector[1]
+    out[1] = s * vector[0] + c * vector[1]
+    return out
+
+
+def _safe_step(
+    x: FloatArray,
+    heading: FloatArray,
+    length: float,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    turn_sign: int = 1,
+) -> tuple[FloatArray, FloatArray, float] | None:
+    """The first safe step (target, direction, clearance) trying the heading, then headings
+    rotated alternately either way (``turn_sign`` picks which way first), then shorter steps.
+    Safe: the whole segment keeps more than ``robot_radius_m`` from every surface."""
+    if length <= 0.0 or not heading.any():
+        return None
+    for fraction in _SHORTENINGS:
+        for degrees in _ROTATIONS_DEG:
+            direction = _rotate(heading, math.radians(turn_sign * degrees)) if degrees else heading
+            target = x + (length * fraction) * direction
+            clr = obstacles.segment_clearance(x, target)
+            if clr > params.robot_radius_m:
+                return target, direction, clr
+    return None
+
+
+def _on_stall(
+    x: FloatArray,
+    g: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+    near: Any,
+    result: _ResultFn,
+) -> StepResult:
+    """A stall: hold (escape off, the paper's behaviour) or start the escape in ``direct`` mode,
+    which walks the line to the goal and follows a boundary where the line is blocked."""
+    fresh = state.since_progress == STALL_WINDOW_STEPS
+    events = state.stuck_events + (1 if fresh else 0)
+    if not params.escape:
+        new = replace(state, stuck_events=events)
+        return result(x.copy(), np.zeros_like(x), "stalled", new, _nearest(near))
+    new = replace(state, stuck_events=state.stuck_events + 1, mode="direct", since_progress=0)
+    return _direct_step(x, g, obstacles, params, new, near, result)
+
+
+def _direct_step(
+    x: FloatArray,
+    g: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+    near: Any,
+    result: _ResultFn,
+) -> StepResult:
+    """Escape, motion to the goal: a straight step to the goal while it keeps the standoff (or
+    the whole line to the goal is free); else boundary following starts here (Bug2's hit)."""
+    offset = g - x
+    rho_g = float(np.sqrt(offset @ offset))
+    heading = offset / rho_g
+    target = x + min(params.step, rho_g) * heading
+    clr = obstacles.segment_clearance(x, target)
+    rr = params.robot_radius_m
+    if clr > rr and (clr >= _standoff(params) or obstacles.segment_clearance(x, g) > rr):
+        new = replace(state, steps=state.steps + 1, last_heading=tuple(heading.tolist()))
+        return result(target, heading, "escaping", new, clr)
+    near_follow = obstacles.query(x, _follow_radius(params))
+    if not len(near_follow.distances):
+        return result(x.copy(), heading, "blocked", state, clr)
+    normal = near_follow.normals[int(np.argmin(near_follow.distances))]
+    tangent = np.zeros_like(x)
+    tangent[0], tangent[1] = -normal[1], normal[0]
+    # Follow the side that turns less away from the goal; an exact tie goes left (deterministic).
+    side = 1 if float(tangent @ heading) >= 0.0 else -1
+    new = replace(
+        state,
+        mode="follow",
+        hit_point=tuple(x.tolist()),
+        hit_distance_m=rho_g,
+        follow_side=side,
+        follow_steps=0,
+        left_hit=False,
+    )
+    return _follow_step(x, g, obstacles, params, new, near_follow, result, leave=False)
+
+
+def _follow_step(
+    x: FloatArray,
+    g: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+    near: Any,
+    result: _ResultFn,
+    leave: bool = True,
+) -> StepResult:
+    """Escape, boundary following at the standoff, keeping the obstacle on one side; leaves by
+    Bug2's rule (closer to the goal than the hit point, and the goal direction free)."""
+    offset = g - x
+    rho_g = float(np.sqrt(offset @ offset))
+    radius = _follow_radius(params)
+    rr = params.robot_radius_m
+    if leave and rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step:
+        probe = x + min(rho_g, radius) * (offset / rho_g)
+        if obstacles.segment_clearance(x, probe) > rr:
+            return _direct_step(
+                x, g, obstacles, params, replace(state, mode="direct"), near, result
+            )
+    near = obstacles.query(x, radius)
+    if not len(near.distances):
+        # The boundary fell out of reach (it cannot at the standoff); walk to the goal again.
+        return _direct_step(x, g, obstacles, params, replace(state, mode="direct"), near, result)
+    if state.hit_point is not None and state.follow_steps > 0:
+        back = np.asarray(state.hit_point) - x
+        away = state.left_hit or float(np.sqrt(back @ back)) > 2.0 * params.step
+        if state.left_hit and float(np.sqrt(back @ back)) < params.step:
+            # Around the whole obstacle without a way to the goal: no safe route from here.
+            return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
+        state = replace(state, left_hit=away)
+    if state.follow_steps >= FOLLOW_MAX_STEPS:
+        return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
+    index = int(np.argmin(near.distances))
+    normal = near.normals[index]
+    distance = float(near.distances[index])
+    tangent = np.zeros_like(x)
+    side = state.follow_side
+    tangent[0], tangent[1] = -side * normal[1], side * normal[0]
+    # Steer back to the standoff: towards the surface when farther, away when closer.
+    pull = max(-1.0, min(1.0, (distance - _standoff(params)) / params.step))
+    heading = tangent - pull * normal
+    heading /= float(np.sqrt(heading @ heading))
+    found = _safe_step(x, heading, params.step, obstacles, params, turn_sign=side)
+    if found is None:
+        return result(x.copy(), heading, "blocked", state, _nearest(near))
+    target, direction, clr = found
+    new = replace(
+        state,
+        steps=state.steps + 1,
+        follow_steps=state.follow_steps + 1,
+        last_heading=tuple(direction.tolist()),
+    )
+    return result(target, direction, "escaping", new, clr)
