@@ -1,0 +1,369 @@
+"""Fusion of the obstacle feeds into the one snapshot the planner reads (CONTRACT section 3). Pure.
+
+`Fusion` owns, for every source, its latest accepted report (replaced whole; ``[]`` clears it;
+expired at stamp + ttl), the source policies (``required`` fails closed: the snapshot is *held*
+while such a source is unheard, expired or dead; ``optional`` fails open: its obstacles just
+expire), liveliness (a token that disappears kills its source at once), a short pose history that
+places ``body_frd`` reports where the vehicle was at their stamp, the other vehicles (moving
+spheres), and the counters of what was rejected or dropped. Time is always a parameter.
+
+Memory is bounded whatever the feeds do: at most ``feeds.max_sources`` sources and as many other
+vehicles, each report bounded by the decoder's limits, a fixed-length pose history.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+
+from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
+from apf_companion.config import FeedsConfig, SourcePolicy
+from apf_companion.errors import ReportError
+from apf_companion.geometry import ObstacleSet, Primitive
+
+POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
+POSE_TOLERANCE_S = 0.5  # a body_frd stamp may lie this far outside the pose history, s
+SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
+
+
+@dataclass(frozen=True)
+class SourceStatus:
+    """One source as of the snapshot: age of its report (s; None if never heard), primitives it
+    holds (a cloud counts its points), its policy, and liveliness (None: it declares no token)."""
+
+    age_s: float | None
+    count: int
+    policy: SourcePolicy
+    alive: bool | None
+    stamp: float | None  # stamp of the report in force, unix s
+
+    def age_at(self, now: float) -> float | None:
+        """The report's age at ``now`` (the snapshot is cached, so its ``age_s`` may be older)."""
+        return None if self.stamp is None else now - self.stamp
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """What the planner believes at ``built_at``: immutable; a new object only when something
+    changed or expired."""
+
+    obstacles: ObstacleSet
+    version: int  # bumped on every change of the obstacles, so the control loop can replan
+    sources: Mapping[str, SourceStatus]
+    held: bool  # a required source is unheard, expired or dead: do not fly on this picture
+    hold_reason: str | None
+    obstacle_count: int  # primitives over all sources and other vehicles, a cloud its points
+    rejected_reports: int  # every report rejected since start
+    last_error: str | None
+    dropped: Mapping[str, int]  # what the limits refused, by reason
+    built_at: float
+
+    def nearest(self, position: np.ndarray) -> float:
+        """Signed surface distance from ``position`` to the nearest obstacle (inf if none), m."""
+        return float(self.obstacles.distance(np.asarray(position, dtype=np.float64)))
+
+
+@dataclass(frozen=True, eq=False)
+class _Entry:
+    """A source's report in force, already in local NED."""
+
+    primitives: tuple[Primitive, ...]
+    stamp: float
+    expires_at: float
+    count: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Vehicle:
+    position: np.ndarray
+    stamp: float
+    expires_at: float
+
+
+class Fusion:
+    """Per-source latest reports, policies, liveliness, poses and other vehicles -> `Snapshot`."""
+
+    def __init__(self, feeds: FeedsConfig, cell_size_m: float) -> None:
+        self._feeds = feeds
+        self.limits = ReportLimits.from_feeds(feeds)
+        self._cell_size_m = cell_size_m
+        self._entries: dict[str, _Entry] = {}
+        self._last_heard: dict[str, float] = {}  # required sources only: stamp of last report
+        self._dead_since: dict[str, float] = {}  # sources whose liveliness token disappeared
+        self._alive: dict[str, bool] = {}
+        self._vehicles: dict[str, _Vehicle] = {}
+        self._poses: deque[tuple[float, np.ndarray, float]] = deque(maxlen=POSE_HISTORY_LEN)
+        self._rejected = 0
+        self._last_error: str | None = None
+        self._dropped: dict[str, int] = {}
+        self._version = 0
+        self._counters_changed = True
+        self._snapshot: Snapshot | None = None
+        self._obstacles: ObstacleSet | None = None
+        self._obstacles_version = -1
+
+    # --- inputs -------------------------------------------------------------------------------
+
+    def policy(self, source: str) -> SourcePolicy:
+        """The configured policy of ``source`` (``optional`` unless the config says otherwise)."""
+        conf = self._feeds.sources.get(source)
+        return conf.policy if conf is not None else "optional"
+
+    def default_ttl_s(self, source: str) -> float:
+        conf = self._feeds.sources.get(source)
+        if conf is not None and conf.ttl_s is not None:
+            return conf.ttl_s
+        return self._feeds.default_ttl_s
+
+    def accept(self, source: str, report: ObstacleReport, now: float, shared: bool = False) -> bool:
+        """Make ``report`` the one in force for ``source`` (``shared/<source>`` if shared).
+
+        Returns False when the report is not used: refused by a limit or out of order (counted in
+        ``dropped``), or a ``body_frd`` report with no pose near its stamp (counted as rejected).
+        """
+        name = SHARED_PREFIX + source if shared else source
+        if name not in self._entries and len(self._entries) >= self._feeds.max_sources:
+            self._drop("sources")
+            return False
+        dead_since = self._dead_since.get(name)
+        if dead_since is not None:
+            if report.stamp <= dead_since:
+                # measured before the token vanished: in flight when the feed died
+                self._drop("from_dead_source")
+                return False
+            del self._dead_since[name]
+            self._alive.pop(name, None)
+        previous = self._entries.get(name)
+        if previous is not None and report.stamp < previous.stamp:
+            self._drop("out_of_order")
+            return False
+        ttl = report.ttl if report.ttl is not None else self.default_ttl_s(name)
+        expires_at = report.stamp + ttl
+        if expires_at <= now:
+            self._drop("expired_on_arrival")
+            return False
+        primitives = report.obstacles
+        if report.frame == "body_frd" and primitives:
+            try:
+                primitives = self._to_local(primitives, report.stamp)
+            except ReportError as exc:
+                self.reject(name, exc, now)
+                return False
+        self._entries[name] = _Entry(primitives, report.stamp, expires_at, report.count)
+        if self.policy(name) == "required":
+            self._last_heard[name] = report.stamp
+        self._changed()
+        return True
+
+    def ingest(
+        self,
+        source: str,
+        payload: bytes,
+        encoding: str,
+        attachment: bytes | None,
+        now: float,
+        shared: bool = False,
+    ) -> bool:
+        """Decode a raw report (as the Zenoh link hands it over) and `accept` or `reject` it."""
+        try:
+            report = decode_report(payload, encoding, attachment, now, self.limits)
+        except ReportError as exc:
+            self.reject(SHARED_PREFIX + source if shared else source, exc, now)
+            return False
+        return self.accept(source, report, now, shared)
+
+    def reject(self, source: str, error: ReportError, now: float) -> None:
+        """Count a report of ``source`` that could not be used; its previous report stays."""
+        self._rejected += 1
+        self._last_error = f"{source}: {error}"
+        self._counters_changed = True
+
+    def record_pose(self, t: float, position: np.ndarray, yaw_rad: float) -> None:
+        """The vehicle's local NED position and heading at ``t`` (unix s), in time order."""
+        pos = np.asarray(position, dtype=np.float64).reshape(-1)
+        if pos.shape[0] == 2:
+            pos = np.append(pos, 0.0)
+        if self._poses and t < self._poses[-1][0]:
+            return  # out of order: the history stays sorted
+        self._poses.append((t, pos[:3].copy(), float(yaw_rad)))
+
+    def other_vehicle(self, vid: str, position: np.ndarray, stamp: float) -> None:
+        """Another vehicle at ``position`` (our local NED) at ``stamp``: a sphere of
+        ``feeds.other_vehicle_radius_m`` until stamp + ``feeds.default_ttl_s``."""
+        if vid not in self._vehicles and len(self._vehicles) >= self._feeds.max_sources:
+            self._drop("vehicles")
+            return
+        previous = self._vehicles.get(vid)
+        if previous is not None and stamp < previous.stamp:
+            self._drop("out_of_order")
+            return
+        pos = np.asarray(position, dtype=np.float64).reshape(-1).copy()
+        if pos.shape[0] not in (2, 3) or not np.isfinite(pos).all():
+            self._drop("bad_vehicle_position")
+            return
+        self._vehicles[vid] = _Vehicle(pos, stamp, stamp + self._feeds.default_ttl_s)
+        self._changed()
+
+    def source_alive(self, source: str, alive: bool, now: float | None = None) -> None:
+        """Liveliness of ``source`` (full name, e.g. ``lidar`` or ``shared/map``): a token that
+        disappears kills the source at once; its report no longer counts."""
+        if not alive:
+            if source not in self._alive and len(self._alive) >= 2 * self._feeds.max_sources:
+                self._drop("liveliness")
+                return
+            self._alive[source] = False
+            entry = self._entries.pop(source, None)
+            # reports stamped up to the death (or its last report) were in flight: ignore them
+            died = now if now is not None else (entry.stamp if entry is not None else -math.inf)
+            self._dead_since[source] = died
+            self._changed()
+            return
+        if source not in self._alive and len(self._alive) >= 2 * self._feeds.max_sources:
+            self._drop("liveliness")
+            return
+        self._alive[source] = True
+        self._dead_since.pop(source, None)
+        self._counters_changed = True
+
+    # --- the snapshot -------------------------------------------------------------------------
+
+    def snapshot(self, now: float) -> Snapshot:
+        """The fused picture at ``now``; the cached object unless something changed or expired."""
+        expired = [name for name, e in self._entries.items() if e.expires_at <= now]
+        for name in expired:
+            del self._entries[name]
+        gone = [vid for vid, v in self._vehicles.items() if v.expires_at <= now]
+        for vid in gone:
+            del self._vehicles[vid]
+        if expired or gone:
+            self._changed()
+        held, reason = self._hold(now)
+        cached = self._snapshot
+        if (
+            cached is not None
+            and not self._counters_changed
+            and cached.version == self._version
+            and cached.held == held
+            and cached.hold_reason == reason
+        ):
+            return cached
+        if self._obstacles is None or self._obstacles_version != self._version:
+            primitives: list[Primitive] = []
+            for entry in self._entries.values():
+                primitives.extend(entry.primitives)
+            radius = self._feeds.other_vehicle_radius_m
+            for vehicle in self._vehicles.values():
+                primitives.append(Primitive("sphere", vehicle.position[np.newaxis, :], radius))
+            self._obstacles = ObstacleSet.build(primitives, cell_size_m=self._cell_size_m)
+            self._obstacles_version = self._version
+        sources: dict[str, SourceStatus] = {}
+        for name, entry in self._entries.items():
+            sources[name] = SourceStatus(
+                now - entry.stamp,
+                entry.count,
+                self.policy(name),
+                self._alive.get(name),
+                entry.stamp,
+            )
+        for name, conf in self._feeds.sources.items():
+            if conf.policy == "required" and name not in sources:
+                sources[name] = SourceStatus(None, 0, "required", self._alive.get(name), None)
+        count = sum(e.count for e in self._entries.values()) + len(self._vehicles)
+        snap = Snapshot(
+            obstacles=self._obstacles,
+            version=self._version,
+            sources=MappingProxyType(sources),
+            held=held,
+            hold_reason=reason,
+            obstacle_count=count,
+            rejected_reports=self._rejected,
+            last_error=self._last_error,
+            dropped=MappingProxyType(dict(self._dropped)),
+            built_at=now,
+        )
+        self._snapshot = snap
+        self._counters_changed = False
+        return snap
+
+    # --- internals ----------------------------------------------------------------------------
+
+    def _changed(self) -> None:
+        self._version += 1
+        self._counters_changed = True
+
+    def _drop(self, reason: str) -> None:
+        self._dropped[reason] = self._dropped.get(reason, 0) + 1
+        self._counters_changed = True
+
+    def _hold(self, now: float) -> tuple[bool, str | None]:
+        """Held while a required source is dead, never heard from, or its report expired."""
+        reasons: list[str] = []
+        for name in sorted(self._feeds.sources):
+            if self._feeds.sources[name].policy != "required":
+                continue
+            if self._alive.get(name) is False:
+                reasons.append(f"required source {name!r} is dead (liveliness token gone)")
+            elif name in self._entries:
+                continue
+            elif name not in self._last_heard:
+                reasons.append(f"required source {name!r} not heard from yet")
+            else:
+                silent = now - self._last_heard[name]
+                reasons.append(f"required source {name!r} silent for {silent:.1f} s")
+        if not reasons:
+            return False, None
+        return True, "; ".join(reasons)
+
+    def _pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
+        """Position and yaw at ``stamp``, interpolated; nearest end within POSE_TOLERANCE_S."""
+        if not self._poses:
+            raise ReportError("frame", "body_frd report but no vehicle pose is known yet")
+        first_t, first_p, first_yaw = self._poses[0]
+        last_t, last_p, last_yaw = self._poses[-1]
+        if stamp <= first_t:
+            if first_t - stamp > POSE_TOLERANCE_S:
+                raise ReportError(
+                    "stamp", f"body_frd report {first_t - stamp:.2f} s older than the pose history"
+                )
+            return first_p, first_yaw
+        if stamp >= last_t:
+            if stamp - last_t > POSE_TOLERANCE_S:
+                raise ReportError(
+                    "stamp", f"body_frd report {stamp - last_t:.2f} s newer than the last pose"
+                )
+            return last_p, last_yaw
+        # the history is short and sorted: bisect on the times
+        times = [p[0] for p in self._poses]
+        lo, hi = 0, len(times) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if times[mid] <= stamp:
+                lo = mid
+            else:
+                hi = mid
+        t0, p0, y0 = self._poses[lo]
+        t1, p1, y1 = self._poses[hi]
+        w = 0.0 if t1 == t0 else (stamp - t0) / (t1 - t0)
+        # yaw along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
+        dyaw = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
+        return p0 + w * (p1 - p0), y0 + w * dyaw
+
+    def _to_local(self, primitives: tuple[Primitive, ...], stamp: float) -> tuple[Primitive, ...]:
+        """body_frd (x forward, y right, z down) -> local NED with the pose at ``stamp``."""
+        position, yaw = self._pose_at(stamp)
+        c, s = math.cos(yaw), math.sin(yaw)
+        out = []
+        for p in primitives:
+            pts = p.points
+            moved = np.empty_like(pts)
+            moved[:, 0] = position[0] + c * pts[:, 0] - s * pts[:, 1]
+            moved[:, 1] = position[1] + s * pts[:, 0] + c * pts[:, 1]
+            if pts.shape[1] == 3:
+                moved[:, 2] = position[2] + pts[:, 2]
+            out.append(Primitive(p.kind, moved, p.radius))
+        return tuple(out)

@@ -1,0 +1,300 @@
+"""Fusion: replacement, clearing, expiry, policies, liveliness, frames, other vehicles, limits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apf_companion.codec.reports import ObstacleReport, encode_report
+from apf_companion.config import FeedsConfig, SourceConfig
+from apf_companion.errors import ReportError
+from apf_companion.fusion import Fusion
+from apf_companion.geometry import Primitive
+
+T = 1_765_500_000.0
+
+
+def point(x: float, y: float, z: float = -2.0) -> Primitive:
+    return Primitive("point", np.array([[x, y, z]]))
+
+
+def report(*prims: Primitive, stamp: float = T, ttl: float | None = 1.0, frame: str = "local_ned"):
+    return ObstacleReport(frame, stamp, ttl, tuple(prims))  # type: ignore[arg-type]
+
+
+def required(*names: str, **kw: object) -> FeedsConfig:
+    return FeedsConfig(sources={n: SourceConfig(policy="required") for n in names}, **kw)  # type: ignore[arg-type]
+
+
+def centres(fusion: Fusion, now: float) -> list[list[float]]:
+    return sorted(p.points[0].tolist() for p in fusion.snapshot(now).obstacles.primitives)
+
+
+class TestReports:
+    def test_sources_fuse(self) -> None:
+        """Reports of two sources are both in the snapshot."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0)), T)
+        f.accept("b", report(point(2, 0)), T)
+        assert centres(f, T) == [[1, 0, -2], [2, 0, -2]]
+
+    def test_new_report_replaces_whole(self) -> None:
+        """A source's second report replaces its first entirely."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0), point(3, 0)), T)
+        f.accept("a", report(point(2, 0), stamp=T + 0.1), T + 0.1)
+        assert centres(f, T + 0.1) == [[2, 0, -2]]
+
+    def test_empty_report_clears(self) -> None:
+        """obstacles [] clears the source, and it stays listed with count 0."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0)), T)
+        f.accept("a", report(stamp=T + 0.1), T + 0.1)
+        snap = f.snapshot(T + 0.1)
+        assert snap.obstacle_count == 0 and snap.sources["a"].count == 0
+
+    def test_expires_at_stamp_plus_ttl(self) -> None:
+        """The report acts until stamp + ttl and not at or after it."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0), ttl=0.5), T)
+        assert f.snapshot(T + 0.49).obstacle_count == 1
+        assert f.snapshot(T + 0.5).obstacle_count == 0
+
+    def test_source_default_ttl(self) -> None:
+        """Without ttl, the source's configured ttl_s applies, else feeds.default_ttl_s."""
+        feeds = FeedsConfig(default_ttl_s=2.0, sources={"a": SourceConfig(ttl_s=0.2)})
+        f = Fusion(feeds, 1.0)
+        f.accept("a", report(point(1, 0), ttl=None), T)
+        f.accept("b", report(point(2, 0), ttl=None), T)
+        assert centres(f, T + 1.0) == [[2, 0, -2]]
+
+    def test_older_report_does_not_replace_newer(self) -> None:
+        """A report stamped before the one in force is dropped and counted."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(2, 0), stamp=T + 0.2), T + 0.2)
+        assert not f.accept("a", report(point(1, 0), stamp=T + 0.1), T + 0.2)
+        snap = f.snapshot(T + 0.2)
+        assert centres(f, T + 0.2) == [[2, 0, -2]] and snap.dropped["out_of_order"] == 1
+
+    def test_count_counts_cloud_points(self) -> None:
+        """obstacle_count and the source count treat a cloud as its points."""
+        f = Fusion(FeedsConfig(), 1.0)
+        cloud = Primitive("cloud", np.zeros((7, 3)))
+        f.accept("a", report(cloud, point(5, 5)), T)
+        snap = f.snapshot(T)
+        assert snap.obstacle_count == 8 and snap.sources["a"].count == 8
+
+    def test_shared_reports_under_own_name(self) -> None:
+        """A shared report is source shared/<src>, distinct from our own <src>."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("map", report(point(1, 0)), T)
+        f.accept("map", report(point(2, 0)), T, shared=True)
+        assert set(f.snapshot(T).sources) == {"map", "shared/map"}
+        assert f.snapshot(T).obstacle_count == 2
+
+    def test_rejected_report_keeps_previous(self) -> None:
+        """A malformed report is counted with its error; the previous report stays in force."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0)), T)
+        assert not f.ingest("a", b'{"obstacles": [{"type": "cube"}]}', "application/json", None, T)
+        snap = f.snapshot(T)
+        assert snap.rejected_reports == 1 and snap.obstacle_count == 1
+        assert snap.last_error is not None and "obstacles[0].type" in snap.last_error
+
+    def test_ingest_decodes_and_accepts(self) -> None:
+        """ingest() takes raw JSON bytes into the snapshot."""
+        f = Fusion(FeedsConfig(), 1.0)
+        assert f.ingest("a", encode_report([point(4, 4)], stamp=T), "application/json", None, T)
+        assert centres(f, T) == [[4, 4, -2]]
+
+
+class TestSnapshot:
+    def test_cached_until_change(self) -> None:
+        """With nothing new, snapshot() returns the very same object; a report makes a new one."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0)), T)
+        first = f.snapshot(T)
+        assert f.snapshot(T + 0.1) is first
+        f.accept("a", report(point(2, 0), stamp=T + 0.2), T + 0.2)
+        second = f.snapshot(T + 0.2)
+        assert second is not first and second.version > first.version
+
+    def test_expiry_makes_new_snapshot(self) -> None:
+        """An expiry is a change: new object, new version."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0), ttl=0.5), T)
+        first = f.snapshot(T)
+        later = f.snapshot(T + 0.6)
+        assert later is not first and later.version > first.version
+
+    def test_nearest(self) -> None:
+        """nearest() is the distance to the closest obstacle, inf with none."""
+        f = Fusion(FeedsConfig(), 1.0)
+        assert f.snapshot(T).nearest(np.array([0.0, 0.0, -2.0])) == math.inf
+        f.accept("a", report(point(3, 4)), T)
+        assert f.snapshot(T).nearest(np.array([0.0, 0.0, -2.0])) == pytest.approx(5.0)
+
+    def test_age_at(self) -> None:
+        """A source's age is now - stamp, also when the snapshot is a cached one."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0), stamp=T - 0.2), T)
+        status = f.snapshot(T).sources["a"]
+        assert status.age_s == pytest.approx(0.2) and status.age_at(T + 0.3) == pytest.approx(0.5)
+
+
+class TestPolicies:
+    def test_required_never_heard_holds(self) -> None:
+        """A required source that has never reported holds the snapshot."""
+        snap = Fusion(required("lidar"), 1.0).snapshot(T)
+        assert snap.held and snap.hold_reason is not None and "lidar" in snap.hold_reason
+        assert snap.sources["lidar"].age_s is None
+
+    def test_required_fresh_does_not_hold(self) -> None:
+        """A required source with a report in force does not hold."""
+        f = Fusion(required("lidar"), 1.0)
+        f.accept("lidar", report(point(1, 0)), T)
+        assert not f.snapshot(T).held
+
+    def test_required_expired_holds(self) -> None:
+        """A required source whose report expired holds, saying it went silent."""
+        f = Fusion(required("lidar"), 1.0)
+        f.accept("lidar", report(point(1, 0), ttl=0.5), T)
+        snap = f.snapshot(T + 0.6)
+        assert snap.held and "silent" in (snap.hold_reason or "")
+
+    def test_optional_expired_does_not_hold(self) -> None:
+        """An optional source's expiry just removes its obstacles."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("cam", report(point(1, 0), ttl=0.5), T)
+        snap = f.snapshot(T + 0.6)
+        assert not snap.held and snap.obstacle_count == 0
+
+    def test_required_dead_holds_at_once(self) -> None:
+        """A required source whose liveliness token goes is dead at once, before its ttl."""
+        f = Fusion(required("lidar"), 1.0)
+        f.accept("lidar", report(point(1, 0), ttl=10.0), T)
+        f.source_alive("lidar", False, T + 0.1)
+        snap = f.snapshot(T + 0.1)
+        assert snap.held and "dead" in (snap.hold_reason or "") and snap.obstacle_count == 0
+
+    def test_dead_source_ignores_in_flight_report(self) -> None:
+        """A report stamped before the death is not taken; a later one revives the source."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.source_alive("cam", False, T)
+        assert not f.accept("cam", report(point(1, 0), stamp=T - 0.1), T)
+        assert f.accept("cam", report(point(2, 0), stamp=T + 0.1), T + 0.1)
+        assert centres(f, T + 0.1) == [[2, 0, -2]]
+
+
+class TestBodyFrame:
+    def test_rotated_by_heading_and_offset(self) -> None:
+        """body_frd x forward at heading 90 deg (east) lands east of the vehicle."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.array([10.0, 20.0, -5.0]), math.pi / 2)
+        f.accept("cam", report(point(2, 0, 1), frame="body_frd"), T)
+        np.testing.assert_allclose(centres(f, T), [[10, 22, -4]], atol=1e-9)
+
+    def test_right_is_right(self) -> None:
+        """body_frd y right at heading 0 (north) is +east."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.array([0.0, 0.0, 0.0]), 0.0)
+        f.accept("cam", report(point(0, 3, 0), frame="body_frd"), T)
+        np.testing.assert_allclose(centres(f, T), [[0, 3, 0]], atol=1e-9)
+
+    def test_late_report_placed_where_vehicle_was(self) -> None:
+        """A report stamped between two poses uses the interpolated pose, not the latest."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.array([0.0, 0.0, 0.0]), 0.0)
+        f.record_pose(T + 1.0, np.array([10.0, 0.0, 0.0]), math.pi / 2)
+        f.accept("cam", report(point(1, 0, 0), stamp=T + 0.5, ttl=5.0, frame="body_frd"), T + 1)
+        # pose at T+0.5: x = 5, yaw = 45 deg
+        s = math.sqrt(0.5)
+        np.testing.assert_allclose(centres(f, T + 1.0), [[5 + s, s, 0]], atol=1e-9)
+
+    def test_yaw_interpolates_across_pi(self) -> None:
+        """Yaw from 170 deg to -170 deg passes through 180 deg, not 0."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.zeros(3), math.radians(170))
+        f.record_pose(T + 1.0, np.zeros(3), math.radians(-170))
+        f.accept("cam", report(point(1, 0, 0), stamp=T + 0.5, frame="body_frd"), T + 0.5)
+        np.testing.assert_allclose(centres(f, T + 0.5), [[-1, 0, 0]], atol=1e-9)
+
+    def test_two_d_primitive_spans_altitudes(self) -> None:
+        """A 2-D body-frame polygon is rotated and shifted in the plane, staying 2-D."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.array([1.0, 1.0, -3.0]), math.pi)
+        square = Primitive("polygon", np.array([[1.0, 0.0], [2.0, 0.0], [2.0, 1.0]]))
+        f.accept("cam", report(square, frame="body_frd"), T)
+        (got,) = f.snapshot(T).obstacles.primitives
+        np.testing.assert_allclose(got.points, [[0, 1], [-1, 1], [-1, 0]], atol=1e-9)
+
+    def test_no_pose_near_stamp_is_rejected(self) -> None:
+        """A body_frd report far outside the pose history is rejected with a clear error."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.zeros(3), 0.0)
+        assert not f.accept("cam", report(point(1, 0), stamp=T + 1.5, frame="body_frd"), T + 1.5)
+        snap = f.snapshot(T + 1.5)
+        assert snap.rejected_reports == 1 and "pose" in (snap.last_error or "")
+
+    def test_no_pose_at_all_is_rejected(self) -> None:
+        """Before any pose, body_frd reports are rejected, local_ned ones are not."""
+        f = Fusion(FeedsConfig(), 1.0)
+        assert not f.accept("cam", report(point(1, 0), frame="body_frd"), T)
+        assert f.accept("lidar", report(point(1, 0)), T)
+
+
+class TestOtherVehicles:
+    def test_sphere_of_configured_radius_that_expires(self) -> None:
+        """Another vehicle is a sphere of other_vehicle_radius_m until stamp + default ttl."""
+        f = Fusion(FeedsConfig(other_vehicle_radius_m=2.5, default_ttl_s=1.0), 1.0)
+        f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T)
+        (sphere,) = f.snapshot(T).obstacles.primitives
+        assert sphere.kind == "sphere" and sphere.radius == 2.5
+        assert f.snapshot(T + 1.0).obstacle_count == 0
+
+    def test_moves(self) -> None:
+        """A newer state moves the vehicle's sphere."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T)
+        f.other_vehicle("v2", np.array([6.0, 0.0, -5.0]), T + 0.1)
+        assert centres(f, T + 0.1) == [[6, 0, -5]]
+
+
+class TestLimits:
+    def test_sources_over_limit_dropped_and_counted(self) -> None:
+        """Sources beyond max_sources are refused and counted."""
+        f = Fusion(FeedsConfig(max_sources=2), 1.0)
+        for name in "abc":
+            f.accept(name, report(point(1, 0)), T)
+        snap = f.snapshot(T)
+        assert set(snap.sources) == {"a", "b"} and snap.dropped["sources"] == 1
+
+    def test_expired_source_frees_its_slot(self) -> None:
+        """Once a source's report expired, a new source can take its place."""
+        f = Fusion(FeedsConfig(max_sources=1), 1.0)
+        f.accept("a", report(point(1, 0), ttl=0.1), T)
+        f.snapshot(T + 0.2)
+        assert f.accept("b", report(point(1, 0), stamp=T + 0.2), T + 0.2)
+
+    @settings(max_examples=50, deadline=None)
+    @given(st.lists(st.tuples(st.text(max_size=3), st.integers(0, 3)), max_size=200))
+    def test_memory_bounded(self, events: list[tuple[str, int]]) -> None:
+        """Whatever sources, vehicles and liveliness come, the tables stay within their limits."""
+        f = Fusion(FeedsConfig(max_sources=4), 1.0)
+        for i, (name, kind) in enumerate(events):
+            now = T + i * 0.01
+            if kind == 0:
+                f.accept(name, report(point(1, 0), stamp=now), now)
+            elif kind == 1:
+                f.other_vehicle(name, np.array([1.0, 2.0, 3.0]), now)
+            elif kind == 2:
+                f.source_alive(name, i % 2 == 0, now)
+            else:
+                f.reject(name, ReportError("x", "bad"), now)
+            f.record_pose(now, np.zeros(3), 0.0)
+        snap = f.snapshot(T + len(events) * 0.01)
+        assert len(snap.sources) <= 4 and len(snap.obstacles.primitives) <= 8
