@@ -1,0 +1,569 @@
+"""The flavour logic of the stub: what an ArduCopter or a PX4 multicopter does with commands.
+
+Pure: no socket, no clock. Every method takes the simulated time ``now`` (seconds since boot) and
+the vehicle truth; the endpoint turns MAVLink messages into these calls and their results into
+COMMAND_ACKs. Sources of each rule:
+
+- ArduCopter flight-mode numbers: ardupilot.org/copter/docs/parameters.html#fltmode1 and
+  ``enum class Mode::Number`` (STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9,
+  POSHOLD 16, BRAKE 17). Heartbeat base_mode flags as ``GCS_MAVLINK_Copter::base_mode``.
+- ArduCopter GUIDED and SET_POSITION_TARGET_LOCAL_NED: ardupilot.org/dev/docs/
+  copter-commands-in-guided-mode.html: frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED,
+  BODY_OFFSET_NED; any other frame stops the vehicle; a type_mask with neither position nor
+  velocity stops it; velocity (and the velocity part of pos+vel) times out after GUID_TIMEOUT
+  (3 s) and the vehicle stops, a position target is held. Not GUIDED: the message is ignored.
+  Commands that fail answer MAV_RESULT_FAILED (arming checks, mode changes, takeoff).
+- PX4 custom_mode: ``union px4_custom_mode {uint16 reserved; uint8 main_mode; uint8 sub_mode}``
+  (src/modules/commander/px4_custom_mode.h): custom_mode = main << 16 | sub << 24; main modes
+  MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub modes READY 1,
+  TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
+- PX4 offboard: docs.px4.io/main/en/flight_modes/offboard.html: setpoints must stream before the
+  switch (we ask one second of them), only MAV_FRAME_LOCAL_NED and MAV_FRAME_BODY_NED,
+  COM_OF_LOSS_T (1 s) without setpoints -> failsafe; without RC the failsafe is Hold
+  (AUTO.LOITER). Commander answers a refused mode change or arming with
+  VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED, an unknown mode with DENIED.
+- PX4 MAV_CMD_NAV_TAKEOFF param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT 2.5 m above home); the
+  vehicle goes to AUTO.TAKEOFF, then AUTO.LOITER at the altitude. ArduCopter's param7 is the
+  altitude above home and needs GUIDED, armed and landed.
+- Both: no arming before the position estimate is ready (ArduPilot "PreArm: EKF not ready",
+  PX4 "Preflight Fail: No valid position"), unless forced (param2 = 21196); disarming in the air
+  only when forced; auto-disarm 10 s after arming if still on the ground (DISARM_DELAY /
+  COM_DISARM_PRFLT) and after landing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from sitl.kinematics import Command, Vec3, VehicleState
+
+Flavor = Literal["ardupilot", "px4"]
+FLAVORS: tuple[Flavor, ...] = ("ardupilot", "px4")
+
+# MAVLink enum values (common.xml), kept here so this module needs no pymavlink.
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+MAV_LANDED_STATE_LANDING = 4
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_LOCAL_OFFSET_NED = 7
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+ARM_DISARM_FORCE_MAGIC = 21196
+
+# POSITION_TARGET_TYPEMASK bits (common.xml): a set bit means "ignore this field".
+TYPE_MASK_POSITION_IGNORE = 0x0007
+TYPE_MASK_VELOCITY_IGNORE = 0x0038
+TYPE_MASK_ACCEL_IGNORE = 0x01C0
+TYPE_MASK_FORCE_SET = 0x0200
+TYPE_MASK_YAW_IGNORE = 0x0400
+TYPE_MASK_YAW_RATE_IGNORE = 0x0800
+TYPE_MASK_POSITION_ONLY = 0x0DF8  # as MAVROS / MAVSDK / the ArduPilot docs send them
+TYPE_MASK_VELOCITY_ONLY = 0x0DC7
+TYPE_MASK_POSITION_VELOCITY = 0x0DC0
+
+# ArduCopter: Mode::Number -> name; the modes the stub flies.
+ARDUCOPTER_MODES: dict[int, str] = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    16: "POSHOLD",
+    17: "BRAKE",
+}
+_AP_NEEDS_POSITION = frozenset({"GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE"})
+_AP_NOT_ARMABLE = frozenset({"RTL", "LAND"})  # Mode::allows_arming() is false for these
+_AP_GUIDED_FLAG = frozenset({"GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE"})
+
+PX4_MAIN_MANUAL = 1
+PX4_MAIN_ALTCTL = 2
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_MAIN_ACRO = 5
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_STABILIZED = 7
+PX4_SUB_AUTO_TAKEOFF = 2
+PX4_SUB_AUTO_LOITER = 3
+PX4_SUB_AUTO_MISSION = 4
+PX4_SUB_AUTO_RTL = 5
+PX4_SUB_AUTO_LAND = 6
+
+# PX4 mode name -> (main mode, sub mode); the modes the stub flies.
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (PX4_MAIN_MANUAL, 0),
+    "ALTCTL": (PX4_MAIN_ALTCTL, 0),
+    "POSCTL": (PX4_MAIN_POSCTL, 0),
+    "ACRO": (PX4_MAIN_ACRO, 0),
+    "STABILIZED": (PX4_MAIN_STABILIZED, 0),
+    "OFFBOARD": (PX4_MAIN_OFFBOARD, 0),
+    "AUTO.TAKEOFF": (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF),
+    "AUTO.LOITER": (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),
+    "AUTO.RTL": (PX4_MAIN_AUTO, PX4_SUB_AUTO_RTL),
+    "AUTO.LAND": (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND),
+}
+_PX4_NEEDS_POSITION = frozenset(
+    {"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"}
+)
+_PX4_MANUAL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL"})
+
+GUID_TIMEOUT_S = 3.0  # ArduCopter GUID_TIMEOUT default
+COM_OF_LOSS_T_S = 1.0  # PX4 COM_OF_LOSS_T default
+OFFBOARD_STREAM_MIN_S = 1.0  # setpoints streamed this long before OFFBOARD is accepted
+OFFBOARD_STREAM_MAX_GAP_S = 0.5  # PX4 wants > 2 Hz; a longer gap restarts the stream
+MIS_TAKEOFF_ALT_M = 2.5  # PX4 default takeoff altitude
+DISARM_DELAY_S = 10.0  # ArduCopter DISARM_DELAY / PX4 COM_DISARM_PRFLT
+LAND_SPEED_M_S = 0.7  # close to ArduCopter LAND_SPEED 50 cm/s and PX4 MPC_LAND_SPEED 0.7
+TAKEOFF_REACHED_M = 0.2  # takeoff done within this of the target altitude
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int) -> int:
+    """PX4's packing of main and sub mode into HEARTBEAT.custom_mode."""
+    return (main_mode << 16) | (sub_mode << 24)
+
+
+def px4_mode_name(custom_mode: int) -> str | None:
+    """The PX4 mode name of a custom_mode, or None if the stub does not fly it."""
+    main_mode = (custom_mode >> 16) & 0xFF
+    sub_mode = (custom_mode >> 24) & 0xFF
+    for name, (main, sub) in PX4_MODES.items():
+        if main == main_mode and (sub == sub_mode or (main != PX4_MAIN_AUTO and sub == 0)):
+            return name
+    return None
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """SET_POSITION_TARGET_LOCAL_NED as received (fields in the message's own frame)."""
+
+    frame: int
+    type_mask: int
+    position: Vec3
+    velocity: Vec3
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth a log line: ``kind`` and its details."""
+
+    t: float
+    kind: str
+    details: dict[str, Any]
+
+
+def _rotate_yaw(vec: Vec3, yaw_rad: float) -> Vec3:
+    """A body-axes (heading-rotated) horizontal vector in local NED."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return (c * vec[0] - s * vec[1], s * vec[0] + c * vec[1], vec[2])
+
+
+def _finite(vec: Vec3) -> bool:
+    return all(math.isfinite(v) for v in vec)
+
+
+class Autopilot:
+    """Mode, arming and setpoint state of one simulated autopilot of a given flavour.
+
+    Not thread-safe: one owner (the runner's loop) calls it.
+    """
+
+    def __init__(self, flavor: Flavor, ekf_delay_s: float = 2.0, home_alt_m: float = 0.0) -> None:
+        if flavor not in FLAVORS:
+            raise ValueError(f"unknown flavor {flavor!r} (one of {', '.join(FLAVORS)})")
+        self.flavor: Flavor = flavor
+        self.ekf_delay_s = ekf_delay_s
+        self.home_alt_m = home_alt_m
+        self.mode = "STABILIZE" if flavor == "ardupilot" else "POSCTL"
+        self.armed = False
+        self.events: list[Event] = []
+        self._armed_at = 0.0
+        self._hold_position: Vec3 | None = None
+        self._target_position: Vec3 | None = None
+        self._target_velocity: Vec3 | None = None
+        self._target_yaw: float | None = None
+        self._target_yaw_rate: float | None = None
+        self._target_time = 0.0
+        self._takeoff_alt_z: float | None = None  # NED z of a takeoff in progress
+        self._stream_start: float | None = None
+        self._last_setpoint: float | None = None
+        self._landing = False
+
+    # -- observation -------------------------------------------------------------------------
+
+    def position_ready(self, now: float) -> bool:
+        """True once the simulated EKF has a position estimate."""
+        return now >= self.ekf_delay_s
+
+    def custom_mode(self) -> int:
+        if self.flavor == "ardupilot":
+            return next(num for num, name in ARDUCOPTER_MODES.items() if name == self.mode)
+        return px4_custom_mode(*PX4_MODES[self.mode])
+
+    def base_mode(self) -> int:
+        flags = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            flags |= MAV_MODE_FLAG_SAFETY_ARMED
+        if self.flavor == "ardupilot":
+            flags |= MAV_MODE_FLAG_STABILIZE_ENABLED | MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            if self.mode in _AP_GUIDED_FLAG:
+                flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.mode in _PX4_MANUAL_MODES:
+            flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            if self.mode != "MANUAL" and self.mode != "ACRO":
+                flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
+            if self.mode == "POSCTL":
+                flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+        else:
+            flags |= (
+                MAV_MODE_FLAG_AUTO_ENABLED
+                | MAV_MODE_FLAG_GUIDED_ENABLED
+                | MAV_MODE_FLAG_STABILIZE_ENABLED
+            )
+        return flags
+
+    def heartbeat(self) -> tuple[int, int, int, int, int]:
+        """(type, autopilot, base_mode, custom_mode, system_status) of HEARTBEAT."""
+        autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA if self.flavor == "ardupilot" else MAV_AUTOPILOT_PX4
+        status = MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
+        return MAV_TYPE_QUADROTOR, autopilot, self.base_mode(), self.custom_mode(), status
+
+    def landed_state(self, state: VehicleState) -> int:
+        if state.on_ground:
+            return MAV_LANDED_STATE_ON_GROUND
+        if self._takeoff_alt_z is not None:
+            return MAV_LANDED_STATE_TAKEOFF
+        if self._landing:
+            return MAV_LANDED_STATE_LANDING
+        return MAV_LANDED_STATE_IN_AIR
+
+    def drain_events(self) -> list[Event]:
+        events, self.events = self.events, []
+        return events
+
+    # -- commands ----------------------------------------------------------------------------
+
+    def _refused(self) -> int:
+        # ArduPilot answers a failed check with FAILED; PX4's commander with TEMPORARILY_REJECTED.
+        return MAV_RESULT_FAILED if self.flavor == "ardupilot" else MAV_RESULT_TEMPORARILY_REJECTED
+
+    def _event(self, now: float, kind: str, **details: Any) -> None:
+        self.events.append(Event(now, kind, details))
+
+    def _set_mode(self, now: float, name: str, state: VehicleState, reason: str) -> None:
+        if name != self.mode:
+            self._event(now, "mode", previous=self.mode, mode=name, reason=reason)
+        self.mode = name
+        self._takeoff_alt_z = None
+        self._landing = name in ("LAND", "AUTO.LAND")
+        self._target_position = None
+        self._target_velocity = None
+        self._target_yaw = None
+        self._target_yaw_rate = None
+        self._hold_position = None if state.on_ground else state.position
+
+    def request_mode(self, now: float, name: str | None, state: VehicleState) -> int:
+        """A mode change by name (None: a mode number the flavour does not have) -> MAV_RESULT."""
+        if name is None:
+            return MAV_RESULT_FAILED if self.flavor == "ardupilot" else MAV_RESULT_DENIED
+        needs_position = _AP_NEEDS_POSITION if self.flavor == "ardupilot" else _PX4_NEEDS_POSITION
+        if name in needs_position and not self.position_ready(now):
+            return self._refused()
+        if name == "OFFBOARD" and not self.offboard_stream_ok(now):
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if name == self.mode:
+            return MAV_RESULT_ACCEPTED
+        self._set_mode(now, name, state, "command")
+        if name == "AUTO.TAKEOFF":
+            self._takeoff_alt_z = -MIS_TAKEOFF_ALT_M
+        return MAV_RESULT_ACCEPTED
+
+    def request_mode_number(
+        self, now: float, base_mode: int, custom_mode: int, state: VehicleState
+    ) -> int:
+        """SET_MODE / MAV_CMD_DO_SET_MODE with base_mode and custom_mode -> MAV_RESULT."""
+        if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return MAV_RESULT_UNSUPPORTED
+        if self.flavor == "ardupilot":
+            return self.request_mode(now, ARDUCOPTER_MODES.get(custom_mode), state)
+        return self.request_mode(now, px4_mode_name(custom_mode), state)
+
+    def arm(self, now: float, arm: bool, force: bool, state: VehicleState) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM -> MAV_RESULT."""
+        if arm:
+            if self.armed:
+                return MAV_RESULT_ACCEPTED
+            if not force:
+                if not self.position_ready(now):
+                    return self._refused()
+                if self.flavor == "ardupilot" and self.mode in _AP_NOT_ARMABLE:
+                    return MAV_RESULT_FAILED
+                if self.mode == "OFFBOARD" and not self.offboard_stream_ok(now):
+                    return MAV_RESULT_TEMPORARILY_REJECTED
+            self.armed = True
+            self._armed_at = now
+            self._event(now, "armed", forced=force)
+            return MAV_RESULT_ACCEPTED
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not state.on_ground and not force:
+            return self._refused()
+        self._disarm(now, "command")
+        return MAV_RESULT_ACCEPTED
+
+    def _disarm(self, now: float, reason: str) -> None:
+        self.armed = False
+        self._takeoff_alt_z = None
+        self._event(now, "disarmed", reason=reason)
+
+    def takeoff(self, now: float, altitude_param_m: float, state: VehicleState) -> int:
+        """MAV_CMD_NAV_TAKEOFF (param7 as each autopilot reads it) -> MAV_RESULT."""
+        if self.flavor == "ardupilot":
+            # Copter's do_user_takeoff: armed, landed, a takeoff-capable mode, altitude > 0.
+            if (
+                self.mode != "GUIDED"
+                or not self.armed
+                or not state.on_ground
+                or not math.isfinite(altitude_param_m)
+                or altitude_param_m <= 0
+            ):
+                return MAV_RESULT_FAILED
+            altitude_m = altitude_param_m
+        else:
+            if not self.position_ready(now):
+                return MAV_RESULT_TEMPORARILY_REJECTED
+            if math.isfinite(altitude_param_m):
+                altitude_m = altitude_param_m - self.home_alt_m
+            else:
+                altitude_m = MIS_TAKEOFF_ALT_M
+            if altitude_m <= 0:
+                return MAV_RESULT_DENIED
+            self._set_mode(now, "AUTO.TAKEOFF", state, "command")
+        self._takeoff_alt_z = -altitude_m
+        self._target_position = None
+        self._target_velocity = None
+        self._event(now, "takeoff", altitude_m=altitude_m)
+        return MAV_RESULT_ACCEPTED
+
+    def land(self, now: float, state: VehicleState) -> int:
+        """MAV_CMD_NAV_LAND -> MAV_RESULT (both switch to their land mode)."""
+        name = "LAND" if self.flavor == "ardupilot" else "AUTO.LAND"
+        return self.request_mode(now, name, state)
+
+    # -- setpoints ---------------------------------------------------------------------------
+
+    def offboard_stream_ok(self, now: float) -> bool:
+        """True when setpoints have streamed long enough, and recently enough, for OFFBOARD."""
+        return (
+            self._stream_start is not None
+            and self._last_setpoint is not None
+            and now - self._last_setpoint <= COM_OF_LOSS_T_S
+            and self._last_setpoint - self._stream_start >= OFFBOARD_STREAM_MIN_S
+        )
+
+    def setpoint(self, now: float, sp: Setpoint, state: VehicleState) -> str:
+        """SET_POSITION_TARGET_LOCAL_NED -> what became of it (``followed``, ``ignored: ...``,
+        ``stopped: ...``). There is no ack for this message on either autopilot."""
+        if not (_finite(sp.position) or sp.type_mask & TYPE_MASK_POSITION_IGNORE):
+            return "ignored: position not finite"
+        if not (_finite(sp.velocity) or sp.type_mask & TYPE_MASK_VELOCITY_IGNORE):
+            return "ignored: velocity not finite"
+        use_position = not sp.type_mask & TYPE_MASK_POSITION_IGNORE
+        use_velocity = not sp.type_mask & TYPE_MASK_VELOCITY_IGNORE
+        if self.flavor == "ardupilot":
+            return self._ardupilot_setpoint(now, sp, state, use_position, use_velocity)
+        return self._px4_setpoint(now, sp, state, use_position, use_velocity)
+
+    def _accept_target(
+        self,
+        now: float,
+        sp: Setpoint,
+        state: VehicleState,
+        use_position: bool,
+        use_velocity: bool,
+        relative: bool,
+        body: bool,
+    ) -> None:
+        position = sp.position
+        velocity = sp.velocity
+        if body:
+            position = _rotate_yaw(position, state.yaw_rad)
+            velocity = _rotate_yaw(velocity, state.yaw_rad)
+        if relative:
+            position = (
+                state.position[0] + position[0],
+                state.position[1] + position[1],
+                state.position[2] + position[2],
+            )
+        self._target_position = position if use_position else None
+        self._target_velocity = velocity if use_velocity else None
+        self._target_yaw = None if sp.type_mask & TYPE_MASK_YAW_IGNORE else sp.yaw_rad
+        self._target_yaw_rate = (
+            None if sp.type_mask & TYPE_MASK_YAW_RATE_IGNORE else sp.yaw_rate_rad_s
+        )
+        self._target_time = now
+        if not state.on_ground:
+            # A target replaces a takeoff in progress once airborne; on the ground the takeoff
+            # goes on (ArduCopter keeps a landed vehicle on the ground until it has climbed).
+            self._takeoff_alt_z = None
+
+    def _stop(self, state: VehicleState) -> None:
+        self._target_position = None
+        self._target_velocity = None
+        self._hold_position = None if state.on_ground else state.position
+
+    def _ardupilot_setpoint(
+        self, now: float, sp: Setpoint, state: VehicleState, use_position: bool, use_velocity: bool
+    ) -> str:
+        if self.mode != "GUIDED":
+            return "ignored: not in GUIDED"
+        if sp.frame not in (
+            MAV_FRAME_LOCAL_NED,
+            MAV_FRAME_LOCAL_OFFSET_NED,
+            MAV_FRAME_BODY_NED,
+            MAV_FRAME_BODY_OFFSET_NED,
+        ):
+            self._stop(state)
+            return f"stopped: unsupported frame {sp.frame}"
+        if not use_position and not use_velocity:
+            self._stop(state)
+            return "stopped: type_mask has neither position nor velocity"
+        self._accept_target(
+            now,
+            sp,
+            state,
+            use_position,
+            use_velocity,
+            relative=sp.frame != MAV_FRAME_LOCAL_NED,
+            body=sp.frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED),
+        )
+        return "followed"
+
+    def _px4_setpoint(
+        self, now: float, sp: Setpoint, state: VehicleState, use_position: bool, use_velocity: bool
+    ) -> str:
+        if sp.frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
+            return f"ignored: unsupported frame {sp.frame}"
+        if not use_position and not use_velocity:
+            return "ignored: type_mask has neither position nor velocity"
+        # Any valid setpoint is PX4's offboard "proof of life", in whatever mode.
+        if (
+            self._last_setpoint is None
+            or self._stream_start is None
+            or now - self._last_setpoint > OFFBOARD_STREAM_MAX_GAP_S
+        ):
+            self._stream_start = now
+        self._last_setpoint = now
+        if self.mode != "OFFBOARD":
+            return "ignored: not in OFFBOARD"
+        body = sp.frame == MAV_FRAME_BODY_NED
+        self._accept_target(now, sp, state, use_position, use_velocity, relative=body, body=body)
+        return "followed"
+
+    # -- the tick ----------------------------------------------------------------------------
+
+    def update(self, now: float, state: VehicleState) -> Command:
+        """Timeouts and mode progress at ``now``, then the command for the airframe."""
+        if self.armed:
+            if state.on_ground and self._landing:
+                self._disarm(now, "landed")
+            elif (
+                state.on_ground
+                and self._takeoff_alt_z is None
+                and now - self._armed_at >= DISARM_DELAY_S
+                and not (self.mode == "OFFBOARD" and self._target_wants_climb(state))
+            ):
+                self._disarm(now, "auto-disarm on the ground")
+        if (
+            self.flavor == "px4"
+            and self.mode == "OFFBOARD"
+            and (self._last_setpoint is None or now - self._last_setpoint > COM_OF_LOSS_T_S)
+        ):
+            self._set_mode(now, "AUTO.LOITER", state, "offboard lost")
+            self._event(now, "offboard_lost", failsafe="AUTO.LOITER")
+        if (
+            self.flavor == "ardupilot"
+            and self.mode == "GUIDED"
+            and self._target_velocity is not None
+            and now - self._target_time > GUID_TIMEOUT_S
+        ):
+            self._event(now, "guided_timeout", held_position=self._target_position is not None)
+            self._target_velocity = None
+            self._target_yaw_rate = None
+            if self._target_position is None:
+                self._stop(state)
+        if not self.armed:
+            return Command(motors=False)
+        return self._command(now, state)
+
+    def _target_wants_climb(self, state: VehicleState) -> bool:
+        if self._target_position is not None and self._target_position[2] < state.position[2]:
+            return True
+        return self._target_velocity is not None and self._target_velocity[2] < 0
+
+    def _hold(self, state: VehicleState) -> Command:
+        if self._hold_position is None:
+            if state.on_ground:
+                return Command()
+            self._hold_position = state.position
+        return Command(position=self._hold_position)
+
+    def _command(self, now: float, state: VehicleState) -> Command:
+        if self._takeoff_alt_z is not None:
+            x, y, _ = self._hold_position or state.position
+            target = (x, y, self._takeoff_alt_z)
+            if abs(state.position[2] - self._takeoff_alt_z) <= TAKEOFF_REACHED_M:
+                self._event(now, "takeoff_complete", altitude_m=-self._takeoff_alt_z)
+                self._takeoff_alt_z = None
+                self._hold_position = target
+                if self.flavor == "px4":
+                    self._set_mode(now, "AUTO.LOITER", state, "takeoff complete")
+                    self._hold_position = target
+            else:
+                self._hold_position = target
+            return Command(position=target)
+        if self.mode in ("LAND", "AUTO.LAND"):
+            return Command(velocity=(0.0, 0.0, LAND_SPEED_M_S))
+        if self.mode in ("RTL", "AUTO.RTL"):
+            home_above = (0.0, 0.0, state.position[2])
+            if math.hypot(state.position[0], state.position[1]) < 0.3:
+                self._set_mode(
+                    now, "LAND" if self.flavor == "ardupilot" else "AUTO.LAND", state, "rtl"
+                )
+            return Command(position=home_above)
+        if self.mode in ("GUIDED", "OFFBOARD"):
+            if self.flavor == "ardupilot" and state.on_ground:
+                # ArduCopter stays on the ground in GUIDED until MAV_CMD_NAV_TAKEOFF.
+                return Command()
+            if self._target_position is not None or self._target_velocity is not None:
+                return Command(
+                    position=self._target_position,
+                    velocity=self._target_velocity,
+                    yaw_rad=self._target_yaw,
+                    yaw_rate_rad_s=self._target_yaw_rate,
+                )
+        return self._hold(state)

@@ -1,0 +1,296 @@
+"""``apf-sitl``: the command line of the SITL stub (CONTRACT section 5), a thin wrapper of `Sitl`.
+
+``main(argv) -> int``: 0 after SIGTERM/SIGINT, 2 on bad arguments or an unusable file, 1 if the
+simulation loop failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+from apf_companion.errors import InputError
+from sitl.endpoint import LinkError, parse_mavlink_url
+from sitl.runner import Sitl, SitlOptions
+from sitl.sensor import SENSOR_FORMATS, SENSOR_FRAMES
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected three numbers LAT,LON,ALT, got {text!r}"
+        ) from None
+    return lat, lon, alt
+
+
+def _url(text: str) -> str:
+    try:
+        parse_mavlink_url(text)
+    except LinkError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--mavlink {text!r}: ")) from None
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = SitlOptions()
+    p = argparse.ArgumentParser(
+        prog="apf-sitl",
+        description="A simulated multicopter that speaks MAVLink 2 over UDP like ArduCopter or "
+        "PX4, with an optional world (collision checks) and a simulated range sensor on Zenoh.",
+    )
+    a = p.add_argument
+    a(
+        "--mavlink",
+        type=_url,
+        default=d.mavlink_url,
+        metavar="URL",
+        help="udpout:HOST:PORT (send there, answer whoever talks) or udpin:HOST:PORT (listen) "
+        f"(default {d.mavlink_url})",
+    )
+    a(
+        "--flavor",
+        choices=("ardupilot", "px4"),
+        default=d.flavor,
+        help="autopilot to behave as (default %(default)s)",
+    )
+    a("--world", type=Path, metavar="FILE", help="scenario file: start, robot_radius, obstacles")
+    a(
+        "--home",
+        type=_home,
+        default=d.home,
+        metavar="LAT,LON,ALT",
+        help="geodetic origin of the local NED frame (default {},{},{})".format(*d.home),
+    )
+    a("--speedup", type=float, default=d.speedup, metavar="K", help="K times real time (default 1)")
+    a("--seed", type=int, default=d.seed, help="seed of packet loss and noise (default 0)")
+    a("--vehicle-id", default=d.vehicle_id, metavar="VID", help="default %(default)s")
+    a("--zenoh-prefix", default=d.zenoh_prefix, metavar="PREFIX", help="default %(default)s")
+    a(
+        "--sensor-range",
+        type=float,
+        dest="sensor_range_m",
+        metavar="M",
+        help="publish the world's obstacles within M metres on PREFIX/VID/obstacles/sitl",
+    )
+    a(
+        "--sensor-rate-hz",
+        type=float,
+        default=d.sensor_rate_hz,
+        metavar="HZ",
+        help="scans per simulated second (default %(default)s)",
+    )
+    a("--sensor-frame", choices=SENSOR_FRAMES, default=d.sensor_frame, help="default %(default)s")
+    a(
+        "--sensor-format",
+        choices=SENSOR_FORMATS,
+        default=d.sensor_format,
+        help="default %(default)s",
+    )
+    a(
+        "--sensor-noise",
+        type=float,
+        default=d.sensor_noise_m,
+        dest="sensor_noise_m",
+        metavar="M",
+        help="Gaussian noise on reported obstacle coordinates, 1 sigma (default 0)",
+    )
+    a(
+        "--zenoh-connect",
+        action="append",
+        default=[],
+        metavar="EP",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    a(
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        metavar="EP",
+        help="Zenoh endpoint to listen on (repeatable)",
+    )
+    a(
+        "--log",
+        type=Path,
+        dest="log_path",
+        metavar="FILE.jsonl",
+        help="one JSON line per tick and per event",
+    )
+    a(
+        "--max-speed",
+        type=float,
+        default=d.max_speed_m_s,
+        dest="max_speed_m_s",
+        metavar="M/S",
+        help="horizontal speed limit (default %(default)s)",
+    )
+    a(
+        "--max-climb",
+        type=float,
+        default=d.max_climb_m_s,
+        dest="max_climb_m_s",
+        metavar="M/S",
+        help="climb rate limit (default %(default)s)",
+    )
+    a(
+        "--max-descent",
+        type=float,
+        default=d.max_descent_m_s,
+        dest="max_descent_m_s",
+        metavar="M/S",
+        help="descent rate limit (default %(default)s)",
+    )
+    a(
+        "--max-accel",
+        type=float,
+        default=d.max_accel_m_s2,
+        dest="max_accel_m_s2",
+        metavar="M/S2",
+        help="acceleration limit (default %(default)s)",
+    )
+    a(
+        "--max-yaw-rate",
+        type=float,
+        default=d.max_yaw_rate_deg_s,
+        dest="max_yaw_rate_deg_s",
+        metavar="DEG/S",
+        help="yaw rate limit (default %(default)s)",
+    )
+    a(
+        "--ekf-delay-s",
+        type=float,
+        default=d.ekf_delay_s,
+        metavar="S",
+        help="simulated seconds before the position estimate is ready (default %(default)s)",
+    )
+    a(
+        "--packet-loss",
+        type=float,
+        default=d.packet_loss,
+        metavar="P",
+        help="drop each datagram with probability P, both directions (default 0)",
+    )
+    a(
+        "--latency-ms",
+        type=float,
+        default=d.latency_ms,
+        metavar="T",
+        help="delay each datagram T wall-clock ms, both directions (default 0)",
+    )
+    a(
+        "--position-noise",
+        type=float,
+        default=d.position_noise_m,
+        dest="position_noise_m",
+        metavar="M",
+        help="Gaussian noise on reported positions, 1 sigma (default 0)",
+    )
+    a(
+        "--signing-key-file",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing with the 32-byte key in FILE (64 hex digits)",
+    )
+    a(
+        "--rate-hz",
+        type=float,
+        default=d.rate_hz,
+        metavar="HZ",
+        help="simulation and log rate, simulated (default %(default)s)",
+    )
+    a(
+        "--system-id",
+        type=int,
+        default=d.system_id,
+        metavar="ID",
+        help="MAVLink system id (default 1)",
+    )
+    a(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="default %(default)s",
+    )
+    return p
+
+
+def options_from_args(args: argparse.Namespace) -> SitlOptions:
+    return SitlOptions(
+        mavlink_url=args.mavlink,
+        flavor=args.flavor,
+        world=args.world,
+        home=args.home,
+        speedup=args.speedup,
+        seed=args.seed,
+        vehicle_id=args.vehicle_id,
+        zenoh_prefix=args.zenoh_prefix,
+        sensor_range_m=args.sensor_range_m,
+        sensor_rate_hz=args.sensor_rate_hz,
+        sensor_frame=args.sensor_frame,
+        sensor_format=args.sensor_format,
+        sensor_noise_m=args.sensor_noise_m,
+        zenoh_connect=tuple(args.zenoh_connect),
+        zenoh_listen=tuple(args.zenoh_listen),
+        log_path=args.log_path,
+        max_speed_m_s=args.max_speed_m_s,
+        max_climb_m_s=args.max_climb_m_s,
+        max_descent_m_s=args.max_descent_m_s,
+        max_accel_m_s2=args.max_accel_m_s2,
+        max_yaw_rate_deg_s=args.max_yaw_rate_deg_s,
+        ekf_delay_s=args.ekf_delay_s,
+        packet_loss=args.packet_loss,
+        latency_ms=args.latency_ms,
+        position_noise_m=args.position_noise_m,
+        signing_key_file=args.signing_key_file,
+        rate_hz=args.rate_hz,
+        system_id=args.system_id,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    try:
+        options = options_from_args(args)
+        sitl = Sitl(options)
+    except (ValueError, InputError, LinkError) as exc:
+        # InputError and LinkError are ValueErrors too; all name the option or file at fault.
+        parser.print_usage(sys.stderr)
+        print(f"apf-sitl: error: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        sitl.start()
+    except OSError as exc:
+        print(f"apf-sitl: error: cannot open {options.mavlink_url}: {exc}", file=sys.stderr)
+        return 2
+    logging.getLogger("sitl").info(
+        "apf-sitl %s on %s (local port %d), world %s",
+        options.flavor,
+        options.mavlink_url,
+        sitl.local_port,
+        sitl.world.name,
+    )
+    while not stop.is_set() and not sitl.wait(0.2):
+        pass
+    sitl.stop()
+    return 1 if sitl.error is not None else 0

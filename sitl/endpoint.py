@@ -1,0 +1,569 @@
+"""The stub's MAVLink side: MAVLink 2 over UDP (pymavlink's codec), fault injection, telemetry.
+
+`UdpLink` owns the socket, the codec (with signing), packet loss and latency (both directions,
+seeded) and the counters of what it dropped. `MavlinkEndpoint` turns messages into `Autopilot`
+calls and answers them as the autopilots do, and sends the telemetry streams at their rates
+(simulated time, so they scale with ``--speedup``; the link latency is wall-clock, a network's).
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import math
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sitl.autopilot import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    Autopilot,
+    Setpoint,
+)
+from sitl.kinematics import VehicleState, attitude
+
+log = logging.getLogger("sitl.endpoint")
+
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_GET_MESSAGE_INTERVAL = 510
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+ARM_FORCE_MAGIC = 21196
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius, for the flat-earth home conversion
+SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count from 2015-01-01
+_SIGNED_FLAG = 0x01
+_MAX_PEERS = 8
+_PEER_EXPIRY_S = 30.0
+
+# Message ids the stub can send, and their names.
+MSG_SYS_STATUS = 1
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_GLOBAL_POSITION_INT = 33
+MSG_GPS_GLOBAL_ORIGIN = 49
+MSG_AUTOPILOT_VERSION = 148
+MSG_HOME_POSITION = 242
+MSG_EXTENDED_SYS_STATE = 245
+MSG_HEARTBEAT = 0
+
+# Default rates (Hz, simulated time). ArduPilot: what MAVProxy / the SRx_ stream parameters give
+# a GCS link (4 Hz position and attitude, 2 Hz status); PX4: its "onboard" MAVLink mode on the
+# companion port 14540, trimmed (PX4 sends LOCAL_POSITION_NED at 30 Hz and ATTITUDE at 100 Hz).
+DEFAULT_RATES_HZ: dict[str, dict[int, float]] = {
+    "ardupilot": {
+        MSG_SYS_STATUS: 2.0,
+        MSG_ATTITUDE: 4.0,
+        MSG_LOCAL_POSITION_NED: 4.0,
+        MSG_GLOBAL_POSITION_INT: 4.0,
+        MSG_EXTENDED_SYS_STATE: 0.0,
+        MSG_HOME_POSITION: 0.0,
+        MSG_GPS_GLOBAL_ORIGIN: 0.0,
+    },
+    "px4": {
+        MSG_SYS_STATUS: 1.0,
+        MSG_ATTITUDE: 20.0,
+        MSG_LOCAL_POSITION_NED: 30.0,
+        MSG_GLOBAL_POSITION_INT: 10.0,
+        MSG_EXTENDED_SYS_STATE: 1.0,
+        MSG_HOME_POSITION: 0.5,
+        MSG_GPS_GLOBAL_ORIGIN: 0.0,
+    },
+}
+_NEEDS_POSITION = frozenset(
+    {MSG_LOCAL_POSITION_NED, MSG_GLOBAL_POSITION_INT, MSG_HOME_POSITION, MSG_GPS_GLOBAL_ORIGIN}
+)
+
+
+class LinkError(ValueError):
+    """A MAVLink URL or signing key that cannot be used."""
+
+
+@dataclass(frozen=True)
+class UdpAddress:
+    """Parsed ``udpout:HOST:PORT`` / ``udpin:HOST:PORT`` (``udp:`` is ``udpin:``, as pymavlink)."""
+
+    mode: str  # "out" or "in"
+    host: str
+    port: int
+
+
+def parse_mavlink_url(url: str) -> UdpAddress:
+    scheme, sep, rest = url.partition(":")
+    host, sep2, port_text = rest.rpartition(":")
+    if not sep or not sep2 or scheme not in ("udpout", "udpin", "udp"):
+        raise LinkError(f"--mavlink {url!r}: expected udpout:HOST:PORT or udpin:HOST:PORT")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise LinkError(f"--mavlink {url!r}: port {port_text!r} is not a number") from None
+    if not 0 <= port <= 65535 or (scheme == "udpout" and port == 0):
+        raise LinkError(f"--mavlink {url!r}: port {port} out of range")
+    return UdpAddress("out" if scheme == "udpout" else "in", host or "0.0.0.0", port)
+
+
+def read_signing_key(path: Path) -> bytes:
+    """The 32-byte key written in ``path`` as 64 hex digits (whitespace around it allowed)."""
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LinkError(f"--signing-key-file {path}: cannot read: {exc}") from None
+    if len(text) != 64:
+        raise LinkError(f"--signing-key-file {path}: expected 64 hex digits, got {len(text)}")
+    try:
+        return bytes.fromhex(text)
+    except ValueError:
+        raise LinkError(f"--signing-key-file {path}: not hexadecimal") from None
+
+
+@dataclass
+class LinkCounters:
+    """What the link saw and did; read under the runner's lock."""
+
+    datagrams_in: int = 0
+    messages_in: int = 0
+    datagrams_out: int = 0
+    dropped_in: int = 0
+    dropped_out: int = 0
+    garbage: int = 0  # bytes that were not MAVLink, or bad CRC / length
+    truncated: int = 0  # datagrams ending in a partial packet
+    unknown: int = 0  # valid framing, message id not in the dialect
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    not_for_us: int = 0  # addressed to another system
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass(order=True)
+class _Delayed:
+    due_s: float
+    seq: int
+    data: bytes = field(compare=False)
+    addr: tuple[str, int] = field(compare=False)
+
+
+class UdpLink:
+    """One UDP socket speaking MAVLink 2 as system ``system_id`` component 1 (the autopilot)."""
+
+    def __init__(
+        self,
+        url: str,
+        system_id: int = 1,
+        packet_loss: float = 0.0,
+        latency_ms: float = 0.0,
+        seed: int = 0,
+        signing_key: bytes | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.address = parse_mavlink_url(url)
+        self.packet_loss = packet_loss
+        self.latency_s = latency_ms / 1000.0
+        self._rng = np.random.default_rng(seed)
+        self._clock = clock
+        self.counters = LinkCounters()
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=1)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._fixed_peer: tuple[str, int] | None = None
+        if self.address.mode == "in":
+            self.sock.bind((self.address.host, self.address.port))
+        else:
+            self.sock.bind(("0.0.0.0", 0))
+            self._fixed_peer = (self.address.host, self.address.port)
+        self.sock.setblocking(False)
+        self._peers: dict[tuple[str, int], float] = {}  # address -> wall time last heard
+        self._outbox: list[_Delayed] = []
+        self._inbox: list[_Delayed] = []
+        self._seq = 0
+
+    @property
+    def local_port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def peers(self) -> list[tuple[str, int]]:
+        now = self._clock()
+        peers = [a for a, heard in self._peers.items() if now - heard < _PEER_EXPIRY_S]
+        if self._fixed_peer is not None and self._fixed_peer not in peers:
+            peers.append(self._fixed_peer)
+        return peers
+
+    def _lost(self) -> bool:
+        return self.packet_loss > 0 and bool(self._rng.random() < self.packet_loss)
+
+    def send(self, msg: Any, addr: tuple[str, int] | None = None) -> None:
+        """Send to ``addr``, or to every peer (the fixed destination and whoever talked to us)."""
+        data = bytes(msg.pack(self.mav))
+        for peer in [addr] if addr is not None else self.peers():
+            if self._lost():
+                self.counters.dropped_out += 1
+                continue
+            if self.latency_s > 0:
+                self._seq += 1
+                heapq.heappush(
+                    self._outbox, _Delayed(self._clock() + self.latency_s, self._seq, data, peer)
+                )
+            else:
+                self._sendto(data, peer)
+
+    def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self.sock.sendto(data, addr)
+            self.counters.datagrams_out += 1
+        except OSError as exc:
+            # Nobody listening (ICMP port unreachable) is normal for udpout before the companion
+            # starts; the datagram is gone like any lost packet.
+            log.debug("send to %s failed: %s", addr, exc)
+
+    def _flush(self) -> None:
+        now = self._clock()
+        while self._outbox and self._outbox[0].due_s <= now:
+            item = heapq.heappop(self._outbox)
+            self._sendto(item.data, item.addr)
+
+    def poll(self, timeout_s: float) -> list[tuple[Any, tuple[str, int]]]:
+        """Messages that arrived (after the injected latency) within ``timeout_s``."""
+        deadline = self._clock() + max(timeout_s, 0.0)
+        out: list[tuple[Any, tuple[str, int]]] = []
+        while True:
+            self._flush()
+            now = self._clock()
+            while self._inbox and self._inbox[0].due_s <= now:
+                item = heapq.heappop(self._inbox)
+                out.extend((m, item.addr) for m in self._decode(item.data, item.addr))
+            if out:
+                return out
+            wait = deadline - now
+            for queue in (self._outbox, self._inbox):
+                if queue:
+                    wait = min(wait, queue[0].due_s - now)
+            if wait <= 0 and now >= deadline:
+                return out
+            try:
+                readable, _, _ = select.select([self.sock], [], [], max(wait, 0.0))
+            except (OSError, ValueError):
+                return out
+            if readable:
+                self._receive_all()
+
+    def _receive_all(self) -> None:
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                # Linux reports an earlier ICMP port-unreachable on the next recv; not our input.
+                log.debug("recv: %s", exc)
+                return
+            self.counters.datagrams_in += 1
+            if self._lost():
+                self.counters.dropped_in += 1
+                continue
+            self._seq += 1
+            heapq.heappush(
+                self._inbox, _Delayed(self._clock() + self.latency_s, self._seq, data, addr)
+            )
+
+    def _decode(self, data: bytes, addr: tuple[str, int]) -> list[Any]:
+        """Valid messages of one datagram; everything else is counted and dropped."""
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as exc:
+            log.debug("unparseable datagram from %s: %s", addr, exc)
+            msgs = []
+            self.counters.garbage += 1
+        if self.mav.buf_len() > 0:
+            # A datagram carries whole packets; a tail is a truncated packet, never completed by
+            # the next datagram (which may come from another peer).
+            self.counters.truncated += 1
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        good = []
+        for m in msgs:
+            if isinstance(m, mavlink2.MAVLink_bad_data):
+                if m.reason == "Invalid signature":
+                    raw = bytes(m.data)
+                    if len(raw) > 2 and raw[2] & _SIGNED_FLAG:
+                        self.counters.bad_signature += 1
+                    else:
+                        self.counters.unsigned_rejected += 1
+                else:
+                    self.counters.garbage += 1
+            elif isinstance(m, mavlink2.MAVLink_unknown):
+                self.counters.unknown += 1
+            else:
+                self.counters.messages_in += 1
+                good.append(m)
+        if good:
+            if len(self._peers) >= _MAX_PEERS and addr not in self._peers:
+                oldest = min(self._peers, key=lambda a: self._peers[a])
+                del self._peers[oldest]
+            self._peers[addr] = self._clock()
+        return good
+
+
+@dataclass(frozen=True)
+class Home:
+    """The geodetic origin of the local NED frame."""
+
+    lat_deg: float = 47.397742  # PX4's default SITL home (Zurich)
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+    def to_global(self, position: tuple[float, float, float]) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, alt_m) of a local NED position (flat earth, fine over kilometres)."""
+        lat = self.lat_deg + math.degrees(position[0] / EARTH_RADIUS_M)
+        lon = self.lon_deg + math.degrees(
+            position[1] / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
+        )
+        return lat, lon, self.alt_m - position[2]
+
+
+class MavlinkEndpoint:
+    """Answers MAVLink as the chosen autopilot and streams its telemetry."""
+
+    def __init__(
+        self,
+        link: UdpLink,
+        autopilot: Autopilot,
+        home: Home,
+        position_noise_m: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.link = link
+        self.autopilot = autopilot
+        self.home = home
+        self.position_noise_m = position_noise_m
+        self._rng = np.random.default_rng(seed + 1)
+        self.system_id = link.mav.srcSystem
+        rates = DEFAULT_RATES_HZ[autopilot.flavor]
+        self._default_interval_s = {
+            mid: (1.0 / hz if hz > 0 else math.inf) for mid, hz in rates.items()
+        }
+        self._default_interval_s[MSG_HEARTBEAT] = 1.0
+        self.interval_s = dict(self._default_interval_s)
+        self._next_due: dict[int, float] = {mid: 0.0 for mid in self.interval_s}
+        self.setpoint_outcomes: dict[str, int] = {}
+
+    # -- input -------------------------------------------------------------------------------
+
+    def handle(self, msg: Any, addr: tuple[str, int], now: float, state: VehicleState) -> None:
+        """One received message at simulated time ``now``."""
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.system_id):
+            self.link.counters.not_for_us += 1
+            return
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6]
+            self._command(msg.command, [*params, msg.param7], msg, addr, now, state)
+        elif kind == "COMMAND_INT":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4]
+            self._command(
+                msg.command, [*params, float(msg.x), float(msg.y), msg.z], msg, addr, now, state
+            )
+        elif kind == "SET_MODE":
+            result = self.autopilot.request_mode_number(now, msg.base_mode, msg.custom_mode, state)
+            # ArduPilot acks SET_MODE with command = the message id (11); PX4 turns it into
+            # VEHICLE_CMD_DO_SET_MODE and acks that.
+            command = 11 if self.autopilot.flavor == "ardupilot" else MAV_CMD_DO_SET_MODE
+            self._ack(command, result, msg, addr)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            sp = Setpoint(
+                frame=msg.coordinate_frame,
+                type_mask=msg.type_mask,
+                position=(msg.x, msg.y, msg.z),
+                velocity=(msg.vx, msg.vy, msg.vz),
+                yaw_rad=msg.yaw,
+                yaw_rate_rad_s=msg.yaw_rate,
+            )
+            outcome = self.autopilot.setpoint(now, sp, state)
+            self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
+
+    def _ack(self, command: int, result: int, msg: Any, addr: tuple[str, int]) -> None:
+        ack = self.link.mav.command_ack_encode(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        self.link.send(ack, addr)
+
+    def _command(
+        self,
+        command: int,
+        params: list[float],
+        msg: Any,
+        addr: tuple[str, int],
+        now: float,
+        state: VehicleState,
+    ) -> None:
+        ap = self.autopilot
+        if command == MAV_CMD_COMPONENT_ARM_DISARM:
+            force = round(params[1]) == ARM_FORCE_MAGIC
+            result = ap.arm(now, params[0] >= 0.5, force, state)
+        elif command == MAV_CMD_DO_SET_MODE:
+            base = int(params[0]) if math.isfinite(params[0]) else 0
+            if ap.flavor == "ardupilot":
+                custom = int(params[1]) if math.isfinite(params[1]) else -1
+            else:
+                main = int(params[1]) if math.isfinite(params[1]) else 0
+                sub = int(params[2]) if math.isfinite(params[2]) else 0
+                custom = (main << 16) | (sub << 24)
+            result = ap.request_mode_number(now, base, custom, state)
+        elif command == MAV_CMD_NAV_TAKEOFF:
+            result = ap.takeoff(now, params[6], state)
+        elif command == MAV_CMD_NAV_LAND:
+            result = ap.land(now, state)
+        elif command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(int(params[0]), params[1], now)
+        elif command == MAV_CMD_GET_MESSAGE_INTERVAL:
+            result = self._get_interval(int(params[0]), addr)
+        elif command == MAV_CMD_REQUEST_MESSAGE:
+            result = self._request_message(int(params[0]), addr, now, state)
+        elif command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result = self._request_message(MSG_AUTOPILOT_VERSION, addr, now, state)
+        else:
+            result = MAV_RESULT_UNSUPPORTED
+        self._ack(command, result, msg, addr)
+
+    def _unavailable(self) -> int:
+        return MAV_RESULT_FAILED if self.autopilot.flavor == "ardupilot" else MAV_RESULT_DENIED
+
+    def _set_interval(self, message_id: int, interval_us: float, now: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops the stream, 0 restores its default."""
+        if message_id not in self.interval_s or message_id == MSG_HEARTBEAT:
+            return self._unavailable()
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return MAV_RESULT_DENIED
+        if interval_us == -1:
+            self.interval_s[message_id] = math.inf
+        elif interval_us == 0:
+            self.interval_s[message_id] = self._default_interval_s[message_id]
+        else:
+            self.interval_s[message_id] = interval_us / 1e6
+        self._next_due[message_id] = now
+        return MAV_RESULT_ACCEPTED
+
+    def _get_interval(self, message_id: int, addr: tuple[str, int]) -> int:
+        if message_id not in self.interval_s:
+            return self._unavailable()
+        interval = self.interval_s[message_id]
+        interval_us = -1 if math.isinf(interval) else round(interval * 1e6)
+        self.link.send(self.link.mav.message_interval_encode(message_id, interval_us), addr)
+        return MAV_RESULT_ACCEPTED
+
+    def _request_message(
+        self, message_id: int, addr: tuple[str, int], now: float, state: VehicleState
+    ) -> int:
+        msg = self._build(message_id, now, state)
+        if msg is None:
+            return self._unavailable()
+        self.link.send(msg, addr)
+        return MAV_RESULT_ACCEPTED
+
+    # -- output ------------------------------------------------------------------------------
+
+    def send_due(self, now: float, state: VehicleState) -> None:
+        """Every stream whose interval has passed at simulated time ``now``."""
+        for message_id, interval in self.interval_s.items():
+            if math.isinf(interval) or now < self._next_due[message_id]:
+                continue
+            # Catch up without bursts after a stall: the next one is an interval from now.
+            self._next_due[message_id] = max(self._next_due[message_id] + interval, now)
+            msg = self._build(message_id, now, state)
+            if msg is not None:
+                self.link.send(msg)
+
+    def _reported_position(self, state: VehicleState) -> tuple[float, float, float]:
+        if self.position_noise_m <= 0:
+            return state.position
+        noise = self._rng.normal(0.0, self.position_noise_m, 3)
+        x, y, z = state.position
+        return (x + float(noise[0]), y + float(noise[1]), z + float(noise[2]))
+
+    def _build(self, message_id: int, now: float, state: VehicleState) -> Any | None:
+        mav = self.link.mav
+        ap = self.autopilot
+        boot_ms = int(now * 1000) & 0xFFFFFFFF
+        if message_id in _NEEDS_POSITION and not ap.position_ready(now):
+            # Like ArduPilot (and PX4), no position output before the estimate is ready.
+            return None
+        if message_id == MSG_HEARTBEAT:
+            vtype, autopilot, base_mode, custom_mode, status = ap.heartbeat()
+            return mav.heartbeat_encode(vtype, autopilot, base_mode, custom_mode, status)
+        if message_id == MSG_SYS_STATUS:
+            sensors = 0x0020_002F  # 3D gyro, accel, mag, abs pressure, GPS; AHRS health
+            health = sensors if ap.position_ready(now) else sensors & ~0x0020_0020
+            return mav.sys_status_encode(
+                sensors, sensors, health, 250, 12600, 500, 95, 0, 0, 0, 0, 0, 0
+            )
+        if message_id == MSG_ATTITUDE:
+            roll, pitch = attitude(state)
+            return mav.attitude_encode(
+                boot_ms, roll, pitch, state.yaw_rad, 0.0, 0.0, state.yaw_rate_rad_s
+            )
+        if message_id == MSG_LOCAL_POSITION_NED:
+            x, y, z = self._reported_position(state)
+            vx, vy, vz = state.velocity
+            return mav.local_position_ned_encode(boot_ms, x, y, z, vx, vy, vz)
+        if message_id == MSG_GLOBAL_POSITION_INT:
+            lat, lon, alt = self.home.to_global(self._reported_position(state))
+            vx, vy, vz = state.velocity
+            heading_cdeg = round(math.degrees(state.yaw_rad) % 360.0 * 100) % 36000
+            return mav.global_position_int_encode(
+                boot_ms,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round(alt * 1000),
+                round(-state.position[2] * 1000),
+                round(vx * 100),
+                round(vy * 100),
+                round(vz * 100),
+                heading_cdeg,
+            )
+        if message_id == MSG_HOME_POSITION:
+            lat7, lon7, alt_mm = self._home_int()
+            return mav.home_position_encode(
+                lat7, lon7, alt_mm, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
+            )
+        if message_id == MSG_GPS_GLOBAL_ORIGIN:
+            lat7, lon7, alt_mm = self._home_int()
+            return mav.gps_global_origin_encode(lat7, lon7, alt_mm)
+        if message_id == MSG_EXTENDED_SYS_STATE:
+            return mav.extended_sys_state_encode(0, ap.landed_state(state))
+        if message_id == MSG_AUTOPILOT_VERSION:
+            # MAV_PROTOCOL_CAPABILITY_ MAVLINK2 | SET_POSITION_TARGET_LOCAL_NED | COMMAND_INT
+            capabilities = 8192 | 128 | 8
+            return mav.autopilot_version_encode(
+                capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+            )
+        return None
+
+    def _home_int(self) -> tuple[int, int, int]:
+        return (
+            round(self.home.lat_deg * 1e7),
+            round(self.home.lon_deg * 1e7),
+            round(self.home.alt_m * 1000),
+        )

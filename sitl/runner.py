@@ -1,0 +1,371 @@
+"""The stub as a library: `SitlOptions` (every CLI option) and `Sitl`, the running vehicle.
+
+`Sitl.start()` opens the MAVLink socket (and the Zenoh sensor, the log) and runs one thread: the
+fixed-rate simulated loop (receive and answer MAVLink until the tick's wall time, run the
+autopilot and the kinematics, check collisions, log, send the due telemetry, publish the scan).
+`truth()` is a thread-safe copy of the state for tests and the demo. `stop()` ends the loop
+through its normal path and closes everything; `Sitl` is also a context manager.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from sitl.autopilot import Autopilot, Flavor
+from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
+from sitl.kinematics import Limits, VehicleState, step
+from sitl.sensor import SensorFormat, SensorFrame, SensorParams, ZenohSensor, sense, sensor_key
+from sitl.world import World, empty_world, load_world
+
+log = logging.getLogger("sitl")
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """Every option of ``apf-sitl`` (CONTRACT section 5), with units in the names."""
+
+    mavlink_url: str = "udpout:127.0.0.1:14540"
+    flavor: Flavor = "ardupilot"
+    world: Path | None = None
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m
+    speedup: float = 1.0
+    seed: int = 0
+    vehicle_id: str = "vehicle1"
+    zenoh_prefix: str = "apf"
+    sensor_range_m: float | None = None
+    sensor_rate_hz: float = 10.0
+    sensor_frame: SensorFrame = "local_ned"
+    sensor_format: SensorFormat = "primitives"
+    sensor_noise_m: float = 0.0
+    zenoh_connect: tuple[str, ...] = ()
+    zenoh_listen: tuple[str, ...] = ()
+    log_path: Path | None = None
+    max_speed_m_s: float = 5.0
+    max_climb_m_s: float = 2.5
+    max_descent_m_s: float = 1.5
+    max_accel_m_s2: float = 3.0
+    max_yaw_rate_deg_s: float = 90.0
+    ekf_delay_s: float = 2.0
+    packet_loss: float = 0.0
+    latency_ms: float = 0.0
+    position_noise_m: float = 0.0
+    signing_key_file: Path | None = None
+    rate_hz: float = 50.0  # simulated physics and log rate
+    system_id: int = 1
+
+    def validate(self) -> None:
+        """Raise ValueError naming the option when a value cannot be used."""
+        checks: list[tuple[bool, str]] = [
+            (self.flavor in ("ardupilot", "px4"), "--flavor: one of ardupilot, px4"),
+            (math.isfinite(self.speedup) and self.speedup > 0, "--speedup: must be > 0"),
+            (0.0 <= self.packet_loss < 1.0, "--packet-loss: must be in [0, 1)"),
+            (math.isfinite(self.latency_ms) and self.latency_ms >= 0, "--latency-ms: >= 0"),
+            (math.isfinite(self.ekf_delay_s) and self.ekf_delay_s >= 0, "--ekf-delay-s: >= 0"),
+            (
+                math.isfinite(self.position_noise_m) and self.position_noise_m >= 0,
+                "--position-noise: must be >= 0",
+            ),
+            (
+                math.isfinite(self.sensor_noise_m) and self.sensor_noise_m >= 0,
+                "--sensor-noise: must be >= 0",
+            ),
+            (
+                math.isfinite(self.sensor_rate_hz) and self.sensor_rate_hz > 0,
+                "--sensor-rate-hz: must be > 0",
+            ),
+            (
+                self.sensor_range_m is None
+                or (math.isfinite(self.sensor_range_m) and self.sensor_range_m > 0),
+                "--sensor-range: must be > 0",
+            ),
+            (math.isfinite(self.rate_hz) and 1 <= self.rate_hz <= 1000, "--rate-hz: 1..1000"),
+            (1 <= self.system_id <= 255, "--system-id: 1..255"),
+            (
+                -90 <= self.home[0] <= 90
+                and -180 <= self.home[1] <= 180
+                and all(math.isfinite(v) for v in self.home),
+                "--home: LAT in [-90, 90], LON in [-180, 180]",
+            ),
+            (
+                bool(self.vehicle_id) and "/" not in self.vehicle_id and "*" not in self.vehicle_id,
+                "--vehicle-id: a non-empty name without / or *",
+            ),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        Limits(
+            self.max_speed_m_s,
+            self.max_climb_m_s,
+            self.max_descent_m_s,
+            self.max_accel_m_s2,
+            math.radians(self.max_yaw_rate_deg_s),
+        )
+
+
+@dataclass(frozen=True)
+class Truth:
+    """A consistent copy of the simulated vehicle at simulated time ``t``."""
+
+    t: float
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    yaw_rad: float
+    on_ground: bool
+    mode: str
+    armed: bool
+    collision: bool
+    collisions: int  # collision events (entries into contact) so far
+    clearance_m: float
+    counters: dict[str, int] = field(default_factory=dict)
+    setpoint_outcomes: dict[str, int] = field(default_factory=dict)
+
+
+class Sitl:
+    """One simulated vehicle: its world, autopilot, airframe, MAVLink endpoint and sensor."""
+
+    def __init__(self, options: SitlOptions) -> None:
+        options.validate()
+        self.options = options
+        self.world: World = load_world(options.world) if options.world else empty_world()
+        self.limits = Limits(
+            options.max_speed_m_s,
+            options.max_climb_m_s,
+            options.max_descent_m_s,
+            options.max_accel_m_s2,
+            math.radians(options.max_yaw_rate_deg_s),
+        )
+        self._signing_key = (
+            read_signing_key(options.signing_key_file) if options.signing_key_file else None
+        )
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._link: UdpLink | None = None
+        self._sensor: ZenohSensor | None = None
+        self._log_file: IO[str] | None = None
+        self._endpoint: MavlinkEndpoint | None = None
+        self._state = VehicleState(position=self.world.start)
+        self._autopilot = Autopilot(options.flavor, options.ekf_delay_s, options.home[2])
+        self._t = 0.0
+        self._collision = False
+        self._collisions = 0
+        self._clearance = self.world.clearance(self._state.position)
+        self._truth = self._snapshot(LinkCounters(), {})
+        self.error: BaseException | None = None
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def start(self) -> Sitl:
+        """Open the link (and sensor, log) and start the loop; returns self."""
+        opts = self.options
+        self._link = UdpLink(
+            opts.mavlink_url,
+            opts.system_id,
+            opts.packet_loss,
+            opts.latency_ms,
+            opts.seed,
+            self._signing_key,
+        )
+        try:
+            if opts.log_path is not None:
+                self._log_file = opts.log_path.open("w", encoding="utf-8")
+            if opts.sensor_range_m is not None:
+                self._sensor = ZenohSensor(
+                    sensor_key(opts.zenoh_prefix, opts.vehicle_id),
+                    opts.sensor_format,
+                    opts.zenoh_listen,
+                    opts.zenoh_connect,
+                )
+        except BaseException:
+            self._close()
+            raise
+        self._endpoint = MavlinkEndpoint(
+            self._link,
+            self._autopilot,
+            Home(*opts.home),
+            opts.position_noise_m,
+            opts.seed,
+        )
+        self._write(
+            {
+                "t": 0.0,
+                "event": "start",
+                "flavor": opts.flavor,
+                "world": self.world.name,
+                "mavlink": opts.mavlink_url,
+                "port": self._link.local_port,
+            }
+        )
+        self._thread = threading.Thread(target=self._run, name="apf-sitl", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """End the loop and close the link, the sensor and the log (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=10.0)
+        self._close()
+
+    def __enter__(self) -> Sitl:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until the loop ends (stop() or an error); True if it ended."""
+        return self._stop.wait(timeout_s)
+
+    @property
+    def local_port(self) -> int:
+        """The UDP port the stub's socket is bound to (useful with ``udpin:127.0.0.1:0``)."""
+        if self._link is None:
+            raise RuntimeError("not started")
+        return self._link.local_port
+
+    def truth(self) -> Truth:
+        """The latest simulated state (thread-safe copy)."""
+        with self._lock:
+            return self._truth
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def _close(self) -> None:
+        with self._lock:
+            link, sensor, log_file = self._link, self._sensor, self._log_file
+            self._link, self._sensor, self._log_file = None, None, None
+        if sensor is not None:
+            try:
+                sensor.close()
+            except Exception as exc:
+                log.warning("closing the Zenoh session: %s", exc)
+        if link is not None:
+            link.close()
+        if log_file is not None:
+            log_file.write(json.dumps({"t": round(self._t, 6), "event": "stop"}) + "\n")
+            log_file.close()
+
+    def _write(self, record: dict[str, Any]) -> None:
+        if self._log_file is not None:
+            self._log_file.write(json.dumps(record) + "\n")
+
+    def _snapshot(self, counters: LinkCounters, outcomes: dict[str, int]) -> Truth:
+        s = self._state
+        return Truth(
+            self._t,
+            s.position,
+            s.velocity,
+            s.yaw_rad,
+            s.on_ground,
+            self._autopilot.mode,
+            self._autopilot.armed,
+            self._collision,
+            self._collisions,
+            self._clearance,
+            counters.as_dict(),
+            dict(outcomes),
+        )
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:
+            # The loop must not die silently: record it, log it, and let wait() return.
+            self.error = exc
+            log.exception("the simulation loop failed")
+            self._write({"t": round(self._t, 6), "event": "error", "error": repr(exc)})
+        finally:
+            self._stop.set()
+
+    def _loop(self) -> None:
+        opts = self.options
+        link, endpoint = self._link, self._endpoint
+        assert link is not None and endpoint is not None
+        dt_s = 1.0 / opts.rate_hz
+        wall_dt_s = dt_s / opts.speedup
+        sensor_period_s = 1.0 / opts.sensor_rate_hz
+        next_scan_t = 0.0
+        rng = np.random.default_rng(opts.seed + 2)
+        start_wall = time.monotonic()
+        tick = 0
+        endpoint.send_due(0.0, self._state)
+        while not self._stop.is_set():
+            deadline = start_wall + (tick + 1) * wall_dt_s
+            while True:
+                for msg, addr in link.poll(deadline - time.monotonic()):
+                    endpoint.handle(msg, addr, self._t, self._state)
+                if time.monotonic() >= deadline or self._stop.is_set():
+                    break
+            tick += 1
+            t = tick * dt_s
+            command = self._autopilot.update(t, self._state)
+            state = step(self._state, command, self.limits, dt_s)
+            clearance = self.world.clearance(state.position)
+            collision = self.world.collides(clearance)
+            events = self._autopilot.drain_events()
+            with self._lock:
+                self._t = t
+                self._state = state
+                self._clearance = clearance
+                if collision and not self._collision:
+                    self._collisions += 1
+                entered, left = collision and not self._collision, self._collision and not collision
+                self._collision = collision
+                self._truth = self._snapshot(link.counters, endpoint.setpoint_outcomes)
+            for ev in events:
+                self._write({"t": round(ev.t, 6), "event": ev.kind, **ev.details})
+                log.info("t=%.2f %s %s", ev.t, ev.kind, ev.details)
+            if entered:
+                log.warning(
+                    "t=%.2f collision at %s (clearance %.3f m)", t, state.position, clearance
+                )
+                self._write(
+                    {
+                        "t": round(t, 6),
+                        "event": "collision",
+                        "position": list(state.position),
+                        "clearance": clearance,
+                        "robot_radius": self.world.robot_radius_m,
+                    }
+                )
+            if left:
+                self._write({"t": round(t, 6), "event": "collision_end", "clearance": clearance})
+            self._write(
+                {
+                    "t": round(t, 6),
+                    "position": [round(v, 4) for v in state.position],
+                    "velocity": [round(v, 4) for v in state.velocity],
+                    "mode": self._autopilot.mode,
+                    "armed": self._autopilot.armed,
+                    "collision": collision,
+                }
+            )
+            endpoint.send_due(t, state)
+            if self._sensor is not None and t >= next_scan_t:
+                next_scan_t = t + sensor_period_s
+                scan = sense(
+                    self.world,
+                    state,
+                    SensorParams(
+                        opts.sensor_range_m or 0.0,
+                        opts.sensor_frame,
+                        opts.sensor_format,
+                        opts.sensor_noise_m,
+                    ),
+                    rng,
+                )
+                # Three scan periods of validity (wall seconds: receivers judge by their clock).
+                self._sensor.publish(
+                    scan, time.time(), max(3.0 * sensor_period_s / opts.speedup, 0.5)
+                )
