@@ -7,11 +7,14 @@ sphere; the optional ``r`` of point, segment and polyline; 0 for polygon and clo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+
+from apf_companion.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,3 +64,779 @@ class Primitive:
         """The same primitive moved by ``offset`` (only its first ``dim`` components are used)."""
         shift = np.asarray(offset, dtype=np.float64)[: self.dim]
         return Primitive(self.kind, self.points + shift, self.radius)
+
+
+# ---------------------------------------------------------------------------------------------
+# Field primitives and their index.
+#
+# Every primitive except a polygon is flattened into capsule elements: a segment A -> A + D with an
+# inflation radius (a point or a sphere is a segment with D = 0). Long segments are cut into
+# pieces no longer than one cell so that an element touches few cells. Each element carries the id
+# of the field primitive it belongs to (its "group": one primitive, or one cluster of cloud
+# points), and the index of the primitive it came from. A planar (2-D) element has z = 0 and
+# weight w = 0 on z, so the z difference to a 3-D query vanishes: it spans every altitude.
+# Polygons are solids whose sign needs all their edges, so they are kept apart, evaluated whole.
+#
+# The index is a uniform grid over x, y. Each element is listed in every cell within one cell of its
+# inflated bounding box ("dilated"), so the list of the one cell holding a point already holds every
+# element whose surface is within one cell size of that point: a query of radius <= cell size is a
+# single lookup. Larger regions look up cells three apart, whose dilated lists tile the region.
+
+# Columns of the packed element table: one fancy index fetches everything a query needs.
+_AX, _AY, _AZ, _DX, _DY, _DZ = 0, 1, 2, 3, 4, 5
+_W, _INV3, _INV2, _E3, _E2, _RAD, _GROUP, _SRC = 6, 7, 8, 9, 10, 11, 12, 13
+_NCOL = 14
+# Columns of the polygon edge table: start, direction, 1/|direction|^2, outward unit normal, end
+# (the end is stored, not recomputed from the direction, so the inside test sees exact vertices).
+_PX, _PY, _PEX, _PEY, _PINV, _PNX, _PNY, _PX1, _PY1 = 0, 1, 2, 3, 4, 5, 6, 7, 8
+_PCOL = 9
+
+# Cell coordinates are packed into one int64 key: ix * 2^32 + iy, unique for |ix|, |iy| < 2^31.
+_KEY_SHIFT = 1 << 32
+_MAX_CELL_INDEX = 1 << 30
+_EMPTY_INDEX = np.zeros(0, dtype=np.intp)
+
+
+@dataclass(frozen=True, eq=False)
+class Nearest:
+    """One entry per field primitive within a query radius: nearest surface point (P, d), signed
+    surface distance (P,) (negative inside, inflation subtracted) and unit normal e_OR (P, d) from
+    the obstacle to the query point (out of the solid for a point inside it)."""
+
+    points: FloatArray
+    distances: FloatArray
+    normals: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.distances.shape[0])
+
+
+def _empty_nearest(dim: int) -> Nearest:
+    return Nearest(np.zeros((0, dim)), np.zeros(0), np.zeros((0, dim)))
+
+
+def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str) -> FloatArray:
+    p = np.asarray(position, dtype=np.float64)
+    if p.ndim != 1 or p.shape[0] not in (2, 3):
+        raise ValueError(f"{what} must be a 2-D or 3-D point, got shape {p.shape}")
+    return p
+
+
+class _Grid:
+    """Sorted cell keys -> slices of one index array (CSR): the dilated lists of one item kind."""
+
+    def __init__(self, keys: np.ndarray, items: np.ndarray) -> None:
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        self.items: np.ndarray = items[order].astype(np.intp)
+        if keys.shape[0]:
+            head = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+        else:
+            head = np.zeros(0, dtype=np.intp)
+        self.keys: np.ndarray = keys[head]
+        self.starts: np.ndarray = np.append(head, keys.shape[0]).astype(np.intp)
+        self.count = int(self.keys.shape[0])
+
+    def cell(self, key: int) -> np.ndarray:
+        """The dilated list of one cell (a view), empty if the cell holds nothing."""
+        i = int(self.keys.searchsorted(key))
+        if i < self.count and int(self.keys[i]) == key:
+            return self.items[self.starts[i] : self.starts[i + 1]]
+        return _EMPTY_INDEX
+
+    def cells(self, keys: np.ndarray) -> np.ndarray:
+        """The concatenated dilated lists of many cells (items may repeat)."""
+        i = self.keys.searchsorted(keys)
+        found = i < self.count
+        found[found] = self.keys[i[found]] == keys[found]
+        hit = i[found]
+        if hit.shape[0] == 0:
+            return _EMPTY_INDEX
+        lo = self.starts[hit]
+        lens = self.starts[hit + 1] - lo
+        total = int(lens.sum())
+        offs = np.repeat(lo - (np.cumsum(lens) - lens), lens)
+        return self.items[offs + np.arange(total)]
+
+
+def _cell_pairs(
+    lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(key, item) for every cell within one cell of each item's box [lo, hi] (vectorised)."""
+    i0 = np.floor(lo_xy / cell_size_m).astype(np.int64) - 1
+    i1 = np.floor(hi_xy / cell_size_m).astype(np.int64) + 1
+    if i0.size and (np.abs(i0).max() >= _MAX_CELL_INDEX or np.abs(i1).max() >= _MAX_CELL_INDEX):
+        raise InputError("cell_size_m", "obstacles lie too far from the origin for this cell size")
+    nx = i1[:, 0] - i0[:, 0] + 1
+    ny = i1[:, 1] - i0[:, 1] + 1
+    count = nx * ny
+    item = np.repeat(np.arange(lo_xy.shape[0]), count)
+    local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    ix = i0[item, 0] + local // ny[item]
+    iy = i0[item, 1] + local % ny[item]
+    return ix * _KEY_SHIFT + iy, item
+
+
+def _components(edges_u: np.ndarray, edges_v: np.ndarray, n: int) -> np.ndarray:
+    """Connected-component label (the smallest member) of each of n nodes: min-label hooking with
+    pointer jumping, a few vectorised rounds even for long chains."""
+    labels = np.arange(n)
+    if edges_u.shape[0] == 0:
+        return labels
+    while True:
+        lu = labels[edges_u]
+        lv = labels[edges_v]
+        low = np.minimum(lu, lv)
+        new = labels.copy()
+        np.minimum.at(new, lu, low)
+        np.minimum.at(new, lv, low)
+        while True:
+            jumped = new[new]
+            if np.array_equal(jumped, new):
+                break
+            new = jumped
+        if np.array_equal(new, labels):
+            return labels
+        labels = new
+
+
+def cluster_points(points: FloatArray, link_m: float) -> np.ndarray:
+    """Cluster id (0..C-1) of each point: connected components of the occupied cells of size
+    ``link_m`` under (3^d - 1)-neighbour adjacency. Points closer than ``link_m`` always share a
+    cluster; points in non-adjacent cells (farther apart than ``link_m``) are linked only through
+    a chain of occupied cells. Grid-based, so it costs O(N log N) whatever the density."""
+    n, dim = points.shape
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    idx = np.floor(points / link_m).astype(np.int64)
+    idx -= idx.min(axis=0)
+    span = idx.max(axis=0) + 3
+    # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
+    flat = np.zeros(n, dtype=np.int64)
+    for k in range(dim):
+        flat = flat * span[k] + (idx[:, k] + 1)
+    cells, cell_of_point = np.unique(flat, return_inverse=True)
+    offsets = np.stack(np.meshgrid(*([np.array([-1, 0, 1])] * dim), indexing="ij"), -1)
+    offsets = offsets.reshape(-1, dim)
+    # Half of the neighbourhood suffices: each undirected adjacency is found from one side.
+    weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
+    shift = offsets @ weights
+    shift = shift[shift > 0]
+    us = []
+    vs = []
+    for s in shift:
+        j = np.searchsorted(cells, cells + s)
+        j[j == cells.shape[0]] = 0
+        ok = cells[j] == cells + s
+        us.append(np.flatnonzero(ok))
+        vs.append(j[ok])
+    labels = _components(np.concatenate(us), np.concatenate(vs), cells.shape[0])
+    _, cluster = np.unique(labels, return_inverse=True)
+    return np.asarray(cluster[cell_of_point], dtype=np.intp)
+
+
+def _segment_rows(prim: Primitive) -> tuple[FloatArray, FloatArray]:
+    """Starts (K, 3) and directions (K, 3) of a non-polygon, non-cloud primitive's capsules."""
+    pts = np.zeros((prim.points.shape[0], 3))
+    pts[:, : prim.dim] = prim.points
+    if prim.kind in ("point", "sphere") or pts.shape[0] == 1:
+        return pts[:1], np.zeros((1, 3))
+    return pts[:-1], pts[1:] - pts[:-1]
+
+
+def _polygon_edges(points: FloatArray) -> FloatArray:
+    """Edge table (K, _PCOL) of a polygon: starts, directions, 1/|dir|^2, outward unit normals."""
+    pts = points[:, :2]
+    if pts.shape[0] > 1 and np.array_equal(pts[0], pts[-1]):
+        pts = pts[:-1]
+    nxt = np.roll(pts, -1, axis=0)
+    direction = nxt - pts
+    len2 = np.einsum("ij,ij->i", direction, direction)
+    keep = len2 > 0
+    if not keep.any():
+        keep[0] = True
+    pts, direction, len2 = pts[keep], direction[keep], len2[keep]
+    # Shoelace sign: counter-clockwise polygons have their outside to the right of each edge.
+    area2 = float(np.sum(pts[:, 0] * nxt[keep, 1] - nxt[keep, 0] * pts[:, 1]))
+    orient = 1.0 if area2 >= 0 else -1.0
+    length = np.sqrt(len2)
+    table = np.zeros((pts.shape[0], _PCOL))
+    table[:, _PX : _PY + 1] = pts
+    table[:, _PX1 : _PY1 + 1] = nxt[keep]
+    table[:, _PEX : _PEY + 1] = direction
+    table[:, _PINV] = np.divide(1.0, len2, out=np.zeros_like(len2), where=len2 > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        table[:, _PNX] = np.where(length > 0, orient * direction[:, 1] / length, 1.0)
+        table[:, _PNY] = np.where(length > 0, -orient * direction[:, 0] / length, 0.0)
+    return table
+
+
+def _polygon_signed(q: FloatArray, edges: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Signed distance (M,), nearest boundary point (M, 2) and outward unit normal (M, 2) of M
+    query points q (M, 2) against one polygon's edge table (even-odd rule for inside)."""
+    P0 = edges[:, _PX : _PY + 1]
+    E = edges[:, _PEX : _PEY + 1]
+    rel = q[:, None, :] - P0[None, :, :]  # (M, K, 2)
+    t = np.clip(np.einsum("mkj,kj->mk", rel, E) * edges[:, _PINV], 0.0, 1.0)
+    diff = rel - t[:, :, None] * E
+    dist = np.sqrt(np.einsum("mkj,mkj->mk", diff, diff))
+    j = np.argmin(dist, axis=1)
+    rows = np.arange(q.shape[0])
+    x0 = P0[:, 0]
+    y0 = P0[:, 1]
+    y1 = edges[:, _PY1]
+    straddle = (y0[None, :] > q[:, 1:2]) != (y1[None, :] > q[:, 1:2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x_cross = x0 + (q[:, 1:2] - y0) * (edges[:, _PX1] - x0) / (y1 - y0)
+    inside = (np.count_nonzero(straddle & (q[:, 0:1] < x_cross), axis=1) % 2) == 1
+    d = dist[rows, j]
+    dvec = diff[rows, j]
+    normal = np.where(
+        (d > 0)[:, None],
+        dvec / np.where(d > 0, d, 1.0)[:, None],
+        edges[j][:, _PNX : _PNY + 1],
+    )
+    normal = np.where(inside[:, None], -normal, normal)
+    # Exactly on the boundary the offset is zero; the outward edge normal is the sensible e_OR.
+    on_edge = d == 0
+    normal[on_edge] = edges[j[on_edge]][:, _PNX : _PNY + 1]
+    nearest = q - dvec
+    return np.where(inside, -d, d), nearest, normal
+
+
+def _segment_segment_2d(a: FloatArray, d1: FloatArray, P0: FloatArray, E: FloatArray) -> FloatArray:
+    """Distances (K,) between one segment a -> a + d1 and K segments P0 -> P0 + E (2-D)."""
+    R = a - P0
+    aa = float(d1 @ d1)
+    e = np.einsum("ij,ij->i", E, E)
+    bb = E @ d1
+    c = R @ d1
+    f = np.einsum("ij,ij->i", E, R)
+    return _closest_distance(R, d1, E, aa, bb, c, e, f, None)
+
+
+def _closest_distance(
+    R: FloatArray,
+    d1: FloatArray,
+    D: FloatArray,
+    aa: FloatArray | float,
+    bb: FloatArray,
+    c: FloatArray,
+    e: FloatArray,
+    f: FloatArray,
+    w: FloatArray | None,
+) -> FloatArray:
+    """Closest distance between segments (Ericson, Real-Time Collision Detection 5.1.9),
+    vectorised: s on the query segment, t on the element; t clamped, s re-solved for it."""
+    denom = aa * e - bb * bb
+    s = np.zeros_like(bb)
+    np.divide(bb * f - c * e, denom, out=s, where=denom > 1e-300)
+    np.clip(s, 0.0, 1.0, out=s)
+    t = np.zeros_like(bb)
+    np.divide(bb * s + f, e, out=t, where=e > 0)
+    np.clip(t, 0.0, 1.0, out=t)
+    s = np.zeros_like(bb)
+    np.divide(bb * t - c, aa, out=s, where=np.asarray(aa) > 0)
+    np.clip(s, 0.0, 1.0, out=s)
+    V = R - t[:, None] * D
+    V[:, :2] += s[:, None] * d1[:2]
+    if w is not None:
+        V[:, 2] += s * (d1[2] * w)
+    return np.sqrt(np.einsum("ij,ij->i", V, V))
+
+
+def _polygon_along(a: FloatArray, b: FloatArray, edges: FloatArray) -> float:
+    """Exact minimum signed distance to one polygon along the segment a -> b (2-D).
+
+    Outside the solid it is the smallest segment-edge distance. When the segment enters it, the
+    minimum is minus the largest boundary distance over the segment; the boundary distance is the
+    lower envelope of convex functions of the segment parameter, so its maximum lies at an end or
+    where two boundary features (edge lines, vertices) are equidistant: solve every pair, evaluate
+    the polygon's signed distance at those candidates, take the least."""
+    d = b - a
+    P0 = edges[:, _PX : _PY + 1]
+    E = edges[:, _PEX : _PEY + 1]
+    unsigned = float(_segment_segment_2d(a, d, P0, E).min())
+    ends, _, _ = _polygon_signed(np.stack((a, b)), edges)
+    scale = 1.0 + float(np.abs(P0).max()) + float(np.abs(a).max())
+    if ends.min() > 0 and unsigned > 1e-12 * scale:
+        return unsigned
+    dd = float(d @ d)
+    if dd == 0:
+        return float(ends.min())
+    length = np.sqrt(np.einsum("ij,ij->i", E, E))
+    safe = np.where(length > 0, length, 1.0)
+    nrm = np.stack((-E[:, 1] / safe, E[:, 0] / safe), axis=1)
+    alpha = np.einsum("ij,ij->i", a - P0, nrm)
+    beta = nrm @ d
+    u = a - P0
+    g = u @ d
+    h = np.einsum("ij,ij->i", u, u)
+    cands = [np.array([0.0, 1.0])]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # Edge line vs edge line: |alpha_i + beta_i s| = |alpha_j + beta_j s|.
+        cands.append(((alpha[None, :] - alpha[:, None]) / (beta[:, None] - beta[None, :])).ravel())
+        cands.append((-(alpha[:, None] + alpha[None, :]) / (beta[:, None] + beta[None, :])).ravel())
+        # Vertex vs vertex: equal squared distances, the quadratic terms cancel.
+        cands.append(((h[None, :] - h[:, None]) / (2.0 * (g[:, None] - g[None, :]))).ravel())
+        # Edge line i vs vertex j: (alpha_i + beta_i s)^2 = dd s^2 + 2 g_j s + h_j.
+        qa = (beta * beta - dd)[:, None] * np.ones_like(g)[None, :]
+        qb = 2.0 * (alpha * beta)[:, None] - 2.0 * g[None, :]
+        qc = (alpha * alpha)[:, None] - h[None, :]
+        disc = np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0))
+        lin = np.abs(qa) < 1e-12 * dd
+        cands.append(np.where(lin, -qc / qb, (-qb + disc) / (2.0 * qa)).ravel())
+        cands.append(np.where(lin, -qc / qb, (-qb - disc) / (2.0 * qa)).ravel())
+    s_all = np.concatenate(cands)
+    s_all = s_all[np.isfinite(s_all) & (s_all >= 0.0) & (s_all <= 1.0)]
+    best = min(unsigned, float(ends.min()))
+    # Bounded chunks keep the (candidates x edges) work array small for many-sided polygons.
+    chunk = max(1, 200_000 // max(1, edges.shape[0]))
+    for start in range(0, s_all.shape[0], chunk):
+        s = s_all[start : start + chunk]
+        sd, _, _ = _polygon_signed(a + s[:, None] * d, edges)
+        best = min(best, float(sd.min()))
+    return best
+
+
+class ObstacleSet:
+    """An immutable, indexed obstacle snapshot: the primitives as given, their field primitives
+    (one per primitive, one per cluster of cloud points) and a uniform grid over x, y.
+
+    Queries cost what is near them, not the size of the map: a query of radius up to the cell size
+    (normally g0) is one cell lookup and a handful of vectorised operations on what it lists.
+    """
+
+    __slots__ = (
+        "_bounds",
+        "_cs",
+        "_elems",
+        "_field_count",
+        "_grid",
+        "_pgrid",
+        "_poly_edges",
+        "_poly_group",
+        "_poly_src",
+        "_poly_start",
+        "_primitives",
+    )
+
+    def __init__(self) -> None:
+        # Use ObstacleSet.build or ObstacleSet.empty; the constructor makes an empty set.
+        self._primitives: tuple[Primitive, ...] = ()
+        self._cs = 1.0
+        self._elems: FloatArray = np.zeros((0, _NCOL))
+        self._grid = _Grid(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp))
+        self._poly_edges: FloatArray = np.zeros((0, _PCOL))
+        self._poly_start: np.ndarray = np.zeros(1, dtype=np.intp)
+        self._poly_group: np.ndarray = np.zeros(0, dtype=np.intp)
+        self._poly_src: np.ndarray = np.zeros(0, dtype=np.intp)
+        self._pgrid = _Grid(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp))
+        self._field_count = 0
+        self._bounds: tuple[FloatArray, FloatArray] | None = None
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def empty(cls) -> ObstacleSet:
+        """The set with no obstacles: every distance is inf, every query empty."""
+        return cls()
+
+    @classmethod
+    def build(
+        cls,
+        primitives: tuple[Primitive, ...] | list[Primitive],
+        cell_size_m: float = 1.0,
+        cloud_link_m: float | None = None,
+    ) -> ObstacleSet:
+        """Index ``primitives`` on a grid of ``cell_size_m`` (normally g0). Cloud points closer than
+        ``cloud_link_m`` (default half a cell) are grouped into one field primitive each."""
+        cs = float(cell_size_m)
+        if not np.isfinite(cs) or cs <= 0:
+            raise InputError("cell_size_m", f"must be a finite number > 0, got {cell_size_m!r}")
+        link = cs / 2.0 if cloud_link_m is None else float(cloud_link_m)
+        if not np.isfinite(link) or link <= 0:
+            raise InputError("cloud_link_m", f"must be a finite number > 0, got {cloud_link_m!r}")
+        prims = tuple(primitives)
+        for i, prim in enumerate(prims):
+            if not isinstance(prim, Primitive):
+                raise InputError(f"primitives[{i}]", f"a {type(prim).__name__}, not a Primitive")
+        self = cls()
+        self._primitives = prims
+        self._cs = cs
+        if not prims:
+            return self
+
+        starts: list[FloatArray] = []
+        dirs: list[FloatArray] = []
+        meta: list[FloatArray] = []  # rows of (w, radius, group, src)
+        poly_tables: list[FloatArray] = []
+        poly_group: list[int] = []
+        poly_src: list[int] = []
+        group = 0
+        clouds: dict[int, list[int]] = {2: [], 3: []}
+        for i, prim in enumerate(prims):
+            if prim.kind == "cloud":
+                clouds[prim.dim].append(i)
+            elif prim.kind == "polygon":
+                poly_tables.append(_polygon_edges(prim.points))
+                poly_group.append(group)
+                poly_src.append(i)
+                group += 1
+            else:
+                a, d = _segment_rows(prim)
+                starts.append(a)
+                dirs.append(d)
+                row = (1.0 if prim.dim == 3 else 0.0, prim.radius, float(group), float(i))
+                meta.append(np.tile(row, (a.shape[0], 1)))
+                group += 1
+        for dim, members in clouds.items():
+            if not members:
+                continue
+            pts = np.concatenate([prims[i].points for i in members])
+            src = np.repeat(members, [prims[i].points.shape[0] for i in members])
+            cluster = cluster_points(pts, link)
+            a = np.zeros((pts.shape[0], 3))
+            a[:, :dim] = pts
+            starts.append(a)
+            dirs.append(np.zeros_like(a))
+            m = np.empty((pts.shape[0], 4))
+            m[:, 0] = 1.0 if dim == 3 else 0.0
+            m[:, 1] = 0.0
+            m[:, 2] = group + cluster
+            m[:, 3] = src
+            meta.append(m)
+            group += int(cluster.max()) + 1
+        self._field_count = group
+
+        los: list[FloatArray] = []
+        his: list[FloatArray] = []
+        if starts:
+            elems = _pack_elements(
+                np.concatenate(starts), np.concatenate(dirs), np.concatenate(meta), cs
+            )
+            self._elems = elems
+            rad = elems[:, _RAD : _RAD + 1]
+            ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
+            lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
+            hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
+            self._grid = _Grid(*_cell_pairs(lo, hi, cs))
+            los.append(lo.min(axis=0))
+            his.append(hi.max(axis=0))
+        if poly_tables:
+            self._poly_edges = np.concatenate(poly_tables)
+            sizes = [t.shape[0] for t in poly_tables]
+            self._poly_start = np.concatenate(([0], np.cumsum(sizes))).astype(np.intp)
+            self._poly_group = np.asarray(poly_group, dtype=np.intp)
+            self._poly_src = np.asarray(poly_src, dtype=np.intp)
+            plo = np.array([t[:, _PX : _PY + 1].min(axis=0) for t in poly_tables])
+            phi = np.array([t[:, _PX : _PY + 1].max(axis=0) for t in poly_tables])
+            self._pgrid = _Grid(*_cell_pairs(plo, phi, cs))
+            los.append(plo.min(axis=0))
+            his.append(phi.max(axis=0))
+        lo_all = np.min(los, axis=0)
+        hi_all = np.max(his, axis=0)
+        lo_all.setflags(write=False)
+        hi_all.setflags(write=False)
+        self._bounds = (lo_all, hi_all)
+        return self
+
+    # -- what it holds --------------------------------------------------------------------------
+
+    @property
+    def primitives(self) -> tuple[Primitive, ...]:
+        """The primitives as given to `build`."""
+        return self._primitives
+
+    @property
+    def field_count(self) -> int:
+        """Field primitives after grouping: one per primitive, one per cluster of cloud points."""
+        return self._field_count
+
+    @property
+    def cell_size_m(self) -> float:
+        """The edge of one grid cell."""
+        return self._cs
+
+    @property
+    def bounds(self) -> tuple[FloatArray, FloatArray] | None:
+        """Horizontal (x, y) min and max corners of every obstacle surface, None when empty."""
+        return self._bounds
+
+    def __len__(self) -> int:
+        return len(self._primitives)
+
+    # -- candidates ---------------------------------------------------------------------------
+
+    def _gather(
+        self, lo_x: float, lo_y: float, hi_x: float, hi_y: float
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Element indices and polygon ids (may repeat) listed for the rectangle [lo, hi], and
+        whether the rectangle covers every obstacle (then the lists are complete)."""
+        bounds = self._bounds
+        assert bounds is not None
+        covers = (
+            lo_x <= bounds[0][0]
+            and lo_y <= bounds[0][1]
+            and hi_x >= bounds[1][0]
+            and hi_y >= bounds[1][1]
+        )
+        cs = self._cs
+        ix0 = math.floor(lo_x / cs)
+        iy0 = math.floor(lo_y / cs)
+        ix1 = math.floor(hi_x / cs)
+        iy1 = math.floor(hi_y / cs)
+        has_poly = self._pgrid.count > 0
+        if ix1 - ix0 <= 2 and iy1 - iy0 <= 2:
+            # One dilated list covers the 3 x 3 cells around its own cell.
+            key = (ix0 + 1) * _KEY_SHIFT + (iy0 + 1)
+            pids = self._pgrid.cell(key) if has_poly else _EMPTY_INDEX
+            return self._grid.cell(key), pids, covers
+        n_keys = ((ix1 - ix0) // 3 + 1) * ((iy1 - iy0) // 3 + 1)
+        if covers or n_keys > 4 * (self._grid.count + self._pgrid.count) + 64:
+            return (
+                np.arange(self._elems.shape[0]),
+                np.arange(self._poly_group.shape[0]),
+                True,
+            )
+        cx = np.arange(ix0 + 1, ix1 + 2, 3, dtype=np.int64)
+        cy = np.arange(iy0 + 1, iy1 + 2, 3, dtype=np.int64)
+        keys = (cx[:, None] * _KEY_SHIFT + cy[None, :]).ravel()
+        pids = np.unique(self._pgrid.cells(keys)) if has_poly else _EMPTY_INDEX
+        return self._grid.cells(keys), pids, False
+
+    def _poly_rows(self, pid: int) -> FloatArray:
+        return self._poly_edges[self._poly_start[pid] : self._poly_start[pid + 1]]
+
+    def _capsules_at(
+        self, p: FloatArray, idx: np.ndarray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """For each listed element: the table rows, offset from its axis to p, its length, and the
+        signed surface distance."""
+        blk = self._elems[idx]
+        if p.shape[0] == 3:
+            rel = p - blk[:, _AX : _AZ + 1]
+            D = blk[:, _DX : _DZ + 1]
+            t = np.einsum("ij,ij->i", rel, D) * blk[:, _INV3]
+        else:
+            rel = p - blk[:, _AX : _AY + 1]
+            D = blk[:, _DX : _DY + 1]
+            t = np.einsum("ij,ij->i", rel, D) * blk[:, _INV2]
+        np.clip(t, 0.0, 1.0, out=t)
+        rel -= t[:, None] * D
+        if p.shape[0] == 3:
+            rel[:, 2] *= blk[:, _W]
+        norm = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+        return blk, rel, norm, norm - blk[:, _RAD]
+
+    def _polygons_at(
+        self, p: FloatArray, pids: np.ndarray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance, nearest point and normal (in p's dimension) of each listed polygon."""
+        q = p[None, :2]
+        n = pids.shape[0]
+        sd = np.empty(n)
+        near = np.empty((n, p.shape[0]))
+        nrm = np.zeros((n, p.shape[0]))
+        for k, pid in enumerate(pids.tolist()):
+            d, pt, nv = _polygon_signed(q, self._poly_rows(pid))
+            sd[k] = d[0]
+            near[k, :2] = pt[0]
+            nrm[k, :2] = nv[0]
+        if p.shape[0] == 3:
+            near[:, 2] = p[2]
+        return sd, near, nrm
+
+    # -- queries ------------------------------------------------------------------------------
+
+    def query(self, position: FloatArray, radius_m: float) -> Nearest:
+        """Nearest(points, distances, normals): one entry per field primitive whose surface is
+        within ``radius_m`` of ``position`` (signed: inside counts), in the position's dimension."""
+        p = _as_query(position, "position")
+        dim = p.shape[0]
+        if self._bounds is None:
+            return _empty_nearest(dim)
+        radius = float(radius_m)
+        reach = max(radius, 0.0)
+        idx, pids, _ = self._gather(p[0] - reach, p[1] - reach, p[0] + reach, p[1] + reach)
+        parts_pt: list[FloatArray] = []
+        parts_d: list[FloatArray] = []
+        parts_n: list[FloatArray] = []
+        if idx.shape[0]:
+            blk, off, norm, dist = self._capsules_at(p, idx)
+            sel = np.flatnonzero(dist <= radius)
+            if sel.shape[0] > 1:
+                # One entry per field primitive: its nearest element.
+                grp = blk[sel, _GROUP]
+                order = np.lexsort((dist[sel], grp))
+                g_sorted = grp[order]
+                first = np.empty(order.shape[0], dtype=bool)
+                first[0] = True
+                np.not_equal(g_sorted[1:], g_sorted[:-1], out=first[1:])
+                sel = sel[order[first]]
+            if sel.shape[0]:
+                d = dist[sel]
+                length = norm[sel]
+                # Within rounding of the axis the offset's direction is noise: use a perpendicular.
+                ok = length > 1e-9 * (1.0 + abs(p).max())
+                if ok.all():
+                    normal = off[sel] / length[:, None]
+                else:
+                    normal = _axis_normals(blk[sel], dim)
+                    normal[ok] = off[sel[ok]] / length[ok, None]
+                parts_pt.append(p - d[:, None] * normal)
+                parts_d.append(d)
+                parts_n.append(normal)
+        if pids.shape[0]:
+            pids = np.unique(pids)
+            sd, near, nrm = self._polygons_at(p, pids)
+            keep = sd <= radius
+            parts_pt.append(near[keep])
+            parts_d.append(sd[keep])
+            parts_n.append(nrm[keep])
+        if not parts_d:
+            return _empty_nearest(dim)
+        if len(parts_d) == 1:
+            return Nearest(parts_pt[0], parts_d[0], parts_n[0])
+        return Nearest(np.concatenate(parts_pt), np.concatenate(parts_d), np.concatenate(parts_n))
+
+    def distance(self, position: FloatArray) -> float:
+        """Signed surface distance from ``position`` to the nearest obstacle (inf if none).
+
+        Searches squares of growing size around the position until the nearest candidate lies
+        within the square's guaranteed reach."""
+        p = _as_query(position, "position")
+        if self._bounds is None:
+            return math.inf
+        reach = self._cs
+        while True:
+            idx, pids, complete = self._gather(
+                p[0] - reach, p[1] - reach, p[0] + reach, p[1] + reach
+            )
+            best = math.inf
+            if idx.shape[0]:
+                best = float(self._capsules_at(p, idx)[3].min())
+            if pids.shape[0]:
+                best = min(best, float(self._polygons_at(p, np.unique(pids))[0].min()))
+            if best <= reach or complete:
+                return best
+            reach *= 2.0
+
+    def segment_clearance(self, a: FloatArray, b: FloatArray) -> float:
+        """The exact smallest signed surface distance anywhere on the segment a -> b (inf if no
+        obstacles): segment-capsule distances, and segment-polygon including crossing and inside.
+        Only candidates listed for the segment's box grown by the search reach are evaluated."""
+        pa = _as_query(a, "a")
+        pb = _as_query(b, "b")
+        if pa.shape != pb.shape:
+            raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
+        if self._bounds is None:
+            return math.inf
+        lo_x, hi_x = min(pa[0], pb[0]), max(pa[0], pb[0])
+        lo_y, hi_y = min(pa[1], pb[1]), max(pa[1], pb[1])
+        reach = self._cs
+        while True:
+            idx, pids, complete = self._gather(
+                lo_x - reach, lo_y - reach, hi_x + reach, hi_y + reach
+            )
+            best = math.inf
+            if idx.shape[0]:
+                best = float(self._capsules_along(pa, pb, idx).min())
+            if pids.shape[0]:
+                for pid in np.unique(pids).tolist():
+                    best = min(best, _polygon_along(pa[:2], pb[:2], self._poly_rows(pid)))
+            if best <= reach or complete:
+                return best
+            reach *= 2.0
+
+    def _capsules_along(self, a: FloatArray, b: FloatArray, idx: np.ndarray) -> FloatArray:
+        """Signed surface distance of each listed element to the segment a -> b."""
+        blk = self._elems[idx]
+        d1 = b - a
+        if a.shape[0] == 3:
+            w = blk[:, _W]
+            R = a - blk[:, _AX : _AZ + 1]
+            R[:, 2] *= w  # a planar element sees only the horizontal projection of the segment
+            D = blk[:, _DX : _DZ + 1]
+            aa: FloatArray | float = (d1[0] * d1[0] + d1[1] * d1[1]) + (d1[2] * d1[2]) * w
+            e = blk[:, _E3]
+        else:
+            w = None
+            R = a - blk[:, _AX : _AY + 1]
+            D = blk[:, _DX : _DY + 1]
+            aa = float(d1 @ d1)
+            e = blk[:, _E2]
+        bb = D @ d1
+        c = R @ d1
+        f = np.einsum("ij,ij->i", D, R)
+        return _closest_distance(R, d1, D, aa, bb, c, e, f, w) - blk[:, _RAD]
+
+    def within(self, position: FloatArray, radius_m: float) -> tuple[Primitive, ...]:
+        """The primitives as given whose surface lies within ``radius_m`` of ``position``, in
+        their original order; a cloud comes back reduced to its points within the radius (what a
+        range sensor would see)."""
+        p = _as_query(position, "position")
+        if self._bounds is None:
+            return ()
+        radius = float(radius_m)
+        reach = max(radius, 0.0)
+        idx, pids, _ = self._gather(p[0] - reach, p[1] - reach, p[0] + reach, p[1] + reach)
+        hits: dict[int, Primitive] = {}
+        if idx.shape[0]:
+            idx = np.unique(idx)
+            blk, _, _, dist = self._capsules_at(p, idx)
+            near = blk[dist <= radius]
+            srcs = near[:, _SRC].astype(np.intp)
+            for s in np.unique(srcs).tolist():
+                prim = self._primitives[s]
+                if prim.kind == "cloud":
+                    pts = near[srcs == s][:, _AX : _AX + prim.dim]
+                    hits[s] = Primitive("cloud", pts, 0.0)
+                else:
+                    hits[s] = prim
+        if pids.shape[0]:
+            pids = np.unique(pids)
+            sd = self._polygons_at(p, pids)[0]
+            for pid in pids[sd <= radius].tolist():
+                s = int(self._poly_src[pid])
+                hits[s] = self._primitives[s]
+        return tuple(hits[s] for s in sorted(hits))
+
+
+def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) -> FloatArray:
+    """The packed element table, long segments cut into pieces of at most one cell (x, y)."""
+    len_xy = np.sqrt(dirs[:, 0] ** 2 + dirs[:, 1] ** 2)
+    pieces = np.maximum(1, np.ceil(len_xy / cs)).astype(np.int64)
+    row = np.repeat(np.arange(starts.shape[0]), pieces)
+    k = np.arange(row.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    frac = (k / pieces[row])[:, None]
+    step = dirs[row] / pieces[row][:, None]
+    a = starts[row] + frac * dirs[row]
+    elems = np.zeros((row.shape[0], _NCOL))
+    elems[:, _AX : _AZ + 1] = a
+    elems[:, _DX : _DZ + 1] = step
+    elems[:, _W] = meta[row, 0]
+    elems[:, _RAD] = meta[row, 1]
+    elems[:, _GROUP] = meta[row, 2]
+    elems[:, _SRC] = meta[row, 3]
+    e3 = np.einsum("ij,ij->i", step, step)
+    e2 = step[:, 0] ** 2 + step[:, 1] ** 2
+    elems[:, _E3] = e3
+    elems[:, _E2] = e2
+    elems[:, _INV3] = np.divide(1.0, e3, out=np.zeros_like(e3), where=e3 > 0)
+    elems[:, _INV2] = np.divide(1.0, e2, out=np.zeros_like(e2), where=e2 > 0)
+    return elems
+
+
+def _axis_normals(rows: FloatArray, dim: int) -> FloatArray:
+    """A unit normal for a query point on an element's axis: perpendicular to the element in the
+    horizontal plane (x for a point or a vertical element), so that it reaches the surface."""
+    dx = rows[:, _DX]
+    dy = rows[:, _DY]
+    length = np.hypot(dx, dy)
+    normal = np.zeros((rows.shape[0], dim))
+    flat = length > 0
+    normal[flat, 0] = -dy[flat] / length[flat]
+    normal[flat, 1] = dx[flat] / length[flat]
+    normal[~flat, 0] = 1.0
+    return normal

@@ -1,0 +1,344 @@
+"""Obstacle geometry and its grid index, checked against plain-Python brute-force references."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from apf_companion.errors import InputError
+from apf_companion.geometry import ObstacleSet, Primitive, cluster_points
+
+# ---------------------------------------------------------------------------------------------
+# References: one primitive at a time, scalar Python, written independently of the vectorised code.
+
+
+def _point_segment(p: list[float], a: list[float], b: list[float]) -> float:
+    d = [bi - ai for ai, bi in zip(a, b, strict=True)]
+    dd = sum(x * x for x in d)
+    t = 0.0 if dd == 0 else sum((pi - ai) * di for pi, ai, di in zip(p, a, d, strict=True)) / dd
+    t = min(1.0, max(0.0, t))
+    return math.dist(p, [ai + t * di for ai, di in zip(a, d, strict=True)])
+
+
+def _winding_inside(p: list[float], ring: list[list[float]]) -> bool:
+    """Inside by the winding angle (a different algorithm from the code's crossing count)."""
+    total = 0.0
+    for i in range(len(ring)):
+        ax, ay = ring[i][0] - p[0], ring[i][1] - p[1]
+        bx, by = ring[(i + 1) % len(ring)][0] - p[0], ring[(i + 1) % len(ring)][1] - p[1]
+        total += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
+    return abs(total) > math.pi
+
+
+def ref_distance(prim: Primitive, p: list[float]) -> float:
+    """Signed surface distance of p to one primitive (horizontal when either side is 2-D)."""
+    d = 2 if (prim.dim == 2 or len(p) == 2) else 3
+    q = list(p[:d])
+    pts = [list(row[:d]) for row in prim.points.tolist()]
+    if prim.kind in ("point", "sphere"):
+        return math.dist(q, pts[0]) - prim.radius
+    if prim.kind == "cloud":
+        return min(math.dist(q, x) for x in pts)
+    if prim.kind in ("segment", "polyline"):
+        return min(_point_segment(q, a, b) for a, b in itertools.pairwise(pts)) - prim.radius
+    ring = pts[:-1] if pts[0] == pts[-1] else pts
+    edge = min(_point_segment(q, ring[i], ring[(i + 1) % len(ring)]) for i in range(len(ring)))
+    return -edge if _winding_inside(q, ring) else edge
+
+
+def ref_set_distance(prims: list[Primitive], p: list[float]) -> float:
+    return min((ref_distance(x, p) for x in prims), default=math.inf)
+
+
+# ---------------------------------------------------------------------------------------------
+# Strategies.
+
+coord = st.floats(-4.0, 4.0, allow_nan=False, allow_infinity=False)
+radius = st.floats(0.0, 1.0)
+
+
+def point_of(dim: int) -> st.SearchStrategy[list[float]]:
+    return st.lists(coord, min_size=dim, max_size=dim)
+
+
+@st.composite
+def primitives(
+    draw: st.DrawFn,
+    kinds: tuple[str, ...] = ("point", "sphere", "segment", "polyline", "polygon", "cloud"),
+) -> Primitive:
+    kind = draw(st.sampled_from(kinds))
+    dim = draw(st.sampled_from((2, 3)))
+    if kind == "point":
+        return Primitive("point", np.array([draw(point_of(dim))]), draw(radius))
+    if kind == "sphere":
+        return Primitive("sphere", np.array([draw(point_of(dim))]), draw(st.floats(0.05, 1.5)))
+    if kind == "segment":
+        return Primitive(
+            "segment", np.array(draw(st.lists(point_of(dim), min_size=2, max_size=2))), draw(radius)
+        )
+    if kind == "polyline":
+        pts = draw(st.lists(point_of(dim), min_size=2, max_size=6))
+        if draw(st.booleans()) and len(pts) >= 3:
+            pts.append(list(pts[0]))
+        return Primitive("polyline", np.array(pts), draw(radius))
+    if kind == "polygon":
+        # A star-shaped polygon (vertices sorted by angle around a centre) is always simple.
+        centre = draw(point_of(2))
+        n = draw(st.integers(3, 7))
+        angles = sorted(
+            draw(
+                st.lists(
+                    st.floats(0, 2 * math.pi, exclude_max=True), min_size=n, max_size=n, unique=True
+                )
+            )
+        )
+        assume(
+            all(
+                b - a > 0.2
+                for a, b in zip(angles, [*angles[1:], angles[0] + 2 * math.pi], strict=True)
+            )
+        )
+        rs = draw(st.lists(st.floats(0.3, 2.5), min_size=n, max_size=n))
+        pts = [
+            [centre[0] + r * math.cos(t), centre[1] + r * math.sin(t)]
+            for r, t in zip(rs, angles, strict=True)
+        ]
+        if draw(st.booleans()):
+            pts.reverse()  # clockwise as well as counter-clockwise
+        return Primitive("polygon", np.array(pts))
+    return Primitive("cloud", np.array(draw(st.lists(point_of(dim), min_size=1, max_size=30))))
+
+
+cell_sizes = st.sampled_from((0.3, 1.0, 2.5))
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class TestDistance:
+    @SETTINGS
+    @given(prim=primitives(), p=st.one_of(point_of(2), point_of(3)), cell=cell_sizes)
+    def test_matches_reference_for_every_kind(
+        self, prim: Primitive, p: list[float], cell: float
+    ) -> None:
+        """distance() equals the brute-force signed distance for every kind, 2-D and 3-D."""
+        obstacles = ObstacleSet.build([prim], cell_size_m=cell)
+        assert obstacles.distance(np.array(p)) == pytest.approx(ref_distance(prim, p), abs=1e-9)
+
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=8),
+        p=st.one_of(point_of(2), point_of(3)),
+        cell=cell_sizes,
+        far=st.floats(0.0, 30.0),
+    )
+    def test_set_distance_is_nearest_anywhere(
+        self, prims: list[Primitive], p: list[float], cell: float, far: float
+    ) -> None:
+        """distance() of a set is the least reference distance, also far outside the map."""
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        q = [p[0] + far, *p[1:]]
+        assert obstacles.distance(np.array(q)) == pytest.approx(
+            ref_set_distance(prims, q), abs=1e-9
+        )
+
+    def test_polygon_inside_is_negative(self) -> None:
+        """A point inside a polygon has minus its distance to the boundary."""
+        square = Primitive("polygon", np.array([[0, 0], [4, 0], [4, 4], [0, 4]]))
+        obstacles = ObstacleSet.build([square], cell_size_m=0.5)
+        assert obstacles.distance(np.array([1.0, 2.0])) == pytest.approx(-1.0)
+        assert obstacles.distance(np.array([2.0, 2.0, -30.0])) == pytest.approx(-2.0)
+
+    def test_closed_polyline_is_a_wall_not_a_solid(self) -> None:
+        """Inside a ring wall the distance is positive: it is a wall one can be inside of."""
+        ring = Primitive("polyline", np.array([[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]))
+        obstacles = ObstacleSet.build([ring])
+        assert obstacles.distance(np.array([2.0, 2.0])) == pytest.approx(2.0)
+
+    def test_2d_sphere_is_a_vertical_cylinder(self) -> None:
+        """A sphere given in 2-D acts at every altitude, a 3-D one only near its centre."""
+        disc = ObstacleSet.build([Primitive("sphere", np.array([[0.0, 0.0]]), 1.0)])
+        ball = ObstacleSet.build([Primitive("sphere", np.array([[0.0, 0.0, 0.0]]), 1.0)])
+        assert disc.distance(np.array([0.0, 2.0, -50.0])) == pytest.approx(1.0)
+        assert ball.distance(np.array([0.0, 2.0, -50.0])) == pytest.approx(math.hypot(2, 50) - 1)
+
+
+class TestQuery:
+    @SETTINGS
+    @given(
+        prims=st.lists(
+            primitives(("point", "sphere", "segment", "polyline", "polygon")), max_size=10
+        ),
+        p=st.one_of(point_of(2), point_of(3)),
+        r=st.floats(0.0, 4.0),
+        cell=cell_sizes,
+    )
+    def test_index_returns_what_a_scan_returns(
+        self, prims: list[Primitive], p: list[float], r: float, cell: float
+    ) -> None:
+        """query() lists exactly the primitives a brute-force scan finds within the radius."""
+        ref = sorted(ref_distance(x, p) for x in prims)
+        assume(all(abs(d - r) > 1e-7 for d in ref))
+        got = ObstacleSet.build(prims, cell_size_m=cell).query(np.array(p), r)
+        assert np.sort(got.distances) == pytest.approx([d for d in ref if d <= r], abs=1e-9)
+
+    @SETTINGS
+    @given(prim=primitives(), p=st.one_of(point_of(2), point_of(3)))
+    def test_nearest_points_lie_on_the_surface(self, prim: Primitive, p: list[float]) -> None:
+        """Each nearest point is on the primitive's surface, at |distance| from the query.
+
+        (Inside an inflated polyline the depth is that of its deepest segment, a union of
+        capsules whose nearest surface point is not sought, so that case is left out.)"""
+        got = ObstacleSet.build([prim]).query(np.array(p), 100.0)
+        assert len(got) >= 1
+        for point, dist in zip(got.points, got.distances, strict=True):
+            if prim.kind == "polyline" and dist < 0:
+                continue
+            assert ref_distance(prim, point.tolist()) == pytest.approx(0.0, abs=1e-7)
+            assert np.linalg.norm(np.array(p) - point) == pytest.approx(abs(dist), abs=1e-9)
+
+    @SETTINGS
+    @given(prim=primitives(), p=st.one_of(point_of(2), point_of(3)))
+    def test_normals_are_unit_and_point_away(self, prim: Primitive, p: list[float]) -> None:
+        """e_OR is a unit vector; the query point is the nearest point plus distance times e_OR,
+        so it points from the obstacle to the query outside and out of the solid inside."""
+        got = ObstacleSet.build([prim]).query(np.array(p), 100.0)
+        assert got.points.shape == got.normals.shape == (len(got), len(p))
+        assert np.linalg.norm(got.normals, axis=1) == pytest.approx(1.0)
+        expected = got.points + got.distances[:, None] * got.normals
+        assert expected == pytest.approx(np.tile(p, (len(got), 1)), abs=1e-9)
+
+    def test_one_entry_per_field_primitive(self) -> None:
+        """A polyline contributes one entry (its nearest point), not one per segment."""
+        wall = Primitive("polyline", np.array([[0, 0], [1, 0], [2, 0], [3, 0]]))
+        got = ObstacleSet.build([wall], cell_size_m=0.5).query(np.array([1.5, 0.5]), 2.0)
+        assert got.distances.tolist() == pytest.approx([0.5])
+        assert got.points == pytest.approx(np.array([[1.5, 0.0]]))
+
+    def test_results_in_query_dimension(self) -> None:
+        """A 2-D query against a 3-D primitive uses its horizontal projection."""
+        ball = ObstacleSet.build([Primitive("sphere", np.array([[0.0, 0.0, -10.0]]), 1.0)])
+        got = ball.query(np.array([3.0, 0.0]), 5.0)
+        assert got.points == pytest.approx(np.array([[1.0, 0.0]]))
+        assert got.distances.tolist() == pytest.approx([2.0])
+
+
+class TestSegmentClearance:
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=6),
+        dim=st.sampled_from((2, 3)),
+        data=st.data(),
+        cell=cell_sizes,
+    )
+    def test_matches_dense_sampling(
+        self, prims: list[Primitive], dim: int, data: st.DataObject, cell: float
+    ) -> None:
+        """The exact clearance lies between the sampled minimum and it minus half the spacing
+        (signed distance is 1-Lipschitz), and never exceeds either endpoint's distance."""
+        a = data.draw(point_of(dim))
+        b = data.draw(point_of(dim))
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        got = obstacles.segment_clearance(np.array(a), np.array(b))
+        n = 400
+        samples = [
+            [ai + (bi - ai) * k / n for ai, bi in zip(a, b, strict=True)] for k in range(n + 1)
+        ]
+        sampled = min(ref_set_distance(prims, s) for s in samples)
+        half_spacing = math.dist(a, b) / n / 2
+        assert sampled - half_spacing - 1e-9 <= got <= sampled + 1e-9
+        assert got <= obstacles.distance(np.array(a)) + 1e-12
+        assert got <= obstacles.distance(np.array(b)) + 1e-12
+
+    def test_thin_wall_crossed_gives_no_clearance(self) -> None:
+        """A step that jumps a zero-thickness wall has clearance <= 0 though both ends are clear."""
+        wall = ObstacleSet.build([Primitive("segment", np.array([[1.0, -5.0], [1.0, 5.0]]))])
+        a, b = np.array([0.95, 0.0]), np.array([1.05, 0.0])
+        assert wall.distance(a) > 0 and wall.distance(b) > 0
+        assert wall.segment_clearance(a, b) <= 0.0
+
+    def test_segment_through_polygon_reports_its_depth(self) -> None:
+        """Crossing a solid square through its middle gives minus half its width."""
+        square = Primitive("polygon", np.array([[0, 0], [2, 0], [2, 2], [0, 2]]))
+        obstacles = ObstacleSet.build([square], cell_size_m=0.5)
+        got = obstacles.segment_clearance(np.array([-1.0, 1.0]), np.array([3.0, 1.0]))
+        assert got == pytest.approx(-1.0)
+
+
+class TestClouds:
+    @pytest.mark.parametrize("per_metre", [10, 100, 1000])
+    def test_sampled_wall_acts_like_its_polyline(self, per_metre: int) -> None:
+        """A wall sampled at 10-1000 points per metre is one field primitive whose nearest
+        distance matches the polyline's within the sampling spacing."""
+        xs = np.linspace(0.0, 5.0, 5 * per_metre + 1)
+        cloud = Primitive("cloud", np.c_[xs, np.zeros_like(xs)])
+        line = Primitive("polyline", np.array([[0.0, 0.0], [5.0, 0.0]]))
+        sampled = ObstacleSet.build([cloud], cell_size_m=1.0)
+        exact = ObstacleSet.build([line], cell_size_m=1.0)
+        assert sampled.field_count == 1
+        for p in ([2.53, 0.4], [-0.3, 0.2], [4.97, -0.8]):
+            got = sampled.query(np.array(p), 1.0)
+            want = exact.query(np.array(p), 1.0)
+            assert len(got) == len(want) == 1
+            assert got.distances[0] == pytest.approx(want.distances[0], abs=1.0 / per_metre)
+
+    def test_separate_blobs_are_separate_clusters(self) -> None:
+        """Points farther apart than the link distance in non-adjacent cells stay apart."""
+        pts = np.array([[0.0, 0.0], [0.1, 0.0], [3.0, 0.0], [3.1, 0.1], [0.0, 3.0]])
+        labels = cluster_points(pts, 0.5)
+        assert labels[0] == labels[1] and labels[2] == labels[3]
+        assert len({labels[0], labels[2], labels[4]}) == 3
+
+    @SETTINGS
+    @given(pts=st.lists(point_of(3), min_size=1, max_size=40), link=st.floats(0.2, 2.0))
+    def test_close_points_share_a_cluster(self, pts: list[list[float]], link: float) -> None:
+        """Any two points closer than the link distance are in the same cluster."""
+        arr = np.array(pts)
+        labels = cluster_points(arr, link)
+        for i in range(len(pts)):
+            for j in range(i + 1, len(pts)):
+                if math.dist(pts[i], pts[j]) < link:
+                    assert labels[i] == labels[j]
+
+
+class TestWithin:
+    def test_returns_primitives_as_given_and_cloud_points_in_range(self) -> None:
+        """within() returns the given primitives in range, and only the cloud points in range."""
+        near = Primitive("segment", np.array([[0.0, 1.0], [2.0, 1.0]]))
+        far = Primitive("sphere", np.array([[10.0, 0.0]]), 0.5)
+        cloud = Primitive("cloud", np.array([[0.5, 0.0], [5.0, 0.0]]))
+        got = ObstacleSet.build([near, far, cloud]).within(np.array([0.0, 0.0]), 1.5)
+        assert got[0] is near
+        assert len(got) == 2
+        assert got[1].kind == "cloud"
+        assert got[1].points.tolist() == [[0.5, 0.0]]
+
+
+class TestEmptyAndInput:
+    def test_empty_set(self) -> None:
+        """An empty set: no entries, infinite distance and clearance, no bounds."""
+        for obstacles in (ObstacleSet.empty(), ObstacleSet.build([])):
+            assert len(obstacles) == 0 and obstacles.field_count == 0
+            assert len(obstacles.query(np.array([0.0, 0.0, 0.0]), 5.0)) == 0
+            assert obstacles.query(np.array([0.0, 0.0, 0.0]), 5.0).points.shape == (0, 3)
+            assert obstacles.distance(np.array([1.0, 2.0])) == math.inf
+            assert obstacles.segment_clearance(np.zeros(2), np.ones(2)) == math.inf
+            assert obstacles.within(np.zeros(2), 10.0) == ()
+            assert obstacles.bounds is None
+
+    @pytest.mark.parametrize("cell", [0.0, -1.0, math.nan, math.inf])
+    def test_bad_cell_size_is_rejected(self, cell: float) -> None:
+        """A cell size that is not a finite positive number is an InputError naming it."""
+        with pytest.raises(InputError, match="cell_size_m"):
+            ObstacleSet.build([], cell_size_m=cell)
+
+    def test_non_primitive_is_rejected(self) -> None:
+        """Something that is not a Primitive is an InputError naming its index."""
+        with pytest.raises(InputError, match=r"primitives\[0\]"):
+            ObstacleSet.build([{"type": "point"}])  # type: ignore[list-item]
