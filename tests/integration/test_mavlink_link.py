@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -35,6 +37,11 @@ class FakeClock:
 
     def __call__(self) -> float:
         return self.t
+
+    @staticmethod
+    def real() -> Callable[[], float]:
+        """The real monotonic clock, for runs against the stub's own real-time loop."""
+        return time.monotonic
 
 
 def wait_for(predicate: Callable[[], Any], timeout_s: float = 5.0) -> Any:
@@ -99,7 +106,7 @@ def clock() -> FakeClock:
     return FakeClock()
 
 
-def make_link(port: int, clock: FakeClock, **overrides: Any) -> MavlinkLink:
+def make_link(port: int, clock: Callable[[], float], **overrides: Any) -> MavlinkLink:
     cfg = VehicleConfig(mavlink_url=f"udpin:127.0.0.1:{port}", link_timeout_s=3.0, **overrides)
     return MavlinkLink(cfg, clock=clock)
 
@@ -405,3 +412,100 @@ class TestSigning:
             assert msg.get_signed() and msg.get_link_id() == 7
             for peer in (good, unsigned, forger):
                 peer.close()
+
+
+# ---- against the real SITL stub ------------------------------------------------------------
+
+
+def fly_to(
+    link: MavlinkLink, sitl: Any, target: tuple[float, float, float], timeout_s: float
+) -> Any:
+    """Stream position targets at 20 Hz until the stub's true position is within 0.3 m."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        link.send_position_target(target)
+        truth = sitl.truth()
+        if math.dist(truth.position, target) < 0.3:
+            return truth
+        time.sleep(0.05)
+    raise AssertionError(f"never reached {target}: at {sitl.truth().position}")
+
+
+def accepted(handle: Any) -> None:
+    assert handle.wait(5.0) == mavlink.MAV_RESULT_ACCEPTED, handle.describe()
+
+
+@pytest.fixture
+def stub_options(port: int) -> Any:
+    from sitl.runner import SitlOptions
+
+    return SitlOptions(mavlink_url=f"udpout:127.0.0.1:{port}", ekf_delay_s=0.3, speedup=1.0)
+
+
+class TestAgainstSitl:
+    def test_ardupilot_guided_arm_takeoff_fly(self, port: int, stub_options: Any) -> None:
+        """Against apf-sitl as ArduCopter: GUIDED, arm, take off, fly a position target."""
+        from sitl.runner import Sitl
+
+        with Sitl(stub_options) as sitl, make_link(port, FakeClock.real()) as link:
+            assert link.wait_heartbeat(5.0)
+            assert link.state().flavor == "ardupilot"
+            accepted(link.request_intervals({32: 20.0})[0])
+            wait_for(lambda: link.state().position_ned is not None)
+            accepted(link.set_mode("GUIDED"))
+            accepted(link.arm(True))
+            accepted(link.takeoff(2.0))
+            wait_for(lambda: (link.state().position_ned or (0, 0, 0))[2] < -1.7, timeout_s=10.0)
+            truth = fly_to(link, sitl, (2.0, 0.0, -2.0), timeout_s=15.0)
+            assert not truth.collision
+            wait_for(
+                lambda: math.dist(link.state().position_ned or (9, 9, 9), truth.position) < 0.5
+            )
+            assert link.state().mode == "GUIDED" and link.state().armed
+
+    def test_px4_offboard_after_stream(self, port: int, stub_options: Any) -> None:
+        """Against apf-sitl as PX4: setpoints stream first, then OFFBOARD and arm are accepted."""
+        from dataclasses import replace as with_
+
+        from sitl.runner import Sitl
+
+        with (
+            Sitl(with_(stub_options, flavor="px4")) as sitl,
+            make_link(port, FakeClock.real()) as link,
+        ):
+            assert link.wait_heartbeat(5.0)
+            assert link.state().flavor == "px4"
+            wait_for(lambda: link.state().position_ned is not None)
+            stop = threading.Event()
+
+            def stream() -> None:  # PX4 wants a live setpoint stream before and in OFFBOARD
+                while not stop.wait(0.05):
+                    link.send_position_target((0.0, 0.0, -2.0))
+
+            streamer = threading.Thread(target=stream, daemon=True)
+            streamer.start()
+            try:
+                time.sleep(1.5)
+                accepted(link.set_mode("OFFBOARD"))
+                accepted(link.arm(True))
+                wait_for(lambda: math.dist(sitl.truth().position, (0, 0, -2)) < 0.3, 15.0)
+            finally:
+                stop.set()
+                streamer.join()
+            assert link.state().mode == "OFFBOARD"
+
+    def test_signed_stub(self, port: int, stub_options: Any, key_file: Path) -> None:
+        """With the same key on both sides the stub is believed and answers our commands."""
+        from dataclasses import replace as with_
+
+        from sitl.runner import Sitl
+
+        signing = SigningConfig(key_file=str(key_file), link_id=1)
+        with (
+            Sitl(with_(stub_options, signing_key_file=key_file)),
+            make_link(port, FakeClock.real(), signing=signing) as link,
+        ):
+            assert link.wait_heartbeat(5.0)
+            accepted(link.request_intervals({32: 10.0})[0])
+            counters = link.state().counters
+            assert counters.believed > 0 and counters.bad_signature == 0
