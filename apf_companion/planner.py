@@ -133,6 +133,9 @@ class Obstacles(Protocol):
     def segment_clearance(self, a: FloatArray, b: FloatArray) -> float:
         """The smallest signed surface distance anywhere on the segment a -> b."""
 
+    def distance(self, position: FloatArray) -> float:
+        """The signed surface distance of the nearest obstacle (inf if none)."""
+
 
 # ---------------------------------------------------------------------------------------------
 # Forces and potentials (ALGORITHM.md, "Forces"): pure functions of nearest points.
@@ -216,9 +219,17 @@ Status = Literal["moving", "reached", "stalled", "escaping", "blocked"]
 Mode = Literal["field", "follow", "direct"]
 
 # Stall: no improvement of the best distance to the goal by STALL_PROGRESS_STEPS step lengths
-# within STALL_WINDOW_STEPS steps. A step-length-relative window keeps it scale-free.
+# within a window of STALL_WINDOW_STEPS steps in which the walker stayed within STALL_RADIUS_STEPS
+# step lengths of where the window began (a local minimum holds it; a slide along a wall that
+# makes no progress yet moves on is not a stall), or no progress at all for STALL_LIMIT_STEPS.
+# Counted in steps and step lengths, so the rule is scale-free.
 STALL_WINDOW_STEPS = 60
+# With the escape off the walker is the paper's plain one: it leaves a near-equilibrium only by
+# chance bounces (S1's ring), so it gets a longer window before it is declared stalled.
+PAPER_STALL_WINDOW_STEPS = 200
 STALL_PROGRESS_STEPS = 0.5
+STALL_RADIUS_STEPS = 2.0
+STALL_LIMIT_STEPS = 1500
 # A reversal (heading turned by more than 90 degrees) is damped by stepping along the mean of the
 # two headings; when the mean is shorter than this fraction of a step the walker is sitting on an
 # equilibrium (period-2 oscillation) and the stall is declared at once.
@@ -246,6 +257,8 @@ _ROTATIONS_DEG = (
     180,
 )
 _SHORTENINGS = (1.0, 0.5, 0.25)
+# Boundary following halves its standoff after each full loop down to this fraction of it.
+_MIN_STANDOFF_FRACTION = 0.2
 # Boundary following gives up (blocked) after this many steps of one escape; it also ends
 # (blocked) when it comes back to its hit point without a way to the goal.
 FOLLOW_MAX_STEPS = 4000
@@ -255,7 +268,8 @@ FOLLOW_MAX_STEPS = 4000
 class PlannerState:
     """What the planner remembers between steps (small, immutable, tuples only).
 
-    - ``best_distance_m``/``since_progress``: stall detection on the best distance to the goal;
+    - ``best_distance_m``, ``since_progress``, ``window_*``: stall detection on the best distance
+      to the goal; ``stalled`` once a stall is declared;
     - ``last_heading``: the direction of the last step taken, to damp reversals;
     - ``mode``: ``field`` (APF), ``follow`` (boundary following) or ``direct`` (line to the goal);
     - ``hit_*``: where boundary following started (Bug2's hit point) and its distance to the goal.
@@ -264,6 +278,9 @@ class PlannerState:
     steps: int = 0
     best_distance_m: float = math.inf
     since_progress: int = 0
+    window_anchor: tuple[float, ...] | None = None
+    window_steps: int = 0
+    stalled: bool = False
     last_heading: tuple[float, ...] | None = None
     mode: Mode = "field"
     hit_point: tuple[float, ...] | None = None
@@ -330,7 +347,8 @@ def plan_step(
         clr = obstacles.segment_clearance(x, g) if rho_g > 0 else _nearest(near)
         if clr > params.robot_radius_m:
             heading = offset / rho_g if rho_g > 0 else zero
-            return result(g.copy(), heading, "reached", _advance(state, rho_g, step_m), clr)
+            reached = replace(state, steps=state.steps + 1)
+            return result(g.copy(), heading, "reached", reached, clr)
 
     if state.mode == "direct":
         return _direct_step(x, g, obstacles, params, state, near, result)
@@ -344,39 +362,71 @@ def plan_step(
     heading = force / norm if norm > 0 else zero
     scale = 1.0
     equilibrium = norm == 0.0
-    if state.last_heading is not None and not equilibrium:
+    reversal = False
+    # The damping is ours, like the escape: with the escape off the walker is the paper's plain
+    # fixed-step one, whose bounces are what carry it through S1's ring (ALGORITHM.md).
+    if params.escape and state.last_heading is not None and not equilibrium:
         last = np.asarray(state.last_heading)
         if float(heading @ last) < 0.0:
             # A reversal: period-2 oscillation in front of an obstacle end, or a zig-zag along a
-            # wall. Step along the mean of both headings; near an equilibrium that step vanishes.
+            # wall. Step along the mean of both headings (their common, tangential part): the
+            # walker slides along the wall instead of bouncing off it; at an equilibrium the
+            # mean vanishes. The remembered heading stays the one that was not reversed, so a
+            # slide goes on while the force keeps pointing back.
+            reversal = True
             mean = 0.5 * (heading + last)
             scale = float(np.sqrt(mean @ mean))
             if scale < _EQUILIBRIUM_FRACTION:
                 equilibrium = True
             else:
                 heading = mean / scale
-    new = _advance(state, rho_g, step_m)
-    if equilibrium:
-        new = replace(new, since_progress=STALL_WINDOW_STEPS)
-    if new.since_progress >= STALL_WINDOW_STEPS:
+    window = STALL_WINDOW_STEPS if params.escape else PAPER_STALL_WINDOW_STEPS
+    new, stall = _advance(state, x, rho_g, step_m, window)
+    if stall or equilibrium or state.stalled:
         return _on_stall(x, g, obstacles, params, new, near, result)
     length = min(step_m * scale, rho_g)
     found = _safe_step(x, heading, length, obstacles, params)
     if found is None:
         return result(x.copy(), heading, "blocked", new, _nearest(near))
     target, direction, clr = found
-    new = replace(new, last_heading=tuple(direction.tolist()))
+    if not reversal:
+        new = replace(new, last_heading=tuple(direction.tolist()))
     return result(target, direction, "moving", new, clr)
 
 
 _ResultFn = Callable[[FloatArray, FloatArray, Status, PlannerState, float], StepResult]
 
 
-def _advance(state: PlannerState, rho_g: float, step_m: float) -> PlannerState:
-    """Count one step; progress is an improvement of the best distance by a part of a step."""
+def _advance(
+    state: PlannerState, x: FloatArray, rho_g: float, step_m: float, window: int
+) -> tuple[PlannerState, bool]:
+    """Count one step for stall detection; True when this step completes a stall (see
+    STALL_WINDOW_STEPS). Progress is an improvement of the best distance by a part of a step."""
+    here = tuple(x.tolist())
     if rho_g < state.best_distance_m - STALL_PROGRESS_STEPS * step_m:
-        return replace(state, steps=state.steps + 1, best_distance_m=rho_g, since_progress=0)
-    return replace(state, steps=state.steps + 1, since_progress=state.since_progress + 1)
+        fresh = replace(
+            state,
+            steps=state.steps + 1,
+            best_distance_m=rho_g,
+            since_progress=0,
+            window_anchor=here,
+            window_steps=0,
+        )
+        return fresh, False
+    counted = replace(
+        state,
+        steps=state.steps + 1,
+        since_progress=state.since_progress + 1,
+        window_steps=state.window_steps + 1,
+    )
+    if counted.since_progress >= STALL_LIMIT_STEPS:
+        return counted, True
+    if counted.window_steps < window or counted.window_anchor is None:
+        return counted, False
+    moved = x - np.asarray(counted.window_anchor)
+    if float(np.sqrt(moved @ moved)) < STALL_RADIUS_STEPS * step_m:
+        return counted, True
+    return replace(counted, window_anchor=here, window_steps=0), False
 
 
 def _nearest(near: Any) -> float:
@@ -435,12 +485,11 @@ def _on_stall(
 ) -> StepResult:
     """A stall: hold (escape off, the paper's behaviour) or start the escape in ``direct`` mode,
     which walks the line to the goal and follows a boundary where the line is blocked."""
-    fresh = state.since_progress == STALL_WINDOW_STEPS
-    events = state.stuck_events + (1 if fresh else 0)
+    events = state.stuck_events + (0 if state.stalled else 1)
     if not params.escape:
-        new = replace(state, stuck_events=events)
+        new = replace(state, stuck_events=events, stalled=True)
         return result(x.copy(), np.zeros_like(x), "stalled", new, _nearest(near))
-    new = replace(state, stuck_events=state.stuck_events + 1, mode="direct", since_progress=0)
+    new = replace(state, stuck_events=events, mode="direct", since_progress=0, window_steps=0)
     return _direct_step(x, g, obstacles, params, new, near, result)
 
 
@@ -461,7 +510,15 @@ def _direct_step(
     target = x + min(params.step, rho_g) * heading
     clr = obstacles.segment_clearance(x, target)
     rr = params.robot_radius_m
-    if clr > rr and (clr >= _standoff(params) or obstacles.segment_clearance(x, g) > rr):
+    standoff = _standoff(params)
+    # Closer than the standoff only on a line to the goal that keeps a quarter of the standoff's
+    # margin (a narrow passage such as S1's ring is fine, a grazing tangent is not), or, for a goal
+    # nearer an obstacle than that, the goal's own clearance.
+    line_margin = rr + 0.25 * (standoff - rr)
+    if clr > rr and (
+        clr >= standoff
+        or obstacles.segment_clearance(x, g) >= min(line_margin, obstacles.distance(g)) - 1e-9
+    ):
         new = replace(state, steps=state.steps + 1, last_heading=tuple(heading.tolist()))
         return result(target, heading, "escaping", new, clr)
     near_follow = obstacles.query(x, _follow_radius(params))
@@ -480,6 +537,7 @@ def _direct_step(
         follow_side=side,
         follow_steps=0,
         left_hit=False,
+        follow_standoff_m=_standoff(params),
     )
     return _follow_step(x, g, obstacles, params, new, near_follow, result, leave=False)
 
@@ -514,8 +572,13 @@ def _follow_step(
         back = np.asarray(state.hit_point) - x
         away = state.left_hit or float(np.sqrt(back @ back)) > 2.0 * params.step
         if state.left_hit and float(np.sqrt(back @ back)) < params.step:
-            # Around the whole obstacle without a way to the goal: no safe route from here.
-            return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
+            # Around the whole obstacle without a way to the goal. A closer standoff may find the
+            # narrow passages the wider one went round (S1's ring); after that, no safe route.
+            closer = rr + 0.5 * (state.follow_standoff_m - rr)
+            if closer - rr < _MIN_STANDOFF_FRACTION * (_standoff(params) - rr):
+                return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
+            away = False
+            state = replace(state, follow_standoff_m=closer, follow_steps=0)
         state = replace(state, left_hit=away)
     if state.follow_steps >= FOLLOW_MAX_STEPS:
         return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
@@ -526,7 +589,7 @@ def _follow_step(
     side = state.follow_side
     tangent[0], tangent[1] = -side * normal[1], side * normal[0]
     # Steer back to the standoff: towards the surface when farther, away when closer.
-    pull = max(-1.0, min(1.0, (distance - _standoff(params)) / params.step))
+    pull = max(-1.0, min(1.0, (distance - state.follow_standoff_m) / params.step))
     heading = tangent - pull * normal
     heading /= float(np.sqrt(heading @ heading))
     found = _safe_step(x, heading, params.step, obstacles, params, turn_sign=side)

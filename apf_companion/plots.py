@@ -1,0 +1,138 @@
+"""Figures of a simulated run, as the paper draws them (figures 8-28): the path over the obstacles,
+the attraction and repulsion energies against steps, and the potential surface.
+
+Owns drawing only; matplotlib is an optional extra (``pip install 'apf-companion[plot]'``) and is
+imported here, lazily, so that the planner and the daemon never need it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apf_companion.errors import InputError
+from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
+from apf_companion.planner import PlannerKind, evaluate_field
+from apf_companion.scenario import Scenario
+from apf_companion.simulate import SimResult, build_obstacles
+
+SURFACE_GRID = 90  # grid points per side of the potential surface
+
+
+def require_matplotlib() -> None:
+    """Raise a clear `InputError` when the optional matplotlib extra is missing."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise InputError(
+            "--plot",
+            "needs matplotlib, the optional 'plot' extra: pip install 'apf-companion[plot]'",
+        )
+
+
+def plot_run(
+    scenario: Scenario, result: SimResult, path: Path, obstacles: ObstacleSet | None = None
+) -> None:
+    """Write a PNG at ``path`` with the paper's three views of ``result`` on ``scenario``."""
+    require_matplotlib()
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display on a companion computer or in CI
+    import matplotlib.pyplot as plt
+
+    world = build_obstacles(scenario) if obstacles is None else obstacles
+    fig = plt.figure(figsize=(16, 5.2))
+    ax_path = fig.add_subplot(1, 3, 1)
+    ax_energy = fig.add_subplot(1, 3, 2)
+    ax_surface = fig.add_subplot(1, 3, 3, projection="3d")
+    outcome = "reached" if result.reached else result.status
+    fig.suptitle(f"{scenario.name}: {result.planner}, {outcome} in {result.steps} steps")
+    _draw_path(ax_path, scenario, result)
+    _draw_energies(ax_energy, result)
+    _draw_surface(ax_surface, scenario, result, world)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_obstacle(ax: Any, primitive: Primitive) -> None:
+    import matplotlib.patches as mpatches
+
+    pts = primitive.points[:, :2]
+    style = {"color": "dimgray"}
+    if primitive.kind == "sphere" or (primitive.kind == "point" and primitive.radius > 0):
+        ax.add_patch(mpatches.Circle(tuple(pts[0]), primitive.radius, alpha=0.6, **style))
+    if primitive.kind == "point":
+        ax.plot(pts[0, 0], pts[0, 1], "o", markersize=3, **style)
+    elif primitive.kind in ("segment", "polyline"):
+        ax.plot(pts[:, 0], pts[:, 1], "-", linewidth=2, **style)
+        if primitive.radius > 0:
+            ax.plot(pts[:, 0], pts[:, 1], "-", linewidth=2, alpha=0.3, **style)
+    elif primitive.kind == "polygon":
+        ax.add_patch(mpatches.Polygon(pts, closed=True, alpha=0.6, **style))
+    elif primitive.kind == "cloud":
+        ax.plot(pts[:, 0], pts[:, 1], ".", markersize=1.5, **style)
+
+
+def _draw_path(ax: Any, scenario: Scenario, result: SimResult) -> None:
+    for primitive in scenario.obstacles:
+        _draw_obstacle(ax, primitive)
+    xy = result.positions[:, :2]
+    ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:blue", linewidth=1.2, label="path")
+    ax.plot(*scenario.start[:2], "s", color="tab:green", label="start")
+    ax.plot(*scenario.goal[:2], "*", color="tab:red", markersize=12, label="goal")
+    ax.set_xlabel("x (north), m")
+    ax.set_ylabel("y (east), m")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("path over the obstacles")
+    ax.legend(loc="best", fontsize="small")
+
+
+def _draw_energies(ax: Any, result: SimResult) -> None:
+    steps = np.arange(len(result.u_att))
+    ax.plot(steps, result.u_att, label="U_att (attraction)")
+    ax.plot(steps, result.u_rep, label="U_rep (repulsion)")
+    ax.set_xlabel("step")
+    ax.set_ylabel("potential energy")
+    if (result.u_att > 0).any() or (result.u_rep > 0).any():
+        ax.set_yscale("symlog", linthresh=1e-3)
+    ax.set_title("energies against steps")
+    ax.legend(loc="best", fontsize="small")
+
+
+def _surface_grid(scenario: Scenario, result: SimResult) -> tuple[FloatArray, FloatArray]:
+    xy = np.vstack([result.positions[:, :2], scenario.goal[:2], scenario.start[:2]])
+    low, high = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.15 * float(max(high - low)) + 2.0 * scenario.planner.g0
+    xs = np.linspace(low[0] - pad, high[0] + pad, SURFACE_GRID)
+    ys = np.linspace(low[1] - pad, high[1] + pad, SURFACE_GRID)
+    return np.meshgrid(xs, ys)
+
+
+def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: ObstacleSet) -> None:
+    params = scenario.planner
+    kind: PlannerKind = result.planner
+    if kind != params.kind:
+        from dataclasses import replace
+
+        params = replace(params, kind=kind)
+    gx, gy = _surface_grid(scenario, result)
+    goal = np.asarray(scenario.goal, dtype=np.float64)
+    potential = np.empty_like(gx)
+    for index in np.ndindex(gx.shape):
+        # A 3-D scenario is cut at the start's altitude.
+        point = np.array([gx[index], gy[index], *scenario.start[2:]], dtype=np.float64)
+        near = world.query(point, params.g0)
+        fld = evaluate_field(point, goal, near.distances, near.normals, params)
+        inside = len(near.distances) and float(near.distances.min()) <= 0.0
+        potential[index] = np.nan if inside else fld.u_att + fld.u_rep
+    # The repulsion grows without bound at the surfaces; cap it where the attraction tops out so
+    # that the shape of the whole field stays visible.
+    cap = float(np.nanmax(0.5 * params.k_s * ((gx - goal[0]) ** 2 + (gy - goal[1]) ** 2)))
+    shown = np.minimum(np.nan_to_num(potential, nan=cap), cap)
+    ax.plot_surface(gx, gy, shown, cmap="viridis", linewidth=0, antialiased=False, alpha=0.9)
+    ax.set_xlabel("x, m")
+    ax.set_ylabel("y, m")
+    ax.set_zlabel("U (capped)")
+    ax.set_title("potential surface")

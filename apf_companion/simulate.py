@@ -1,0 +1,151 @@
+"""Offline planner runs on a scenario (`apf-companion simulate`): the path, its figures, a trace.
+
+Owns the loop that calls `planner.plan_step` from the start until the goal is reached, the planner
+stalls or is blocked, or ``max_steps`` runs out, and what is measured on the way (path length, the
+smallest clearance along every step, collisions judged with ``robot_radius``). Pure: no files, no
+clock; `write_trace` is the one function that writes (the CSV of CONTRACT section 2).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.planner import PlannerKind, PlannerState, plan_step
+from apf_companion.scenario import Scenario
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """One run: the outcome, the figures of CONTRACT section 2, and one trace row per position.
+
+    ``positions`` is (N + 1, d): the start, then the position after each of the N ``steps``;
+    ``f_att``, ``f_rep`` (force magnitudes), ``u_att``, ``u_rep`` (energies) and ``statuses`` are
+    the planner's at each of those positions.
+    """
+
+    scenario: str
+    planner: PlannerKind
+    status: str
+    reached: bool
+    steps: int
+    path_length: float
+    min_clearance: float
+    collided: bool
+    stuck_events: int
+    final_distance: float
+    positions: FloatArray
+    f_att: FloatArray
+    f_rep: FloatArray
+    u_att: FloatArray
+    u_rep: FloatArray
+    statuses: tuple[str, ...]
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--json`` object (CONTRACT section 2, plus ``status``); inf clearance is null."""
+        return {
+            "scenario": self.scenario,
+            "planner": self.planner,
+            "reached": self.reached,
+            "steps": self.steps,
+            "path_length": self.path_length,
+            "min_clearance": self.min_clearance if math.isfinite(self.min_clearance) else None,
+            "collided": self.collided,
+            "stuck_events": self.stuck_events,
+            "final_distance": self.final_distance,
+            "status": self.status,
+        }
+
+
+def build_obstacles(scenario: Scenario) -> ObstacleSet:
+    """The scenario's obstacle snapshot, indexed on cells of the planner's g0."""
+    return ObstacleSet.build(list(scenario.obstacles), cell_size_m=scenario.planner.g0)
+
+
+def run(
+    scenario: Scenario, kind: PlannerKind | None = None, obstacles: ObstacleSet | None = None
+) -> SimResult:
+    """Fly ``scenario`` with its planner (or ``kind``); ``obstacles`` reuses a built snapshot."""
+    params = scenario.planner if kind is None else replace(scenario.planner, kind=kind)
+    world = build_obstacles(scenario) if obstacles is None else obstacles
+    goal = np.asarray(scenario.goal, dtype=np.float64)
+    position = np.asarray(scenario.start, dtype=np.float64)
+    state = PlannerState.initial()
+    positions = [position]
+    f_att: list[float] = []
+    f_rep: list[float] = []
+    u_att: list[float] = []
+    u_rep: list[float] = []
+    statuses: list[str] = []
+    path_length = 0.0
+    min_clearance = world.distance(position)
+    status = "moving"
+    steps = 0
+    while True:
+        result = plan_step(position, goal, world, params, state)
+        f_att.append(float(np.linalg.norm(result.f_att)))
+        f_rep.append(float(np.linalg.norm(result.f_rep)))
+        u_att.append(result.u_att)
+        u_rep.append(result.u_rep)
+        statuses.append(result.status)
+        status = result.status
+        moved = result.setpoint - position
+        length = float(np.sqrt(moved @ moved))
+        at_goal = status == "reached" and length == 0.0
+        if at_goal or status in ("stalled", "blocked") or steps >= params.max_steps:
+            break
+        if length > 0.0:
+            # Judged on the obstacles themselves, not on what the planner reported.
+            min_clearance = min(min_clearance, world.segment_clearance(position, result.setpoint))
+        path_length += length
+        position = result.setpoint
+        state = result.state
+        positions.append(position)
+        steps += 1
+    offset = goal - position
+    final_distance = float(np.sqrt(offset @ offset))
+    return SimResult(
+        scenario=scenario.name,
+        planner=params.kind,
+        status=status,
+        reached=final_distance <= params.tolerance and status == "reached",
+        steps=steps,
+        path_length=path_length,
+        min_clearance=float(min_clearance),
+        collided=bool(min_clearance < scenario.robot_radius),
+        stuck_events=result.state.stuck_events,
+        final_distance=final_distance,
+        positions=np.asarray(positions),
+        f_att=np.asarray(f_att),
+        f_rep=np.asarray(f_rep),
+        u_att=np.asarray(u_att),
+        u_rep=np.asarray(u_rep),
+        statuses=tuple(statuses),
+    )
+
+
+def write_trace(result: SimResult, path: Path) -> None:
+    """The CSV trace: ``step,x,y[,z],f_att,f_rep,u_att,u_rep,status``, one row per position."""
+    dim = result.positions.shape[1]
+    axes = ["x", "y", "z"][:dim]
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["step", *axes, "f_att", "f_rep", "u_att", "u_rep", "status"])
+        for i, point in enumerate(result.positions):
+            writer.writerow(
+                [
+                    i,
+                    *(repr(float(c)) for c in point),
+                    repr(float(result.f_att[i])),
+                    repr(float(result.f_rep[i])),
+                    repr(float(result.u_att[i])),
+                    repr(float(result.u_rep[i])),
+                    result.statuses[i],
+                ]
+            )
