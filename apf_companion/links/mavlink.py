@@ -18,6 +18,8 @@ POSITION_TARGET_TYPEMASK in offboard mode), PX4 custom modes (main mode << 16, s
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import logging
 import math
 import os
@@ -59,6 +61,7 @@ MASK_IGNORE_YAW_RATE = 0x0800  # bit 11
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
 _SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z: the signing timestamp's zero
+_NEW_STREAM_WINDOW = 6_000_000  # a new signed stream may lag ours by one minute (10 us units)
 
 COMMAND_ATTEMPT_TIMEOUT_S = 1.0  # wait this long for an ACK before retransmitting
 COMMAND_ATTEMPTS = 3  # first send plus two retransmissions (confirmation 0, 1, 2)
@@ -252,6 +255,10 @@ class MavlinkLink:
                 initial_timestamp=self._signing_now(),
                 link_id=self.cfg.signing.link_id,
             )
+            # pymavlink's own check records a packet's timestamp before it verifies the
+            # signature, so one forged packet with a far-future timestamp would make every
+            # genuine packet after it look like a replay: verify first, then move the window.
+            self._conn.mav.check_signature = self._check_signature
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="mavlink-reader", daemon=True)
         self._thread.start()
@@ -404,6 +411,28 @@ class MavlinkLink:
         del mav, msg_id
         self._unsigned_seen += 1
         return False
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """The signing spec's acceptance test for one signed frame (called by pymavlink's
+        parser, under _io_lock): a valid signature, then a timestamp newer than the last one of
+        its (link id, system, component) stream, or for a new stream at most a minute behind
+        ours."""
+        assert self._key is not None
+        signing = self._conn.mav.signing
+        digest = hashlib.sha256(self._key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        stream = (link_id, src_system, src_component)
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # a replay, or out of order
+        if last is None and timestamp + _NEW_STREAM_WINDOW < signing.timestamp:
+            return False
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:

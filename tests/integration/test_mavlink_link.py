@@ -509,3 +509,26 @@ class TestAgainstSitl:
             accepted(link.request_intervals({32: 10.0})[0])
             counters = link.state().counters
             assert counters.believed > 0 and counters.bad_signature == 0
+
+
+def test_forged_future_timestamp_does_not_lock_out_the_vehicle(
+    key_file: Path, port: int, clock: FakeClock
+) -> None:
+    """A wrongly signed packet that copies the vehicle's ids and link id with a far-future
+    timestamp is dropped without moving the replay window: the vehicle is still believed."""
+    signing = SigningConfig(key_file=str(key_file), link_id=7)
+    with make_link(port, clock, signing=signing) as link:
+        good, forger = Peer(port), Peer(port)
+        good.conn.setup_signing(bytes.fromhex(KEY_HEX), sign_outgoing=True, link_id=1)
+        good.position(1.0, 1.0, -1.0)
+        wait_for(lambda: link.state().position_ned == (1.0, 1.0, -1.0))
+        future = good.conn.mav.signing.timestamp + 10**12
+        forger.conn.setup_signing(
+            OTHER_KEY, sign_outgoing=True, link_id=1, initial_timestamp=future
+        )
+        forger.position(99.0, 0.0, 0.0)
+        wait_for(lambda: link.state().counters.bad_signature >= 1)
+        good.position(2.0, 2.0, -2.0)
+        wait_for(lambda: link.state().position_ned == (2.0, 2.0, -2.0))
+        good.close()
+        forger.close()
