@@ -1,0 +1,304 @@
+"""The SITL stub over real UDP on 127.0.0.1, with pymavlink as the ground station / companion.
+
+The stub runs in-process on a free ``udpin`` port at ``--speedup`` 4; the client talks first (a
+heartbeat), as a companion or MAVProxy does, and the stub answers it and streams to it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+
+from sitl.autopilot import (
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    TYPE_MASK_POSITION_ONLY,
+    TYPE_MASK_VELOCITY_ONLY,
+)
+from sitl.runner import Sitl, SitlOptions
+from tests.helpers import free_udp_port
+
+SPEEDUP = 4.0
+CMD_DO_SET_MODE = 176
+CMD_ARM = 400
+CMD_TAKEOFF = 22
+CMD_SET_MESSAGE_INTERVAL = 511
+MSG_LOCAL_POSITION_NED = 32
+PX4_OFFBOARD = 6 << 16
+PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+PX4_POSCTL = 3 << 16
+
+
+class Client:
+    """A pymavlink peer on 127.0.0.1 talking to the stub's port (system 255, component 190)."""
+
+    def __init__(self, port: int, key: bytes | None = None) -> None:
+        self.conn: Any = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
+        )
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True)
+        self.hello()
+
+    def hello(self) -> None:
+        # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID: the stub learns where to answer.
+        self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def recv(self, kind: str, timeout_s: float = 5.0, cond: Callable[[Any], bool] | None = None):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=0.1)
+            if msg is not None and (cond is None or cond(msg)):
+                return msg
+        return None
+
+    def drain(self) -> None:
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
+    def command(self, command: int, *params: float, timeout_s: float = 5.0) -> int | None:
+        """Send COMMAND_LONG, return the result of its ACK (None if none came)."""
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        self.drain()
+        self.conn.mav.command_long_send(1, 1, command, 0, *p)
+        ack = self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == command)
+        return None if ack is None else int(ack.result)
+
+    def setpoint(self, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), frame=1):
+        self.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, frame, mask, *position, *velocity, 0, 0, 0, 0, 0
+        )
+
+    def position(self, timeout_s: float = 5.0) -> tuple[float, float, float] | None:
+        self.drain()
+        msg = self.recv("LOCAL_POSITION_NED", timeout_s)
+        return None if msg is None else (msg.x, msg.y, msg.z)
+
+    def wait_position(
+        self,
+        cond: Callable[[tuple[float, float, float]], bool],
+        timeout_s: float,
+        keep_alive: Callable[[], None] | None = None,
+    ) -> tuple[float, float, float] | None:
+        deadline = time.monotonic() + timeout_s
+        last = None
+        while time.monotonic() < deadline:
+            if keep_alive is not None:
+                keep_alive()
+            msg = self.recv("LOCAL_POSITION_NED", 0.2)
+            if msg is not None:
+                last = (msg.x, msg.y, msg.z)
+                if cond(last):
+                    return last
+        raise AssertionError(f"position condition not met in {timeout_s} s; last {last}")
+
+
+def start_stub(
+    flavor: str = "ardupilot", client_key: bytes | None = None, **overrides: Any
+) -> tuple[Sitl, Client]:
+    """An in-process stub on a free udpin port and a client talking to it."""
+    port = free_udp_port()
+    opts: dict[str, Any] = dict(
+        mavlink_url=f"udpin:127.0.0.1:{port}", flavor=flavor, speedup=SPEEDUP, ekf_delay_s=0.5
+    )
+    opts.update(overrides)
+    sitl = Sitl(SitlOptions(**opts)).start()
+    return sitl, Client(port, client_key)
+
+
+@pytest.fixture
+def ardupilot() -> Iterator[tuple[Sitl, Client]]:
+    sitl, client = start_stub("ardupilot")
+    yield sitl, client
+    client.close()
+    sitl.stop()
+
+
+@pytest.fixture
+def px4() -> Iterator[tuple[Sitl, Client]]:
+    sitl, client = start_stub("px4")
+    yield sitl, client
+    client.close()
+    sitl.stop()
+
+
+def ready(client: Client) -> None:
+    """Wait for the stub's position estimate (its first LOCAL_POSITION_NED)."""
+    assert client.position(timeout_s=5.0) is not None
+
+
+def airborne_guided(client: Client, altitude_m: float = 3.0) -> None:
+    ready(client)
+    assert client.command(CMD_DO_SET_MODE, 1, 4) == MAV_RESULT_ACCEPTED
+    assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
+    assert client.command(CMD_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m) == MAV_RESULT_ACCEPTED
+    client.wait_position(lambda p: abs(p[2] + altitude_m) < 0.2, 8.0)
+
+
+class TestArduPilot:
+    def test_heartbeat_identifies_arducopter(self, ardupilot) -> None:
+        """HEARTBEAT: quadrotor, MAV_AUTOPILOT_ARDUPILOTMEGA, STABILIZE (0), disarmed."""
+        _, client = ardupilot
+        hb = client.recv("HEARTBEAT")
+        assert hb is not None
+        assert (hb.type, hb.autopilot, hb.custom_mode) == (2, 3, 0)
+        assert hb.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert not hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED
+
+    def test_mode_change_and_arming_acknowledged(self, ardupilot) -> None:
+        """DO_SET_MODE GUIDED and arming are ACCEPTED and show in the heartbeat."""
+        _, client = ardupilot
+        ready(client)
+        assert client.command(CMD_DO_SET_MODE, 1, 4) == MAV_RESULT_ACCEPTED
+        assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
+        hb = client.recv("HEARTBEAT", cond=lambda m: m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        assert hb is not None and hb.custom_mode == 4
+
+    def test_set_mode_message_acked_with_its_message_id(self, ardupilot) -> None:
+        """SET_MODE is answered with a COMMAND_ACK whose command is 11, as ArduPilot does."""
+        _, client = ardupilot
+        ready(client)
+        client.conn.mav.set_mode_send(1, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5)
+        ack = client.recv("COMMAND_ACK", cond=lambda m: m.command == 11)
+        assert ack is not None and ack.result == MAV_RESULT_ACCEPTED
+        assert client.recv("HEARTBEAT", cond=lambda m: m.custom_mode == 5) is not None
+
+    def test_unknown_command_unsupported(self, ardupilot) -> None:
+        """A command the stub does not implement is answered MAV_RESULT_UNSUPPORTED."""
+        _, client = ardupilot
+        assert client.command(31010) == MAV_RESULT_UNSUPPORTED
+
+    def test_takeoff_climbs_to_altitude(self, ardupilot) -> None:
+        """NAV_TAKEOFF in GUIDED, armed: LOCAL_POSITION_NED reaches z = -3."""
+        _, client = ardupilot
+        airborne_guided(client, 3.0)
+
+    def test_position_setpoint_followed(self, ardupilot) -> None:
+        """A position-only setpoint (0x0DF8) in GUIDED is flown to."""
+        _, client = ardupilot
+        airborne_guided(client)
+        client.setpoint(TYPE_MASK_POSITION_ONLY, (6.0, -2.0, -4.0))
+        client.wait_position(lambda p: abs(p[0] - 6) < 0.2 and abs(p[1] + 2) < 0.2, 10.0)
+
+    def test_velocity_setpoint_followed_then_guid_timeout(self, ardupilot) -> None:
+        """A velocity setpoint (0x0DC7) moves the vehicle; 3 s without updates it stops."""
+        sitl, client = ardupilot
+        airborne_guided(client)
+        client.setpoint(TYPE_MASK_VELOCITY_ONLY, velocity=(2.0, 0.0, 0.0))
+        msg = client.recv("LOCAL_POSITION_NED", cond=lambda m: m.vx > 1.9)
+        assert msg is not None
+        t_sent = sitl.truth().t
+        stopped = client.recv("LOCAL_POSITION_NED", 6.0, cond=lambda m: abs(m.vx) < 0.01)
+        assert stopped is not None and sitl.truth().t - t_sent >= 3.0
+
+    def test_setpoint_outside_guided_ignored(self, ardupilot) -> None:
+        """In LOITER a setpoint is ignored: the vehicle holds where it is."""
+        sitl, client = ardupilot
+        airborne_guided(client)
+        assert client.command(CMD_DO_SET_MODE, 1, 5) == MAV_RESULT_ACCEPTED
+        before = sitl.truth().position
+        for _ in range(10):
+            client.setpoint(TYPE_MASK_POSITION_ONLY, (20.0, 0.0, -3.0))
+            time.sleep(0.05)
+        time.sleep(0.5)
+        after = sitl.truth()
+        assert abs(after.position[0] - before[0]) < 0.05
+        assert after.setpoint_outcomes.get("ignored: not in GUIDED", 0) == 10
+
+    def test_arming_refused_before_ekf_and_no_position_sent(self) -> None:
+        """Before the EKF delay: arming FAILED, and no LOCAL_POSITION_NED while SYS_STATUS flows."""
+        sitl, client = start_stub("ardupilot", ekf_delay_s=120.0)
+        try:
+            assert client.recv("SYS_STATUS") is not None
+            assert client.command(CMD_ARM, 1) == MAV_RESULT_FAILED
+            assert client.recv("LOCAL_POSITION_NED", 1.0) is None
+            assert client.recv("GLOBAL_POSITION_INT", 0.1) is None
+        finally:
+            client.close()
+            sitl.stop()
+
+    def test_set_message_interval_honoured(self, ardupilot) -> None:
+        """SET_MESSAGE_INTERVAL 20 Hz speeds LOCAL_POSITION_NED up; -1 stops it."""
+        _, client = ardupilot
+        ready(client)
+        ok = client.command(CMD_SET_MESSAGE_INTERVAL, MSG_LOCAL_POSITION_NED, 50_000)
+        assert ok == MAV_RESULT_ACCEPTED
+        client.drain()
+        count, deadline = 0, time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            if client.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05):
+                count += 1
+        # 20 Hz simulated at speedup 4 is 80 per wall second; the default 4 Hz would give 16.
+        assert count > 40
+        assert client.command(CMD_SET_MESSAGE_INTERVAL, MSG_LOCAL_POSITION_NED, -1) == 0
+        client.drain()
+        assert client.recv("LOCAL_POSITION_NED", 0.6) is None
+
+    def test_global_position_from_home(self) -> None:
+        """GLOBAL_POSITION_INT at the origin is the --home point."""
+        sitl, client = start_stub("ardupilot", home=(-35.363261, 149.165230, 584.0))
+        try:
+            msg = client.recv("GLOBAL_POSITION_INT")
+            assert msg is not None
+            assert (msg.lat, msg.lon, msg.alt) == (-353632610, 1491652300, 584000)
+        finally:
+            client.close()
+            sitl.stop()
+
+
+class TestPx4:
+    def test_heartbeat_identifies_px4(self, px4) -> None:
+        """HEARTBEAT: quadrotor, MAV_AUTOPILOT_PX4, POSCTL packed as main mode 3."""
+        _, client = px4
+        hb = client.recv("HEARTBEAT")
+        assert hb is not None and (hb.type, hb.autopilot, hb.custom_mode) == (2, 12, PX4_POSCTL)
+
+    def test_offboard_without_setpoint_stream_rejected(self, px4) -> None:
+        """DO_SET_MODE OFFBOARD before any setpoint: TEMPORARILY_REJECTED, mode unchanged."""
+        _, client = px4
+        ready(client)
+        result = client.command(CMD_DO_SET_MODE, 1, 6, 0)
+        assert result == MAV_RESULT_TEMPORARILY_REJECTED
+        assert client.recv("HEARTBEAT", cond=lambda m: m.custom_mode == PX4_POSCTL) is not None
+
+    def test_offboard_flight_and_loss(self, px4) -> None:
+        """Stream, OFFBOARD accepted, arm, fly up; stop streaming -> AUTO.LOITER holding there."""
+        sitl, client = px4
+        ready(client)
+        target = (2.0, 1.0, -3.0)
+
+        def keep_alive() -> None:
+            client.setpoint(TYPE_MASK_POSITION_ONLY, target)
+
+        deadline = time.monotonic() + 1.0 / SPEEDUP * 1.5  # 1.5 s simulated of setpoints
+        while time.monotonic() < deadline:
+            keep_alive()
+            time.sleep(0.02)
+        keep_alive()
+        assert client.command(CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        keep_alive()
+        assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
+        client.wait_position(
+            lambda p: sum((a - b) ** 2 for a, b in zip(p, target, strict=True)) < 0.04,
+            10.0,
+            keep_alive,
+        )
+        hb = client.recv("HEARTBEAT", cond=lambda m: m.custom_mode == PX4_AUTO_LOITER)
+        assert hb is not None and hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED
+        truth = sitl.truth()
+        assert truth.mode == "AUTO.LOITER" and truth.armed
+        assert abs(truth.position[2] + 3.0) < 0.2
