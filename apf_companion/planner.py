@@ -257,6 +257,7 @@ _ROTATIONS_DEG = (
     180,
 )
 _SHORTENINGS = (1.0, 0.5, 0.25)
+_SAFETY_MARGIN_STEPS = 1e-6
 # Boundary following halves its standoff after each full loop down to this fraction of it.
 _MIN_STANDOFF_FRACTION = 0.2
 # Boundary following gives up (blocked) after this many steps of one escape; it also ends
@@ -345,7 +346,7 @@ def plan_step(
     # Converged: the final step onto the goal (without it a fixed-step walker chatters).
     if rho_g <= params.tolerance:
         clr = obstacles.segment_clearance(x, g) if rho_g > 0 else _nearest(near)
-        if clr > params.robot_radius_m:
+        if _clear(clr, params):
             heading = offset / rho_g if rho_g > 0 else zero
             reached = replace(state, steps=state.steps + 1)
             return result(g.copy(), heading, "reached", reached, clr)
@@ -429,6 +430,12 @@ def _advance(
     return replace(counted, window_anchor=here, window_steps=0), False
 
 
+def _clear(clearance_m: float, params: PlannerParams) -> bool:
+    """A segment with this clearance is safe: more than robot_radius from every surface, by a
+    margin above rounding, since a segment crossing a zero-thickness wall measures ~1e-17."""
+    return clearance_m > params.robot_radius_m + _SAFETY_MARGIN_STEPS * params.step
+
+
 def _nearest(near: Any) -> float:
     return float(near.distances.min()) if len(near.distances) else math.inf
 
@@ -469,7 +476,7 @@ def _safe_step(
             direction = _rotate(heading, math.radians(turn_sign * degrees)) if degrees else heading
             target = x + (length * fraction) * direction
             clr = obstacles.segment_clearance(x, target)
-            if clr > params.robot_radius_m:
+            if _clear(clr, params):
                 return target, direction, clr
     return None
 
@@ -515,7 +522,7 @@ def _direct_step(
     # margin (a narrow passage such as S1's ring is fine, a grazing tangent is not), or, for a goal
     # nearer an obstacle than that, the goal's own clearance.
     line_margin = rr + 0.25 * (standoff - rr)
-    if clr > rr and (
+    if _clear(clr, params) and (
         clr >= standoff
         or obstacles.segment_clearance(x, g) >= min(line_margin, obstacles.distance(g)) - 1e-9
     ):
@@ -560,7 +567,7 @@ def _follow_step(
     rr = params.robot_radius_m
     if leave and rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step:
         probe = x + min(rho_g, radius) * (offset / rho_g)
-        if obstacles.segment_clearance(x, probe) > rr:
+        if _clear(obstacles.segment_clearance(x, probe), params):
             return _direct_step(
                 x, g, obstacles, params, replace(state, mode="direct"), near, result
             )

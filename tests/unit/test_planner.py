@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from dataclasses import replace
@@ -14,6 +15,7 @@ from hypothesis import strategies as st
 from apf_companion.geometry import ObstacleSet, Primitive
 from apf_companion.planner import (
     STALL_WINDOW_STEPS,
+    PlannerKind,
     PlannerParams,
     PlannerState,
     StepResult,
@@ -71,7 +73,7 @@ class TestForces:
     )
     def test_force_is_minus_gradient_of_potential(
         self,
-        kind: str,
+        kind: PlannerKind,
         m: float,
         g0: float,
         x: tuple[float, float],
@@ -89,7 +91,7 @@ class TestForces:
                 for f, a in zip(fractions, angles, strict=False)
             ]
         )
-        params = PlannerParams(kind=kind, g0=g0, m=m, z=0.7)  # type: ignore[arg-type]
+        params = PlannerParams(kind=kind, g0=g0, m=m, z=0.7)
         force, _ = point_field(position, target, points, params)
         h = 1e-6 * g0
         gradient = np.zeros(2)
@@ -123,9 +125,11 @@ class TestForces:
         beyond=st.floats(1.0, 10.0),
         angle=st.floats(0.0, 2 * np.pi),
     )
-    def test_repulsion_is_zero_at_and_beyond_g0(self, kind: str, beyond: float, angle: float) -> None:
+    def test_repulsion_is_zero_at_and_beyond_g0(
+        self, kind: PlannerKind, beyond: float, angle: float
+    ) -> None:
         """An obstacle at g0 or farther exerts no force and stores no energy."""
-        params = PlannerParams(kind=kind, g0=0.5)  # type: ignore[arg-type]
+        params = PlannerParams(kind=kind, g0=0.5)
         position, goal = np.zeros(2), np.array([3.0, 1.0])
         normals = np.array([[np.cos(angle), np.sin(angle)]])
         fld = evaluate_field(position, goal, np.array([beyond * params.g0]), normals, params)
@@ -181,3 +185,172 @@ class TestForces:
             "assert not bad, bad\n"
         )
         subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def disc_or_segment_distance(
+    point: np.ndarray, shapes: list[tuple[str, np.ndarray, float]]
+) -> float:
+    """Surface distance to discs (centre, r) and segments (a, b as rows), computed here."""
+    best = np.inf
+    for kind, data, radius in shapes:
+        if kind == "disc":
+            best = min(best, float(np.linalg.norm(point - data)) - radius)
+        else:
+            a, b = data
+            t = float(np.clip((point - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0))
+            best = min(best, float(np.linalg.norm(point - (a + t * (b - a)))))
+    return best
+
+
+class TestStepRule:
+    def test_free_space_walks_straight_and_lands_on_the_goal(self) -> None:
+        """Without obstacles: ceil(d / L) steps of length L on the line, the last onto the goal."""
+        world = ObstacleSet.build([], cell_size_m=1.0)
+        start, goal = np.array([0.0, 0.0]), np.array([3.0, 4.0])
+        positions, results = walk(start, goal, world, PlannerParams(step=0.3))
+        assert np.array_equal(positions[-1], goal)
+        assert len(positions) - 1 == int(np.ceil(5.0 / 0.3))
+        lengths = np.linalg.norm(np.diff(np.array(positions), axis=0), axis=1)
+        assert np.allclose(lengths[:-1], 0.3)
+        assert results[-1].status == "reached"
+
+    def test_at_the_goal_it_stays_without_chatter(self) -> None:
+        """Once on the goal, every further step keeps the setpoint on the goal, status reached."""
+        world = ObstacleSet.build([Primitive("point", np.array([[1.05, 0.0]]))], cell_size_m=1.0)
+        goal = np.array([1.0, 0.0])
+        state = PlannerState.initial()
+        for _ in range(5):
+            result = plan_step(goal, goal, world, PlannerParams(), state)
+            assert result.status == "reached"
+            assert np.array_equal(result.setpoint, goal)
+            state = result.state
+
+    def test_same_inputs_give_the_same_step(self) -> None:
+        """plan_step is a pure function: repeated calls with equal inputs agree exactly."""
+        world = ObstacleSet.build([Primitive("segment", np.array([[2.0, -1.0], [2.0, 1.0]]))])
+        x, goal = np.array([1.2, 0.1]), np.array([4.0, 0.0])
+        first = plan_step(x, goal, world, PlannerParams(), PlannerState.initial())
+        second = plan_step(x, goal, world, PlannerParams(), PlannerState.initial())
+        assert np.array_equal(first.setpoint, second.setpoint)
+        assert first.state == second.state
+
+    def test_a_step_never_jumps_a_thin_wall(self) -> None:
+        """A step longer than the wall's distance ends on the near side, not through it."""
+        wall = Primitive("segment", np.array([[0.5, -5.0], [0.5, 5.0]]))
+        world = ObstacleSet.build([wall], cell_size_m=0.1)
+        params = PlannerParams(g0=0.1, step=1.0, z=1e-9)
+        result = plan_step(np.zeros(2), np.array([3.0, 0.0]), world, params, PlannerState.initial())
+        assert result.setpoint[0] < 0.5
+
+    @pytest.mark.parametrize("seed", range(12))
+    @pytest.mark.parametrize("kind", ["apf", "modified"])
+    def test_no_step_comes_closer_than_robot_radius_in_random_fields(
+        self, seed: int, kind: PlannerKind
+    ) -> None:
+        """Seeded random discs and segments: every point of every step keeps robot_radius."""
+        rng = np.random.default_rng(seed)
+        shapes: list[tuple[str, np.ndarray, float]] = []
+        primitives = []
+        start, goal = np.array([0.0, 0.0]), np.array([10.0, rng.uniform(-2, 2)])
+        while len(shapes) < 14:
+            centre = rng.uniform([1.0, -4.0], [9.0, 4.0])
+            if rng.random() < 0.5:
+                radius = float(rng.uniform(0.1, 0.8))
+                shape: tuple[str, np.ndarray, float] = ("disc", centre, radius)
+                primitive = Primitive("sphere", centre[None, :], radius)
+            else:
+                ends = np.array([centre, centre + rng.uniform(-2.0, 2.0, size=2)])
+                shape, primitive = ("segment", ends, 0.0), Primitive("segment", ends)
+            if min(disc_or_segment_distance(p, [shape]) for p in (start, goal)) > 0.6:
+                shapes.append(shape)
+                primitives.append(primitive)
+        robot_radius = 0.15
+        params = PlannerParams(kind=kind, g0=1.0, step=0.2, robot_radius_m=robot_radius)
+        world = ObstacleSet.build(primitives, cell_size_m=1.0)
+        positions, _ = walk(start, goal, world, params, max_steps=600)
+        samples = np.linspace(0.0, 1.0, 41)
+        for a, b in itertools.pairwise(positions):
+            for t in samples:
+                assert disc_or_segment_distance(a + t * (b - a), shapes) > robot_radius - 1e-9
+
+
+class TestStallAndEscape:
+    wall = Primitive("segment", np.array([[5.0, -3.0], [5.0, 3.0]]))
+    start, goal = np.array([0.0, 0.0]), np.array([10.0, 0.0])
+
+    def test_escape_off_stalls_in_front_of_a_symmetric_wall(self) -> None:
+        """A wall across the line traps the plain walker: status stalled, one stuck event."""
+        world = ObstacleSet.build([self.wall])
+        params = PlannerParams(escape=False, robot_radius_m=0.2)
+        positions, results = walk(self.start, self.goal, world, params)
+        assert results[-1].status == "stalled"
+        assert results[-1].state.stuck_events == 1
+        assert positions[-1][0] < 5.0
+
+    def test_stalled_planner_holds_its_position(self) -> None:
+        """Once stalled (escape off), further steps hold the position and count no new event."""
+        world = ObstacleSet.build([self.wall])
+        params = PlannerParams(escape=False, robot_radius_m=0.2)
+        positions, results = walk(self.start, self.goal, world, params)
+        again = plan_step(positions[-1], self.goal, world, params, results[-1].state)
+        assert again.status == "stalled"
+        assert np.array_equal(again.setpoint, positions[-1])
+        assert again.state.stuck_events == 1
+
+    def test_escape_on_gets_round_the_wall_to_the_goal(self) -> None:
+        """The same trap with the escape on: escaping, then reached, never touching the wall."""
+        world = ObstacleSet.build([self.wall])
+        params = PlannerParams(escape=True, robot_radius_m=0.2)
+        positions, results = walk(self.start, self.goal, world, params)
+        assert "escaping" in {r.status for r in results}
+        assert np.array_equal(positions[-1], self.goal)
+        for a, b in itertools.pairwise(positions):
+            assert world.segment_clearance(a, b) > 0.2
+
+    def test_goal_inside_a_closed_ring_is_blocked_not_a_crash(self) -> None:
+        """A goal walled in by a closed ring: the escape goes round once, then reports blocked."""
+        ring = [[2 + np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 25)]
+        ring[-1] = ring[0]
+        world = ObstacleSet.build([Primitive("polyline", np.array(ring))])
+        params = PlannerParams(escape=True, g0=0.5, step=0.1)
+        positions, results = walk(np.array([-2.0, 0.0]), np.array([2.0, 0.0]), world, params, 20000)
+        assert results[-1].status == "blocked"
+        assert np.array_equal(results[-1].setpoint, positions[-1])
+        for a, b in itertools.pairwise(positions):
+            assert world.segment_clearance(a, b) > 0.0
+
+    def test_stall_window_is_what_declares_a_slow_stall(self) -> None:
+        """Escape off, at an equilibrium the stall comes no sooner than the paper's window."""
+        world = ObstacleSet.build([self.wall])
+        params = PlannerParams(escape=False)
+        _, results = walk(self.start, self.goal, world, params)
+        assert len(results) > 40 + 1  # 4 m of free walking at 0.1 m before the wall
+        escape_params = replace(params, escape=True)
+        _, escaping = walk(self.start, self.goal, world, escape_params)
+        first = next(i for i, r in enumerate(escaping) if r.status == "escaping")
+        assert first < len(results) and first >= STALL_WINDOW_STEPS // 10
+
+
+class TestDensityIndependence:
+    @pytest.mark.parametrize("per_metre", [10, 100, 1000])
+    @pytest.mark.parametrize("kind", ["apf", "modified"])
+    @pytest.mark.parametrize(
+        ("a", "b"), [((4.0, -1.0), (6.0, 2.0)), ((4.0, -2.5), (6.0, 1.0)), ((3.0, 0.6), (7.0, 0.6))]
+    )
+    def test_wall_as_cloud_gives_the_segment_path(
+        self, per_metre: int, kind: PlannerKind, a: tuple[float, float], b: tuple[float, float]
+    ) -> None:
+        """A wall as one segment and as clouds of 10/100/1000 points per metre: the field's paths
+        (escape off, so that only the field steers) stay within 0.1 g0 of each other."""
+        ends = np.array([a, b])
+        params = PlannerParams(kind=kind, g0=1.0, step=0.1, robot_radius_m=0.2, escape=False)
+        start, goal = np.array([0.0, 0.0]), np.array([10.0, 0.0])
+        reference, _ = walk(start, goal, ObstacleSet.build([Primitive("segment", ends)]), params)
+        count = round(np.linalg.norm(ends[1] - ends[0]) * per_metre) + 1
+        cloud = ends[0] + np.linspace(0.0, 1.0, count)[:, None] * (ends[1] - ends[0])
+        sampled, _ = walk(start, goal, ObstacleSet.build([Primitive("cloud", cloud)]), params)
+        assert np.array_equal(reference[-1], goal) and np.array_equal(sampled[-1], goal)
+        ref, got = np.array(reference), np.array(sampled)
+        # Symmetric Hausdorff distance between the two paths.
+        gaps = np.linalg.norm(ref[:, None, :] - got[None, :, :], axis=2)
+        assert max(gaps.min(axis=1).max(), gaps.min(axis=0).max()) < 0.1 * params.g0
