@@ -56,6 +56,29 @@ def _skeleton_samples(prim: Primitive, spacing_m: float) -> np.ndarray:
     return np.vstack(out)
 
 
+def _ball_samples(prim: Primitive, position: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points ``spacing_m`` apart on a sphere's skin (a disc's rim at the vehicle's altitude in
+    2-D), the half facing the vehicle."""
+    centre, r = prim.points[0], prim.radius
+    if prim.dim == 2:
+        n = max(math.ceil(2.0 * math.pi * r / spacing_m), 8)
+        angle = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+        normals = np.stack([np.cos(angle), np.sin(angle), np.zeros(n)], axis=1)
+        centre = np.array([centre[0], centre[1], position[2]])
+    else:
+        # A Fibonacci lattice: near-uniform points on the sphere.
+        n = max(math.ceil(4.0 * math.pi * r * r / (spacing_m * spacing_m)), 16)
+        k = np.arange(n) + 0.5
+        polar = np.arccos(1.0 - 2.0 * k / n)
+        azimuth = math.pi * (1.0 + math.sqrt(5.0)) * k
+        normals = np.stack(
+            [np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)],
+            axis=1,
+        )
+    facing = normals @ (position - centre) > 0.0
+    return centre + r * normals[facing]
+
+
 def surface_cloud(
     primitives: tuple[Primitive, ...], position: np.ndarray, range_m: float, spacing_m: float
 ) -> np.ndarray:
@@ -66,6 +89,9 @@ def surface_cloud(
     """
     clouds = []
     for prim in primitives:
+        if prim.kind in ("sphere", "point") and prim.radius > 0:
+            clouds.append(_ball_samples(prim, position, spacing_m))
+            continue
         skel = _skeleton_samples(prim, spacing_m)
         if prim.dim == 2:
             skel = np.hstack([skel, np.full((skel.shape[0], 1), position[2])])
