@@ -100,6 +100,14 @@ class SitlOptions:
                 "--vehicle-id: a non-empty name without / or *",
             ),
         ]
+        for option, value in (
+            ("--max-speed", self.max_speed_m_s),
+            ("--max-climb", self.max_climb_m_s),
+            ("--max-descent", self.max_descent_m_s),
+            ("--max-accel", self.max_accel_m_s2),
+            ("--max-yaw-rate", self.max_yaw_rate_deg_s),
+        ):
+            checks.append((math.isfinite(value) and value > 0, f"{option}: must be > 0"))
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
