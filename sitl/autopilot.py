@@ -392,6 +392,10 @@ class Autopilot:
             return "ignored: position not finite"
         if not (_finite(sp.velocity) or sp.type_mask & TYPE_MASK_VELOCITY_IGNORE):
             return "ignored: velocity not finite"
+        if not (math.isfinite(sp.yaw_rad) or sp.type_mask & TYPE_MASK_YAW_IGNORE):
+            return "ignored: yaw not finite"
+        if not (math.isfinite(sp.yaw_rate_rad_s) or sp.type_mask & TYPE_MASK_YAW_RATE_IGNORE):
+            return "ignored: yaw rate not finite"
         use_position = not sp.type_mask & TYPE_MASK_POSITION_IGNORE
         use_velocity = not sp.type_mask & TYPE_MASK_VELOCITY_IGNORE
         if self.flavor == "ardupilot":

@@ -144,6 +144,7 @@ class LinkCounters:
     unsigned_rejected: int = 0
     bad_signature: int = 0
     not_for_us: int = 0  # addressed to another system
+    handler_errors: int = 0  # decoded, but its values broke a handler (logged with the error)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -343,6 +344,13 @@ class Home:
         return lat, lon, self.alt_m - position[2]
 
 
+def _as_int(value: float, default: int = -1) -> int:
+    """A float parameter as the integer it carries; ``default`` for NaN, inf or out of range."""
+    if not math.isfinite(value) or abs(value) > 2**31:
+        return default
+    return round(value)
+
+
 class MavlinkEndpoint:
     """Answers MAVLink as the chosen autopilot and streams its telemetry."""
 
@@ -421,27 +429,25 @@ class MavlinkEndpoint:
     ) -> None:
         ap = self.autopilot
         if command == MAV_CMD_COMPONENT_ARM_DISARM:
-            force = round(params[1]) == ARM_FORCE_MAGIC
+            force = _as_int(params[1]) == ARM_FORCE_MAGIC
             result = ap.arm(now, params[0] >= 0.5, force, state)
         elif command == MAV_CMD_DO_SET_MODE:
-            base = int(params[0]) if math.isfinite(params[0]) else 0
+            base = _as_int(params[0], 0)
             if ap.flavor == "ardupilot":
-                custom = int(params[1]) if math.isfinite(params[1]) else -1
+                custom = _as_int(params[1])
             else:
-                main = int(params[1]) if math.isfinite(params[1]) else 0
-                sub = int(params[2]) if math.isfinite(params[2]) else 0
-                custom = (main << 16) | (sub << 24)
+                custom = (_as_int(params[1], 0) & 0xFF) << 16 | (_as_int(params[2], 0) & 0xFF) << 24
             result = ap.request_mode_number(now, base, custom, state)
         elif command == MAV_CMD_NAV_TAKEOFF:
             result = ap.takeoff(now, params[6], state)
         elif command == MAV_CMD_NAV_LAND:
             result = ap.land(now, state)
         elif command == MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(int(params[0]), params[1], now)
+            result = self._set_interval(_as_int(params[0]), params[1], now)
         elif command == MAV_CMD_GET_MESSAGE_INTERVAL:
-            result = self._get_interval(int(params[0]), addr)
+            result = self._get_interval(_as_int(params[0]), addr)
         elif command == MAV_CMD_REQUEST_MESSAGE:
-            result = self._request_message(int(params[0]), addr, now, state)
+            result = self._request_message(_as_int(params[0]), addr, now, state)
         elif command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = self._request_message(MSG_AUTOPILOT_VERSION, addr, now, state)
         else:

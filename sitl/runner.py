@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -312,7 +313,12 @@ class Sitl:
             deadline = start_wall + (tick + 1) * wall_dt_s
             while True:
                 for msg, addr in link.poll(deadline - time.monotonic()):
-                    endpoint.handle(msg, addr, self._t, self._state)
+                    try:
+                        endpoint.handle(msg, addr, self._t, self._state)
+                    except (ArithmeticError, ValueError, TypeError, struct.error) as exc:
+                        # Hostile values must not stop the vehicle: count, log, go on.
+                        link.counters.handler_errors += 1
+                        log.warning("%s from %s not handled: %r", msg.get_type(), addr, exc)
                 if time.monotonic() >= deadline or self._stop.is_set():
                     break
             tick += 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 import struct
 import time
@@ -131,4 +132,29 @@ def test_udpout_streams_to_the_companion_and_answers_it() -> None:
         assert ack is not None and ack.result == MAV_RESULT_UNSUPPORTED
     finally:
         companion.close()
+        sitl.stop()
+
+
+def test_hostile_command_values_answered_not_crashing() -> None:
+    """NaN, inf and huge parameters in every handled command are answered; the stub lives on."""
+    sitl, client = start_stub("px4")
+    try:
+        nan, inf = float("nan"), float("inf")
+        for command in (400, 176, 22, 21, 511, 510, 512, 520):
+            for value in (nan, inf, -inf, 3e38):
+                client.conn.mav.command_long_send(1, 1, command, 0, *([value] * 7))
+        client.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, 1, 0x0000, nan, inf, 3e38, nan, nan, nan, 0, 0, 0, nan, inf
+        )
+        client.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, 1, 0x09F8, 1.0, 1.0, -1.0, 0, 0, 0, 0, 0, 0, nan, 0
+        )
+        assert client.command(UNSUPPORTED_COMMAND) == MAV_RESULT_UNSUPPORTED
+        assert sitl.error is None
+        truth = sitl.truth()
+        assert all(map(math.isfinite, (*truth.position, truth.yaw_rad)))
+        assert truth.setpoint_outcomes.get("ignored: yaw not finite") == 1
+        assert truth.counters["handler_errors"] == 0
+    finally:
+        client.close()
         sitl.stop()
