@@ -150,6 +150,7 @@ def test_hostile_command_values_answered_not_crashing() -> None:
             0, 1, 1, 1, 0x09F8, 1.0, 1.0, -1.0, 0, 0, 0, 0, 0, 0, nan, 0
         )
         assert client.command(UNSUPPORTED_COMMAND) == MAV_RESULT_UNSUPPORTED
+        time.sleep(0.1)  # the truth snapshot is taken at the end of the tick that answered
         assert sitl.error is None
         truth = sitl.truth()
         assert all(map(math.isfinite, (*truth.position, truth.yaw_rad)))
