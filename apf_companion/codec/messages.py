@@ -46,7 +46,7 @@ def _load_object(payload: bytes, what: str) -> dict[str, Any]:
     if len(payload) > MAX_MESSAGE_BYTES:
         raise ReportError("payload", f"too large: {len(payload)} bytes > {MAX_MESSAGE_BYTES}")
     try:
-        obj = json.loads(payload.decode("utf-8"), parse_constant=_reject_constant)
+        obj = _DECODER.decode(payload.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise ReportError("payload", f"not UTF-8: {exc.reason} at byte {exc.start}") from None
     except json.JSONDecodeError as exc:
@@ -62,6 +62,10 @@ def _load_object(payload: bytes, what: str) -> dict[str, Any]:
 
 def _reject_constant(name: str) -> Any:
     raise ReportError("payload", f"bad JSON: {name} is not a number JSON allows")
+
+
+# one decoder for every report: json.loads with an option builds a new decoder on each call
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
 
 
 def decode_goal(payload: bytes) -> GoalCommand:

@@ -25,6 +25,8 @@ _MIN_POINTS = {"polyline": 2, "polygon": 3, "cloud": 1}
 
 def parse_number(value: Any, path: str, error: type[InputError]) -> float:
     """A finite real number (bools are not numbers here)."""
+    if type(value) is float and math.isfinite(value):
+        return value  # the common case first: reports are decoded tens of thousands per second
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise error(path, f"expected a number, got {type(value).__name__}")
     try:
@@ -39,6 +41,10 @@ def parse_number(value: Any, path: str, error: type[InputError]) -> float:
 
 def parse_point(value: Any, path: str, error: type[InputError]) -> list[float]:
     """A point: a list of 2 or 3 finite numbers."""
+    if type(value) is list and 2 <= len(value) <= 3 and all(type(v) is float for v in value):
+        # the common case of a decoded JSON report, without building a path per coordinate
+        if all(map(math.isfinite, value)):
+            return list(value)
     if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
         raise error(path, f"expected a point [x, y] or [x, y, z], got {type(value).__name__}")
     if len(value) not in (2, 3):

@@ -135,7 +135,7 @@ def _load_json(data: bytes, path: str) -> Any:
     except UnicodeDecodeError as exc:
         raise ReportError(path, f"not UTF-8: {exc.reason} at byte {exc.start}") from None
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return _DECODER.decode(text)
     except json.JSONDecodeError as exc:
         raise ReportError(
             path, f"bad JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
@@ -149,6 +149,10 @@ def _load_json(data: bytes, path: str) -> Any:
 
 def _reject_constant(name: str) -> Any:
     raise ReportError("payload", f"bad JSON: {name} is not a number JSON allows")
+
+
+# one decoder for every report: json.loads with an option builds a new decoder on each call
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
 
 
 def _header(

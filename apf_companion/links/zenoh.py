@@ -8,7 +8,8 @@ The traps of zenoh-python 1.x, and how this module keeps out of each:
 
 - *A slow callback, or a channel nobody drains, stalls every other subscription of the session*:
   callbacks run on Zenoh's own threads and a FIFO channel that fills blocks them. Here every
-  callback is O(1) (copy bytes, one dict store under a lock, set an event) and every buffer is
+  callback is O(1) (one dict store of the sample under a lock, set an event; the bytes are copied
+  in `drain()`, only for the samples that are still the latest) and every buffer is
   latest-wins or a bounded deque that drops its oldest entry, so nothing ever waits on the
   control loop. Drops are counted and returned by `drain()`.
 - *A session that is never closed keeps the interpreter from exiting* (its threads hold the
@@ -42,6 +43,7 @@ import zenoh
 from apf_companion.config import ZenohConfig
 
 _DEFAULT = ZenohConfig()
+_PUT = zenoh.SampleKind.PUT
 MAX_GOALS = 16  # pending goal commands kept, oldest dropped first
 MAX_LIVELINESS = 256  # pending liveliness changes kept, oldest dropped first
 
@@ -136,7 +138,7 @@ class ZenohLink:
         self._clock = clock
         self._max_sources = max_sources
         self._lock = threading.Lock()
-        self._reports: dict[tuple[bool, str], RawReport] = {}
+        self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float]] = {}
         self._goals: deque[RawGoal] = deque()
         self._states: dict[str, RawState] = {}
         self._liveliness: deque[LivelinessChange] = deque()
@@ -176,6 +178,11 @@ class ZenohLink:
 
     # --- callbacks: Zenoh threads; O(1), never block -------------------------------------------
 
+    def _wake(self) -> None:
+        # Event.set takes a condition lock and notifies: skip it while the event is still set
+        if not self.wakeup.is_set():
+            self.wakeup.set()
+
     def _count(self, reason: str) -> None:
         self._dropped[reason] = self._dropped.get(reason, 0) + 1
 
@@ -188,29 +195,22 @@ class ZenohLink:
 
     def _on_report(self, sample: zenoh.Sample) -> None:
         where = self._source_of(str(sample.key_expr))
-        if where is None or sample.kind != zenoh.SampleKind.PUT:
+        if where is None or sample.kind != _PUT:
             return
-        shared, source = where
-        attachment = sample.attachment
-        report = RawReport(
-            source,
-            shared,
-            str(sample.encoding),
-            sample.payload.to_bytes(),
-            attachment.to_bytes() if attachment is not None else None,
-            self._clock(),
-        )
+        # keep the sample itself: its bytes are copied in drain(), only for the latest per
+        # source, so a flood costs a dict store per sample and not a payload copy
+        received_at = self._clock()
         with self._lock:
             if where in self._reports:
                 self._count("reports_superseded")
             elif len(self._reports) >= self._max_sources:
                 self._count("reports_sources")
                 return
-            self._reports[where] = report
-        self.wakeup.set()
+            self._reports[where] = (sample, received_at)
+        self._wake()
 
     def _on_goal(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
+        if sample.kind != _PUT:
             return
         goal = RawGoal(sample.payload.to_bytes(), self._clock())
         with self._lock:
@@ -218,11 +218,11 @@ class ZenohLink:
                 self._goals.popleft()
                 self._count("goals")
             self._goals.append(goal)
-        self.wakeup.set()
+        self._wake()
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
-        if key == self._own_state_key or sample.kind != zenoh.SampleKind.PUT:
+        if key == self._own_state_key or sample.kind != _PUT:
             return
         vid = key[len(self.prefix) + 1 : -len("/state")]
         if vid == "shared":
@@ -235,21 +235,19 @@ class ZenohLink:
                 self._count("states_vehicles")
                 return
             self._states[vid] = state
-        self.wakeup.set()
+        self._wake()
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         where = self._source_of(str(sample.key_expr))
         if where is None:
             return
-        change = LivelinessChange(
-            where[1], where[0], sample.kind == zenoh.SampleKind.PUT, self._clock()
-        )
+        change = LivelinessChange(where[1], where[0], sample.kind == _PUT, self._clock())
         with self._lock:
             if len(self._liveliness) >= MAX_LIVELINESS:
                 self._liveliness.popleft()
                 self._count("liveliness")
             self._liveliness.append(change)
-        self.wakeup.set()
+        self._wake()
 
     # --- the control loop's side --------------------------------------------------------------
 
@@ -257,19 +255,30 @@ class ZenohLink:
         """Everything pending, without blocking; clears the buffers and `wakeup`."""
         with self._lock:
             self.wakeup.clear()
-            inbound = Inbound(
-                tuple(self._reports.values()),
-                tuple(self._goals),
-                tuple(self._states.values()),
-                tuple(self._liveliness),
-                MappingProxyType(dict(self._dropped)),
-            )
-            self._reports.clear()
+            pending = self._reports
+            self._reports = {}
+            goals = tuple(self._goals)
+            states = tuple(self._states.values())
+            liveliness = tuple(self._liveliness)
+            dropped = MappingProxyType(dict(self._dropped))
             self._goals.clear()
             self._states.clear()
             self._liveliness.clear()
             self._dropped.clear()
-        return inbound
+        reports = []
+        for (shared, source), (sample, received_at) in pending.items():
+            attachment = sample.attachment
+            reports.append(
+                RawReport(
+                    source,
+                    shared,
+                    str(sample.encoding),
+                    sample.payload.to_bytes(),
+                    attachment.to_bytes() if attachment is not None else None,
+                    received_at,
+                )
+            )
+        return Inbound(tuple(reports), goals, states, liveliness, dropped)
 
     def publish_status(self, payload: bytes) -> None:
         """Put ``payload`` (status JSON) on ``<prefix>/<vid>/status``; dropped if congested."""
