@@ -302,3 +302,25 @@ class TestPx4:
         truth = sitl.truth()
         assert truth.mode == "AUTO.LOITER" and truth.armed
         assert abs(truth.position[2] + 3.0) < 0.2
+
+
+class TestTelemetryExtras:
+    def test_request_message_gps_global_origin(self, ardupilot) -> None:
+        """MAV_CMD_REQUEST_MESSAGE GPS_GLOBAL_ORIGIN: ACCEPTED and the origin is sent."""
+        _, client = ardupilot
+        ready(client)
+        assert client.command(512, 49) == MAV_RESULT_ACCEPTED
+        origin = client.recv("GPS_GLOBAL_ORIGIN", 2.0)
+        assert origin is not None and origin.latitude == round(47.397742 * 1e7)
+
+    def test_request_message_unknown_id_failed(self, ardupilot) -> None:
+        """REQUEST_MESSAGE of a message the stub cannot produce: FAILED (ArduPilot)."""
+        _, client = ardupilot
+        assert client.command(512, 147) == MAV_RESULT_FAILED
+
+    def test_px4_streams_extended_sys_state_and_home(self, px4) -> None:
+        """PX4 flavour: EXTENDED_SYS_STATE says on the ground; HOME_POSITION once ready."""
+        _, client = px4
+        state = client.recv("EXTENDED_SYS_STATE")
+        assert state is not None and state.landed_state == 1
+        assert client.recv("HOME_POSITION", 5.0) is not None
