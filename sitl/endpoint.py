@@ -376,6 +376,7 @@ class MavlinkEndpoint:
         self.interval_s = dict(self._default_interval_s)
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self.interval_s}
         self.setpoint_outcomes: dict[str, int] = {}
+        self._after_ack: list[Any] = []
 
     # -- input -------------------------------------------------------------------------------
 
@@ -453,6 +454,10 @@ class MavlinkEndpoint:
         else:
             result = MAV_RESULT_UNSUPPORTED
         self._ack(command, result, msg, addr)
+        # Requested messages follow their ack, as ArduPilot sends them (queued after the reply).
+        for reply in self._after_ack:
+            self.link.send(reply, addr)
+        self._after_ack.clear()
 
     def _unavailable(self) -> int:
         return MAV_RESULT_FAILED if self.autopilot.flavor == "ardupilot" else MAV_RESULT_DENIED
@@ -477,7 +482,7 @@ class MavlinkEndpoint:
             return self._unavailable()
         interval = self.interval_s[message_id]
         interval_us = -1 if math.isinf(interval) else round(interval * 1e6)
-        self.link.send(self.link.mav.message_interval_encode(message_id, interval_us), addr)
+        self._after_ack.append(self.link.mav.message_interval_encode(message_id, interval_us))
         return MAV_RESULT_ACCEPTED
 
     def _request_message(
@@ -486,7 +491,7 @@ class MavlinkEndpoint:
         msg = self._build(message_id, now, state)
         if msg is None:
             return self._unavailable()
-        self.link.send(msg, addr)
+        self._after_ack.append(msg)
         return MAV_RESULT_ACCEPTED
 
     # -- output ------------------------------------------------------------------------------
