@@ -20,6 +20,7 @@ _KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "polygon": (frozenset({"points"}), frozenset()),
     "cloud": (frozenset({"points"}), frozenset()),
 }
+_REQUIRED_SORTED = {kind: tuple(sorted(keys[0])) for kind, keys in _KEYS.items()}
 _MIN_POINTS = {"polyline": 2, "polygon": 3, "cloud": 1}
 
 
@@ -41,10 +42,13 @@ def parse_number(value: Any, path: str, error: type[InputError]) -> float:
 
 def parse_point(value: Any, path: str, error: type[InputError]) -> list[float]:
     """A point: a list of 2 or 3 finite numbers."""
-    if type(value) is list and 2 <= len(value) <= 3 and all(type(v) is float for v in value):
-        # the common case of a decoded JSON report, without building a path per coordinate
-        if all(map(math.isfinite, value)):
-            return list(value)
+    if (
+        type(value) is list
+        and 2 <= len(value) <= 3
+        and all(type(v) is float for v in value)
+        and all(map(math.isfinite, value))
+    ):
+        return list(value)  # the common case, without building a path per coordinate
     if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
         raise error(path, f"expected a point [x, y] or [x, y, z], got {type(value).__name__}")
     if len(value) not in (2, 3):
@@ -91,7 +95,7 @@ def parse_obstacle(
     for key in obj:
         if key != "type" and key not in required and key not in optional:
             raise error(f"{path}.{key}", f"unknown key for a {kind}")
-    for key in sorted(required):
+    for key in _REQUIRED_SORTED[kind]:
         if key not in obj:
             raise error(f"{path}.{key}", f"missing (a {kind} needs {', '.join(sorted(required))})")
     radius = 0.0

@@ -203,7 +203,9 @@ def _decode_json(payload: bytes, now: float, limits: ReportLimits) -> ObstacleRe
     total_points = 0
     for i, item in enumerate(items):
         path = f"obstacles[{i}]"
-        prim = _fast_cloud(item, path, limits) if numbers_only else None
+        prim = None
+        if numbers_only and type(item) is dict and item.get("type") == "cloud":
+            prim = _fast_cloud(item, path, limits)
         if prim is None:
             prim = parse_obstacle(item, path, ReportError, max_points=limits.max_points)
         total_points += prim.points.shape[0]
