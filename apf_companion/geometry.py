@@ -95,6 +95,9 @@ _PCOL = 9
 _KEY_SHIFT = 1 << 32
 _MAX_CELL_INDEX = 1 << 30
 _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
+_ZERO_INDEX = np.zeros(1, dtype=np.intp)
+# Prepared cells kept at most; a planner run touches a few hundred, a long flight more.
+_BLOCK_CACHE_CELLS = 1 << 15
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,14 +114,29 @@ class Nearest:
         return int(self.distances.shape[0])
 
 
+def _frozen(shape: tuple[int, ...]) -> FloatArray:
+    arr = np.zeros(shape)
+    arr.setflags(write=False)
+    return arr
+
+
+# The empty answers are shared (read-only): most queries in open space return one of them.
+_EMPTY_NEAREST = {
+    dim: Nearest(_frozen((0, dim)), _frozen((0,)), _frozen((0, dim))) for dim in (2, 3)
+}
+
+
 def _empty_nearest(dim: int) -> Nearest:
-    return Nearest(np.zeros((0, dim)), np.zeros(0), np.zeros((0, dim)))
+    return _EMPTY_NEAREST[dim]
 
 
 def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str) -> FloatArray:
+    """A query point as a float64 array of 2 or 3 finite coordinates (else ValueError)."""
     p = np.asarray(position, dtype=np.float64)
-    if p.ndim != 1 or p.shape[0] not in (2, 3):
+    if p.shape != (2,) and p.shape != (3,):
         raise ValueError(f"{what} must be a 2-D or 3-D point, got shape {p.shape}")
+    if not math.isfinite(float(p.sum())):
+        raise ValueError(f"{what} must be finite, got {p.tolist()}")
     return p
 
 
@@ -128,7 +146,7 @@ class _Grid:
     def __init__(self, keys: np.ndarray, items: np.ndarray) -> None:
         order = np.argsort(keys, kind="stable")
         keys = keys[order]
-        self.items: np.ndarray = items[order].astype(np.intp)
+        self.items: np.ndarray = items[order].astype(np.intp, copy=False)
         if keys.shape[0]:
             head = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
         else:
@@ -162,7 +180,11 @@ class _Grid:
 def _cell_pairs(
     lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(key, item) for every cell within one cell of each item's box [lo, hi] (vectorised)."""
+    """(key, item) for every cell within one cell of each item's box [lo, hi] (vectorised).
+
+    Items whose box lies in one cell (cloud points, short pieces: nearly all of a large map) are
+    emitted as nine runs, one per neighbour offset, each sorted by key, so that the stable sort
+    of the grid only merges runs."""
     i0 = np.floor(lo_xy / cell_size_m).astype(np.int64) - 1
     i1 = np.floor(hi_xy / cell_size_m).astype(np.int64) + 1
     if i0.size and (np.abs(i0).max() >= _MAX_CELL_INDEX or np.abs(i1).max() >= _MAX_CELL_INDEX):
@@ -170,11 +192,31 @@ def _cell_pairs(
     nx = i1[:, 0] - i0[:, 0] + 1
     ny = i1[:, 1] - i0[:, 1] + 1
     count = nx * ny
-    item = np.repeat(np.arange(lo_xy.shape[0]), count)
-    local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-    ix = i0[item, 0] + local // ny[item]
-    iy = i0[item, 1] + local % ny[item]
-    return ix * _KEY_SHIFT + iy, item
+    small = count == 9
+    keys_out: list[np.ndarray] = []
+    items_out: list[np.ndarray] = []
+    if small.any():
+        own = np.flatnonzero(small)
+        base = (i0[own, 0] + 1) * _KEY_SHIFT + (i0[own, 1] + 1)
+        order = np.argsort(base, kind="stable")
+        base = base[order]
+        own = own[order]
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                keys_out.append(base + (dx * _KEY_SHIFT + dy))
+                items_out.append(own)
+    big = np.flatnonzero(~small)
+    if big.shape[0]:
+        cnt = count[big]
+        item = np.repeat(big, cnt)
+        local = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        ix = i0[item, 0] + local // ny[item]
+        iy = i0[item, 1] + local % ny[item]
+        keys_out.append(ix * _KEY_SHIFT + iy)
+        items_out.append(item)
+    if not keys_out:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp)
+    return np.concatenate(keys_out), np.concatenate(items_out)
 
 
 def _components(edges_u: np.ndarray, edges_v: np.ndarray, n: int) -> np.ndarray:
@@ -399,6 +441,124 @@ def _polygon_along(a: FloatArray, b: FloatArray, edges: FloatArray) -> float:
     return best
 
 
+class _Table:
+    """The elements of one cell's dilated list in one dimension, as contiguous columns
+    (structure of arrays): per-call numpy overhead, not arithmetic, dominates at these sizes, so
+    every derived quantity a query needs is computed once here and reused by later queries."""
+
+    __slots__ = (
+        "A",
+        "AD",
+        "D",
+        "e",
+        "group",
+        "has_rad",
+        "inv",
+        "n",
+        "points_only",
+        "rad",
+        "unique_groups",
+    )
+
+    def __init__(self, rows: FloatArray, dim: int) -> None:
+        self.n = int(rows.shape[0])
+        self.A: FloatArray = np.ascontiguousarray(rows[:, _AX : _AX + dim])
+        self.D: FloatArray = np.ascontiguousarray(rows[:, _DX : _DX + dim])
+        self.e: FloatArray = np.einsum("ij,ij->i", self.D, self.D)
+        self.inv: FloatArray = np.divide(1.0, self.e, out=np.zeros_like(self.e), where=self.e > 0)
+        self.AD: FloatArray = np.einsum("ij,ij->i", self.A, self.D)
+        self.rad: FloatArray = np.ascontiguousarray(rows[:, _RAD])
+        self.group: FloatArray = np.ascontiguousarray(rows[:, _GROUP])
+        self.points_only = not bool(self.D.any())
+        self.has_rad = bool(self.rad.any())
+        self.unique_groups = int(np.unique(self.group).shape[0]) == self.n
+
+    def at_point(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Offset from each element's axis to q, its length, and the signed surface distance."""
+        if self.points_only:
+            diff = q - self.A
+        else:
+            t = self.D @ q
+            t -= self.AD
+            t *= self.inv
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            diff = q - self.A
+            diff -= t[:, None] * self.D
+        norm = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        return diff, norm, (norm - self.rad if self.has_rad else norm)
+
+    def along(self, a: FloatArray, d1: FloatArray) -> FloatArray:
+        """Signed surface distance of each element to the segment a -> a + d1."""
+        aa = float(d1 @ d1)
+        inv_aa = 1.0 / aa if aa > 0 else 0.0
+        if self.points_only:
+            s = self.A @ d1
+            s -= a @ d1
+            s *= inv_aa
+            np.maximum(s, 0.0, out=s)
+            np.minimum(s, 1.0, out=s)
+            V = self.A - a
+            V -= s[:, None] * d1
+        else:
+            # Ericson's closest points of two segments; the clamped t re-solves s, which also
+            # settles the parallel case (denominator 0) whatever s it started from.
+            R = a - self.A
+            bb = self.D @ d1
+            c = R @ d1
+            f = self.D @ a
+            f -= self.AD
+            e = self.e
+            denom = aa * e - bb * bb
+            np.maximum(denom, 1e-300, out=denom)
+            s = (bb * f - c * e) / denom
+            np.maximum(s, 0.0, out=s)
+            np.minimum(s, 1.0, out=s)
+            t = bb * s
+            t += f
+            t *= self.inv
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            s = bb * t
+            s -= c
+            s *= inv_aa
+            np.maximum(s, 0.0, out=s)
+            np.minimum(s, 1.0, out=s)
+            V = R + s[:, None] * d1
+            V -= t[:, None] * self.D
+        norm = np.sqrt(np.einsum("ij,ij->i", V, V))
+        return norm - self.rad if self.has_rad else norm
+
+
+class _Block:
+    """What one cell's dilated list holds, ready for queries: a 2-D table of every element (for
+    2-D queries: planar ones and the horizontal projection of 3-D ones), the planar and the 3-D
+    elements apart (for 3-D queries), and the polygon ids."""
+
+    __slots__ = ("flat", "hi_x", "hi_y", "lo_x", "lo_y", "pids", "planar", "spatial")
+
+    def __init__(
+        self, rows: FloatArray, pids: np.ndarray, lo_x: float, lo_y: float, hi_x: float, hi_y: float
+    ) -> None:
+        # The square [lo, hi] (x, y) whose every obstacle surface point is listed here.
+        self.lo_x, self.lo_y, self.hi_x, self.hi_y = lo_x, lo_y, hi_x, hi_y
+        planar = rows[:, _W] == 0
+        self.flat = _Table(rows, 2) if rows.shape[0] else None
+        self.planar = _Table(rows[planar], 2) if planar.any() else None
+        self.spatial = _Table(rows[~planar], 3) if not planar.all() else None
+        self.pids = pids
+
+    def margin(self, lo_x: float, lo_y: float, hi_x: float, hi_y: float) -> float:
+        """How far beyond the box [lo, hi] this block is complete (negative if it sticks out)."""
+        return min(lo_x - self.lo_x, self.hi_x - hi_x, lo_y - self.lo_y, self.hi_y - hi_y)
+
+    def tables(self, dim: int) -> tuple[_Table, ...]:
+        """The tables a query of dimension ``dim`` evaluates."""
+        if dim == 2:
+            return (self.flat,) if self.flat is not None else ()
+        return tuple(t for t in (self.planar, self.spatial) if t is not None)
+
+
 class ObstacleSet:
     """An immutable, indexed obstacle snapshot: the primitives as given, their field primitives
     (one per primitive, one per cluster of cloud points) and a uniform grid over x, y.
@@ -408,6 +568,8 @@ class ObstacleSet:
     """
 
     __slots__ = (
+        "_all_block",
+        "_blocks",
         "_bounds",
         "_cs",
         "_elems",
@@ -434,6 +596,9 @@ class ObstacleSet:
         self._pgrid = _Grid(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp))
         self._field_count = 0
         self._bounds: tuple[FloatArray, FloatArray] | None = None
+        # Cell key -> its prepared _Block, filled on first use (a cache: the set stays immutable).
+        self._blocks: dict[tuple[int, int, int], _Block] = {}
+        self._all_block: _Block | None = None
 
     # -- construction -------------------------------------------------------------------------
 
@@ -649,6 +814,80 @@ class ObstacleSet:
 
     # -- queries ------------------------------------------------------------------------------
 
+    def _block(self, ix: int, iy: int, level: int) -> _Block:
+        """The prepared list of every element and polygon within ``2**level`` cells of cell
+        (ix, iy), i.e. everything whose surface comes within the block's square."""
+        cache_key = (ix, iy, level)
+        block = self._blocks.get(cache_key)
+        if block is not None:
+            return block
+        cs = self._cs
+        halo = 1 << level
+        bounds = self._bounds
+        assert bounds is not None
+        lo_x, lo_y = (ix - halo) * cs, (iy - halo) * cs
+        hi_x, hi_y = (ix + halo + 1) * cs, (iy + halo + 1) * cs
+        covers = (
+            lo_x <= bounds[0][0]
+            and lo_y <= bounds[0][1]
+            and hi_x >= bounds[1][0]
+            and hi_y >= bounds[1][1]
+        )
+        if covers or (2 * halo + 1) ** 2 > 9 * (self._grid.count + self._pgrid.count) + 81:
+            # A square this large is cheaper (and complete) as every element; one shared copy.
+            if self._all_block is None:
+                self._all_block = _Block(
+                    self._elems,
+                    np.arange(self._poly_group.shape[0]),
+                    -math.inf,
+                    -math.inf,
+                    math.inf,
+                    math.inf,
+                )
+            return self._all_block
+        if level == 0:
+            key = ix * _KEY_SHIFT + iy
+            idx = self._grid.cell(key)
+            pids = self._pgrid.cell(key) if self._pgrid.count else _EMPTY_INDEX
+        else:
+            idx, pids = self._gather_cells(
+                ix - halo + 1, iy - halo + 1, ix + halo - 1, iy + halo - 1
+            )
+            idx = np.unique(idx)
+            pids = np.unique(pids)
+        block = _Block(self._elems[idx], pids, lo_x, lo_y, hi_x, hi_y)
+        if len(self._blocks) >= _BLOCK_CACHE_CELLS:
+            self._blocks = {}
+        self._blocks[cache_key] = block
+        return block
+
+    def _gather_cells(
+        self, ix0: int, iy0: int, ix1: int, iy1: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Element indices and polygon ids (may repeat) listed in cells [ix0, ix1] x [iy0, iy1],
+        and in the cells next to them: dilated lists of cells three apart tile the range."""
+        cx = np.arange(ix0, ix1 + 1, 3, dtype=np.int64)
+        cy = np.arange(iy0, iy1 + 1, 3, dtype=np.int64)
+        if cx[-1] < ix1:
+            cx = np.append(cx, ix1)
+        if cy[-1] < iy1:
+            cy = np.append(cy, iy1)
+        keys = (cx[:, None] * _KEY_SHIFT + cy[None, :]).ravel()
+        pids = self._pgrid.cells(keys) if self._pgrid.count else _EMPTY_INDEX
+        return self._grid.cells(keys), pids
+
+    def _point_block(self, p: FloatArray, reach: float) -> _Block:
+        """The smallest block around p's cell whose square reaches ``reach`` beyond p."""
+        cs = self._cs
+        ix = math.floor(p[0] / cs)
+        iy = math.floor(p[1] / cs)
+        level = 0
+        while True:
+            block = self._block(ix, iy, level)
+            if block.margin(p[0], p[1], p[0], p[1]) >= reach:
+                return block
+            level += 1
+
     def query(self, position: FloatArray, radius_m: float) -> Nearest:
         """Nearest(points, distances, normals): one entry per field primitive whose surface is
         within ``radius_m`` of ``position`` (signed: inside counts), in the position's dimension."""
@@ -657,39 +896,48 @@ class ObstacleSet:
         if self._bounds is None:
             return _empty_nearest(dim)
         radius = float(radius_m)
-        reach = max(radius, 0.0)
-        idx, pids, _ = self._gather(p[0] - reach, p[1] - reach, p[0] + reach, p[1] + reach)
+        block = self._point_block(p, radius)
         parts_pt: list[FloatArray] = []
         parts_d: list[FloatArray] = []
         parts_n: list[FloatArray] = []
-        if idx.shape[0]:
-            blk, off, norm, dist = self._capsules_at(p, idx)
-            sel = np.flatnonzero(dist <= radius)
-            if sel.shape[0] > 1:
-                # One entry per field primitive: its nearest element.
-                grp = blk[sel, _GROUP]
-                order = np.lexsort((dist[sel], grp))
-                g_sorted = grp[order]
-                first = np.empty(order.shape[0], dtype=bool)
-                first[0] = True
-                np.not_equal(g_sorted[1:], g_sorted[:-1], out=first[1:])
-                sel = sel[order[first]]
-            if sel.shape[0]:
-                d = dist[sel]
-                length = norm[sel]
-                # Within rounding of the axis the offset's direction is noise: use a perpendicular.
-                ok = length > 1e-9 * (1.0 + abs(p).max())
-                if ok.all():
-                    normal = off[sel] / length[:, None]
-                else:
-                    normal = _axis_normals(blk[sel], dim)
-                    normal[ok] = off[sel[ok]] / length[ok, None]
-                parts_pt.append(p - d[:, None] * normal)
-                parts_d.append(d)
-                parts_n.append(normal)
-        if pids.shape[0]:
-            pids = np.unique(pids)
-            sd, near, nrm = self._polygons_at(p, pids)
+        tiny = 1e-9 * (1.0 + abs(float(p[0])) + abs(float(p[1])))
+        for table in block.tables(dim):
+            q = p if table.A.shape[1] == dim else p[:2]
+            diff, norm, dist = table.at_point(q)
+            if table.n == 1:
+                if dist[0] > radius:
+                    continue
+                sel = _ZERO_INDEX
+            else:
+                sel = np.flatnonzero(dist <= radius)
+                if not sel.shape[0]:
+                    continue
+                if not table.unique_groups and sel.shape[0] > 1:
+                    sel = _nearest_per_group(sel, dist, table.group)
+            length = norm[sel]
+            offset = diff[sel]
+            if length.min() > tiny:
+                normal = offset / length[:, None]
+                # The nearest surface point: the axis point, pushed out by the inflation radius.
+                nearest = q - offset
+                if table.has_rad:
+                    nearest += table.rad[sel][:, None] * normal
+            else:
+                # Within rounding of the axis the offset's direction is noise: a perpendicular.
+                normal = _axis_normals_of(table.D[sel])
+                ok = length > tiny
+                normal[ok] = offset[ok] / length[ok, None]
+                nearest = q - dist[sel][:, None] * normal
+            if q.shape[0] != dim:
+                # A planar element seen from a 3-D query: the nearest point is at its altitude.
+                normal = np.concatenate((normal, np.zeros((normal.shape[0], 1))), axis=1)
+                nearest = np.concatenate((nearest, np.full((nearest.shape[0], 1), p[2])), axis=1)
+            d = dist[sel]
+            parts_pt.append(nearest)
+            parts_d.append(d)
+            parts_n.append(normal)
+        if block.pids.shape[0]:
+            sd, near, nrm = self._polygons_at(p, block.pids)
             keep = sd <= radius
             parts_pt.append(near[keep])
             parts_d.append(sd[keep])
@@ -703,73 +951,57 @@ class ObstacleSet:
     def distance(self, position: FloatArray) -> float:
         """Signed surface distance from ``position`` to the nearest obstacle (inf if none).
 
-        Searches squares of growing size around the position until the nearest candidate lies
-        within the square's guaranteed reach."""
+        Blocks of doubling size around the position's cell are tried until the nearest
+        candidate lies within the block's guaranteed reach (its square's margin around p)."""
         p = _as_query(position, "position")
         if self._bounds is None:
             return math.inf
-        reach = self._cs
-        while True:
-            idx, pids, complete = self._gather(
-                p[0] - reach, p[1] - reach, p[0] + reach, p[1] + reach
-            )
-            best = math.inf
-            if idx.shape[0]:
-                best = float(self._capsules_at(p, idx)[3].min())
-            if pids.shape[0]:
-                best = min(best, float(self._polygons_at(p, np.unique(pids))[0].min()))
-            if best <= reach or complete:
-                return best
-            reach *= 2.0
+        return self._search(p, p, along=False)
 
     def segment_clearance(self, a: FloatArray, b: FloatArray) -> float:
         """The exact smallest signed surface distance anywhere on the segment a -> b (inf if no
         obstacles): segment-capsule distances, and segment-polygon including crossing and inside.
-        Only candidates listed for the segment's box grown by the search reach are evaluated."""
+        Only the elements listed around the segment are evaluated (blocks of doubling size)."""
         pa = _as_query(a, "a")
         pb = _as_query(b, "b")
         if pa.shape != pb.shape:
             raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
         if self._bounds is None:
             return math.inf
-        lo_x, hi_x = min(pa[0], pb[0]), max(pa[0], pb[0])
-        lo_y, hi_y = min(pa[1], pb[1]), max(pa[1], pb[1])
-        reach = self._cs
-        while True:
-            idx, pids, complete = self._gather(
-                lo_x - reach, lo_y - reach, hi_x + reach, hi_y + reach
-            )
-            best = math.inf
-            if idx.shape[0]:
-                best = float(self._capsules_along(pa, pb, idx).min())
-            if pids.shape[0]:
-                for pid in np.unique(pids).tolist():
-                    best = min(best, _polygon_along(pa[:2], pb[:2], self._poly_rows(pid)))
-            if best <= reach or complete:
-                return best
-            reach *= 2.0
+        return self._search(pa, pb, along=True)
 
-    def _capsules_along(self, a: FloatArray, b: FloatArray, idx: np.ndarray) -> FloatArray:
-        """Signed surface distance of each listed element to the segment a -> b."""
-        blk = self._elems[idx]
-        d1 = b - a
-        if a.shape[0] == 3:
-            w = blk[:, _W]
-            R = a - blk[:, _AX : _AZ + 1]
-            R[:, 2] *= w  # a planar element sees only the horizontal projection of the segment
-            D = blk[:, _DX : _DZ + 1]
-            aa: FloatArray | float = (d1[0] * d1[0] + d1[1] * d1[1]) + (d1[2] * d1[2]) * w
-            e = blk[:, _E3]
-        else:
-            w = None
-            R = a - blk[:, _AX : _AY + 1]
-            D = blk[:, _DX : _DY + 1]
-            aa = float(d1 @ d1)
-            e = blk[:, _E2]
-        bb = D @ d1
-        c = R @ d1
-        f = np.einsum("ij,ij->i", D, R)
-        return _closest_distance(R, d1, D, aa, bb, c, e, f, w) - blk[:, _RAD]
+    def _search(self, pa: FloatArray, pb: FloatArray, along: bool) -> float:
+        """Least signed distance to the point pa (along=False) or the segment pa -> pb."""
+        cs = self._cs
+        lo_x, hi_x = (pa[0], pb[0]) if pa[0] <= pb[0] else (pb[0], pa[0])
+        lo_y, hi_y = (pa[1], pb[1]) if pa[1] <= pb[1] else (pb[1], pa[1])
+        ix = math.floor((lo_x + hi_x) / (2.0 * cs))
+        iy = math.floor((lo_y + hi_y) / (2.0 * cs))
+        dim = pa.shape[0]
+        d1 = pb - pa
+        level = 0
+        while True:
+            block = self._block(ix, iy, level)
+            level += 1
+            margin = block.margin(lo_x, lo_y, hi_x, hi_y)
+            if margin <= 0:
+                continue  # the segment leaves this block's square: a larger one
+            best = math.inf
+            for table in block.tables(dim):
+                flat = table.A.shape[1] != dim
+                if along:
+                    dist = table.along(pa[:2], d1[:2]) if flat else table.along(pa, d1)
+                else:
+                    dist = table.at_point(pa[:2] if flat else pa)[2]
+                best = min(best, float(dist.min()))
+            if block.pids.shape[0]:
+                if along:
+                    for pid in block.pids.tolist():
+                        best = min(best, _polygon_along(pa[:2], pb[:2], self._poly_rows(pid)))
+                else:
+                    best = min(best, float(self._polygons_at(pa, block.pids)[0].min()))
+            if best <= margin:
+                return best
 
     def within(self, position: FloatArray, radius_m: float) -> tuple[Primitive, ...]:
         """The primitives as given whose surface lies within ``radius_m`` of ``position``, in
@@ -807,18 +1039,22 @@ def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: f
     """The packed element table, long segments cut into pieces of at most one cell (x, y)."""
     len_xy = np.sqrt(dirs[:, 0] ** 2 + dirs[:, 1] ** 2)
     pieces = np.maximum(1, np.ceil(len_xy / cs)).astype(np.int64)
-    row = np.repeat(np.arange(starts.shape[0]), pieces)
-    k = np.arange(row.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-    frac = (k / pieces[row])[:, None]
-    step = dirs[row] / pieces[row][:, None]
-    a = starts[row] + frac * dirs[row]
-    elems = np.zeros((row.shape[0], _NCOL))
+    if int(pieces.max()) > 1:
+        row = np.repeat(np.arange(starts.shape[0]), pieces)
+        k = np.arange(row.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        frac = (k / pieces[row])[:, None]
+        step = dirs[row] / pieces[row][:, None]
+        a = starts[row] + frac * dirs[row]
+        meta = meta[row]
+    else:
+        step, a = dirs, starts
+    elems = np.empty((a.shape[0], _NCOL))
     elems[:, _AX : _AZ + 1] = a
     elems[:, _DX : _DZ + 1] = step
-    elems[:, _W] = meta[row, 0]
-    elems[:, _RAD] = meta[row, 1]
-    elems[:, _GROUP] = meta[row, 2]
-    elems[:, _SRC] = meta[row, 3]
+    elems[:, _W] = meta[:, 0]
+    elems[:, _RAD] = meta[:, 1]
+    elems[:, _GROUP] = meta[:, 2]
+    elems[:, _SRC] = meta[:, 3]
     e3 = np.einsum("ij,ij->i", step, step)
     e2 = step[:, 0] ** 2 + step[:, 1] ** 2
     elems[:, _E3] = e3
@@ -828,15 +1064,24 @@ def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: f
     return elems
 
 
-def _axis_normals(rows: FloatArray, dim: int) -> FloatArray:
-    """A unit normal for a query point on an element's axis: perpendicular to the element in the
-    horizontal plane (x for a point or a vertical element), so that it reaches the surface."""
-    dx = rows[:, _DX]
-    dy = rows[:, _DY]
-    length = np.hypot(dx, dy)
-    normal = np.zeros((rows.shape[0], dim))
+def _axis_normals_of(D: FloatArray) -> FloatArray:
+    """A unit normal for a query point on an element's axis (direction D per row): horizontal
+    and perpendicular to it (x for a point or a vertical element), so it reaches the surface."""
+    length = np.hypot(D[:, 0], D[:, 1])
+    normal = np.zeros(D.shape)
     flat = length > 0
-    normal[flat, 0] = -dy[flat] / length[flat]
-    normal[flat, 1] = dx[flat] / length[flat]
+    normal[flat, 0] = -D[flat, 1] / length[flat]
+    normal[flat, 1] = D[flat, 0] / length[flat]
     normal[~flat, 0] = 1.0
     return normal
+
+
+def _nearest_per_group(sel: np.ndarray, dist: FloatArray, group: FloatArray) -> np.ndarray:
+    """Of the selected elements, the nearest one of each group (field primitive)."""
+    grp = group[sel]
+    order = np.lexsort((dist[sel], grp))
+    g_sorted = grp[order]
+    first = np.empty(order.shape[0], dtype=bool)
+    first[0] = True
+    np.not_equal(g_sorted[1:], g_sorted[:-1], out=first[1:])
+    return np.asarray(sel[order[first]])
