@@ -136,3 +136,34 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
     ax.set_ylabel("y, m")
     ax.set_zlabel("U (capped)")
     ax.set_title("potential surface")
+
+
+def plot_flight(scenario: Scenario, track: FloatArray, path: Path, title: str = "") -> None:
+    """Write a PNG of a flown track (N, 3) local NED over the scenario's obstacles: the top view
+    and the altitude along the flight (``apf-companion demo``)."""
+    require_matplotlib()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(12, 5))
+    ax_top = fig.add_subplot(1, 2, 1)
+    ax_alt = fig.add_subplot(1, 2, 2)
+    fig.suptitle(title or scenario.name)
+    for primitive in scenario.obstacles:
+        _draw_obstacle(ax_top, primitive)
+    if track.shape[0]:
+        ax_top.plot(track[:, 0], track[:, 1], "-", color="tab:blue", label="flown")
+        ax_alt.plot(-track[:, 2], color="tab:blue")
+    ax_top.plot(*scenario.start[:2], "o", color="tab:green", label="start")
+    ax_top.plot(*scenario.goal[:2], "*", color="tab:red", markersize=12, label="goal")
+    ax_top.set_xlabel("x north (m)")
+    ax_top.set_ylabel("y east (m)")
+    ax_top.set_aspect("equal", adjustable="datalim")
+    ax_top.legend(loc="best")
+    ax_alt.set_xlabel("sample")
+    ax_alt.set_ylabel("altitude (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -41,6 +41,7 @@ from pymavlink import mavutil  # must follow the MAVLINK20 switch above
 
 from apf_companion.config import VehicleConfig
 from apf_companion.errors import ConfigError
+from apf_companion.geometry import FloatArray
 
 DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
@@ -692,8 +693,8 @@ class MavlinkLink:
 
     def send_position_target(
         self,
-        position_ned: Sequence[float],
-        velocity_ned: Sequence[float] | None = None,
+        position_ned: Sequence[float] | FloatArray,
+        velocity_ned: Sequence[float] | FloatArray | None = None,
         yaw_rad: float | None = None,
     ) -> int:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; returns the type mask used.
@@ -755,7 +756,7 @@ class MavlinkLink:
         return max(0, int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000))
 
 
-def _vec3(values: Sequence[float], name: str) -> Vec3:
+def _vec3(values: Sequence[float] | FloatArray, name: str) -> Vec3:
     if len(values) != 3:
         raise ValueError(f"{name} must have 3 components, got {len(values)}")
     x, y, z = (float(v) for v in values)

@@ -1,0 +1,560 @@
+"""The companion process: the fixed-rate control loop between the links and the service.
+
+Owns the links' life cycle (MAVLink, Zenoh, systemd), the loop's timing (a fixed rate, with an
+immediate replan when a report brings an obstacle closer), the vehicle bring-up (mode, arming,
+takeoff, only where the config allows it), the status publication, and the orderly stop:
+SIGTERM/SIGINT set the stop event, the loop sends one last hold setpoint, stops streaming, closes
+the sessions and `run` returns 0. Every decision about what to send is `service.tick`'s.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from apf_companion import service
+from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
+from apf_companion.config import Config
+from apf_companion.errors import ReportError
+from apf_companion.fusion import Fusion, Snapshot
+from apf_companion.geo import global_to_ned, ned_to_global
+from apf_companion.links.mavlink import CommandHandle, MavlinkLink, VehicleState
+from apf_companion.links.systemd import SystemdNotifier
+from apf_companion.links.zenoh import Inbound, ZenohLink
+from apf_companion.service import Decision, Geofence, ServiceSettings, ServiceState, VehicleInput
+
+log = logging.getLogger("apf_companion.daemon")
+
+HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
+COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again after this
+COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
+PX4_STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 refuses OFFBOARD without ~1 s of setpoints before it
+ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
+# MAVLink STATUSTEXT severities (MAV_SEVERITY)
+SEVERITY_WARNING = 4
+SEVERITY_NOTICE = 5
+SEVERITY_INFO = 6
+# Telemetry asked of the autopilot (MAVLink message id -> Hz).
+TELEMETRY_RATES_HZ = {
+    32: 30.0,  # LOCAL_POSITION_NED: the planner's input
+    30: 20.0,  # ATTITUDE: the heading, for yaw hold and body-frame reports
+    245: 2.0,  # EXTENDED_SYS_STATE: landed state, for takeoff
+    242: 0.5,  # HOME_POSITION: origin for other vehicles' global positions
+    49: 0.5,  # GPS_GLOBAL_ORIGIN
+}
+_HOLD_STATES = ("holding", "idle", "reached")
+
+
+class Clock(Protocol):
+    """Two clocks: a monotonic one for ages and deadlines, the wall clock for report stamps."""
+
+    def monotonic(self) -> float: ...
+
+    def wall(self) -> float: ...
+
+
+class SystemClock:
+    """The real clocks."""
+
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def wall(self) -> float:
+        return time.time()
+
+
+def settings_from_config(config: Config) -> ServiceSettings:
+    """What the service needs of the config."""
+    fence = config.control.geofence
+    geofence = None
+    if fence.polygon is not None or fence.min_altitude_m is not None or fence.max_altitude_m:
+        polygon = None if fence.polygon is None else np.asarray(fence.polygon, dtype=np.float64)
+        geofence = Geofence(polygon, fence.min_altitude_m, fence.max_altitude_m)
+    tolerance = config.mission.goal_tolerance_m
+    return ServiceSettings(
+        planner=config.planner,
+        robot_radius_m=config.vehicle.radius_m,
+        safety_margin_m=config.control.safety_margin_m,
+        max_speed_m_s=config.control.max_speed_m_s,
+        max_accel_m_s2=config.control.max_accel_m_s2,
+        position_timeout_s=config.control.position_timeout_s,
+        link_timeout_s=config.vehicle.link_timeout_s,
+        goal_tolerance_m=config.planner.tolerance if tolerance is None else tolerance,
+        yaw_mode=config.control.yaw,
+        geofence=geofence,
+        takeoff_altitude_m=config.mission.takeoff_altitude_m,
+    )
+
+
+def vehicle_input(vs: VehicleState, control_mode: str | None) -> VehicleInput:
+    """The service's view of the link's vehicle state."""
+    heartbeat_age = vs.heartbeat_age_s
+    position_age = vs.position_age_s
+    return VehicleInput(
+        heartbeat_age_s=math.inf if heartbeat_age is None else heartbeat_age,
+        position=None if vs.position_ned is None else np.asarray(vs.position_ned, dtype=float),
+        velocity=None if vs.velocity_ned is None else np.asarray(vs.velocity_ned, dtype=float),
+        position_age_s=math.inf if position_age is None else position_age,
+        yaw_rad=vs.yaw_rad,
+        armed=vs.armed,
+        in_control_mode=control_mode is not None and vs.mode == control_mode,
+    )
+
+
+def control_mode_of(vs: VehicleState) -> str | None:
+    """The mode in which the autopilot follows our setpoints."""
+    if vs.flavor == "ardupilot":
+        return "GUIDED"
+    if vs.flavor == "px4":
+        return "OFFBOARD"
+    return None
+
+
+@dataclass
+class Counters:
+    """What the loop did, for the status and the benchmarks."""
+
+    ticks: int = 0
+    replans: int = 0  # extra ticks for a report that brought an obstacle closer
+    dropped_ticks: int = 0  # periods missed because a tick overran
+    setpoints_sent: int = 0
+    rejected_goals: int = 0
+
+
+class Daemon:
+    """`apf-companion run`: open the links, run the loop until ``stop`` is set, close them."""
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        clock: Clock | None = None,
+        notifier: SystemdNotifier | None = None,
+        stop: threading.Event | None = None,
+        on_tick: Callable[[Daemon, Decision], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.clock: Clock = clock or SystemClock()
+        self.notifier = notifier or SystemdNotifier()
+        self.stop_event = stop or threading.Event()
+        self.settings = settings_from_config(config)
+        self.fusion = Fusion(config.feeds, cell_size_m=config.planner.g0)
+        self.state = ServiceState()
+        self.counters = Counters()
+        self.last_decision: Decision | None = None
+        self.last_error: str | None = None
+        self._on_tick = on_tick
+        self._mav: MavlinkLink | None = None
+        self._zenoh: ZenohLink | None = None
+        self._started_m = 0.0
+        self._last_heartbeat_m = -math.inf
+        self._last_status_m = -math.inf
+        self._last_watchdog_m = -math.inf
+        self._last_pose_time: float | None = None
+        self._streaming_since_m: float | None = None
+        self._pending: CommandHandle | None = None
+        self._pending_what = ""
+        self._retry_after_m = -math.inf
+        self._takeoff_requested = False
+        self._snapshot: Snapshot | None = None
+        self.ready = threading.Event()  # set once the links are up (READY=1)
+
+    # --- life cycle ---------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Open the links and loop until the stop event; 0 after an orderly stop."""
+        with (
+            MavlinkLink(self.config.vehicle, clock=self.clock.monotonic) as mav,
+            ZenohLink(
+                self.config.zenoh,
+                self.config.vehicle.id,
+                max_sources=self.config.feeds.max_sources,
+                clock=self.clock.wall,
+            ) as zenoh_link,
+        ):
+            self._mav, self._zenoh = mav, zenoh_link
+            self._started_m = self.clock.monotonic()
+            self._load_mission()
+            mav.request_intervals(TELEMETRY_RATES_HZ)
+            self.notifier.ready(status="waiting_for_vehicle")
+            self.ready.set()
+            log.info(
+                "running: vehicle %s on %s, control %.0f Hz",
+                self.config.vehicle.id,
+                self.config.vehicle.mavlink_url,
+                self.config.control.rate_hz,
+            )
+            try:
+                self._loop()
+            finally:
+                self._final_hold()
+                self.notifier.stopping()
+                log.info("stopped after %d ticks", self.counters.ticks)
+        self._mav = self._zenoh = None
+        return 0
+
+    def _loop(self) -> None:
+        assert self._zenoh is not None
+        period_s = 1.0 / self.config.control.rate_hz
+        deadline = self.clock.monotonic()
+        while not self.stop_event.is_set():
+            self._tick()
+            deadline += period_s
+            now = self.clock.monotonic()
+            if now - deadline > period_s:
+                missed = int((now - deadline) / period_s)
+                self.counters.dropped_ticks += missed
+                deadline += missed * period_s
+            while not self.stop_event.is_set():
+                remaining = deadline - self.clock.monotonic()
+                if remaining <= 0:
+                    break
+                if self._zenoh.wakeup.wait(remaining) and self._ingest():
+                    # A report brought an obstacle closer: answer it now, not at the next tick.
+                    self.counters.replans += 1
+                    self._tick(ingest=False)
+
+    def _final_hold(self) -> None:
+        """On stop: one last position-only setpoint where the vehicle can stop, then silence."""
+        mav = self._mav
+        if mav is None:
+            return
+        vs = mav.state()
+        vin = vehicle_input(vs, control_mode_of(vs))
+        point = None
+        last = self.last_decision
+        if last is not None and last.state in _HOLD_STATES and self.state.hold_point is not None:
+            point = self.state.hold_point
+        elif (
+            vin.position is not None
+            and vin.heartbeat_age_s <= self.settings.link_timeout_s
+            and vin.position_age_s <= self.settings.position_timeout_s
+        ):
+            point = service.stop_point(vin.position, vin.velocity, self.settings.max_accel_m_s2)
+        elif self.state.hold_point is not None:
+            point = self.state.hold_point
+        if point is not None:
+            mav.send_position_target(point, None, self.state.hold_yaw_rad)
+            self.counters.setpoints_sent += 1
+            log.info("final hold at %s", _fmt(point))
+
+    # --- one tick -----------------------------------------------------------------------------
+
+    def _tick(self, ingest: bool = True) -> None:
+        mav, zenoh_link = self._mav, self._zenoh
+        assert mav is not None and zenoh_link is not None
+        now_m, now_w = self.clock.monotonic(), self.clock.wall()
+        if ingest:
+            self._ingest()
+        vs = mav.state()
+        self._record_pose(vs, now_m, now_w)
+        snapshot = self.fusion.snapshot(now_w)
+        self._snapshot = snapshot
+        mode = control_mode_of(vs)
+        vin = vehicle_input(vs, mode)
+        self._bring_up(vs, vin, now_m)
+        previous = self.state.state
+        decision, self.state = service.tick(
+            vin,
+            snapshot.obstacles,
+            snapshot.hold_reason if snapshot.held else None,
+            self.state,
+            self.settings,
+        )
+        if decision.setpoint is not None:
+            mav.send_position_target(decision.setpoint, decision.velocity, decision.yaw_rad)
+            self.counters.setpoints_sent += 1
+            if self._streaming_since_m is None:
+                self._streaming_since_m = now_m
+        else:
+            self._streaming_since_m = None
+        self.last_decision = decision
+        self.counters.ticks += 1
+        if decision.state != previous:
+            self._announce(previous, decision)
+        if now_m - self._last_heartbeat_m >= HEARTBEAT_PERIOD_S:
+            mav.send_heartbeat()
+            self._last_heartbeat_m = now_m
+        self._publish(vs, vin, decision, snapshot, now_m, now_w)
+        self._kick_watchdog(now_m)
+        if self._on_tick is not None:
+            self._on_tick(self, decision)
+
+    def _ingest(self) -> bool:
+        """Hand what Zenoh delivered to the fusion and the mission; True when a report brought an
+        obstacle closer to the vehicle (worth an immediate replan)."""
+        assert self._zenoh is not None and self._mav is not None
+        inbound: Inbound = self._zenoh.drain()
+        now_w = self.clock.wall()
+        before = self._nearest_now()
+        for change in inbound.liveliness:
+            name = ("shared/" if change.shared else "") + change.source
+            self.fusion.source_alive(name, change.alive, change.at)
+            log.log(
+                logging.INFO if change.alive else logging.WARNING,
+                "feed %s %s",
+                name,
+                "alive" if change.alive else "lost its liveliness token",
+            )
+        for raw in inbound.reports:
+            if not self.fusion.ingest(
+                raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
+            ):
+                log.warning("rejected report: %s", self.fusion.snapshot(now_w).last_error)
+        for raw_state in inbound.states:
+            self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
+        for goal in inbound.goals:
+            self._goal(goal.payload)
+        if not inbound.reports and not inbound.liveliness:
+            return False
+        after = self._nearest_now()
+        return after < before - 0.01
+
+    def _nearest_now(self) -> float:
+        assert self._mav is not None
+        vs = self._mav.state()
+        if vs.position_ned is None:
+            return math.inf
+        return self.fusion.snapshot(self.clock.wall()).nearest(np.asarray(vs.position_ned))
+
+    def _record_pose(self, vs: VehicleState, now_m: float, now_w: float) -> None:
+        """Feed the fusion's pose history (for body-frame reports) with each new position."""
+        if vs.position_ned is None or vs.position_time is None:
+            return
+        if vs.position_time == self._last_pose_time:
+            return
+        self._last_pose_time = vs.position_time
+        measured_w = now_w - (now_m - vs.position_time)
+        yaw = vs.yaw_rad if vs.yaw_rad is not None else 0.0
+        self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw)
+
+    def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
+        assert self._mav is not None
+        try:
+            msg = decode_state(payload)
+        except ReportError as exc:
+            self.fusion.reject(f"state/{vid}", exc, now_w)
+            return
+        origin = self._mav.state().global_origin
+        if msg.global_position is not None and origin is not None:
+            position = np.asarray(global_to_ned(origin, msg.global_position))
+        else:
+            position = np.asarray(msg.position, dtype=np.float64)
+        self.fusion.other_vehicle(vid, position, msg.stamp)
+
+    # --- goals --------------------------------------------------------------------------------
+
+    def _load_mission(self) -> None:
+        mission = self.config.mission
+        points = mission.waypoints or ((mission.goal,) if mission.goal is not None else ())
+        if points:
+            self._set_waypoints(tuple(np.asarray(p, dtype=np.float64) for p in points), "config")
+
+    def _goal(self, payload: bytes) -> None:
+        try:
+            command = decode_goal(payload)
+        except ReportError as exc:
+            self._refuse_goal(f"goal: {exc}")
+            return
+        if command.kind == "cancel":
+            self.state = service.cancel(self.state)
+            log.info("goal cancelled by the operator")
+            return
+        self._set_waypoints(
+            tuple(np.asarray(p, dtype=np.float64) for p in command.waypoints), "zenoh"
+        )
+
+    def _set_waypoints(self, waypoints: tuple[np.ndarray, ...], origin: str) -> None:
+        obstacles = self.fusion.snapshot(self.clock.wall()).obstacles
+        new_state, error = service.set_waypoints(
+            self.state, waypoints, obstacles, self.settings.keep_out_m
+        )
+        if error is not None:
+            self._refuse_goal(f"goal from {origin}: {error}")
+            return
+        self.state = new_state
+        log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
+
+    def _refuse_goal(self, message: str) -> None:
+        self.counters.rejected_goals += 1
+        self.last_error = message
+        log.warning("%s", message)
+        if self._mav is not None:
+            self._mav.statustext(SEVERITY_WARNING, f"APF: {message}")
+
+    # --- vehicle bring-up: only what the config allows ---------------------------------------
+
+    def _bring_up(self, vs: VehicleState, vin: VehicleInput, now_m: float) -> None:
+        """Mode (vehicle.auto_mode), arming and takeoff (vehicle.auto_arm), one command at once."""
+        cfg = self.config.vehicle
+        mav = self._mav
+        assert mav is not None
+        if not vs.armed:
+            self._takeoff_requested = False
+        if not self._check_pending(now_m):
+            return
+        mode = control_mode_of(vs)
+        has_mission = self.state.index < len(self.state.waypoints) and not self.state.cancelled
+        if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
+            return
+        fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
+        if cfg.auto_mode and vs.mode != mode:
+            if mode == "OFFBOARD" and (
+                self._streaming_since_m is None
+                or now_m - self._streaming_since_m < PX4_STREAM_BEFORE_OFFBOARD_S
+            ):
+                return  # PX4 takes OFFBOARD only once our setpoints are streaming
+            self._send_command(mav.set_mode(mode), f"mode {mode}")
+            return
+        if not cfg.auto_arm or vs.mode != mode or not fresh:
+            return
+        if not vs.armed:
+            self._send_command(mav.arm(True), "arm")
+            return
+        if not self._takeoff_requested and _on_ground(vs):
+            assert vin.position is not None
+            altitude = self.config.mission.takeoff_altitude_m
+            self.state = service.request_takeoff(self.state, vin.position, altitude)
+            self._takeoff_requested = True
+            if vs.flavor == "ardupilot":
+                # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
+                # setpoint above it that the service now streams.
+                self._send_command(mav.takeoff(altitude), f"takeoff to {altitude} m")
+            log.info("taking off to %.1f m", altitude)
+
+    def _send_command(self, handle: CommandHandle, what: str) -> None:
+        self._pending, self._pending_what = handle, what
+        log.info("asking the autopilot: %s", what)
+
+    def _check_pending(self, now_m: float) -> bool:
+        """True when no command is in flight (the last one's outcome reported)."""
+        handle = self._pending
+        if handle is None:
+            return True
+        if not handle.done:
+            return False
+        self._pending = None
+        if handle.accepted:
+            log.info("autopilot accepted: %s", self._pending_what)
+            # Its effect shows in the next heartbeats: do not ask again before they can arrive.
+            self._retry_after_m = now_m + COMMAND_SETTLE_S
+            return True
+        message = f"autopilot refused {self._pending_what}: {handle.describe()}"
+        self.last_error = message
+        log.warning("%s", message)
+        self._retry_after_m = now_m + COMMAND_RETRY_S
+        return True
+
+    # --- outputs ------------------------------------------------------------------------------
+
+    def _announce(self, previous: str, decision: Decision) -> None:
+        """A state change goes to the log, the ground station and systemd's STATUS=."""
+        text = decision.state + (f": {decision.reason}" if decision.reason else "")
+        level = logging.WARNING if decision.state in ("holding", "failsafe") else logging.INFO
+        log.log(level, "state %s -> %s", previous, text)
+        self.notifier.status(text)
+        if self._mav is not None and decision.state != "failsafe":
+            severity = SEVERITY_WARNING if level == logging.WARNING else SEVERITY_INFO
+            self._mav.statustext(severity, f"APF {text}")
+
+    def _publish(
+        self,
+        vs: VehicleState,
+        vin: VehicleInput,
+        decision: Decision,
+        snapshot: Snapshot,
+        now_m: float,
+        now_w: float,
+    ) -> None:
+        assert self._zenoh is not None
+        fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
+        if fresh:
+            assert vin.position is not None
+            velocity = vin.velocity if vin.velocity is not None else np.zeros(3)
+            origin = vs.global_origin
+            global_position = None
+            if origin is not None:
+                position = (float(vin.position[0]), float(vin.position[1]), float(vin.position[2]))
+                global_position = ned_to_global(origin, position)
+            self._zenoh.publish_state(encode_state(vin.position, velocity, global_position, now_w))
+        if now_m - self._last_status_m >= 1.0 / self.config.status.rate_hz:
+            self._last_status_m = now_m
+            self._zenoh.publish_status(encode_status(self.status(vs, decision, snapshot, now_w)))
+
+    def status(
+        self, vs: VehicleState, decision: Decision, snapshot: Snapshot, now_w: float
+    ) -> dict[str, Any]:
+        """The status message of CONTRACT section 4 (plus a few more keys)."""
+        sources = {
+            name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
+            for name, src in snapshot.sources.items()
+        }
+        last_error = self.last_error
+        if snapshot.last_error is not None:
+            last_error = snapshot.last_error if last_error is None else last_error
+        nearest = decision.nearest_obstacle_m
+        return {
+            "vehicle": self.config.vehicle.id,
+            "state": decision.state,
+            "reason": decision.reason,
+            "stamp": now_w,
+            "position": _listed(vs.position_ned),
+            "velocity": _listed(vs.velocity_ned),
+            "goal": _listed(decision.goal),
+            "setpoint": _listed(decision.setpoint),
+            "nearest_obstacle": None if math.isinf(nearest) else nearest,
+            "obstacle_count": snapshot.obstacle_count,
+            "sources": sources,
+            "rejected_reports": snapshot.rejected_reports,
+            "rejected_goals": self.counters.rejected_goals,
+            "last_error": last_error,
+            "stuck_events": self.state.stuck_events,
+            "setpoints_sent": self.counters.setpoints_sent,
+            "uptime": self.clock.monotonic() - self._started_m,
+            "mode": vs.mode,
+            "armed": vs.armed,
+            "flavor": vs.flavor,
+            "planner_status": decision.planner_status,
+            "dropped": dict(snapshot.dropped),
+            "dropped_ticks": self.counters.dropped_ticks,
+            "link": {
+                "heartbeat_age": vs.heartbeat_age_s,
+                "other_source": vs.counters.other_source,
+                "bad_data": vs.counters.bad_data,
+                "unsigned_dropped": vs.counters.unsigned_dropped,
+                "bad_signature": vs.counters.bad_signature,
+                "restarts": vs.counters.restarts,
+            },
+        }
+
+    def _kick_watchdog(self, now_m: float) -> None:
+        """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""
+        interval = self.notifier.watchdog_interval_s()
+        if interval is None:
+            return
+        if now_m - self._last_watchdog_m >= interval / 4.0:
+            self.notifier.watchdog()
+            self._last_watchdog_m = now_m
+
+
+def _on_ground(vs: VehicleState) -> bool:
+    if vs.landed is not None:
+        return vs.landed
+    return vs.position_ned is not None and -vs.position_ned[2] < ON_GROUND_ALTITUDE_M
+
+
+def _listed(values: Any) -> list[float] | None:
+    if values is None:
+        return None
+    return [float(v) for v in values]
+
+
+def _fmt(point: Any) -> str:
+    return "[" + ", ".join(f"{float(v):.2f}" for v in point) + "]"

@@ -1,0 +1,482 @@
+"""One control tick: vehicle state and the fused obstacle snapshot in, one decision out (pure).
+
+This is the only place where missing, stale or bad data becomes a safety decision (CONTRACT
+section 4). It never sends a motion setpoint computed from data older than its timeout:
+
+- no heartbeat yet -> ``waiting_for_vehicle``; no heartbeat for the link timeout -> ``failsafe``:
+  nothing is streamed, so the autopilot's own failsafe takes over (PX4 leaves OFFBOARD after
+  COM_OF_LOSS_T; ArduPilot holds the last position target, which was never further ahead than the
+  vehicle can stop within);
+- no position yet -> ``waiting_for_position`` (nothing streamed);
+- a stale position, a dead required feed, a cancel, no safe step, a setpoint outside the geofence,
+  a goal inside an obstacle -> ``holding``: the setpoint is the stop point latched from the last
+  fresh data (where the vehicle can stop at the configured deceleration), never a step forward;
+- otherwise ``idle`` (no goal: hold), ``navigating`` or ``reached`` (hold at the goal).
+
+Time comes in as ``now`` (the daemon's monotonic clock); the function keeps no clock of its own.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.planner import PlannerParams, PlannerState, plan_step
+
+State = Literal[
+    "waiting_for_vehicle",
+    "waiting_for_position",
+    "idle",
+    "navigating",
+    "reached",
+    "holding",
+    "failsafe",
+]
+YawMode = Literal["hold", "travel"]
+
+# Planner steps looked ahead per tick at the most; with the default 0.1 m step that is 4 m, more
+# than the stopping distance at any speed a multicopter companion should command.
+_MAX_LOOKAHEAD_STEPS = 40
+# A waypoint given in 2-D is flown at this altitude when no takeoff altitude is configured: the
+# altitude the vehicle had when the waypoint became active.
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """Where setpoints may go: a polygon in local NED x/y and altitude limits (metres up)."""
+
+    polygon: FloatArray | None = None  # (K, 2) x north, y east; None: no horizontal limit
+    min_altitude_m: float | None = None  # altitude = -z (up), m
+    max_altitude_m: float | None = None
+
+    def violation(self, point: FloatArray) -> str | None:
+        """Why ``point`` lies outside the fence, or None when inside."""
+        altitude_m = -float(point[2]) if point.shape[0] > 2 else None
+        if altitude_m is not None:
+            if self.min_altitude_m is not None and altitude_m < self.min_altitude_m:
+                return (
+                    f"altitude {altitude_m:.2f} m below the geofence minimum {self.min_altitude_m}"
+                )
+            if self.max_altitude_m is not None and altitude_m > self.max_altitude_m:
+                return (
+                    f"altitude {altitude_m:.2f} m above the geofence maximum {self.max_altitude_m}"
+                )
+        if self.polygon is not None and not _inside_polygon(point[:2], self.polygon):
+            return f"position ({point[0]:.2f}, {point[1]:.2f}) outside the geofence polygon"
+        return None
+
+
+def _inside_polygon(xy: FloatArray, polygon: FloatArray) -> bool:
+    """Even-odd rule over the polygon's edges (vectorised)."""
+    a = polygon
+    b = np.roll(polygon, -1, axis=0)
+    crosses = (a[:, 1] > xy[1]) != (b[:, 1] > xy[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = a[:, 0] + (xy[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.count_nonzero(crosses & (xy[0] < x_at)) % 2 == 1)
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """What a tick needs of the config. Lengths in metres, speeds in m/s, times in seconds."""
+
+    planner: PlannerParams
+    robot_radius_m: float = 0.5  # the vehicle's radius
+    safety_margin_m: float = 0.5  # kept between the vehicle's radius and any obstacle surface
+    max_speed_m_s: float = 2.0  # horizontal and vertical speed commanded at the most
+    max_accel_m_s2: float = 2.0  # deceleration assumed for stopping distances (v^2 / 2a)
+    position_timeout_s: float = 0.5  # a position older than this is stale: hold
+    link_timeout_s: float = 3.0  # no heartbeat for this long: failsafe
+    goal_tolerance_m: float = 0.3  # within this of the goal it is reached
+    yaw_mode: YawMode = "hold"
+    geofence: Geofence | None = None
+    takeoff_altitude_m: float | None = None  # 2-D waypoints are flown at this altitude
+
+    @property
+    def keep_out_m(self) -> float:
+        """Distance kept from every obstacle surface: the radius plus the margin."""
+        return self.robot_radius_m + self.safety_margin_m
+
+
+@dataclass(frozen=True)
+class VehicleInput:
+    """The vehicle as the link last saw it, with ages measured on arrival by our clock."""
+
+    heartbeat_age_s: float  # inf before the first heartbeat
+    position: FloatArray | None  # local NED, m; None before the first LOCAL_POSITION_NED
+    velocity: FloatArray | None  # local NED, m/s
+    position_age_s: float  # inf before the first position
+    yaw_rad: float | None = None
+    armed: bool = False
+    in_control_mode: bool = False  # GUIDED (ArduPilot) or OFFBOARD (PX4)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What to send this tick and why. ``setpoint`` None: send nothing."""
+
+    state: State
+    reason: str | None
+    setpoint: FloatArray | None
+    velocity: FloatArray | None  # feed-forward, m/s; None with a pure position (hold) setpoint
+    yaw_rad: float | None
+    planner_status: str | None
+    nearest_obstacle_m: float
+    goal: FloatArray | None
+
+    @property
+    def is_hold(self) -> bool:
+        return self.velocity is None
+
+
+@dataclass(frozen=True)
+class ServiceState:
+    """What the service remembers between ticks (small and immutable)."""
+
+    waypoints: tuple[FloatArray, ...] = ()
+    index: int = 0  # the active waypoint
+    cancelled: bool = False
+    takeoff_point: FloatArray | None = None  # flown to before the waypoints
+    active_goal: FloatArray | None = None  # the active waypoint resolved to 3-D
+    hold_point: FloatArray | None = None  # latched stop point of the current hold
+    hold_yaw_rad: float | None = None
+    planner: PlannerState = field(default_factory=PlannerState.initial)
+    stuck_events: int = 0
+    state: State = "waiting_for_vehicle"
+    reason: str | None = None
+    last_planner_status: str | None = None
+
+
+def set_waypoints(
+    state: ServiceState,
+    waypoints: tuple[FloatArray, ...],
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+) -> tuple[ServiceState, str | None]:
+    """Accept a new goal or waypoint list (replacing the old one), or refuse it with a reason.
+
+    A waypoint inside an obstacle (closer than ``keep_out_m`` to a surface) refuses the whole
+    command: the vehicle keeps what it was doing.
+    """
+    if not waypoints:
+        return state, "no waypoints given"
+    for i, wp in enumerate(waypoints):
+        clearance = obstacles.distance(wp)
+        if clearance < keep_out_m:
+            where = f"waypoint {i} {_fmt(wp)}"
+            return state, (
+                f"{where} is {clearance:.2f} m from an obstacle surface "
+                f"(< {keep_out_m:.2f} m required): refused"
+            )
+    new = replace(
+        state,
+        waypoints=tuple(np.asarray(w, dtype=np.float64) for w in waypoints),
+        index=0,
+        cancelled=False,
+        active_goal=None,
+        planner=PlannerState.initial(),
+    )
+    return new, None
+
+
+def cancel(state: ServiceState) -> ServiceState:
+    """Cancel the mission: hold where the vehicle can stop."""
+    return replace(state, cancelled=True, hold_point=None)
+
+
+def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:
+    """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
+    point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
+    return replace(state, takeoff_point=point, planner=PlannerState.initial())
+
+
+def stop_point(
+    position: FloatArray, velocity: FloatArray | None, max_accel_m_s2: float
+) -> FloatArray:
+    """Where the vehicle comes to rest braking at ``max_accel_m_s2``: p + v|v| / 2a."""
+    if velocity is None:
+        return position.copy()
+    speed = float(np.linalg.norm(velocity))
+    if speed == 0.0:
+        return position.copy()
+    return position + velocity * (speed / (2.0 * max_accel_m_s2))
+
+
+def speed_limit(clearance_m: float, settings: ServiceSettings) -> float:
+    """The speed from which the vehicle can still stop before the keep-out (v^2 = 2 a d)."""
+    room_m = max(clearance_m - settings.keep_out_m, 0.0)
+    return min(settings.max_speed_m_s, math.sqrt(2.0 * settings.max_accel_m_s2 * room_m))
+
+
+def tick(
+    vehicle: VehicleInput,
+    obstacles: ObstacleSet,
+    feeds_hold_reason: str | None,
+    state: ServiceState,
+    settings: ServiceSettings,
+) -> tuple[Decision, ServiceState]:
+    """One decision from the freshest inputs. ``feeds_hold_reason`` is set when a required feed is
+    dead or silent (the fusion's held snapshot)."""
+    if math.isinf(vehicle.heartbeat_age_s):
+        return _nothing(state, "waiting_for_vehicle", "no heartbeat from the autopilot yet")
+    if vehicle.heartbeat_age_s > settings.link_timeout_s:
+        # Forget the hold point: when the link returns the service resumes from a fresh position.
+        reason = f"link lost: no heartbeat for {vehicle.heartbeat_age_s:.1f} s"
+        return _nothing(replace(state, hold_point=None), "failsafe", reason)
+    if vehicle.position is None:
+        return _nothing(state, "waiting_for_position", "no local position from the autopilot yet")
+    if vehicle.position_age_s > settings.position_timeout_s:
+        reason = (
+            f"stale position: {vehicle.position_age_s:.2f} s old "
+            f"(> {settings.position_timeout_s} s)"
+        )
+        if state.hold_point is None:
+            # Never latch a hold point from stale data: stream nothing until a fresh position.
+            return _nothing(state, "holding", reason)
+        return _hold(state, "holding", reason, math.inf, None, settings, latch=None)
+
+    position = np.asarray(vehicle.position, dtype=np.float64)
+    nearest_m = obstacles.distance(position)
+    clearance_m = nearest_m - settings.robot_radius_m
+    latch = (position, vehicle.velocity, vehicle.yaw_rad)
+    if not vehicle.in_control_mode:
+        # The pilot or another mode flies the vehicle: any hold must start where it is now.
+        state = replace(state, hold_point=None)
+
+    if state.cancelled:
+        return _hold(
+            state, "holding", "cancelled by the operator", nearest_m, None, settings, latch
+        )
+    if feeds_hold_reason is not None:
+        return _hold(state, "holding", feeds_hold_reason, nearest_m, None, settings, latch)
+
+    state, goal = _active_goal(state, position, settings)
+    if goal is None:
+        return _hold(state, "idle", "no goal", nearest_m, None, settings, latch)
+
+    if clearance_m < settings.safety_margin_m:
+        return _back_away(state, position, obstacles, nearest_m, goal, settings)
+
+    if float(np.linalg.norm(goal - position)) <= settings.goal_tolerance_m:
+        state = _advance(state)
+        state, next_goal = _active_goal(state, position, settings)
+        if next_goal is None:
+            held = replace(state, hold_point=goal.copy(), hold_yaw_rad=_yaw_hold(state, latch))
+            return _hold(held, "reached", "goal reached", nearest_m, goal, settings, None)
+        goal = next_goal
+
+    return _navigate(state, position, vehicle, obstacles, nearest_m, goal, settings)
+
+
+def _navigate(
+    state: ServiceState,
+    position: FloatArray,
+    vehicle: VehicleInput,
+    obstacles: ObstacleSet,
+    nearest_m: float,
+    goal: FloatArray,
+    settings: ServiceSettings,
+) -> tuple[Decision, ServiceState]:
+    """Plan ahead along the field up to the stopping distance and command the point reached."""
+    latch = (position, vehicle.velocity, vehicle.yaw_rad)
+    params = settings.planner
+    speed_m_s = speed_limit(nearest_m - settings.robot_radius_m, settings)
+    # The setpoint is never further ahead than the vehicle can stop within (ArduPilot holds a
+    # position target forever: if we die, it stops there), and at least one planner step.
+    reach_m = max(params.step, speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
+
+    first = plan_step(position, goal, obstacles, params, state.planner)
+    status = first.status
+    entered_stall = status in ("stalled", "escaping") and state.last_planner_status not in (
+        "stalled",
+        "escaping",
+    )
+    stuck_events = state.stuck_events + (1 if entered_stall else 0)
+    state = replace(
+        state, planner=first.state, stuck_events=stuck_events, last_planner_status=status
+    )
+    if status in ("blocked", "stalled"):
+        reason = "no safe step" if status == "blocked" else "planner stalled in a local minimum"
+        return _hold(state, "holding", reason, nearest_m, goal, settings, latch)
+
+    target = first.setpoint
+    travelled_m = float(np.linalg.norm(target - position))
+    lookahead_state = first.state
+    for _ in range(_MAX_LOOKAHEAD_STEPS):
+        if travelled_m >= reach_m or first.status == "reached":
+            break
+        nxt = plan_step(target, goal, obstacles, params, lookahead_state)
+        if nxt.status in ("blocked", "stalled"):
+            break
+        candidate = nxt.setpoint
+        # The vehicle flies straight at the setpoint, cutting the planned corner: keep that safe.
+        if obstacles.segment_clearance(position, candidate) < settings.keep_out_m:
+            break
+        travelled_m += float(np.linalg.norm(candidate - target))
+        target, lookahead_state = candidate, nxt.state
+        if nxt.status == "reached":
+            break
+
+    if obstacles.segment_clearance(position, target) < settings.robot_radius_m:
+        return _hold(state, "holding", "no safe step", nearest_m, goal, settings, latch)
+    if settings.geofence is not None:
+        violation = settings.geofence.violation(target)
+        if violation is not None:
+            return _hold(
+                state,
+                "holding",
+                f"setpoint would leave the geofence: {violation}",
+                nearest_m,
+                goal,
+                settings,
+                latch,
+            )
+
+    offset = target - position
+    distance_m = float(np.linalg.norm(offset))
+    direction = offset / distance_m if distance_m > 0 else np.zeros_like(offset)
+    # Arrive at rest: the feed-forward falls to zero at the goal (v^2 = 2 a d), so the vehicle
+    # does not overshoot it.
+    to_goal_m = float(np.linalg.norm(goal - position))
+    arrive_m_s = math.sqrt(
+        2.0 * settings.max_accel_m_s2 * max(to_goal_m - 0.5 * settings.goal_tolerance_m, 0.0)
+    )
+    velocity = direction * min(speed_m_s, arrive_m_s)
+    yaw: float | None
+    if settings.yaw_mode == "travel" and float(np.hypot(direction[0], direction[1])) > 1e-6:
+        yaw = math.atan2(float(direction[1]), float(direction[0]))
+    else:
+        yaw = _yaw_hold(state, latch)
+    state = replace(state, hold_point=None, hold_yaw_rad=yaw, state="navigating", reason=None)
+    note = "escaping a local minimum" if status == "escaping" else None
+    decision = Decision("navigating", note, target, velocity, yaw, status, nearest_m, goal)
+    return decision, replace(state, reason=note)
+
+
+def _back_away(
+    state: ServiceState,
+    position: FloatArray,
+    obstacles: ObstacleSet,
+    nearest_m: float,
+    goal: FloatArray,
+    settings: ServiceSettings,
+) -> tuple[Decision, ServiceState]:
+    """An obstacle is inside the safety margin: move straight away from it before anything else."""
+    near = obstacles.query(position, settings.keep_out_m)
+    if near.distances.shape[0] == 0:
+        return _hold(
+            state,
+            "holding",
+            "obstacle inside the safety margin",
+            nearest_m,
+            goal,
+            settings,
+            (position, None, None),
+        )
+    # Sum of the normals of everything inside the margin, weighted by how deep it is.
+    depth = settings.keep_out_m - near.distances
+    away = (near.normals * depth[:, None]).sum(axis=0)
+    norm = float(np.linalg.norm(away))
+    if norm == 0.0:
+        return _hold(
+            state,
+            "holding",
+            "obstacle inside the safety margin, no way out",
+            nearest_m,
+            goal,
+            settings,
+            (position, None, None),
+        )
+    away = away / norm
+    needed_m = settings.keep_out_m - nearest_m + 0.1 * settings.safety_margin_m
+    target = position + away * needed_m
+    reason = f"backing away: obstacle {nearest_m:.2f} m from the vehicle centre"
+    speed = min(settings.max_speed_m_s, 0.5)
+    decision = Decision(
+        "navigating",
+        reason,
+        target,
+        away * speed,
+        state.hold_yaw_rad,
+        "backing_away",
+        nearest_m,
+        goal,
+    )
+    return decision, replace(state, hold_point=None, state="navigating", reason=reason)
+
+
+def _active_goal(
+    state: ServiceState, position: FloatArray, settings: ServiceSettings
+) -> tuple[ServiceState, FloatArray | None]:
+    """The point flown to now: the takeoff point first, then the active waypoint in 3-D."""
+    if state.takeoff_point is not None:
+        return state, state.takeoff_point
+    if state.index >= len(state.waypoints):
+        return state, None
+    if state.active_goal is not None:
+        return state, state.active_goal
+    wp = state.waypoints[state.index]
+    if wp.shape[0] == 2:
+        z = -settings.takeoff_altitude_m if settings.takeoff_altitude_m else float(position[2])
+        wp = np.array([wp[0], wp[1], z], dtype=np.float64)
+    return replace(state, active_goal=wp), wp
+
+
+def _advance(state: ServiceState) -> ServiceState:
+    if state.takeoff_point is not None:
+        return replace(state, takeoff_point=None, planner=PlannerState.initial())
+    return replace(state, index=state.index + 1, active_goal=None, planner=PlannerState.initial())
+
+
+def _yaw_hold(
+    state: ServiceState, latch: tuple[FloatArray, FloatArray | None, float | None] | None
+) -> float | None:
+    if state.hold_yaw_rad is not None:
+        return state.hold_yaw_rad
+    return latch[2] if latch is not None else None
+
+
+def _hold(
+    state: ServiceState,
+    name: State,
+    reason: str,
+    nearest_m: float,
+    goal: FloatArray | None,
+    settings: ServiceSettings,
+    latch: tuple[FloatArray, FloatArray | None, float | None] | None,
+) -> tuple[Decision, ServiceState]:
+    """Hold at the latched stop point; latch one from fresh data (``latch``) if there is none."""
+    if state.hold_point is None:
+        if latch is None:
+            return _nothing(state, name, reason)
+        position, velocity, _ = latch
+        state = replace(
+            state,
+            hold_point=stop_point(position, velocity, settings.max_accel_m_s2),
+            hold_yaw_rad=_yaw_hold(state, latch),
+        )
+    assert state.hold_point is not None
+    decision = Decision(
+        name,
+        reason,
+        state.hold_point,
+        None,
+        state.hold_yaw_rad,
+        state.last_planner_status,
+        nearest_m,
+        goal,
+    )
+    return decision, replace(state, state=name, reason=reason)
+
+
+def _nothing(state: ServiceState, name: State, reason: str) -> tuple[Decision, ServiceState]:
+    decision = Decision(name, reason, None, None, None, None, math.inf, None)
+    return decision, replace(state, state=name, reason=reason)
+
+
+def _fmt(point: FloatArray) -> str:
+    return "[" + ", ".join(f"{float(v):.2f}" for v in point) + "]"
