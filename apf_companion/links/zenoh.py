@@ -41,6 +41,7 @@ from typing import Any
 import zenoh
 
 from apf_companion.config import ZenohConfig
+from apf_companion.errors import ConfigError
 
 _DEFAULT = ZenohConfig()
 _PUT = zenoh.SampleKind.PUT
@@ -98,11 +99,18 @@ class Inbound:
 def session_config(config: ZenohConfig) -> zenoh.Config:
     """The zenoh.Config for ``config``: the JSON5 file first (if any), then ``mode``, ``listen``
     and ``connect``; with a file, only the values that differ from our defaults override it.
-    Multicast scouting is off unless the file mentions it."""
+    Multicast scouting is off unless the file mentions it. A missing or invalid file raises
+    `ConfigError` at ``zenoh.config_file``."""
     if config.config_file is not None:
         path = Path(config.config_file)
-        conf = zenoh.Config.from_file(str(path))
-        mentions_multicast = "multicast" in path.read_text(encoding="utf-8")
+        try:
+            text = path.read_text(encoding="utf-8")
+            conf = zenoh.Config.from_file(str(path))
+        except (OSError, UnicodeDecodeError, zenoh.ZError) as exc:
+            # zenoh's message names the unknown key and its line; keep it, drop the Rust location
+            reason = str(exc).split(" at /", 1)[0]
+            raise ConfigError("zenoh.config_file", f"{path}: {reason}") from None
+        mentions_multicast = "multicast" in text
         override_mode = config.mode != _DEFAULT.mode
         override_listen = config.listen != _DEFAULT.listen
         override_connect = config.connect != _DEFAULT.connect

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from apf_companion.config import ZenohConfig
+from apf_companion.errors import ConfigError
 from apf_companion.links.zenoh import ZenohLink, session_config
 from tests.helpers import free_tcp_port
 
@@ -51,3 +52,18 @@ def test_example_opens_a_session(stem: str) -> None:
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     with ZenohLink(ZenohConfig(config_file=str(path), listen=(endpoint,)), "vehicle1") as link:
         assert not link.session.is_closed()
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [(None, "No such file"), ("{mode: 'peer', nonsense: 1}", "nonsense"), ("{mode: ", "")],
+)
+def test_bad_file_is_config_error(tmp_path: Path, text: str | None, words: str) -> None:
+    """A missing or invalid JSON5 file is a ConfigError at zenoh.config_file, naming the file."""
+    path = tmp_path / "z.json5"
+    if text is not None:
+        path.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        session_config(ZenohConfig(config_file=str(path)))
+    assert info.value.path == "zenoh.config_file"
+    assert str(path) in info.value.reason and words in info.value.reason
