@@ -298,3 +298,40 @@ class TestLimits:
             f.record_pose(now, np.zeros(3), 0.0)
         snap = f.snapshot(T + len(events) * 0.01)
         assert len(snap.sources) <= 4 and len(snap.obstacles.primitives) <= 8
+
+
+class TestPurity:
+    def test_imports_neither_zenoh_nor_pymavlink(self) -> None:
+        """fusion and the codec are pure: importing them loads no zenoh and no pymavlink."""
+        import subprocess
+        import sys
+
+        code = (
+            "import sys, apf_companion.fusion, apf_companion.codec.reports, "
+            "apf_companion.codec.messages; "
+            "print(sorted(m for m in ('zenoh', 'pymavlink') if m in sys.modules))"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        ).stdout
+        assert out.strip() == "[]"
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.tuples(*[st.floats(-100, 100)] * 3),
+    st.tuples(*[st.floats(-1000, 1000)] * 3),
+    st.floats(-math.pi, math.pi),
+)
+def test_body_frame_keeps_range(body: tuple[float, float, float], pos: tuple, yaw: float) -> None:
+    """A body_frd point lands at its body range from the vehicle and at its body bearing + yaw."""
+    f = Fusion(FeedsConfig(), 1.0)
+    f.record_pose(T, np.array(pos), yaw)
+    f.accept("cam", report(point(*body), frame="body_frd"), T)
+    (got,) = f.snapshot(T).obstacles.primitives
+    offset = got.points[0] - np.array(pos)
+    assert np.linalg.norm(offset) == pytest.approx(np.linalg.norm(body), abs=1e-6)
+    assert offset[2] == pytest.approx(body[2], abs=1e-9)
+    if math.hypot(body[0], body[1]) > 1e-3:
+        bearing = math.atan2(offset[1], offset[0]) - math.atan2(body[1], body[0])
+        assert math.cos(bearing - yaw) == pytest.approx(1.0, abs=1e-6)
