@@ -233,11 +233,10 @@ class Autopilot:
             if self.mode in _AP_GUIDED_FLAG:
                 flags |= MAV_MODE_FLAG_GUIDED_ENABLED
         elif self.mode in _PX4_MANUAL_MODES:
+            # PX4's flags per mode as pymavlink's px4_map lists them (ACRO 65, others 81).
             flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-            if self.mode != "MANUAL" and self.mode != "ACRO":
+            if self.mode != "ACRO":
                 flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
-            if self.mode == "POSCTL":
-                flags |= MAV_MODE_FLAG_GUIDED_ENABLED
         else:
             flags |= (
                 MAV_MODE_FLAG_AUTO_ENABLED

@@ -23,6 +23,10 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.autopilot import (
+    COM_OF_LOSS_T_S,
+    DISARM_DELAY_S,
+    GUID_TIMEOUT_S,
+    LAND_SPEED_M_S,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
@@ -31,6 +35,7 @@ from sitl.autopilot import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
     MAV_RESULT_UNSUPPORTED,
+    MIS_TAKEOFF_ALT_M,
     Autopilot,
     Setpoint,
 )
@@ -43,6 +48,7 @@ MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 ARM_FORCE_MAGIC = 21196
+MAV_PARAM_TYPE_REAL32 = 9
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius, for the flat-earth home conversion
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count from 2015-01-01
 _SIGNED_FLAG = 0x01
@@ -377,6 +383,22 @@ class MavlinkEndpoint:
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self.interval_s}
         self.setpoint_outcomes: dict[str, int] = {}
         self._after_ack: list[Any] = []
+        # The parameters whose behaviour the stub implements, by the autopilot's names.
+        if autopilot.flavor == "ardupilot":
+            self.params: dict[str, float] = {
+                "SYSID_THISMAV": float(self.system_id),
+                "GUID_TIMEOUT": GUID_TIMEOUT_S,
+                "DISARM_DELAY": DISARM_DELAY_S,
+                "LAND_SPEED": LAND_SPEED_M_S * 100.0,
+            }
+        else:
+            self.params = {
+                "MAV_SYS_ID": float(self.system_id),
+                "COM_OF_LOSS_T": COM_OF_LOSS_T_S,
+                "COM_DISARM_PRFLT": DISARM_DELAY_S,
+                "MIS_TAKEOFF_ALT": MIS_TAKEOFF_ALT_M,
+                "MPC_LAND_SPEED": LAND_SPEED_M_S,
+            }
 
     # -- input -------------------------------------------------------------------------------
 
@@ -401,6 +423,25 @@ class MavlinkEndpoint:
             # VEHICLE_CMD_DO_SET_MODE and acks that.
             command = 11 if self.autopilot.flavor == "ardupilot" else MAV_CMD_DO_SET_MODE
             self._ack(command, result, msg, addr)
+        elif kind == "PARAM_REQUEST_LIST":
+            for index in range(len(self.params)):
+                self._send_param(index, addr)
+        elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            # Parameters are read-only here: a PARAM_SET is answered with the value unchanged,
+            # which is how an autopilot reports a refused set.
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            names = list(self.params)
+            index = names.index(name) if name in names else getattr(msg, "param_index", -1)
+            if 0 <= index < len(names):
+                self._send_param(index, addr)
+        elif kind == "MISSION_REQUEST_LIST":
+            # No missions: an empty list, so ground stations finish their connection sequence.
+            self.link.send(
+                self.link.mav.mission_count_encode(
+                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+                ),
+                addr,
+            )
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             sp = Setpoint(
                 frame=msg.coordinate_frame,
@@ -412,6 +453,15 @@ class MavlinkEndpoint:
             )
             outcome = self.autopilot.setpoint(now, sp, state)
             self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
+
+    def _send_param(self, index: int, addr: tuple[str, int]) -> None:
+        name, value = list(self.params.items())[index]
+        self.link.send(
+            self.link.mav.param_value_encode(
+                name.encode(), value, MAV_PARAM_TYPE_REAL32, len(self.params), index
+            ),
+            addr,
+        )
 
     def _ack(self, command: int, result: int, msg: Any, addr: tuple[str, int]) -> None:
         ack = self.link.mav.command_ack_encode(

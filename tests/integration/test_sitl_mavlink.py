@@ -324,3 +324,42 @@ class TestTelemetryExtras:
         state = client.recv("EXTENDED_SYS_STATE")
         assert state is not None and state.landed_state == 1
         assert client.recv("HOME_POSITION", 5.0) is not None
+
+
+class TestGroundStationView:
+    def test_pymavlink_mode_names(self) -> None:
+        """pymavlink's mode_string_v10 (MAVProxy's) names the stub's modes: GUIDED, OFFBOARD."""
+        for flavor, mode_cmd, expected in (
+            ("ardupilot", (1, 4), "GUIDED"),
+            ("px4", (1, 6, 0), "OFFBOARD"),
+        ):
+            sitl, client = start_stub(flavor)
+            try:
+                ready(client)
+                if flavor == "px4":
+                    for _ in range(int(1.5 / 0.02 / SPEEDUP) + 2):
+                        client.setpoint(TYPE_MASK_POSITION_ONLY)
+                        time.sleep(0.02)
+                assert client.command(CMD_DO_SET_MODE, *mode_cmd) == MAV_RESULT_ACCEPTED
+                hb = client.recv(
+                    "HEARTBEAT", cond=lambda m, e=expected: mavutil.mode_string_v10(m) == e
+                )
+                assert hb is not None
+            finally:
+                client.close()
+                sitl.stop()
+
+    def test_parameters_and_empty_mission_listed(self, px4) -> None:
+        """PARAM_REQUEST_LIST lists the implemented parameters; the mission list is empty."""
+        _, client = px4
+        client.conn.mav.param_request_list_send(1, 1)
+        values = {}
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and len(values) < 5:
+            msg = client.recv("PARAM_VALUE", 0.5)
+            if msg is not None:
+                values[msg.param_id] = msg.param_value
+        assert values["COM_OF_LOSS_T"] == 1.0 and len(values) == 5
+        client.conn.mav.mission_request_list_send(1, 1)
+        count = client.recv("MISSION_COUNT", 3.0)
+        assert count is not None and count.count == 0
