@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -61,6 +62,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_log_level(sim, None)
     sim.set_defaults(handler=cmd_simulate)
+
+    run = commands.add_parser(
+        "run",
+        help="the daemon: MAVLink link, Zenoh feeds, planner and setpoint stream",
+        description="Run the companion service until SIGTERM or SIGINT (exit 0). A bad config "
+        "exits 2 with every error and its key path.",
+    )
+    run.add_argument("--config", required=True, type=Path, metavar="FILE", help="YAML config")
+    _add_log_level(run, "info")
+    run.set_defaults(handler=cmd_run)
+
+    check = commands.add_parser(
+        "check-config",
+        help="validate a config file",
+        description="Validate a config file: exit 0 and a one-line summary, or exit 2 and "
+        "every error with its key path.",
+    )
+    check.add_argument("config", type=Path, metavar="FILE", help="YAML config")
+    _add_log_level(check, None)
+    check.set_defaults(handler=cmd_check_config)
+
+    demo = commands.add_parser(
+        "demo",
+        help="the stub, its sensor feed on a Zenoh peer and the service, flying a scenario",
+        description="Fly a scenario end to end on loopback: the SITL stub with the scenario's "
+        "world and its simulated range sensor publishing on an embedded Zenoh peer, and the "
+        "service, which arms, takes off and flies to the goal. Exit 0 when the goal was reached "
+        "with no collision, 1 otherwise.",
+    )
+    demo.add_argument(
+        "--scenario", default="demo-forest", metavar="NAME", help="scenario file or bundled name"
+    )
+    demo.add_argument(
+        "--out", default=Path("demo-out"), type=Path, metavar="DIR", help="where outputs go"
+    )
+    demo.add_argument(
+        "--flavor", choices=("ardupilot", "px4"), default="ardupilot", help="the stub's autopilot"
+    )
+    demo.add_argument(
+        "--timeout", type=float, default=240.0, metavar="S", help="give up after this long"
+    )
+    _add_log_level(demo, None)
+    demo.set_defaults(handler=cmd_demo)
     return parser
 
 
@@ -95,15 +139,90 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK if result.reached and not result.collided else EXIT_NOT_REACHED
 
 
+def cmd_check_config(args: argparse.Namespace) -> int:
+    """`apf-companion check-config`: every error at once, or a one-line summary."""
+    from apf_companion.config import ConfigErrors, load_config
+
+    try:
+        config = load_config(args.config)
+    except ConfigErrors as exc:
+        for error in exc.errors:
+            print(f"{args.config}: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    mission = config.mission
+    goals = len(mission.waypoints) or (1 if mission.goal is not None else 0)
+    sources = ", ".join(f"{n} ({s.policy})" for n, s in config.feeds.sources.items()) or "any"
+    print(
+        f"{args.config}: ok: vehicle {config.vehicle.id} on {config.vehicle.mavlink_url}, "
+        f"zenoh {config.zenoh.mode} prefix {config.zenoh.prefix!r}, planner "
+        f"{config.planner.kind}, control {config.control.rate_hz:g} Hz, {goals} goal(s), "
+        f"feeds {sources}, signing {'on' if config.vehicle.signing.enabled else 'off'}"
+    )
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """`apf-companion run`: the daemon, until SIGTERM/SIGINT."""
+    import signal
+
+    from apf_companion.config import ConfigErrors, load_config
+    from apf_companion.daemon import Daemon
+
+    try:
+        config = load_config(args.config)
+    except ConfigErrors as exc:
+        for error in exc.errors:
+            print(f"{args.config}: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    daemon = Daemon(config)
+
+    def stop(signum: int, _frame: object) -> None:
+        log.info("%s: stopping", signal.Signals(signum).name)
+        daemon.stop_event.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    return daemon.run()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """`apf-companion demo`: exit 0 when the goal was reached with no collision."""
+    from apf_companion.demo import run_demo
+
+    result = run_demo(args.scenario, args.out, flavor=args.flavor, timeout_s=args.timeout)
+    return EXIT_OK if result.reached and result.collisions == 0 else EXIT_NOT_REACHED
+
+
+_SYSLOG_PRIORITY = {"CRITICAL": 2, "ERROR": 3, "WARNING": 4, "INFO": 6, "DEBUG": 7}
+
+
+class _JournalFormatter(logging.Formatter):
+    """Under systemd (JOURNAL_STREAM set) each line starts with its syslog priority, ``<3>`` for
+    errors to ``<7>`` for debug, and carries no timestamp: journald adds both."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        priority = _SYSLOG_PRIORITY.get(record.levelname, 6)
+        return f"<{priority}>{record.name}: {record.getMessage()}" + (
+            "\n" + self.formatException(record.exc_info) if record.exc_info else ""
+        )
+
+
+def _configure_logging(level: str) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    if os.environ.get("JOURNAL_STREAM"):
+        handler.setFormatter(_JournalFormatter())
+    else:
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(getattr(logging, level.upper()))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `apf-companion` and `python -m apf_companion`; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=getattr(logging, args.log_level.upper()),
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
+    _configure_logging(args.log_level)
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
         return handler(args)
