@@ -190,6 +190,10 @@ class Fusion:
             pos = np.append(pos, 0.0)
         if self._poses and t < self._poses[-1][0]:
             return  # out of order: the history stays sorted
+        if self._poses and t == self._poses[-1][0]:
+            # the same vehicle sample seen again on the next tick: keep one entry per stamp,
+            # so the bounded history covers time rather than repeats
+            self._poses.pop()
         self._poses.append((t, pos[:3].copy(), float(yaw_rad)))
 
     def other_vehicle(self, vid: str, position: np.ndarray, stamp: float) -> None:

@@ -232,6 +232,15 @@ class TestBodyFrame:
         (got,) = f.snapshot(T).obstacles.primitives
         np.testing.assert_allclose(got.points, [[0, 1], [-1, 1], [-1, 0]], atol=1e-9)
 
+    def test_repeated_pose_stamp_does_not_crowd_history(self) -> None:
+        """The same pose stamp recorded on every tick keeps one entry, so older poses remain."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.array([0.0, 0.0, 0.0]), 0.0)
+        for _ in range(2000):
+            f.record_pose(T + 1.0, np.array([10.0, 0.0, 0.0]), 0.0)
+        f.accept("cam", report(point(0, 0, 0), stamp=T + 0.5, frame="body_frd"), T + 1.0)
+        np.testing.assert_allclose(centres(f, T + 1.0), [[5, 0, 0]], atol=1e-9)
+
     def test_no_pose_near_stamp_is_rejected(self) -> None:
         """A body_frd report far outside the pose history is rejected with a clear error."""
         f = Fusion(FeedsConfig(), 1.0)
