@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -141,8 +141,7 @@ class Obstacles(Protocol):
 # Forces and potentials (ALGORITHM.md, "Forces"): pure functions of nearest points.
 
 
-@dataclass(frozen=True, eq=False)
-class Field:
+class Field(NamedTuple):
     """Attraction and summed repulsion at one position: force vectors and potential energies."""
 
     f_att: FloatArray
@@ -177,30 +176,31 @@ def evaluate_field(
     f_att, u_att = attraction(position, goal, params.k_s)
     g0 = params.g0
     z = params.z_effective
-    inside = distances < g0
-    if not inside.any():
+    if not distances.shape[0]:
         return Field(f_att, np.zeros_like(position), u_att, 0.0)
     # Inside an obstacle (rho <= 0) the field is undefined; the step rule never goes there, and a
     # floor keeps the numbers finite if a moving obstacle overlaps the vehicle.
-    rho = np.maximum(distances[inside], _RHO_FLOOR_FRACTION * g0)
-    excess = 1.0 / rho - 1.0 / g0
+    rho = np.maximum(distances, _RHO_FLOOR_FRACTION * g0)
+    # Clipping at zero is the "no repulsion beyond g0" of both potentials, without an index.
+    excess = np.maximum(1.0 / rho - 1.0 / g0, 0.0)
     # Eq. 8 prints Z(1/R_R - 1/R_R^3)(1/R_R^3), without G0 and negative below 1 m (it would
     # attract); the gradient of U_rep = 1/2 z (1/rho - 1/g0)^2 is z (1/rho - 1/g0) / rho^2 e_OR.
     magnitudes = z * excess / (rho * rho)
     # Eqs. 9-10 and 22-23 project on the robot->obstacle angle; the force points obstacle->robot.
-    direction_sum = magnitudes @ normals[inside]
-    energy = 0.5 * z * float(excess @ excess)
+    direction_sum = magnitudes @ normals
+    excess_sq = float(excess @ excess)
+    energy = 0.5 * z * excess_sq
     if params.kind == "apf":
         return Field(f_att, direction_sum, u_att, energy)
-    rho_g = float(np.sqrt(u_att * 2.0 / params.k_s))
+    rho_g = math.sqrt(u_att * 2.0 / params.k_s)
     if rho_g == 0.0:
         return Field(f_att, np.zeros_like(position), u_att, 0.0)
     m = params.m
-    e_rg = (goal - position) / rho_g
+    e_rg = f_att / (params.k_s * rho_g)
     # Eqs. 20-21 add the two parts as scalars, divide F_R1 by R_A^3 and use R_A^M in F_R2; the
     # exact gradient of U_rep = 1/2 z (1/rho - 1/g0)^2 rho_g^m is F_rep1 e_OR + F_rep2 e_RG:
     f_rep1 = direction_sum * rho_g**m
-    f_rep2 = (0.5 * m * z * float(excess @ excess) * rho_g ** (m - 1.0)) * e_rg
+    f_rep2 = (0.5 * m * z * excess_sq * rho_g ** (m - 1.0)) * e_rg
     return Field(f_att, f_rep1 + f_rep2, u_att, energy * rho_g**m)
 
 
@@ -265,9 +265,9 @@ _MIN_STANDOFF_FRACTION = 0.2
 FOLLOW_MAX_STEPS = 4000
 
 
-@dataclass(frozen=True)
-class PlannerState:
-    """What the planner remembers between steps (small, immutable, tuples only).
+class PlannerState(NamedTuple):
+    """What the planner remembers between steps (small, immutable, tuples only; a NamedTuple,
+    since building a frozen dataclass on every step costs more than the step's geometry).
 
     - ``best_distance_m``, ``since_progress``, ``window_*``: stall detection on the best distance
       to the goal; ``stalled`` once a stall is declared;
@@ -298,10 +298,10 @@ class PlannerState:
         return cls()
 
 
-@dataclass(frozen=True, eq=False)
-class StepResult:
+class StepResult(NamedTuple):
     """One planner step: the next setpoint, its heading, the field where it started, the status,
-    the next state and the clearance (smallest surface distance along the step)."""
+    the next state and the clearance: the smallest surface distance along the step, or a lower
+    bound on it when the step was far from everything."""
 
     setpoint: FloatArray
     heading: FloatArray
@@ -329,11 +329,11 @@ def plan_step(
     x = np.asarray(position, dtype=np.float64)
     g = np.asarray(goal, dtype=np.float64)
     step_m = params.step
-    reach = max(params.g0, step_m + params.robot_radius_m)
+    reach = _reach(params)
     near = obstacles.query(x, reach)
     fld = evaluate_field(x, g, near.distances, near.normals, params)
     offset = g - x
-    rho_g = float(np.sqrt(offset @ offset))
+    rho_g = math.sqrt(float(offset @ offset))
     zero = np.zeros_like(x)
 
     def result(
@@ -348,7 +348,7 @@ def plan_step(
         clr = obstacles.segment_clearance(x, g) if rho_g > 0 else _nearest(near)
         if _clear(clr, params):
             heading = offset / rho_g if rho_g > 0 else zero
-            reached = replace(state, steps=state.steps + 1)
+            reached = state._replace(steps=state.steps + 1)
             return result(g.copy(), heading, "reached", reached, clr)
 
     if state.mode == "direct":
@@ -359,7 +359,7 @@ def plan_step(
     # Field mode. Eqs. 15 and 28 use arctan plus pi when Fx <= 0 (at Fx = +0 that steers away
     # from the goal); the heading is the unit force vector, atan2 in 2-D.
     force = fld.force
-    norm = float(np.sqrt(force @ force))
+    norm = math.sqrt(float(force @ force))
     heading = force / norm if norm > 0 else zero
     scale = 1.0
     equilibrium = norm == 0.0
@@ -376,7 +376,7 @@ def plan_step(
             # slide goes on while the force keeps pointing back.
             reversal = True
             mean = 0.5 * (heading + last)
-            scale = float(np.sqrt(mean @ mean))
+            scale = math.sqrt(float(mean @ mean))
             if scale < _EQUILIBRIUM_FRACTION:
                 equilibrium = True
             else:
@@ -386,12 +386,14 @@ def plan_step(
     if stall or equilibrium or state.stalled:
         return _on_stall(x, g, obstacles, params, new, near, result)
     length = min(step_m * scale, rho_g)
-    found = _safe_step(x, heading, length, obstacles, params)
+    # Nothing listed within reach (>= step + robot radius) is at least that far away.
+    free_m = float(near.distances.min()) if len(near.distances) else reach
+    found = _safe_step(x, heading, length, obstacles, params, free_m=free_m)
     if found is None:
         return result(x.copy(), heading, "blocked", new, _nearest(near))
     target, direction, clr = found
     if not reversal:
-        new = replace(new, last_heading=tuple(direction.tolist()))
+        new = new._replace(last_heading=tuple(direction.tolist()))
     return result(target, direction, "moving", new, clr)
 
 
@@ -405,8 +407,7 @@ def _advance(
     STALL_WINDOW_STEPS). Progress is an improvement of the best distance by a part of a step."""
     here = tuple(x.tolist())
     if rho_g < state.best_distance_m - STALL_PROGRESS_STEPS * step_m:
-        fresh = replace(
-            state,
+        fresh = state._replace(
             steps=state.steps + 1,
             best_distance_m=rho_g,
             since_progress=0,
@@ -414,8 +415,7 @@ def _advance(
             window_steps=0,
         )
         return fresh, False
-    counted = replace(
-        state,
+    counted = state._replace(
         steps=state.steps + 1,
         since_progress=state.since_progress + 1,
         window_steps=state.window_steps + 1,
@@ -425,9 +425,14 @@ def _advance(
     if counted.window_steps < window or counted.window_anchor is None:
         return counted, False
     moved = x - np.asarray(counted.window_anchor)
-    if float(np.sqrt(moved @ moved)) < STALL_RADIUS_STEPS * step_m:
+    if math.sqrt(float(moved @ moved)) < STALL_RADIUS_STEPS * step_m:
         return counted, True
-    return replace(counted, window_anchor=here, window_steps=0), False
+    return counted._replace(window_anchor=here, window_steps=0), False
+
+
+def _reach(params: PlannerParams) -> float:
+    """The radius of the planner's query: g0, or farther if one step (plus the robot) reaches."""
+    return max(params.g0, params.step + params.robot_radius_m)
 
 
 def _clear(clearance_m: float, params: PlannerParams) -> bool:
@@ -465,12 +470,21 @@ def _safe_step(
     obstacles: Obstacles,
     params: PlannerParams,
     turn_sign: int = 1,
+    free_m: float = 0.0,
 ) -> tuple[FloatArray, FloatArray, float] | None:
     """The first safe step (target, direction, clearance) trying the heading, then headings
     rotated alternately either way (``turn_sign`` picks which way first), then shorter steps.
-    Safe: the whole segment keeps more than ``robot_radius_m`` from every surface."""
+    Safe: the whole segment keeps more than ``robot_radius_m`` from every surface.
+
+    ``free_m`` is a known lower bound on the distance from ``x`` to every surface. Distance is
+    1-Lipschitz, so a step of length l keeps at least free_m - l anywhere along it: when that is
+    enough the step is safe without a segment check, and that bound is the clearance returned.
+    """
     if length <= 0.0 or not heading.any():
         return None
+    bound = free_m - length
+    if _clear(bound, params):
+        return x + length * heading, heading, bound
     for fraction in _SHORTENINGS:
         for degrees in _ROTATIONS_DEG:
             direction = _rotate(heading, math.radians(turn_sign * degrees)) if degrees else heading
@@ -494,9 +508,9 @@ def _on_stall(
     which walks the line to the goal and follows a boundary where the line is blocked."""
     events = state.stuck_events + (0 if state.stalled else 1)
     if not params.escape:
-        new = replace(state, stuck_events=events, stalled=True)
+        new = state._replace(stuck_events=events, stalled=True)
         return result(x.copy(), np.zeros_like(x), "stalled", new, _nearest(near))
-    new = replace(state, stuck_events=events, mode="direct", since_progress=0, window_steps=0)
+    new = state._replace(stuck_events=events, mode="direct", since_progress=0, window_steps=0)
     return _direct_step(x, g, obstacles, params, new, near, result)
 
 
@@ -512,12 +526,17 @@ def _direct_step(
     """Escape, motion to the goal: a straight step to the goal while it keeps the standoff (or
     the whole line to the goal is free); else boundary following starts here (Bug2's hit)."""
     offset = g - x
-    rho_g = float(np.sqrt(offset @ offset))
+    rho_g = math.sqrt(float(offset @ offset))
     heading = offset / rho_g
-    target = x + min(params.step, rho_g) * heading
-    clr = obstacles.segment_clearance(x, target)
+    length = min(params.step, rho_g)
+    target = x + length * heading
     rr = params.robot_radius_m
     standoff = _standoff(params)
+    # ``near`` lists every surface within at least the step's reach (see _safe_step's bound).
+    free_m = float(near.distances.min()) if len(near.distances) else _reach(params)
+    clr = free_m - length
+    if clr < standoff:
+        clr = obstacles.segment_clearance(x, target)
     # Closer than the standoff only on a line to the goal that keeps a quarter of the standoff's
     # margin (a narrow passage such as S1's ring is fine, a grazing tangent is not), or, for a goal
     # nearer an obstacle than that, the goal's own clearance.
@@ -526,7 +545,7 @@ def _direct_step(
         clr >= standoff
         or obstacles.segment_clearance(x, g) >= min(line_margin, obstacles.distance(g)) - 1e-9
     ):
-        new = replace(state, steps=state.steps + 1, last_heading=tuple(heading.tolist()))
+        new = state._replace(steps=state.steps + 1, last_heading=tuple(heading.tolist()))
         return result(target, heading, "escaping", new, clr)
     near_follow = obstacles.query(x, _follow_radius(params))
     if not len(near_follow.distances):
@@ -536,8 +555,7 @@ def _direct_step(
     tangent[0], tangent[1] = -normal[1], normal[0]
     # Follow the side that turns less away from the goal; an exact tie goes left (deterministic).
     side = 1 if float(tangent @ heading) >= 0.0 else -1
-    new = replace(
-        state,
+    new = state._replace(
         mode="follow",
         hit_point=tuple(x.tolist()),
         hit_distance_m=rho_g,
@@ -562,31 +580,31 @@ def _follow_step(
     """Escape, boundary following at the standoff, keeping the obstacle on one side; leaves by
     Bug2's rule (closer to the goal than the hit point, and the goal direction free)."""
     offset = g - x
-    rho_g = float(np.sqrt(offset @ offset))
+    rho_g = math.sqrt(float(offset @ offset))
     radius = _follow_radius(params)
     rr = params.robot_radius_m
     if leave and rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step:
         probe = x + min(rho_g, radius) * (offset / rho_g)
         if _clear(obstacles.segment_clearance(x, probe), params):
             return _direct_step(
-                x, g, obstacles, params, replace(state, mode="direct"), near, result
+                x, g, obstacles, params, state._replace(mode="direct"), near, result
             )
     near = obstacles.query(x, radius)
     if not len(near.distances):
         # The boundary fell out of reach (it cannot at the standoff); walk to the goal again.
-        return _direct_step(x, g, obstacles, params, replace(state, mode="direct"), near, result)
+        return _direct_step(x, g, obstacles, params, state._replace(mode="direct"), near, result)
     if state.hit_point is not None and state.follow_steps > 0:
         back = np.asarray(state.hit_point) - x
-        away = state.left_hit or float(np.sqrt(back @ back)) > 2.0 * params.step
-        if state.left_hit and float(np.sqrt(back @ back)) < params.step:
+        away = state.left_hit or math.sqrt(float(back @ back)) > 2.0 * params.step
+        if state.left_hit and math.sqrt(float(back @ back)) < params.step:
             # Around the whole obstacle without a way to the goal. A closer standoff may find the
             # narrow passages the wider one went round (S1's ring); after that, no safe route.
             closer = rr + 0.5 * (state.follow_standoff_m - rr)
             if closer - rr < _MIN_STANDOFF_FRACTION * (_standoff(params) - rr):
                 return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
             away = False
-            state = replace(state, follow_standoff_m=closer, follow_steps=0)
-        state = replace(state, left_hit=away)
+            state = state._replace(follow_standoff_m=closer, follow_steps=0)
+        state = state._replace(left_hit=away)
     if state.follow_steps >= FOLLOW_MAX_STEPS:
         return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
     index = int(np.argmin(near.distances))
@@ -598,13 +616,12 @@ def _follow_step(
     # Steer back to the standoff: towards the surface when farther, away when closer.
     pull = max(-1.0, min(1.0, (distance - state.follow_standoff_m) / params.step))
     heading = tangent - pull * normal
-    heading /= float(np.sqrt(heading @ heading))
+    heading /= math.sqrt(float(heading @ heading))
     found = _safe_step(x, heading, params.step, obstacles, params, turn_sign=side)
     if found is None:
         return result(x.copy(), heading, "blocked", state, _nearest(near))
     target, direction, clr = found
-    new = replace(
-        state,
+    new = state._replace(
         steps=state.steps + 1,
         follow_steps=state.follow_steps + 1,
         last_heading=tuple(direction.tolist()),
