@@ -41,7 +41,7 @@ SNAPSHOT_PERIOD_S = 0.05  # the control rate, 20 Hz
 
 def small_payloads(count: int) -> list[tuple[str, bytes, bytes | None]]:
     t0 = time.time()
-    out = []
+    out: list[tuple[str, bytes, bytes | None]] = []
     for i in range(count):
         prims = [
             Primitive("sphere", np.array([[i % 50, 1.0, -2.0]]), 0.5),
