@@ -341,10 +341,12 @@ class TestGroundStationView:
                         client.setpoint(TYPE_MASK_POSITION_ONLY)
                         time.sleep(0.02)
                 assert client.command(CMD_DO_SET_MODE, *mode_cmd) == MAV_RESULT_ACCEPTED
-                hb = client.recv(
-                    "HEARTBEAT", cond=lambda m, e=expected: mavutil.mode_string_v10(m) == e
-                )
-                assert hb is not None
+                names = set()
+                for _ in range(4):
+                    hb = client.recv("HEARTBEAT")
+                    assert hb is not None
+                    names.add(mavutil.mode_string_v10(hb))
+                assert expected in names
             finally:
                 client.close()
                 sitl.stop()
@@ -353,7 +355,7 @@ class TestGroundStationView:
         """PARAM_REQUEST_LIST lists the implemented parameters; the mission list is empty."""
         _, client = px4
         client.conn.mav.param_request_list_send(1, 1)
-        values = {}
+        values: dict[str, float] = {}
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline and len(values) < 5:
             msg = client.recv("PARAM_VALUE", 0.5)
