@@ -18,7 +18,7 @@ from types import FrameType
 from apf_companion.errors import InputError
 from sitl.endpoint import LinkError, parse_mavlink_url
 from sitl.runner import Sitl, SitlOptions
-from sitl.sensor import SENSOR_FORMATS, SENSOR_FRAMES
+from sitl.sensor import SENSOR_FORMATS, SENSOR_FRAMES, SensorError
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -280,6 +280,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     try:
         sitl.start()
+    except SensorError as exc:
+        print(f"apf-sitl: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"apf-sitl: error: cannot open {options.mavlink_url}: {exc}", file=sys.stderr)
         return 2

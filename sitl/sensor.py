@@ -179,6 +179,10 @@ def zenoh_config(listen: tuple[str, ...], connect: tuple[str, ...]) -> Any:
     return conf
 
 
+class SensorError(ValueError):
+    """The sensor's Zenoh session cannot be opened (bad endpoint, port in use...)."""
+
+
 class ZenohSensor:
     """The sensor's Zenoh session, publisher and liveliness token. `close` releases them all."""
 
@@ -199,7 +203,12 @@ class ZenohSensor:
             if fmt == "cloud-binary"
             else zenoh.Encoding.APPLICATION_JSON
         )
-        self._session = zenoh.open(zenoh_config(listen, connect))
+        try:
+            self._session = zenoh.open(zenoh_config(listen, connect))
+        except zenoh.ZError as exc:
+            raise SensorError(
+                f"--zenoh-listen {list(listen)} / --zenoh-connect {list(connect)}: {exc}"
+            ) from None
         try:
             self._publisher = self._session.declare_publisher(
                 key, encoding=self._encoding, congestion_control=zenoh.CongestionControl.DROP

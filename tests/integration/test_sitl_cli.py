@@ -64,6 +64,10 @@ def test_help_lists_the_contract_options() -> None:
         (["--speedup", "0"], "--speedup"),
         (["--world", "/nonexistent/world.yaml"], "world.yaml"),
         (["--max-accel", "-1"], "--max-accel"),
+        (
+            ["--mavlink", "udpin:127.0.0.1:0", "--sensor-range", "5", "--zenoh-connect", "x"],
+            "--zenoh-connect",
+        ),
     ],
 )
 def test_bad_arguments_exit_2_naming_the_option(args: list[str], message: str) -> None:
