@@ -514,6 +514,24 @@ def _on_stall(
     return _direct_step(x, g, obstacles, params, new, near, result)
 
 
+def _goal_line_free(
+    x: FloatArray, g: FloatArray, rho_g: float, obstacles: Obstacles, params: PlannerParams
+) -> bool:
+    """The goal direction is free: the line towards the goal, as far as the follow radius (a
+    local check, so its cost does not grow with the distance to the goal), keeps a quarter of
+    the standoff's margin (a narrow passage such as S1's ring passes, a grazing tangent does
+    not), or, for a goal nearer an obstacle than that, the goal's own clearance."""
+    radius = _follow_radius(params)
+    rr = params.robot_radius_m
+    needed = rr + 0.25 * (_standoff(params) - rr)
+    to_goal = rho_g <= radius
+    end = g if to_goal else x + (radius / rho_g) * (g - x)
+    clr = obstacles.segment_clearance(x, end)
+    if to_goal and clr < needed:
+        needed = min(needed, obstacles.distance(g))
+    return _clear(clr, params) and clr >= needed - 1e-9
+
+
 def _direct_step(
     x: FloatArray,
     g: FloatArray,
@@ -530,21 +548,13 @@ def _direct_step(
     heading = offset / rho_g
     length = min(params.step, rho_g)
     target = x + length * heading
-    rr = params.robot_radius_m
     standoff = _standoff(params)
     # ``near`` lists every surface within at least the step's reach (see _safe_step's bound).
     free_m = float(near.distances.min()) if len(near.distances) else _reach(params)
     clr = free_m - length
     if clr < standoff:
         clr = obstacles.segment_clearance(x, target)
-    # Closer than the standoff only on a line to the goal that keeps a quarter of the standoff's
-    # margin (a narrow passage such as S1's ring is fine, a grazing tangent is not), or, for a goal
-    # nearer an obstacle than that, the goal's own clearance.
-    line_margin = rr + 0.25 * (standoff - rr)
-    if _clear(clr, params) and (
-        clr >= standoff
-        or obstacles.segment_clearance(x, g) >= min(line_margin, obstacles.distance(g)) - 1e-9
-    ):
+    if _clear(clr, params) and (clr >= standoff or _goal_line_free(x, g, rho_g, obstacles, params)):
         new = state._replace(steps=state.steps + 1, last_heading=tuple(heading.tolist()))
         return result(target, heading, "escaping", new, clr)
     near_follow = obstacles.query(x, _follow_radius(params))
@@ -583,12 +593,9 @@ def _follow_step(
     rho_g = math.sqrt(float(offset @ offset))
     radius = _follow_radius(params)
     rr = params.robot_radius_m
-    if leave and rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step:
-        probe = x + min(rho_g, radius) * (offset / rho_g)
-        if _clear(obstacles.segment_clearance(x, probe), params):
-            return _direct_step(
-                x, g, obstacles, params, state._replace(mode="direct"), near, result
-            )
+    nearer_goal = rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step
+    if leave and nearer_goal and _goal_line_free(x, g, rho_g, obstacles, params):
+        return _direct_step(x, g, obstacles, params, state._replace(mode="direct"), near, result)
     near = obstacles.query(x, radius)
     if not len(near.distances):
         # The boundary fell out of reach (it cannot at the standoff); walk to the goal again.
@@ -617,7 +624,7 @@ def _follow_step(
     pull = max(-1.0, min(1.0, (distance - state.follow_standoff_m) / params.step))
     heading = tangent - pull * normal
     heading /= math.sqrt(float(heading @ heading))
-    found = _safe_step(x, heading, params.step, obstacles, params, turn_sign=side)
+    found = _safe_step(x, heading, params.step, obstacles, params, turn_sign=side, free_m=distance)
     if found is None:
         return result(x.copy(), heading, "blocked", state, _nearest(near))
     target, direction, clr = found
