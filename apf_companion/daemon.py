@@ -304,10 +304,12 @@ class Daemon:
                 "alive" if change.alive else "lost its liveliness token",
             )
         for raw in inbound.reports:
-            if not self.fusion.ingest(
+            rejected_before = self.fusion.rejected_reports
+            self.fusion.ingest(
                 raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
-            ):
-                log.warning("rejected report: %s", self.fusion.snapshot(now_w).last_error)
+            )
+            if self.fusion.rejected_reports != rejected_before:
+                log.warning("rejected report: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:

@@ -177,6 +177,16 @@ class Fusion:
             return False
         return self.accept(source, report, now, shared)
 
+    @property
+    def rejected_reports(self) -> int:
+        """Reports rejected since start (one per report)."""
+        return self._rejected
+
+    @property
+    def last_error(self) -> str | None:
+        """What was wrong with the last rejected report (source-prefixed), if any."""
+        return self._last_error
+
     def reject(self, source: str, error: ReportError, now: float) -> None:
         """Count a report of ``source`` that could not be used; its previous report stays."""
         self._rejected += 1

@@ -41,8 +41,6 @@ YawMode = Literal["hold", "travel"]
 # Planner steps looked ahead per tick at the most; with the default 0.1 m step that is 4 m, more
 # than the stopping distance at any speed a multicopter companion should command.
 _MAX_LOOKAHEAD_STEPS = 40
-# A waypoint given in 2-D is flown at this altitude when no takeoff altitude is configured: the
-# altitude the vehicle had when the waypoint became active.
 
 
 @dataclass(frozen=True)
@@ -256,6 +254,11 @@ def tick(
 
     state, goal = _active_goal(state, position, settings)
     if goal is None:
+        if state.waypoints:
+            # The last waypoint was reached: hold there until a new goal comes.
+            last = _resolved(state.waypoints[-1], position, settings)
+            held = state if state.hold_point is not None else replace(state, hold_point=last)
+            return _hold(held, "reached", "goal reached", nearest_m, last, settings, latch)
         return _hold(state, "idle", "no goal", nearest_m, None, settings, latch)
 
     if clearance_m < settings.safety_margin_m:
@@ -419,11 +422,16 @@ def _active_goal(
         return state, None
     if state.active_goal is not None:
         return state, state.active_goal
-    wp = state.waypoints[state.index]
-    if wp.shape[0] == 2:
-        z = -settings.takeoff_altitude_m if settings.takeoff_altitude_m else float(position[2])
-        wp = np.array([wp[0], wp[1], z], dtype=np.float64)
+    wp = _resolved(state.waypoints[state.index], position, settings)
     return replace(state, active_goal=wp), wp
+
+
+def _resolved(waypoint: FloatArray, position: FloatArray, settings: ServiceSettings) -> FloatArray:
+    """A waypoint in 3-D: a 2-D one flies at the takeoff altitude (or the current one)."""
+    if waypoint.shape[0] == 3:
+        return waypoint
+    z = -settings.takeoff_altitude_m if settings.takeoff_altitude_m else float(position[2])
+    return np.array([waypoint[0], waypoint[1], z], dtype=np.float64)
 
 
 def _advance(state: ServiceState) -> ServiceState:

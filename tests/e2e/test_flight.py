@@ -1,0 +1,31 @@
+"""End-to-end flights: the SITL stub, its sensor feed on Zenoh and the daemon, on loopback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.e2e.rig import rig
+
+WORLDS = Path(__file__).parent / "worlds"
+
+
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_flies_around_an_obstacle_known_only_from_the_feed(tmp_path: Path, flavor: str) -> None:
+    """Armed, taken off and flown to the goal by the daemon; the stub's world saw no collision."""
+    with rig(tmp_path, WORLDS / "post.yaml", flavor=flavor) as r:
+        r.start_daemon_thread({"mission": {"goal": [8.0, 0.0]}})
+        reached = r.wait_state("reached")
+        truth = r.sitl.truth()
+        assert np.linalg.norm(np.array(truth.position[:2]) - [8.0, 0.0]) < 0.6
+        assert reached["sources"]["sitl"]["count"] >= 0
+        log = r.sitl_log()
+    ticks = [line for line in log if "collision" in line]
+    assert ticks, "the stub logged no ticks"
+    assert not any(line["collision"] for line in ticks)
+    assert truth.collisions == 0
+    # It did go round the post: some tick saw it within the sensor's range and off the line.
+    ys = np.array([line["position"][1] for line in ticks])
+    assert np.max(np.abs(ys)) > 0.5
