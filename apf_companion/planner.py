@@ -238,22 +238,7 @@ _RHO_FLOOR_FRACTION = 1e-9
 # Rotations tried, in this order, when the step along the heading is not safe (degrees).
 _ROTATIONS_DEG = (
     0,
-    15,
-    -15,
-    30,
-    -30,
-    45,
-    -45,
-    60,
-    -60,
-    75,
-    -75,
-    90,
-    -90,
-    120,
-    -120,
-    150,
-    -150,
+    *(sign * a for a in (15, 30, 45, 60, 75, 90, 120, 150) for sign in (1, -1)),
     180,
 )
 _SHORTENINGS = (1.0, 0.5, 0.25)
@@ -324,7 +309,8 @@ def plan_step(
     """The next setpoint from ``position`` towards ``goal`` (ALGORITHM.md, "The step rule").
 
     Pure: the same inputs give the same result. Only obstacles within g0 (or the step's reach)
-    are queried, so the cost does not depend on the size of the map.
+    are queried, and the escape looks no farther than its follow radius (standoff + g0 + 2 L),
+    so the cost does not depend on the size of the map.
     """
     x = np.asarray(position, dtype=np.float64)
     g = np.asarray(goal, dtype=np.float64)

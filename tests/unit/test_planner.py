@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from apf_companion.geometry import ObstacleSet, Primitive
 from apf_companion.planner import (
-    STALL_WINDOW_STEPS,
+    PAPER_STALL_WINDOW_STEPS,
     PlannerKind,
     PlannerParams,
     PlannerState,
@@ -319,16 +319,16 @@ class TestStallAndEscape:
         for a, b in itertools.pairwise(positions):
             assert world.segment_clearance(a, b) > 0.0
 
-    def test_stall_window_is_what_declares_a_slow_stall(self) -> None:
-        """Escape off, at an equilibrium the stall comes no sooner than the paper's window."""
+    def test_escape_on_declares_the_stall_sooner_than_the_paper_walker(self) -> None:
+        """The damped walker settles and escapes before the plain one is declared stalled, and
+        neither gives up before reaching the wall (4 m of free walking at 0.1 m a step)."""
         world = ObstacleSet.build([self.wall])
         params = PlannerParams(escape=False)
-        _, results = walk(self.start, self.goal, world, params)
-        assert len(results) > 40 + 1  # 4 m of free walking at 0.1 m before the wall
-        escape_params = replace(params, escape=True)
-        _, escaping = walk(self.start, self.goal, world, escape_params)
-        first = next(i for i, r in enumerate(escaping) if r.status == "escaping")
-        assert first < len(results) and first >= STALL_WINDOW_STEPS // 10
+        _, plain = walk(self.start, self.goal, world, params)
+        _, damped = walk(self.start, self.goal, world, replace(params, escape=True))
+        first_escape = next(i for i, r in enumerate(damped) if r.status == "escaping")
+        assert 40 < first_escape < len(plain) - 1
+        assert len(plain) - 1 >= 40 + PAPER_STALL_WINDOW_STEPS // 2
 
 
 class TestDensityIndependence:
