@@ -358,8 +358,10 @@ def plan_step(
             # A reversal: period-2 oscillation in front of an obstacle end, or a zig-zag along a
             # wall. Step along the mean of both headings (their common, tangential part): the
             # walker slides along the wall instead of bouncing off it; at an equilibrium the
-            # mean vanishes. The remembered heading stays the one that was not reversed, so a
-            # slide goes on while the force keeps pointing back.
+            # mean vanishes. While a repulsion acts, the remembered heading stays the one that
+            # was not reversed, so the slide goes on while the force keeps pointing back; free
+            # of repulsion the mean is remembered (else, past the wall's end, a stale heading
+            # would keep every step damped).
             reversal = True
             mean = 0.5 * (heading + last)
             scale = math.sqrt(float(mean @ mean))
@@ -378,7 +380,7 @@ def plan_step(
     if found is None:
         return result(x.copy(), heading, "blocked", new, _nearest(near))
     target, direction, clr = found
-    if not reversal:
+    if not reversal or not fld.f_rep.any():
         new = new._replace(last_heading=tuple(direction.tolist()))
     return result(target, direction, "moving", new, clr)
 
