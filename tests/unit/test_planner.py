@@ -354,3 +354,17 @@ class TestDensityIndependence:
         # Symmetric Hausdorff distance between the two paths.
         gaps = np.linalg.norm(ref[:, None, :] - got[None, :, :], axis=2)
         assert max(gaps.min(axis=1).max(), gaps.min(axis=0).max()) < 0.1 * params.g0
+
+    @pytest.mark.parametrize("per_metre", [10, 100, 1000])
+    def test_escape_on_a_cloud_wall_costs_about_the_segment_steps(self, per_metre: int) -> None:
+        """Escape on (with its damping), a sampled wall takes within 25% of the segment's steps:
+        no heading left stale past the wall's end to damp every later step."""
+        ends = np.array([[4.0, -1.0], [6.0, 2.0]])
+        params = PlannerParams(kind="apf", g0=1.0, step=0.1, robot_radius_m=0.2, escape=True)
+        start, goal = np.array([0.0, 0.0]), np.array([10.0, 0.0])
+        reference, _ = walk(start, goal, ObstacleSet.build([Primitive("segment", ends)]), params)
+        count = round(float(np.linalg.norm(ends[1] - ends[0])) * per_metre) + 1
+        cloud = ends[0] + np.linspace(0.0, 1.0, count)[:, None] * (ends[1] - ends[0])
+        sampled, _ = walk(start, goal, ObstacleSet.build([Primitive("cloud", cloud)]), params)
+        assert np.array_equal(sampled[-1], goal)
+        assert len(sampled) <= 1.25 * len(reference)
