@@ -8,6 +8,7 @@ imported here, lazily, so that the planner and the daemon never need it.
 from __future__ import annotations
 
 import importlib.util
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -114,8 +115,6 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
     params = scenario.planner
     kind: PlannerKind = result.planner
     if kind != params.kind:
-        from dataclasses import replace
-
         params = replace(params, kind=kind)
     gx, gy = _surface_grid(scenario, result)
     goal = np.asarray(scenario.goal, dtype=np.float64)
@@ -125,7 +124,7 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
         point = np.array([gx[index], gy[index], *scenario.start[2:]], dtype=np.float64)
         near = world.query(point, params.g0)
         fld = evaluate_field(point, goal, near.distances, near.normals, params)
-        inside = len(near.distances) and float(near.distances.min()) <= 0.0
+        inside = bool(len(near.distances)) and float(near.distances.min()) <= 0.0
         potential[index] = np.nan if inside else fld.u_att + fld.u_rep
     # The repulsion grows without bound at the surfaces; cap it where the attraction tops out so
     # that the shape of the whole field stays visible.
