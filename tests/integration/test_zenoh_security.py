@@ -7,8 +7,6 @@ service's link loads the JSON5 files through ``zenoh.config_file``, as the daemo
 
 from __future__ import annotations
 
-import datetime
-import ipaddress
 import json
 import time
 from collections.abc import Iterator
@@ -19,16 +17,13 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
-from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from apf_companion.codec.reports import encode_report
 from apf_companion.config import FeedsConfig, ZenohConfig
 from apf_companion.fusion import Fusion
 from apf_companion.geometry import Primitive
 from apf_companion.links.zenoh import ZenohLink
+from tests.certs import Authority, peer_config, tls_section
 from tests.helpers import free_tcp_port
 
 VID = "vehicle1"
@@ -36,123 +31,6 @@ TIMEOUT_S = 5.0
 QUIET_S = 0.5  # how long a rejected peer keeps trying while we watch that nothing arrives
 ALLOWED_ZID = "a1a1a1a1a1a1a1a1"
 DENIED_ZID = "b2b2b2b2b2b2b2b2"
-
-
-# --- certificates ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Identity:
-    key: Path
-    cert: Path
-
-
-def _name(cn: str) -> x509.Name:
-    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
-
-
-def _write(
-    directory: Path, stem: str, key: ec.EllipticCurvePrivateKey, cert: x509.Certificate
-) -> Identity:
-    ident = Identity(directory / f"{stem}.key", directory / f"{stem}.pem")
-    ident.key.write_bytes(
-        key.private_bytes(
-            serialization.Encoding.PEM,
-            serialization.PrivateFormat.PKCS8,
-            serialization.NoEncryption(),
-        )
-    )
-    ident.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    return ident
-
-
-class Authority:
-    """A test certificate authority that signs leaf certificates for 127.0.0.1 / localhost."""
-
-    def __init__(self, directory: Path, cn: str) -> None:
-        self.directory = directory
-        self.key = ec.generate_private_key(ec.SECP256R1())
-        now = datetime.datetime.now(datetime.timezone.utc)
-        self.cert = (
-            x509.CertificateBuilder()
-            .subject_name(_name(cn))
-            .issuer_name(_name(cn))
-            .public_key(self.key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(hours=1))
-            .not_valid_after(now + datetime.timedelta(days=1))
-            .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
-            .add_extension(
-                x509.KeyUsage(
-                    digital_signature=True,
-                    key_cert_sign=True,
-                    crl_sign=True,
-                    content_commitment=False,
-                    key_encipherment=False,
-                    data_encipherment=False,
-                    key_agreement=False,
-                    encipher_only=False,
-                    decipher_only=False,
-                ),
-                critical=True,
-            )
-            .sign(self.key, hashes.SHA256())
-        )
-        self.path = _write(directory, cn.replace(" ", "_"), self.key, self.cert).cert
-
-    def issue(self, cn: str) -> Identity:
-        key = ec.generate_private_key(ec.SECP256R1())
-        now = datetime.datetime.now(datetime.timezone.utc)
-        cert = (
-            x509.CertificateBuilder()
-            .subject_name(_name(cn))
-            .issuer_name(self.cert.subject)
-            .public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(hours=1))
-            .not_valid_after(now + datetime.timedelta(days=1))
-            .add_extension(
-                x509.SubjectAlternativeName(
-                    [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
-                ),
-                critical=False,
-            )
-            .add_extension(
-                x509.ExtendedKeyUsage(
-                    [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
-                ),
-                critical=False,
-            )
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .sign(self.key, hashes.SHA256())
-        )
-        return _write(self.directory, cn, key, cert)
-
-
-def tls_section(ca: Path, me: Identity | None) -> dict[str, Any]:
-    """transport/link/tls for mutual TLS: trust ``ca``, present ``me`` both ways."""
-    tls: dict[str, Any] = {"root_ca_certificate": str(ca), "enable_mtls": True}
-    if me is not None:
-        tls.update(
-            listen_private_key=str(me.key),
-            listen_certificate=str(me.cert),
-            connect_private_key=str(me.key),
-            connect_certificate=str(me.cert),
-        )
-    return {"link": {"tls": tls}}
-
-
-def peer_config(connect: str, extra: dict[str, Any], zid: str | None = None) -> zenoh.Config:
-    body: dict[str, Any] = {
-        "mode": "peer",
-        "connect": {"endpoints": [connect]},
-        "listen": {"endpoints": []},
-        "scouting": {"multicast": {"enabled": False}},
-        **extra,
-    }
-    if zid is not None:
-        body["id"] = zid
-    return zenoh.Config.from_json5(json.dumps(body))
 
 
 # --- the service side ------------------------------------------------------------------------
