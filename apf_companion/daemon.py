@@ -149,6 +149,7 @@ class Daemon:
         self.state = ServiceState()
         self.counters = Counters()
         self.last_decision: Decision | None = None
+        self.last_input: VehicleInput | None = None  # what last_decision was made from
         self.last_error: str | None = None
         self._on_tick = on_tick
         self._mav: MavlinkLink | None = None
@@ -260,6 +261,7 @@ class Daemon:
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
         self._bring_up(vs, vin, now_m)
+        self.last_input = vin
         previous = self.state.state
         decision, self.state = service.tick(
             vin,
