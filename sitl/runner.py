@@ -15,7 +15,7 @@ import math
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -170,6 +170,7 @@ class Sitl:
         self._collisions = 0
         self._clearance = self.world.clearance(self._state.position)
         self._truth = self._snapshot(LinkCounters(), {})
+        self._jump: tuple[float, float, float] | None = None  # applied at the next tick
         self.error: BaseException | None = None
 
     # -- life cycle --------------------------------------------------------------------------
@@ -242,6 +243,20 @@ class Sitl:
         if self._link is None:
             raise RuntimeError("not started")
         return self._link.local_port
+
+    def jump(self, offset_m: tuple[float, float, float]) -> None:
+        """Shift the vehicle by ``offset_m`` (NED) at the next tick, as an EKF reset moves the
+        local position the autopilot flies by; logged as a ``position_jump`` event."""
+        with self._lock:
+            self._jump = offset_m
+
+    def set_link_faults(self, packet_loss: float, latency_ms: float) -> None:
+        """Change the MAVLink link's fault injection while running (1.0 loses everything)."""
+        if not (0.0 <= packet_loss <= 1.0 and math.isfinite(latency_ms) and latency_ms >= 0):
+            raise ValueError("packet_loss in [0, 1] and latency_ms >= 0")
+        link = self._link
+        if link is not None:
+            link.packet_loss, link.latency_s = packet_loss, latency_ms / 1000.0
 
     def truth(self) -> Truth:
         """The latest simulated state (thread-safe copy)."""
@@ -323,6 +338,12 @@ class Sitl:
                     break
             tick += 1
             t = tick * dt_s
+            with self._lock:
+                jump, self._jump = self._jump, None
+            if jump is not None:
+                x, y, z = self._state.position
+                self._state = replace(self._state, position=(x + jump[0], y + jump[1], z + jump[2]))
+                self._write({"t": round(t, 6), "event": "position_jump", "offset": list(jump)})
             command = self._autopilot.update(t, self._state)
             state = step(self._state, command, self.limits, dt_s)
             clearance = self.world.clearance(state.position)
