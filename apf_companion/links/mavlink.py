@@ -321,8 +321,12 @@ class MavlinkLink:
         counters = self._counters
         if self._conn is not None and self._key is not None:
             signing = self._conn.mav.signing
+            # pymavlink asks the unsigned callback about badly signed frames too: count each
+            # refused frame once, under the reason it was refused for.
             counters = replace(
-                counters, unsigned_dropped=self._unsigned_seen, bad_signature=signing.badsig_count
+                counters,
+                unsigned_dropped=self._unsigned_seen - signing.badsig_count,
+                bad_signature=signing.badsig_count,
             )
         return counters
 
