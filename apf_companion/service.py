@@ -205,7 +205,8 @@ def stop_point(
 
 
 def speed_limit(clearance_m: float, settings: ServiceSettings) -> float:
-    """The speed from which the vehicle can still stop before the keep-out (v^2 = 2 a d)."""
+    """The speed from which the vehicle can still stop before the keep-out (v^2 = 2 a d);
+    ``clearance_m`` is the distance from the vehicle's centre to the nearest surface."""
     room_m = max(clearance_m - settings.keep_out_m, 0.0)
     return min(settings.max_speed_m_s, math.sqrt(2.0 * settings.max_accel_m_s2 * room_m))
 
@@ -287,7 +288,7 @@ def _navigate(
     """Plan ahead along the field up to the stopping distance and command the point reached."""
     latch = (position, vehicle.velocity, vehicle.yaw_rad)
     params = settings.planner
-    speed_m_s = speed_limit(nearest_m - settings.robot_radius_m, settings)
+    speed_m_s = speed_limit(nearest_m, settings)
     # The setpoint is never further ahead than the vehicle can stop within (ArduPilot holds a
     # position target forever: if we die, it stops there), and at least one planner step.
     reach_m = max(params.step, speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
