@@ -2,10 +2,7 @@
 
 For each scenario and planner: the outcome, steps and path length with the escape off (the
 paper's plain walker) and on (the product), and the path length over the shortest collision-free
-path. The reference is a visibility graph: nodes on circles of radius robot_radius + 1 mm around
-every obstacle vertex (and around spheres), an edge wherever the segment keeps robot_radius
-(checked by `ObstacleSet.segment_clearance`), Dijkstra from start to goal. Arcs are sampled by
-VERTEX_SAMPLES chords, so the reference is long by at most about 1 - cos(pi / VERTEX_SAMPLES).
+path: the visibility graph of `benchmarks/reference.py` (obstacles grown by robot_radius).
 S1 is also reported as a rate over ring phases (ALGORITHM.md).
 
     .venv/bin/python benchmarks/scenarios.py [--traps] [--phases N]
@@ -14,16 +11,21 @@ S1 is also reported as a rate over ring phases (ALGORITHM.md).
 from __future__ import annotations
 
 import argparse
-import heapq
 import math
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
-from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
+from apf_companion.geometry import Primitive
 from apf_companion.planner import PlannerKind
 from apf_companion.scenario import SCENARIO_DIR, Scenario, load_scenario
-from apf_companion.simulate import build_obstacles, run
+from apf_companion.simulate import run
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.reference import shortest_path
 
 PAPER = {  # the paper's step counts (ALGORITHM.md, "The paper's scenarios")
     "s1-ring": "~200 (modified)",
@@ -33,55 +35,13 @@ PAPER = {  # the paper's step counts (ALGORITHM.md, "The paper's scenarios")
     "s5-segment": "~900",
     "s6-corner": "~700",
 }
-VERTEX_SAMPLES = 24
-CLEARANCE_EPS_M = 1e-3
-
-
-def _nodes(scenario: Scenario, world: ObstacleSet) -> FloatArray:
-    """Candidate path vertices: around every obstacle vertex, outside the robot's reach."""
-    rr = scenario.robot_radius
-    angles = np.linspace(0.0, 2 * math.pi, VERTEX_SAMPLES, endpoint=False)
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    nodes = []
-    for primitive in scenario.obstacles:
-        pts = primitive.points[:, :2]
-        radius = rr + primitive.radius + CLEARANCE_EPS_M
-        # Circumscribe the sampled arc so that its chords keep the radius too.
-        radius /= math.cos(math.pi / VERTEX_SAMPLES)
-        for vertex in pts:
-            nodes.append(vertex + radius * ring)
-    if not nodes:
-        return np.zeros((0, 2))
-    candidates = np.vstack(nodes)
-    keep = [world.distance(p) > rr for p in candidates]
-    return candidates[np.asarray(keep, dtype=bool)]
 
 
 def shortest_path_m(scenario: Scenario) -> float:
     """Length of the shortest collision-free path (2-D visibility graph; inf if none found)."""
-    world = build_obstacles(scenario)
-    start, goal = scenario.start[:2], scenario.goal[:2]
-    rr = scenario.robot_radius
-    if world.segment_clearance(start, goal) >= rr:
-        return float(np.linalg.norm(goal - start))
-    points = np.vstack([start, goal, _nodes(scenario, world)])
-    best = np.full(len(points), math.inf)
-    best[0] = 0.0
-    done = np.zeros(len(points), dtype=bool)
-    queue = [(0.0, 0)]
-    while queue:
-        cost, i = heapq.heappop(queue)
-        if done[i]:
-            continue
-        if i == 1:
-            return cost
-        done[i] = True
-        lengths = np.linalg.norm(points - points[i], axis=1)
-        for j in np.flatnonzero(~done & (cost + lengths < best)):
-            if world.segment_clearance(points[i], points[j]) >= rr:
-                best[j] = cost + lengths[j]
-                heapq.heappush(queue, (best[j], int(j)))
-    return math.inf
+    return shortest_path(
+        scenario.start, scenario.goal, scenario.obstacles, scenario.robot_radius
+    ).length_m
 
 
 def _with(scenario: Scenario, escape: bool) -> Scenario:
