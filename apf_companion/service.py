@@ -246,7 +246,10 @@ def tick(
         # The pilot or another mode flies the vehicle: any hold must start where it is now.
         state = replace(state, hold_point=None)
 
-    if state.cancelled:
+    # An obstacle inside radius + margin is backed away from before anything else, in a cancel,
+    # idle or reached hold too; only a dead required feed (no picture to move on) holds instead.
+    too_close = clearance_m < settings.safety_margin_m
+    if state.cancelled and not too_close:
         return _hold(
             state, "holding", "cancelled by the operator", nearest_m, None, settings, latch
         )
@@ -254,6 +257,9 @@ def tick(
         return _hold(state, "holding", feeds_hold_reason, nearest_m, None, settings, latch)
 
     state, goal = _active_goal(state, position, settings)
+    if too_close:
+        name: State = "navigating" if goal is not None and not state.cancelled else "holding"
+        return _back_away(state, position, obstacles, nearest_m, goal, settings, name)
     if goal is None:
         if state.waypoints:
             # The last waypoint was reached: hold there until a new goal comes.
@@ -261,9 +267,6 @@ def tick(
             held = state if state.hold_point is not None else replace(state, hold_point=last)
             return _hold(held, "reached", "goal reached", nearest_m, last, settings, latch)
         return _hold(state, "idle", "no goal", nearest_m, None, settings, latch)
-
-    if clearance_m < settings.safety_margin_m:
-        return _back_away(state, position, obstacles, nearest_m, goal, settings)
 
     if float(np.linalg.norm(goal - position)) <= settings.goal_tolerance_m:
         state = _advance(state)
@@ -366,10 +369,12 @@ def _back_away(
     position: FloatArray,
     obstacles: ObstacleSet,
     nearest_m: float,
-    goal: FloatArray,
+    goal: FloatArray | None,
     settings: ServiceSettings,
+    name: State = "navigating",
 ) -> tuple[Decision, ServiceState]:
-    """An obstacle is inside the safety margin: move straight away from it before anything else."""
+    """An obstacle is inside the safety margin: move straight away from it before anything else
+    (``name``: the state shown meanwhile, navigating with a goal, holding without one)."""
     near = obstacles.query(position, settings.keep_out_m)
     if near.distances.shape[0] == 0:
         return _hold(
@@ -401,7 +406,7 @@ def _back_away(
     reason = f"backing away: obstacle {nearest_m:.2f} m from the vehicle centre"
     speed = min(settings.max_speed_m_s, 0.5)
     decision = Decision(
-        "navigating",
+        name,
         reason,
         target,
         away * speed,
@@ -410,7 +415,7 @@ def _back_away(
         nearest_m,
         goal,
     )
-    return decision, replace(state, hold_point=None, state="navigating", reason=reason)
+    return decision, replace(state, hold_point=None, state=name, reason=reason)
 
 
 def _active_goal(
