@@ -98,6 +98,7 @@ _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
 _ZERO_INDEX = np.zeros(1, dtype=np.intp)
 # Prepared cells kept at most; a planner run touches a few hundred, a long flight more.
 _BLOCK_CACHE_CELLS = 1 << 15
+_BLOCK_CACHE_MAX_ELEMENTS = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -856,9 +857,11 @@ class ObstacleSet:
             idx = np.unique(idx)
             pids = np.unique(pids)
         block = _Block(self._elems[idx], pids, lo_x, lo_y, hi_x, hi_y)
-        if len(self._blocks) >= _BLOCK_CACHE_CELLS:
-            self._blocks = {}
-        self._blocks[cache_key] = block
+        if idx.shape[0] <= _BLOCK_CACHE_MAX_ELEMENTS:
+            # Big blocks (far from everything in a dense map) are rare and not worth the memory.
+            if len(self._blocks) >= _BLOCK_CACHE_CELLS:
+                self._blocks = {}
+            self._blocks[cache_key] = block
         return block
 
     def _gather_cells(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -189,14 +191,21 @@ class TestQuery:
         assert np.sort(got.distances) == pytest.approx([d for d in ref if d <= r], abs=1e-9)
 
     @SETTINGS
-    @given(prim=primitives(), p=st.one_of(point_of(2), point_of(3)))
-    def test_nearest_points_lie_on_the_surface(self, prim: Primitive, p: list[float]) -> None:
+    @given(
+        prim=primitives(),
+        p=st.one_of(point_of(2), point_of(3)),
+        cell=cell_sizes,
+        r=st.sampled_from((0.25, 1.0, 100.0)),
+    )
+    def test_nearest_points_lie_on_the_surface(
+        self, prim: Primitive, p: list[float], cell: float, r: float
+    ) -> None:
         """Each nearest point is on the primitive's surface, at |distance| from the query.
 
         (Inside an inflated polyline the depth is that of its deepest segment, a union of
         capsules whose nearest surface point is not sought, so that case is left out.)"""
-        got = ObstacleSet.build([prim]).query(np.array(p), 100.0)
-        assert len(got) >= 1
+        got = ObstacleSet.build([prim], cell_size_m=cell).query(np.array(p), r)
+        assert len(got) >= (1 if ref_distance(prim, p) < r - 1e-9 else 0)
         for point, dist in zip(got.points, got.distances, strict=True):
             if prim.kind == "polyline" and dist < 0:
                 continue
@@ -204,11 +213,18 @@ class TestQuery:
             assert np.linalg.norm(np.array(p) - point) == pytest.approx(abs(dist), abs=1e-9)
 
     @SETTINGS
-    @given(prim=primitives(), p=st.one_of(point_of(2), point_of(3)))
-    def test_normals_are_unit_and_point_away(self, prim: Primitive, p: list[float]) -> None:
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=5),
+        p=st.one_of(point_of(2), point_of(3)),
+        cell=cell_sizes,
+        r=st.sampled_from((0.25, 1.0, 100.0)),
+    )
+    def test_normals_are_unit_and_point_away(
+        self, prims: list[Primitive], p: list[float], cell: float, r: float
+    ) -> None:
         """e_OR is a unit vector; the query point is the nearest point plus distance times e_OR,
         so it points from the obstacle to the query outside and out of the solid inside."""
-        got = ObstacleSet.build([prim]).query(np.array(p), 100.0)
+        got = ObstacleSet.build(prims, cell_size_m=cell).query(np.array(p), r)
         assert got.points.shape == got.normals.shape == (len(got), len(p))
         assert np.linalg.norm(got.normals, axis=1) == pytest.approx(1.0)
         expected = got.points + got.distances[:, None] * got.normals
@@ -227,6 +243,55 @@ class TestQuery:
         got = ball.query(np.array([3.0, 0.0]), 5.0)
         assert got.points == pytest.approx(np.array([[1.0, 0.0]]))
         assert got.distances.tolist() == pytest.approx([2.0])
+
+
+class TestIndexAtScale:
+    def test_many_primitives_and_clouds_match_a_scan(self) -> None:
+        """On a map of hundreds of primitives and clustered clouds, with cells much smaller than
+        the map, every query returns exactly one entry per field primitive in reach: the
+        brute-force distances per primitive and per cluster (clusters from cluster_points)."""
+        rng = np.random.default_rng(7)
+        prims: list[Primitive] = []
+        for _ in range(120):
+            kind = rng.choice(["point", "sphere", "segment", "polyline", "polygon"])
+            dim = int(rng.choice([2, 3]))
+            c = rng.uniform(-20, 20, size=dim)
+            if kind in ("point", "sphere"):
+                prims.append(Primitive(kind, c[None, :], float(rng.uniform(0.05, 0.8))))
+            elif kind == "polygon":
+                ang = np.sort(rng.uniform(0, 2 * np.pi, 5))
+                ring = c[:2] + np.c_[np.cos(ang), np.sin(ang)] * rng.uniform(0.5, 2.0)
+                prims.append(Primitive("polygon", ring))
+            else:
+                pts = c + np.cumsum(rng.uniform(-1.5, 1.5, size=(3, dim)), axis=0)
+                prims.append(
+                    Primitive(
+                        kind, pts[: 2 if kind == "segment" else 3], float(rng.uniform(0, 0.3))
+                    )
+                )
+        cloud2 = Primitive("cloud", rng.uniform(-20, 20, size=(400, 2)))
+        cloud3 = Primitive("cloud", rng.uniform(-20, 20, size=(400, 3)))
+        cell, link = 0.7, 0.35
+        obstacles = ObstacleSet.build([*prims, cloud2, cloud3], cell_size_m=cell, cloud_link_m=link)
+        clusters = [
+            [
+                cloud.points[cluster_points(cloud.points, link) == k]
+                for k in range(int(cluster_points(cloud.points, link).max()) + 1)
+            ]
+            for cloud in (cloud2, cloud3)
+        ]
+        assert obstacles.field_count == len(prims) + sum(len(c) for c in clusters)
+        for _ in range(60):
+            p = rng.uniform(-22, 22, size=int(rng.choice([2, 3])))
+            r = float(rng.choice([0.3, cell, 2.5]))
+            ref = [ref_distance(x, p.tolist()) for x in prims]
+            for group in clusters:
+                for members in group:
+                    ref.append(ref_distance(Primitive("cloud", members), p.tolist()))
+            want = sorted(d for d in ref if d <= r)
+            got = obstacles.query(p, r)
+            assert np.sort(got.distances) == pytest.approx(want, abs=1e-9)
+            assert obstacles.distance(p) == pytest.approx(min(ref), abs=1e-9)
 
 
 class TestSegmentClearance:
@@ -255,6 +320,20 @@ class TestSegmentClearance:
         assert sampled - half_spacing - 1e-9 <= got <= sampled + 1e-9
         assert got <= obstacles.distance(np.array(a)) + 1e-12
         assert got <= obstacles.distance(np.array(b)) + 1e-12
+
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=5),
+        p=st.one_of(point_of(2), point_of(3)),
+        cell=cell_sizes,
+    )
+    def test_degenerate_segment_is_its_point(
+        self, prims: list[Primitive], p: list[float], cell: float
+    ) -> None:
+        """A segment of zero length has the clearance of its point."""
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        a = np.array(p)
+        assert obstacles.segment_clearance(a, a) == pytest.approx(obstacles.distance(a), abs=1e-9)
 
     def test_thin_wall_crossed_gives_no_clearance(self) -> None:
         """A step that jumps a zero-thickness wall has clearance <= 0 though both ends are clear."""
@@ -288,6 +367,21 @@ class TestClouds:
             assert len(got) == len(want) == 1
             assert got.distances[0] == pytest.approx(want.distances[0], abs=1.0 / per_metre)
 
+    def test_two_scans_of_one_wall_are_one_field_primitive(self) -> None:
+        """Clouds from two sources sampling the same 3-D wall group into one field primitive
+        that acts like the wall's polyline."""
+        xs = np.linspace(0.0, 4.0, 81)
+        scan_a = Primitive("cloud", np.c_[xs, np.zeros_like(xs), np.full_like(xs, -2.0)])
+        scan_b = Primitive("cloud", np.c_[xs + 0.025, np.zeros_like(xs), np.full_like(xs, -2.0)])
+        line = Primitive("polyline", np.array([[0.0, 0.0, -2.0], [4.025, 0.0, -2.0]]))
+        sampled = ObstacleSet.build([scan_a, scan_b])
+        assert sampled.field_count == 1
+        p = np.array([1.01, 0.6, -2.3])
+        got = sampled.query(p, 1.0)
+        want = ObstacleSet.build([line]).query(p, 1.0)
+        assert len(got) == 1
+        assert got.distances[0] == pytest.approx(want.distances[0], abs=0.025)
+
     def test_separate_blobs_are_separate_clusters(self) -> None:
         """Points farther apart than the link distance in non-adjacent cells stay apart."""
         pts = np.array([[0.0, 0.0], [0.1, 0.0], [3.0, 0.0], [3.1, 0.1], [0.0, 3.0]])
@@ -308,6 +402,24 @@ class TestClouds:
 
 
 class TestWithin:
+    @SETTINGS
+    @given(
+        prims=st.lists(
+            primitives(("point", "sphere", "segment", "polyline", "polygon")), max_size=8
+        ),
+        p=point_of(2),
+        r=st.floats(0.0, 3.0),
+        cell=cell_sizes,
+    )
+    def test_is_what_a_scan_finds(
+        self, prims: list[Primitive], p: list[float], r: float, cell: float
+    ) -> None:
+        """within() returns, in order, the given primitives a brute-force scan finds in range."""
+        ref = [ref_distance(x, p) for x in prims]
+        assume(all(abs(d - r) > 1e-7 for d in ref))
+        got = ObstacleSet.build(prims, cell_size_m=cell).within(np.array(p), r)
+        assert [id(x) for x in got] == [id(x) for x, d in zip(prims, ref, strict=True) if d <= r]
+
     def test_returns_primitives_as_given_and_cloud_points_in_range(self) -> None:
         """within() returns the given primitives in range, and only the cloud points in range."""
         near = Primitive("segment", np.array([[0.0, 1.0], [2.0, 1.0]]))
@@ -337,6 +449,33 @@ class TestEmptyAndInput:
         """A cell size that is not a finite positive number is an InputError naming it."""
         with pytest.raises(InputError, match="cell_size_m"):
             ObstacleSet.build([], cell_size_m=cell)
+
+    @pytest.mark.parametrize(
+        "position",
+        [[0.0], [1.0, 2.0, 3.0, 4.0], [[1.0, 2.0]], [math.nan, 0.0], [0.0, math.inf, 0.0]],
+    )
+    def test_bad_position_is_rejected(self, position: list[float]) -> None:
+        """A position that is not 2 or 3 finite numbers is a ValueError, not a wrong answer."""
+        obstacles = ObstacleSet.build([Primitive("point", np.array([[0.0, 0.0]]))])
+        with pytest.raises(ValueError, match="position"):
+            obstacles.query(np.array(position), 1.0)
+        with pytest.raises(ValueError, match="position"):
+            obstacles.distance(np.array(position))
+
+    def test_segment_ends_of_different_dimension_are_rejected(self) -> None:
+        """segment_clearance needs both ends in the same dimension."""
+        obstacles = ObstacleSet.build([Primitive("point", np.array([[0.0, 0.0]]))])
+        with pytest.raises(ValueError, match="same dimension"):
+            obstacles.segment_clearance(np.zeros(2), np.zeros(3))
+
+    def test_geometry_imports_no_io_library(self) -> None:
+        """The geometry module is pure: importing it pulls in neither pymavlink nor zenoh."""
+        code = (
+            "import sys, apf_companion.geometry; "
+            "bad = [m for m in sys.modules if m.startswith(('pymavlink', 'zenoh'))]; "
+            "sys.exit(1 if bad else 0)"
+        )
+        assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
     def test_non_primitive_is_rejected(self) -> None:
         """Something that is not a Primitive is an InputError naming its index."""
