@@ -402,7 +402,22 @@ def _back_away(
         )
     away = away / norm
     needed_m = settings.keep_out_m - nearest_m + 0.1 * settings.safety_margin_m
-    target = position + away * needed_m
+    # Away from one obstacle may be towards another (a pinch between two): the move never comes
+    # closer to any surface than the vehicle is now; a shorter one, else a hold.
+    for fraction in (1.0, 0.5, 0.25):
+        target = position + away * (needed_m * fraction)
+        if obstacles.segment_clearance(position, target) >= nearest_m - 1e-9:
+            break
+    else:
+        return _hold(
+            state,
+            "holding",
+            "obstacle inside the safety margin, no way out",
+            nearest_m,
+            goal,
+            settings,
+            (position, None, None),
+        )
     reason = f"backing away: obstacle {nearest_m:.2f} m from the vehicle centre"
     speed = min(settings.max_speed_m_s, 0.5)
     decision = Decision(
