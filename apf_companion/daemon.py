@@ -74,7 +74,8 @@ def settings_from_config(config: Config) -> ServiceSettings:
     """What the service needs of the config."""
     fence = config.control.geofence
     geofence = None
-    if fence.polygon is not None or fence.min_altitude_m is not None or fence.max_altitude_m:
+    limits = (fence.polygon, fence.min_altitude_m, fence.max_altitude_m)
+    if any(limit is not None for limit in limits):  # a limit of 0 m is a limit
         polygon = None if fence.polygon is None else np.asarray(fence.polygon, dtype=np.float64)
         geofence = Geofence(polygon, fence.min_altitude_m, fence.max_altitude_m)
     tolerance = config.mission.goal_tolerance_m
