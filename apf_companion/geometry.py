@@ -95,6 +95,8 @@ _PCOL = 9
 _KEY_SHIFT = 1 << 32
 _MAX_CELL_INDEX = 1 << 30
 _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
+# Squared lengths below this are points: their reciprocals would overflow (1e-100 m is nothing).
+_TINY_LEN2 = 1e-200
 _ZERO_INDEX = np.zeros(1, dtype=np.intp)
 # Prepared cells kept at most; a planner run touches a few hundred, a long flight more.
 _BLOCK_CACHE_CELLS = 1 << 15
@@ -136,7 +138,8 @@ def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str)
     p = np.asarray(position, dtype=np.float64)
     if p.shape != (2,) and p.shape != (3,):
         raise ValueError(f"{what} must be a 2-D or 3-D point, got shape {p.shape}")
-    if not math.isfinite(float(p.sum())):
+    # Python floats: cheaper than a numpy reduction at this size.
+    if not all(map(math.isfinite, p.tolist())):
         raise ValueError(f"{what} must be finite, got {p.tolist()}")
     return p
 
@@ -295,7 +298,7 @@ def _polygon_edges(points: FloatArray) -> FloatArray:
     nxt = np.roll(pts, -1, axis=0)
     direction = nxt - pts
     len2 = np.einsum("ij,ij->i", direction, direction)
-    keep = len2 > 0
+    keep = len2 > _TINY_LEN2
     if not keep.any():
         keep[0] = True
     pts, direction, len2 = pts[keep], direction[keep], len2[keep]
@@ -307,7 +310,7 @@ def _polygon_edges(points: FloatArray) -> FloatArray:
     table[:, _PX : _PY + 1] = pts
     table[:, _PX1 : _PY1 + 1] = nxt[keep]
     table[:, _PEX : _PEY + 1] = direction
-    table[:, _PINV] = np.divide(1.0, len2, out=np.zeros_like(len2), where=len2 > 0)
+    table[:, _PINV] = np.divide(1.0, len2, out=np.zeros_like(len2), where=len2 > _TINY_LEN2)
     with np.errstate(invalid="ignore", divide="ignore"):
         table[:, _PNX] = np.where(length > 0, orient * direction[:, 1] / length, 1.0)
         table[:, _PNY] = np.where(length > 0, -orient * direction[:, 0] / length, 0.0)
@@ -373,13 +376,13 @@ def _closest_distance(
     vectorised: s on the query segment, t on the element; t clamped, s re-solved for it."""
     denom = aa * e - bb * bb
     s = np.zeros_like(bb)
-    np.divide(bb * f - c * e, denom, out=s, where=denom > 1e-300)
+    np.divide(bb * f - c * e, denom, out=s, where=denom > _TINY_LEN2)
     np.clip(s, 0.0, 1.0, out=s)
     t = np.zeros_like(bb)
-    np.divide(bb * s + f, e, out=t, where=e > 0)
+    np.divide(bb * s + f, e, out=t, where=e > _TINY_LEN2)
     np.clip(t, 0.0, 1.0, out=t)
     s = np.zeros_like(bb)
-    np.divide(bb * t - c, aa, out=s, where=np.asarray(aa) > 0)
+    np.divide(bb * t - c, aa, out=s, where=np.asarray(aa) > _TINY_LEN2)
     np.clip(s, 0.0, 1.0, out=s)
     V = R - t[:, None] * D
     V[:, :2] += s[:, None] * d1[:2]
@@ -405,7 +408,7 @@ def _polygon_along(a: FloatArray, b: FloatArray, edges: FloatArray) -> float:
     if ends.min() > 0 and unsigned > 1e-12 * scale:
         return unsigned
     dd = float(d @ d)
-    if dd == 0:
+    if dd <= _TINY_LEN2:
         return float(ends.min())
     length = np.sqrt(np.einsum("ij,ij->i", E, E))
     safe = np.where(length > 0, length, 1.0)
@@ -466,7 +469,9 @@ class _Table:
         self.A: FloatArray = np.ascontiguousarray(rows[:, _AX : _AX + dim])
         self.D: FloatArray = np.ascontiguousarray(rows[:, _DX : _DX + dim])
         self.e: FloatArray = np.einsum("ij,ij->i", self.D, self.D)
-        self.inv: FloatArray = np.divide(1.0, self.e, out=np.zeros_like(self.e), where=self.e > 0)
+        self.inv: FloatArray = np.divide(
+            1.0, self.e, out=np.zeros_like(self.e), where=self.e > _TINY_LEN2
+        )
         self.AD: FloatArray = np.einsum("ij,ij->i", self.A, self.D)
         self.rad: FloatArray = np.ascontiguousarray(rows[:, _RAD])
         self.group: FloatArray = np.ascontiguousarray(rows[:, _GROUP])
@@ -489,13 +494,13 @@ class _Table:
         norm = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         return diff, norm, (norm - self.rad if self.has_rad else norm)
 
-    def along(self, a: FloatArray, d1: FloatArray) -> FloatArray:
-        """Signed surface distance of each element to the segment a -> a + d1."""
-        aa = float(d1 @ d1)
-        inv_aa = 1.0 / aa if aa > 0 else 0.0
+    def along(self, a: FloatArray, d1: FloatArray, aa: float, ad: float) -> FloatArray:
+        """Signed surface distance of each element to the segment a -> a + d1, given
+        aa = d1 . d1 and ad = a . d1 (computed once by the caller in Python floats)."""
+        inv_aa = 1.0 / aa if aa > _TINY_LEN2 else 0.0
         if self.points_only:
             s = self.A @ d1
-            s -= a @ d1
+            s -= ad
             s *= inv_aa
             np.maximum(s, 0.0, out=s)
             np.minimum(s, 1.0, out=s)
@@ -511,7 +516,7 @@ class _Table:
             f -= self.AD
             e = self.e
             denom = aa * e - bb * bb
-            np.maximum(denom, 1e-300, out=denom)
+            np.maximum(denom, _TINY_LEN2, out=denom)
             s = (bb * f - c * e) / denom
             np.maximum(s, 0.0, out=s)
             np.minimum(s, 1.0, out=s)
@@ -879,15 +884,15 @@ class ObstacleSet:
         pids = self._pgrid.cells(keys) if self._pgrid.count else _EMPTY_INDEX
         return self._grid.cells(keys), pids
 
-    def _point_block(self, p: FloatArray, reach: float) -> _Block:
-        """The smallest block around p's cell whose square reaches ``reach`` beyond p."""
+    def _point_block(self, x: float, y: float, reach: float) -> _Block:
+        """The smallest block around the cell of (x, y) whose square reaches ``reach`` beyond."""
         cs = self._cs
-        ix = math.floor(p[0] / cs)
-        iy = math.floor(p[1] / cs)
+        ix = math.floor(x / cs)
+        iy = math.floor(y / cs)
         level = 0
         while True:
             block = self._block(ix, iy, level)
-            if block.margin(p[0], p[1], p[0], p[1]) >= reach:
+            if block.margin(x, y, x, y) >= reach:
                 return block
             level += 1
 
@@ -899,11 +904,12 @@ class ObstacleSet:
         if self._bounds is None:
             return _empty_nearest(dim)
         radius = float(radius_m)
-        block = self._point_block(p, radius)
+        x, y = p.tolist()[:2]
+        block = self._point_block(x, y, radius)
         parts_pt: list[FloatArray] = []
         parts_d: list[FloatArray] = []
         parts_n: list[FloatArray] = []
-        tiny = 1e-9 * (1.0 + abs(float(p[0])) + abs(float(p[1])))
+        tiny = 1e-9 * (1.0 + abs(x) + abs(y))
         for table in block.tables(dim):
             q = p if table.A.shape[1] == dim else p[:2]
             diff, norm, dist = table.at_point(q)
@@ -976,12 +982,20 @@ class ObstacleSet:
     def _search(self, pa: FloatArray, pb: FloatArray, along: bool) -> float:
         """Least signed distance to the point pa (along=False) or the segment pa -> pb."""
         cs = self._cs
-        lo_x, hi_x = (pa[0], pb[0]) if pa[0] <= pb[0] else (pb[0], pa[0])
-        lo_y, hi_y = (pa[1], pb[1]) if pa[1] <= pb[1] else (pb[1], pa[1])
+        al = pa.tolist()
+        bl = pb.tolist()
+        lo_x, hi_x = (al[0], bl[0]) if al[0] <= bl[0] else (bl[0], al[0])
+        lo_y, hi_y = (al[1], bl[1]) if al[1] <= bl[1] else (bl[1], al[1])
         ix = math.floor((lo_x + hi_x) / (2.0 * cs))
         iy = math.floor((lo_y + hi_y) / (2.0 * cs))
-        dim = pa.shape[0]
+        dim = len(al)
         d1 = pb - pa
+        dl = [y - x for x, y in zip(al, bl, strict=True)]
+        # d1 . d1 and a . d1, horizontal (for planar tables) and full.
+        aa2 = dl[0] * dl[0] + dl[1] * dl[1]
+        ad2 = al[0] * dl[0] + al[1] * dl[1]
+        aa3 = aa2 + (dl[2] * dl[2] if dim == 3 else 0.0)
+        ad3 = ad2 + (al[2] * dl[2] if dim == 3 else 0.0)
         level = 0
         while True:
             block = self._block(ix, iy, level)
@@ -993,7 +1007,10 @@ class ObstacleSet:
             for table in block.tables(dim):
                 flat = table.A.shape[1] != dim
                 if along:
-                    dist = table.along(pa[:2], d1[:2]) if flat else table.along(pa, d1)
+                    if flat:
+                        dist = table.along(pa[:2], d1[:2], aa2, ad2)
+                    else:
+                        dist = table.along(pa, d1, aa3, ad3)
                 else:
                     dist = table.at_point(pa[:2] if flat else pa)[2]
                 best = min(best, float(dist.min()))
@@ -1062,8 +1079,8 @@ def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: f
     e2 = step[:, 0] ** 2 + step[:, 1] ** 2
     elems[:, _E3] = e3
     elems[:, _E2] = e2
-    elems[:, _INV3] = np.divide(1.0, e3, out=np.zeros_like(e3), where=e3 > 0)
-    elems[:, _INV2] = np.divide(1.0, e2, out=np.zeros_like(e2), where=e2 > 0)
+    elems[:, _INV3] = np.divide(1.0, e3, out=np.zeros_like(e3), where=e3 > _TINY_LEN2)
+    elems[:, _INV2] = np.divide(1.0, e2, out=np.zeros_like(e2), where=e2 > _TINY_LEN2)
     return elems
 
 

@@ -15,6 +15,9 @@ from hypothesis import strategies as st
 from apf_companion.errors import InputError
 from apf_companion.geometry import ObstacleSet, Primitive, cluster_points
 
+# Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
+pytestmark = pytest.mark.filterwarnings("error")
+
 # ---------------------------------------------------------------------------------------------
 # References: one primitive at a time, scalar Python, written independently of the vectorised code.
 
