@@ -14,7 +14,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -36,6 +36,7 @@ HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
 COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again after this
 COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
 PX4_STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 refuses OFFBOARD without ~1 s of setpoints before it
+TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
 # MAVLink STATUSTEXT severities (MAV_SEVERITY)
 SEVERITY_WARNING = 4
@@ -79,8 +80,16 @@ def settings_from_config(config: Config) -> ServiceSettings:
         polygon = None if fence.polygon is None else np.asarray(fence.polygon, dtype=np.float64)
         geofence = Geofence(polygon, fence.min_altitude_m, fence.max_altitude_m)
     tolerance = config.mission.goal_tolerance_m
+    margin_m = config.control.safety_margin_m
+    # The planner plans half a margin further out than the service's back-away threshold
+    # (radius + margin): the vehicle lags its setpoints, and a path planned on the threshold
+    # itself would dip inside it at every corner and chatter between backing away and going on.
+    planner = replace(
+        config.planner,
+        robot_radius_m=config.vehicle.radius_m + margin_m * (1.0 + TRACKING_ALLOWANCE),
+    )
     return ServiceSettings(
-        planner=config.planner,
+        planner=planner,
         robot_radius_m=config.vehicle.radius_m,
         safety_margin_m=config.control.safety_margin_m,
         max_speed_m_s=config.control.max_speed_m_s,

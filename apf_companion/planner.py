@@ -248,6 +248,11 @@ _MIN_STANDOFF_FRACTION = 0.2
 # Boundary following gives up (blocked) after this many steps of one escape; it also ends
 # (blocked) when it comes back to its hit point without a way to the goal.
 FOLLOW_MAX_STEPS = 4000
+# An escape hands back to the field once it is g0 closer to the goal than where it stalled, so
+# that the rest of the way is the smooth APF path and not a boundary hug around every obstacle
+# (the minimum it left is then behind it: it was farther from the goal). After this many stalls
+# the escape keeps the robot to the goal, so that two minima cannot trade it back and forth.
+MAX_FIELD_RETURNS = 3
 
 
 class PlannerState(NamedTuple):
@@ -258,7 +263,9 @@ class PlannerState(NamedTuple):
       to the goal; ``stalled`` once a stall is declared;
     - ``last_heading``: the direction of the last step taken, to damp reversals;
     - ``mode``: ``field`` (APF), ``follow`` (boundary following) or ``direct`` (line to the goal);
-    - ``hit_*``: where boundary following started (Bug2's hit point) and its distance to the goal.
+    - ``hit_*``: where boundary following started (Bug2's hit point) and its distance to the goal;
+    - ``escape_from_m``: the distance to the goal at the stall that started the escape: once the
+      escape has brought the robot ``g0`` closer than that, the field takes over again.
     """
 
     steps: int = 0
@@ -276,6 +283,7 @@ class PlannerState(NamedTuple):
     follow_steps: int = 0
     left_hit: bool = False
     stuck_events: int = 0
+    escape_from_m: float = math.inf  # distance to the goal where the current escape began
 
     @classmethod
     def initial(cls) -> PlannerState:
@@ -498,7 +506,14 @@ def _on_stall(
     if not params.escape:
         new = state._replace(stuck_events=events, stalled=True)
         return result(x.copy(), np.zeros_like(x), "stalled", new, _nearest(near))
-    new = state._replace(stuck_events=events, mode="direct", since_progress=0, window_steps=0)
+    rho_g = math.sqrt(float((g - x) @ (g - x)))
+    new = state._replace(
+        stuck_events=events,
+        mode="direct",
+        since_progress=0,
+        window_steps=0,
+        escape_from_m=rho_g,
+    )
     return _direct_step(x, g, obstacles, params, new, near, result)
 
 
@@ -544,6 +559,20 @@ def _direct_step(
         clr = obstacles.segment_clearance(x, target)
     if _clear(clr, params) and (clr >= standoff or _goal_line_free(x, g, rho_g, obstacles, params)):
         new = state._replace(steps=state.steps + 1, last_heading=tuple(heading.tolist()))
+        if state.stuck_events <= MAX_FIELD_RETURNS and rho_g - length < state.escape_from_m - (
+            params.g0
+        ):
+            # Past the minimum: back to the field, with fresh stall detection.
+            new = new._replace(
+                mode="field",
+                best_distance_m=rho_g - length,
+                since_progress=0,
+                window_anchor=tuple(target.tolist()),
+                window_steps=0,
+                hit_point=None,
+                escape_from_m=math.inf,
+            )
+            return result(target, heading, "moving", new, clr)
         return result(target, heading, "escaping", new, clr)
     near_follow = obstacles.query(x, _follow_radius(params))
     if not len(near_follow.distances):

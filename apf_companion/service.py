@@ -143,6 +143,7 @@ class ServiceState:
     hold_point: FloatArray | None = None  # latched stop point of the current hold
     hold_yaw_rad: float | None = None
     planner: PlannerState = field(default_factory=PlannerState.initial)
+    carrot: FloatArray | None = None  # the planner's own point, walked ahead of the vehicle
     stuck_events: int = 0
     state: State = "waiting_for_vehicle"
     reason: str | None = None
@@ -177,6 +178,7 @@ def set_waypoints(
         cancelled=False,
         active_goal=None,
         planner=PlannerState.initial(),
+        carrot=None,
     )
     return new, None
 
@@ -189,7 +191,7 @@ def cancel(state: ServiceState) -> ServiceState:
 def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:
     """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
     point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
-    return replace(state, takeoff_point=point, planner=PlannerState.initial())
+    return replace(state, takeoff_point=point, planner=PlannerState.initial(), carrot=None)
 
 
 def stop_point(
@@ -288,53 +290,67 @@ def _navigate(
     goal: FloatArray,
     settings: ServiceSettings,
 ) -> tuple[Decision, ServiceState]:
-    """Plan ahead along the field up to the stopping distance and command the point reached."""
+    """Walk the planner's carrot ahead of the vehicle and command it.
+
+    The planner steps its own point (the carrot) with fixed steps, exactly as offline
+    (`simulate`), so that its stall detection and escape see the path they planned rather than
+    the vehicle's lag. The carrot runs at most the stopping distance at full speed ahead of the
+    vehicle (ArduPilot holds a position target for ever: if we die, the vehicle stops there), and
+    never where the straight line from the vehicle to it would pass too close to an obstacle. A
+    vehicle that falls far behind, or a carrot cut off by a new obstacle, restarts it from the
+    vehicle's position.
+    """
     latch = (position, vehicle.velocity, vehicle.yaw_rad)
     params = settings.planner
-    speed_m_s = speed_limit(nearest_m, settings)
-    # The setpoint is never further ahead than the vehicle can stop within (ArduPilot holds a
-    # position target forever: if we die, it stops there), and at least one planner step.
-    reach_m = max(params.step, speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
+    reach_m = max(params.step, settings.max_speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
+    carrot = state.carrot
+    if (
+        carrot is None
+        or float(np.linalg.norm(carrot - position)) > reach_m + params.step
+        or obstacles.segment_clearance(position, carrot) < settings.keep_out_m
+    ):
+        carrot = position.copy()
+    planner = state.planner
+    status = "moving"
+    for _ in range(_MAX_LOOKAHEAD_STEPS):
+        if float(np.linalg.norm(carrot - position)) >= reach_m or status == "reached":
+            break
+        nxt = plan_step(carrot, goal, obstacles, params, planner)
+        if nxt.status in ("blocked", "stalled"):
+            status = nxt.status
+            break
+        # The vehicle flies straight at the carrot, cutting the planned corners: keep that safe.
+        if obstacles.segment_clearance(position, nxt.setpoint) < settings.keep_out_m:
+            break
+        carrot, planner, status = nxt.setpoint, nxt.state, nxt.status
 
-    first = plan_step(position, goal, obstacles, params, state.planner)
-    status = first.status
     entered_stall = status in ("stalled", "escaping") and state.last_planner_status not in (
         "stalled",
         "escaping",
     )
-    stuck_events = state.stuck_events + (1 if entered_stall else 0)
     state = replace(
-        state, planner=first.state, stuck_events=stuck_events, last_planner_status=status
+        state,
+        carrot=carrot,
+        planner=planner,
+        stuck_events=state.stuck_events + (1 if entered_stall else 0),
+        last_planner_status=status,
     )
-    if status in ("blocked", "stalled"):
+    offset = carrot - position
+    distance_m = float(np.linalg.norm(offset))
+    if status in ("blocked", "stalled") and distance_m < 0.5 * params.step:
         reason = "no safe step" if status == "blocked" else "planner stalled in a local minimum"
-        return _hold(state, "holding", reason, nearest_m, goal, settings, latch)
-
-    target = first.setpoint
-    travelled_m = float(np.linalg.norm(target - position))
-    lookahead_state = first.state
-    for _ in range(_MAX_LOOKAHEAD_STEPS):
-        if travelled_m >= reach_m or first.status == "reached":
-            break
-        nxt = plan_step(target, goal, obstacles, params, lookahead_state)
-        if nxt.status in ("blocked", "stalled"):
-            break
-        candidate = nxt.setpoint
-        # The vehicle flies straight at the setpoint, cutting the planned corner: keep that safe.
-        if obstacles.segment_clearance(position, candidate) < settings.keep_out_m:
-            break
-        travelled_m += float(np.linalg.norm(candidate - target))
-        target, lookahead_state = candidate, nxt.state
-        if nxt.status == "reached":
-            break
-
-    if obstacles.segment_clearance(position, target) < settings.robot_radius_m:
-        return _hold(state, "holding", "no safe step", nearest_m, goal, settings, latch)
+        return _hold(
+            replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
+        )
+    if obstacles.segment_clearance(position, carrot) < settings.robot_radius_m:
+        return _hold(
+            replace(state, carrot=None), "holding", "no safe step", nearest_m, goal, settings, latch
+        )
     if settings.geofence is not None:
-        violation = settings.geofence.violation(target)
+        violation = settings.geofence.violation(carrot)
         if violation is not None:
             return _hold(
-                state,
+                replace(state, carrot=None),
                 "holding",
                 f"setpoint would leave the geofence: {violation}",
                 nearest_m,
@@ -343,25 +359,47 @@ def _navigate(
                 latch,
             )
 
-    offset = target - position
-    distance_m = float(np.linalg.norm(offset))
     direction = offset / distance_m if distance_m > 0 else np.zeros_like(offset)
-    # Arrive at rest: the feed-forward falls to zero at the goal (v^2 = 2 a d), so the vehicle
-    # does not overshoot it.
     to_goal_m = float(np.linalg.norm(goal - position))
-    arrive_m_s = math.sqrt(
-        2.0 * settings.max_accel_m_s2 * max(to_goal_m - 0.5 * settings.goal_tolerance_m, 0.0)
+    speed_m_s = min(
+        approach_speed_limit(position, direction, obstacles, settings),
+        # arrive at rest: at the carrot if the planner stops there, and at the goal
+        math.sqrt(2.0 * settings.max_accel_m_s2 * distance_m),
+        math.sqrt(
+            2.0 * settings.max_accel_m_s2 * max(to_goal_m - 0.5 * settings.goal_tolerance_m, 0.0)
+        ),
     )
-    velocity = direction * min(speed_m_s, arrive_m_s)
+    velocity = direction * speed_m_s
     yaw: float | None
     if settings.yaw_mode == "travel" and float(np.hypot(direction[0], direction[1])) > 1e-6:
         yaw = math.atan2(float(direction[1]), float(direction[0]))
     else:
         yaw = _yaw_hold(state, latch)
-    state = replace(state, hold_point=None, hold_yaw_rad=yaw, state="navigating", reason=None)
+    state = replace(state, hold_point=None, hold_yaw_rad=yaw, state="navigating")
     note = "escaping a local minimum" if status == "escaping" else None
-    decision = Decision("navigating", note, target, velocity, yaw, status, nearest_m, goal)
+    decision = Decision("navigating", note, carrot, velocity, yaw, status, nearest_m, goal)
     return decision, replace(state, reason=note)
+
+
+def approach_speed_limit(
+    position: FloatArray, direction: FloatArray, obstacles: ObstacleSet, settings: ServiceSettings
+) -> float:
+    """The highest speed along ``direction`` from which the vehicle can still stop before the
+    keep-out distance of every obstacle it approaches (v_n^2 = 2 a d for the speed component
+    v_n towards each one): it shrinks with the distance to the obstacles ahead, while flying
+    along a wall is not slowed by it."""
+    a = settings.max_accel_m_s2
+    limit = settings.max_speed_m_s
+    near = obstacles.query(position, settings.keep_out_m + limit**2 / (2.0 * a))
+    if near.distances.shape[0] == 0:
+        return limit
+    closing = -(near.normals @ direction)  # speed fraction towards each obstacle
+    approaching = closing > 1e-9
+    if not approaching.any():
+        return limit
+    room_m = np.maximum(near.distances[approaching] - settings.keep_out_m, 0.0)
+    allowed = np.sqrt(2.0 * a * room_m) / closing[approaching]
+    return float(min(limit, allowed.min()))
 
 
 def _back_away(
@@ -430,7 +468,7 @@ def _back_away(
         nearest_m,
         goal,
     )
-    return decision, replace(state, hold_point=None, state=name, reason=reason)
+    return decision, replace(state, hold_point=None, state=name, reason=reason, carrot=None)
 
 
 def _active_goal(
@@ -457,8 +495,10 @@ def _resolved(waypoint: FloatArray, position: FloatArray, settings: ServiceSetti
 
 def _advance(state: ServiceState) -> ServiceState:
     if state.takeoff_point is not None:
-        return replace(state, takeoff_point=None, planner=PlannerState.initial())
-    return replace(state, index=state.index + 1, active_goal=None, planner=PlannerState.initial())
+        return replace(state, takeoff_point=None, planner=PlannerState.initial(), carrot=None)
+    return replace(
+        state, index=state.index + 1, active_goal=None, planner=PlannerState.initial(), carrot=None
+    )
 
 
 def _yaw_hold(
@@ -499,12 +539,12 @@ def _hold(
         nearest_m,
         goal,
     )
-    return decision, replace(state, state=name, reason=reason)
+    return decision, replace(state, state=name, reason=reason, carrot=None)
 
 
 def _nothing(state: ServiceState, name: State, reason: str) -> tuple[Decision, ServiceState]:
     decision = Decision(name, reason, None, None, None, None, math.inf, None)
-    return decision, replace(state, state=name, reason=reason)
+    return decision, replace(state, state=name, reason=reason, carrot=None)
 
 
 def _fmt(point: FloatArray) -> str:
