@@ -6,6 +6,7 @@ Owns reading and validating one YAML scenario file into a frozen `Scenario`; eve
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,9 @@ _KEYS = ("name", "start", "goal", "robot_radius", "planner", "obstacles")
 _REQUIRED = ("start", "goal")
 # The bundled scenarios, for `resolve_scenario` by name (a source checkout or an editable install).
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+# Where `pip install .` puts the bundled scenarios (pyproject's data-files), for installs that
+# are not a source checkout.
+INSTALLED_SCENARIO_DIR = Path(sys.prefix) / "share" / "apf-companion" / "scenarios"
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,10 +52,12 @@ def resolve_scenario(name_or_path: str | Path) -> Path:
     candidate = Path(name_or_path)
     if candidate.is_file():
         return candidate
-    bundled = SCENARIO_DIR / f"{name_or_path}.yaml"
-    if bundled.is_file():
-        return bundled
-    known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+    folders = [d for d in (SCENARIO_DIR, INSTALLED_SCENARIO_DIR) if d.is_dir()]
+    for folder in folders:
+        bundled = folder / f"{name_or_path}.yaml"
+        if bundled.is_file():
+            return bundled
+    known = ", ".join(sorted({p.stem for d in folders for p in d.glob("*.yaml")}))
     raise ScenarioError(str(name_or_path), f"no such file or bundled scenario (bundled: {known})")
 
 
