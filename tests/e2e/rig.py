@@ -14,6 +14,7 @@ import copy
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -29,6 +30,7 @@ import zenoh
 
 from apf_companion.config import parse_config
 from apf_companion.daemon import Daemon
+from apf_companion.service import Decision
 from sitl.runner import Sitl, SitlOptions
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 
@@ -72,6 +74,51 @@ class StatusLog:
             return list(self.messages)
 
 
+class NotifySocket:
+    """A unix datagram socket bound to a path, listening as systemd does on ``NOTIFY_SOCKET``;
+    every datagram's ``KEY=VALUE`` lines are kept in order of arrival."""
+
+    def __init__(self, directory: Path) -> None:
+        # A short path: unix socket addresses are limited to 107 bytes.
+        self.path = str(directory / "notify.sock")
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.bind(self.path)
+        self._sock.settimeout(0.2)
+        self._lines: list[str] = []
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._receive, name="notify", daemon=True)
+        self._thread.start()
+
+    def _receive(self) -> None:
+        while not self._closed.is_set():
+            try:
+                data = self._sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with self._lock:
+                self._lines.extend(data.decode("utf-8").split("\n"))
+
+    def lines(self) -> list[str]:
+        with self._lock:
+            return list(self._lines)
+
+    def wait_line(self, line: str, timeout_s: float = TIMEOUT_S) -> None:
+        """Until ``line`` has arrived (exactly, as one line of a datagram)."""
+        deadline = time.monotonic() + timeout_s
+        while line not in self.lines():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {line!r} on the notify socket; got {self.lines()}")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self._closed.set()
+        self._thread.join(2.0)
+        self._sock.close()
+
+
 @dataclass
 class Rig:
     """One vehicle's end-to-end set-up; see the module docstring."""
@@ -87,6 +134,8 @@ class Rig:
     daemon_thread: threading.Thread | None = None
     process: subprocess.Popen[str] | None = None
     sitl_options: SitlOptions | None = None
+    process_output: list[str] = field(default_factory=list)  # the subprocess's lines so far
+    output_thread: threading.Thread | None = None
 
     # --- the daemon -------------------------------------------------------------------------
 
@@ -95,9 +144,13 @@ class Rig:
         path.write_text(yaml.safe_dump(deep_merge(self.config, extra or {})), encoding="utf-8")
         return path
 
-    def start_daemon_thread(self, extra: Mapping[str, Any] | None = None) -> Daemon:
+    def start_daemon_thread(
+        self,
+        extra: Mapping[str, Any] | None = None,
+        on_tick: Callable[[Daemon, Decision], None] | None = None,
+    ) -> Daemon:
         config = parse_config(deep_merge(self.config, extra or {}))
-        daemon = Daemon(config)
+        daemon = Daemon(config, on_tick=on_tick)
         errors: list[BaseException] = []
 
         def run() -> None:
@@ -114,18 +167,56 @@ class Rig:
         return daemon
 
     def start_daemon_process(
-        self, extra: Mapping[str, Any] | None = None, env: Mapping[str, str] | None = None
+        self,
+        extra: Mapping[str, Any] | None = None,
+        env: Mapping[str, str] | None = None,
+        watchdog_usec: int | None = None,
     ) -> subprocess.Popen[str]:
+        """`apf-companion run` on the rig's config; its output is collected in
+        ``process_output``. With ``watchdog_usec`` the environment holds WATCHDOG_USEC and a
+        WATCHDOG_PID that is the daemon's own pid, as systemd sets them (a shell exports its
+        ``$$`` and execs the daemon in its place, so the pid is known before the daemon starts)."""
         path = self.write_config(extra)
+        command = [sys.executable, "-m", "apf_companion", "run", "--config", str(path)]
+        full_env = {**os.environ, **(env or {})}
+        if watchdog_usec is not None:
+            full_env["WATCHDOG_USEC"] = str(watchdog_usec)
+            command = ["/bin/sh", "-c", 'WATCHDOG_PID=$$; export WATCHDOG_PID; exec "$@"', "sh"]
+            command += [sys.executable, "-m", "apf_companion", "run", "--config", str(path)]
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "apf_companion", "run", "--config", str(path)],
+            command,
             cwd=REPO,
-            env={**os.environ, **(env or {})},
+            env=full_env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
+        # Read the output as it comes, so a full pipe never blocks the daemon's logging.
+        self.output_thread = threading.Thread(
+            target=self._collect_output, args=(self.process,), name="daemon-output", daemon=True
+        )
+        self.output_thread.start()
         return self.process
+
+    def _collect_output(self, process: subprocess.Popen[str]) -> None:
+        assert process.stdout is not None
+        for line in process.stdout:
+            self.process_output.append(line.rstrip("\n"))
+
+    def wait_process(self, timeout_s: float = 15.0) -> int:
+        """The subprocess's exit code, once it has exited and its output has been read."""
+        assert self.process is not None
+        code = self.process.wait(timeout_s)
+        if self.output_thread is not None:
+            self.output_thread.join(5.0)
+        return code
+
+    def kill_daemon_process(self) -> None:
+        """SIGKILL the daemon subprocess: no final hold, no goodbye (a crash or an OOM kill)."""
+        assert self.process is not None
+        self.process.send_signal(signal.SIGKILL)
+        self.process.wait(10.0)
+        self.process = None
 
     def stop_daemon(self) -> None:
         if self.daemon is not None:
@@ -143,12 +234,18 @@ class Rig:
 
     # --- the stub -----------------------------------------------------------------------------
 
-    def restart_sitl(self, down_s: float) -> None:
-        """Kill the stub, keep it down for ``down_s``, start a new one (the autopilot reboots)."""
+    def restart_sitl(self, down_s: float, **changes: Any) -> None:
+        """Kill the stub, keep it down for ``down_s``, start a new one (the autopilot reboots),
+        with ``changes`` to its options (e.g. ``sensor_range_m=None``: no sensor feed)."""
         assert self.sitl_options is not None
         self.sitl.stop()
         time.sleep(down_s)
+        self.sitl_options = replace(self.sitl_options, **changes)
         self.sitl = Sitl(self.sitl_options).start()
+
+    def setpoints_received(self) -> int:
+        """SET_POSITION_TARGET_LOCAL_NED messages the stub has handled, whatever their outcome."""
+        return sum(self.sitl.truth().setpoint_outcomes.values())
 
     def sitl_log(self) -> list[dict[str, Any]]:
         assert self.sitl_options is not None and self.sitl_options.log_path is not None
@@ -180,6 +277,91 @@ class Rig:
 
     def wait_state(self, state: str, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
         return self.wait_status(lambda s: s["state"] == state, f"state {state}", timeout_s)
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One control tick as the daemon saw it: its input and its decision."""
+
+    at_s: float  # monotonic
+    state: str
+    reason: str | None
+    setpoint: tuple[float, ...] | None
+    motion: bool  # a setpoint with a velocity feed-forward (not a hold)
+    position: tuple[float, ...] | None
+    position_age_s: float
+    heartbeat_age_s: float
+
+
+@dataclass
+class TickLog:
+    """Every tick of an in-thread daemon (pass ``record`` as ``on_tick``); thread-safe."""
+
+    ticks: list[TickRecord] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def record(self, daemon: Daemon, decision: Decision) -> None:
+        vin = daemon.last_input
+        assert vin is not None
+        record = TickRecord(
+            time.monotonic(),
+            decision.state,
+            decision.reason,
+            None if decision.setpoint is None else tuple(float(v) for v in decision.setpoint),
+            decision.setpoint is not None and not decision.is_hold,
+            None if vin.position is None else tuple(float(v) for v in vin.position),
+            vin.position_age_s,
+            vin.heartbeat_age_s,
+        )
+        with self.lock:
+            self.ticks.append(record)
+
+    def all(self) -> list[TickRecord]:
+        with self.lock:
+            return list(self.ticks)
+
+    def since(self, at_s: float) -> list[TickRecord]:
+        return [t for t in self.all() if t.at_s >= at_s]
+
+
+def send_udp(port: int, datagrams: list[bytes]) -> None:
+    """Each of ``datagrams`` to 127.0.0.1:``port``, from a socket of its own (not the vehicle's)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for data in datagrams:
+            sock.sendto(data, ("127.0.0.1", port))
+
+
+FLOOD_SCRIPT = """
+import sys, time, zenoh
+from tests.helpers import zenoh_config
+endpoint, key, rate_hz, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+    pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+    time.sleep(0.5)  # routes settle
+    payload = b'{"obstacles": [{"type": "point", "p": [30, 30, -2]}]}'
+    sent, start = 0, time.monotonic()
+    while (elapsed := time.monotonic() - start) < seconds:
+        for _ in range(100):
+            pub.put(payload)
+        sent += 100
+        ahead = sent / rate_hz - elapsed
+        if ahead > 0:
+            time.sleep(ahead)
+    print(sent, time.monotonic() - start)
+"""
+
+
+def start_flood(endpoint: str, key: str, rate_hz: float, seconds: float) -> subprocess.Popen[str]:
+    """Another process that puts small reports on ``key`` at up to ``rate_hz`` for ``seconds``
+    (outside the test's process, so its loop does not take the daemon thread's GIL); prints the
+    number sent and the seconds it took."""
+    return subprocess.Popen(
+        [sys.executable, "-c", FLOOD_SCRIPT, endpoint, key, str(rate_hz), str(seconds)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def base_config(mavlink_port: int, router_endpoint: str) -> dict[str, Any]:

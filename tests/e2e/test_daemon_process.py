@@ -1,0 +1,166 @@
+"""The `apf-companion run` process against faults: a bad config, the autopilot dying and coming
+back, a required obstacle feed going away.
+
+The link-loss story is one flight (module fixture), asserted one behaviour per test: with the
+stub's sensor as a *required* feed, the vehicle flies towards its goal; the stub is killed
+mid-flight (``failsafe``) and restarted, on the ground at its start (the daemon resumes from that
+fresh position and flies to the goal); then the stub is restarted without its sensor, so the
+feed's liveliness token goes away (``holding``, with the reason in the status).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sitl.runner import Truth
+from tests.e2e.rig import REPO, NotifySocket, rig
+
+WORLDS = Path(__file__).parent / "worlds"
+GOAL = [4.0, 0.0]
+KILLED_AT_X_M = 1.0  # the stub is killed once the vehicle is this far north
+DOWN_S = 2.5  # the stub stays down longer than the rig's link timeout (1.5 s)
+REQUIRED = {"feeds": {"sources": {"sitl": {"policy": "required"}}}}
+
+
+def test_unknown_config_key_exits_2_naming_it(tmp_path: Path) -> None:
+    """`apf-companion run` with an unknown key exits 2, names the key path on its output, and
+    never tells systemd it is ready."""
+    with tempfile.TemporaryDirectory(prefix="apf-") as sock_dir, rig(tmp_path) as r:
+        notify = NotifySocket(Path(sock_dir))
+        try:
+            r.start_daemon_process(
+                {"vehicle": {"colour": "red"}}, env={"NOTIFY_SOCKET": notify.path}
+            )
+            code = r.wait_process(30.0)
+            time.sleep(0.2)
+            lines = notify.lines()
+        finally:
+            notify.close()
+    output = "\n".join(r.process_output)
+    assert code == 2, output
+    assert "vehicle.colour" in output
+    assert "unknown key" in output
+    assert lines == []
+
+
+def test_bad_arguments_exit_2(tmp_path: Path) -> None:
+    """`apf-companion run` without --config exits 2 with a usage message, not a traceback."""
+    done = subprocess.run(
+        [sys.executable, "-m", "apf_companion", "run"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert done.returncode == 2
+    assert "--config" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+@dataclass
+class Outage:
+    """What the flight left behind for the tests to judge."""
+
+    before_kill: list[dict[str, Any]]  # statuses up to the kill
+    during: list[dict[str, Any]]  # statuses from the kill to the reach after the restart
+    after_resume: Truth  # the restarted stub's truth once the goal was reached again
+    resumed_log: list[dict[str, Any]]  # the restarted stub's log
+    feed_hold: dict[str, Any]  # the status that reported the hold for the lost feed
+    feed_hold_later: dict[str, Any]  # a status a second later
+    exit_code: int
+    output: list[str]
+
+
+@pytest.fixture(scope="module")
+def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
+    tmp = tmp_path_factory.mktemp("outage")
+    with rig(tmp, WORLDS / "yard.yaml") as r:
+        r.start_daemon_process({**REQUIRED, "mission": {"goal": GOAL}})
+        r.wait_status(
+            lambda s: s["state"] == "navigating" and s["position"][0] > KILLED_AT_X_M,
+            "on the way to the goal",
+        )
+        before_kill = r.status.all()
+        r.restart_sitl(DOWN_S)
+        r.wait_status(
+            lambda s: s["state"] == "reached" and s["position"][2] < -1.0,
+            "the goal reached again after the restart",
+        )
+        after_resume = r.sitl.truth()
+        during = r.status.all()[len(before_kill) :]
+        resumed_log = r.sitl_log()
+
+        r.restart_sitl(0.0, sensor_range_m=None)
+        feed_hold = r.wait_status(
+            lambda s: s["state"] == "holding" and "sitl" in (s["reason"] or ""),
+            "a hold for the lost feed",
+        )
+        time.sleep(1.0)
+        feed_hold_later = r.status.latest()
+        assert feed_hold_later is not None
+        assert r.process is not None
+        r.process.send_signal(signal.SIGTERM)
+        exit_code = r.wait_process()
+        yield Outage(
+            before_kill=before_kill,
+            during=during,
+            after_resume=after_resume,
+            resumed_log=resumed_log,
+            feed_hold=feed_hold,
+            feed_hold_later=feed_hold_later,
+            exit_code=exit_code,
+            output=list(r.process_output),
+        )
+
+
+def test_stub_killed_means_failsafe_without_setpoints(outage: Outage) -> None:
+    """While the autopilot is gone the daemon reports `failsafe`, with the link loss as its
+    reason, and computes no setpoint."""
+    failsafe = [s for s in outage.during if s["state"] == "failsafe"]
+    assert failsafe, [s["state"] for s in outage.during]
+    assert all(s["setpoint"] is None for s in failsafe)
+    assert all("link lost" in (s["reason"] or "") for s in failsafe)
+
+
+def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
+    """After the failsafe, the first setpoint is computed from the restarted vehicle's position
+    (on the ground at its start), not from the last position before the kill; the mission then
+    goes on to the goal."""
+    killed_at = outage.before_kill[-1]["position"]
+    assert killed_at[0] > KILLED_AT_X_M and killed_at[2] < -1.0
+    states = [s["state"] for s in outage.during]
+    after_failsafe = outage.during[states.index("failsafe") :]
+    first = next(s for s in after_failsafe if s["setpoint"] is not None)
+    assert np.hypot(first["position"][0], first["position"][1]) < 0.3
+    assert first["position"][2] > -0.3
+    truth = outage.after_resume
+    assert np.hypot(truth.position[0] - GOAL[0], truth.position[1] - GOAL[1]) < 0.6
+    assert truth.collisions == 0
+    assert any(e.get("event") == "takeoff" for e in outage.resumed_log)
+
+
+def test_lost_required_feed_holds_with_the_reason(outage: Outage) -> None:
+    """A required feed whose liveliness token goes away puts the daemon in `holding`, and the
+    status says which feed and why, for as long as it is gone."""
+    for status in (outage.feed_hold, outage.feed_hold_later):
+        assert status["state"] == "holding"
+        assert "required source 'sitl'" in status["reason"]
+    assert "sitl" not in outage.feed_hold_later["sources"] or (
+        outage.feed_hold_later["sources"]["sitl"]["count"] == 0
+    )
+
+
+def test_sigterm_after_the_faults_exits_0(outage: Outage) -> None:
+    """The daemon that lived through the autopilot's restarts still stops cleanly on SIGTERM."""
+    assert outage.exit_code == 0, "\n".join(outage.output[-20:])
