@@ -13,8 +13,8 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -136,6 +136,8 @@ class Counters:
     dropped_ticks: int = 0  # periods missed because a tick overran
     setpoints_sent: int = 0
     rejected_goals: int = 0
+    # samples the Zenoh link's latest-wins buffers overwrote or refused before the loop saw them
+    inbound_dropped: dict[str, int] = field(default_factory=dict)
 
 
 class Daemon:
@@ -305,6 +307,9 @@ class Daemon:
         assert self._zenoh is not None and self._mav is not None
         inbound: Inbound = self._zenoh.drain()
         now_w = self.clock.wall()
+        for reason, count in inbound.dropped.items():
+            dropped = self.counters.inbound_dropped
+            dropped[reason] = dropped.get(reason, 0) + count
         before = self._nearest_now()
         for change in inbound.liveliness:
             name = ("shared/" if change.shared else "") + change.source
@@ -536,7 +541,7 @@ class Daemon:
             "armed": vs.armed,
             "flavor": vs.flavor,
             "planner_status": decision.planner_status,
-            "dropped": dict(snapshot.dropped),
+            "dropped": _summed(snapshot.dropped, self.counters.inbound_dropped),
             "dropped_ticks": self.counters.dropped_ticks,
             "link": {
                 "heartbeat_age": vs.heartbeat_age_s,
@@ -562,6 +567,14 @@ def _on_ground(vs: VehicleState) -> bool:
     if vs.landed is not None:
         return vs.landed
     return vs.position_ned is not None and -vs.position_ned[2] < ON_GROUND_ALTITUDE_M
+
+
+def _summed(*counts: Mapping[str, int]) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for mapping in counts:
+        for reason, count in mapping.items():
+            total[reason] = total.get(reason, 0) + count
+    return total
 
 
 def _listed(values: Any) -> list[float] | None:
