@@ -163,6 +163,7 @@ class Daemon:
         self.last_decision: Decision | None = None
         self.last_input: VehicleInput | None = None  # what last_decision was made from
         self.last_error: str | None = None
+        self._rejected_at_error = 0  # the fusion's rejected_reports when last_error was set
         self._on_tick = on_tick
         self._mav: MavlinkLink | None = None
         self._zenoh: ZenohLink | None = None
@@ -403,7 +404,7 @@ class Daemon:
 
     def _refuse_goal(self, message: str) -> None:
         self.counters.rejected_goals += 1
-        self.last_error = message
+        self._error(message)
         log.warning("%s", message)
         if self._mav is not None:
             self._mav.statustext(SEVERITY_WARNING, f"APF: {message}")
@@ -466,7 +467,7 @@ class Daemon:
             self._retry_after_m = now_m + COMMAND_SETTLE_S
             return True
         message = f"autopilot refused {self._pending_what}: {handle.describe()}"
-        self.last_error = message
+        self._error(message)
         log.warning("%s", message)
         self._retry_after_m = now_m + COMMAND_RETRY_S
         return True
@@ -515,9 +516,12 @@ class Daemon:
             name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
             for name, src in snapshot.sources.items()
         }
+        # The most recent error, ours or the fusion's (a report rejected since ours was set).
         last_error = self.last_error
-        if snapshot.last_error is not None:
-            last_error = snapshot.last_error if last_error is None else last_error
+        if snapshot.last_error is not None and (
+            last_error is None or snapshot.rejected_reports > self._rejected_at_error
+        ):
+            last_error = snapshot.last_error
         nearest = decision.nearest_obstacle_m
         return {
             "vehicle": self.config.vehicle.id,
@@ -552,6 +556,10 @@ class Daemon:
                 "restarts": vs.counters.restarts,
             },
         }
+
+    def _error(self, message: str) -> None:
+        self.last_error = message
+        self._rejected_at_error = self.fusion.rejected_reports
 
     def _kick_watchdog(self, now_m: float) -> None:
         """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""
