@@ -284,7 +284,13 @@ class Daemon:
             self.settings,
         )
         if decision.setpoint is not None:
-            mav.send_position_target(decision.setpoint, decision.velocity, decision.yaw_rad)
+            # ArduCopter moves a position+velocity target on by its velocity until GUID_TIMEOUT
+            # (3 s) after the last message (ModeGuided::posvel_control_run feeds it through
+            # AC_PosControl::input_pos_vel_accel_xy, which integrates it), so a companion that
+            # dies mid-stream would leave the vehicle flying on at the feed-forward speed. A
+            # position-only target is held where it is: ArduPilot gets no feed-forward.
+            velocity = None if vs.flavor == "ardupilot" else decision.velocity
+            mav.send_position_target(decision.setpoint, velocity, decision.yaw_rad)
             self.counters.setpoints_sent += 1
             if self._streaming_since_m is None:
                 self._streaming_since_m = now_m
