@@ -162,7 +162,7 @@ class Daemon:
         self.counters = Counters()
         self.last_decision: Decision | None = None
         self.last_input: VehicleInput | None = None  # what last_decision was made from
-        self.last_error: str | None = None
+        self._last_error: str | None = None
         self._rejected_at_error = 0  # the fusion's rejected_reports when last_error was set
         self._on_tick = on_tick
         self._mav: MavlinkLink | None = None
@@ -179,6 +179,16 @@ class Daemon:
         self._takeoff_requested = False
         self._snapshot: Snapshot | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
+
+    @property
+    def last_error(self) -> str | None:
+        """The daemon's own last error (a refused goal or command), None before the first."""
+        return self._last_error
+
+    @last_error.setter
+    def last_error(self, message: str | None) -> None:
+        self._last_error = message
+        self._rejected_at_error = self.fusion.rejected_reports
 
     # --- life cycle ---------------------------------------------------------------------------
 
@@ -410,7 +420,7 @@ class Daemon:
 
     def _refuse_goal(self, message: str) -> None:
         self.counters.rejected_goals += 1
-        self._error(message)
+        self.last_error = message
         log.warning("%s", message)
         if self._mav is not None:
             self._mav.statustext(SEVERITY_WARNING, f"APF: {message}")
@@ -473,7 +483,7 @@ class Daemon:
             self._retry_after_m = now_m + COMMAND_SETTLE_S
             return True
         message = f"autopilot refused {self._pending_what}: {handle.describe()}"
-        self._error(message)
+        self.last_error = message
         log.warning("%s", message)
         self._retry_after_m = now_m + COMMAND_RETRY_S
         return True
@@ -562,10 +572,6 @@ class Daemon:
                 "restarts": vs.counters.restarts,
             },
         }
-
-    def _error(self, message: str) -> None:
-        self.last_error = message
-        self._rejected_at_error = self.fusion.rejected_reports
 
     def _kick_watchdog(self, now_m: float) -> None:
         """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""
