@@ -339,6 +339,7 @@ with zenoh.open(zenoh_config(connect=[endpoint])) as session:
     pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
     time.sleep(0.5)  # routes settle
     payload = b'{"obstacles": [{"type": "point", "p": [30, 30, -2]}]}'
+    print("flooding", flush=True)
     sent, start = 0, time.monotonic()
     while (elapsed := time.monotonic() - start) < seconds:
         for _ in range(100):
@@ -353,8 +354,8 @@ with zenoh.open(zenoh_config(connect=[endpoint])) as session:
 
 def start_flood(endpoint: str, key: str, rate_hz: float, seconds: float) -> subprocess.Popen[str]:
     """Another process that puts small reports on ``key`` at up to ``rate_hz`` for ``seconds``
-    (outside the test's process, so its loop does not take the daemon thread's GIL); prints the
-    number sent and the seconds it took."""
+    (outside the test's process, so its loop does not take the daemon thread's GIL); prints
+    ``flooding`` when it starts, then the number sent and the seconds it took."""
     return subprocess.Popen(
         [sys.executable, "-c", FLOOD_SCRIPT, endpoint, key, str(rate_hz), str(seconds)],
         cwd=REPO,

@@ -1,0 +1,311 @@
+"""Faults the daemon survives, end to end over real UDP and Zenoh on loopback: a lossy, slow
+MAVLink link; garbage on its port and a Zenoh flood; jumps in position and in feed clocks; and
+deaths (the stub, a required feed, the daemon itself). Each flight is a few metres long."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from apf_companion.codec.reports import encode_report
+from apf_companion.daemon import Daemon
+from apf_companion.geometry import Primitive
+from tests.e2e.rig import VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
+from tests.helpers import zenoh_config
+
+WORLDS = Path(__file__).parent / "worlds"
+POSITION_TIMEOUT_S = 0.5  # control.position_timeout_s of the rig's config
+LINK_TIMEOUT_S = 1.5  # vehicle.link_timeout_s of the rig's config
+# The setpoint's lead on the vehicle: the stopping distance at the rig's 3 m/s and 3 m/s^2
+# (v^2 / 2a = 1.5 m) plus one planner step (0.2 m) that the look-ahead may take beyond it.
+MAX_LEAD_M = 1.5 + 0.2
+FLOOD_RATE_HZ = 100_000.0
+FLOOD_S = 3.0
+
+
+def assert_no_motion_from_missing_data(
+    ticks: list[TickRecord], link_timeout_s: float = LINK_TIMEOUT_S
+) -> None:
+    """Every motion setpoint came from a fresh position and a live link."""
+    assert ticks, "no ticks recorded"
+    for tick in ticks:
+        if tick.motion:
+            assert tick.position_age_s <= POSITION_TIMEOUT_S, tick
+            assert tick.heartbeat_age_s <= link_timeout_s, tick
+
+
+def collisions(r: Rig) -> list[dict[str, Any]]:
+    log = r.sitl_log()
+    assert any("collision" in line for line in log), "the stub logged no ticks"
+    return [line for line in log if line.get("collision") or line.get("event") == "collision"]
+
+
+def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while not predicate(truth := r.sitl.truth()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}: {truth}"
+        time.sleep(0.02)
+    return truth
+
+
+def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
+    """20 % loss and 100 ms latency each way, and a 1 s blackout mid-flight: the vehicle goes
+    round the post to the goal without a collision, holds (no motion) while the position is
+    stale, and no motion setpoint ever came from a position older than its timeout. The link
+    timeout is the product's default (3 s): the rig's 1.5 s is less than two 1 Hz heartbeats,
+    and 20 % loss loses two in a row every few seconds."""
+    ticks = TickLog()
+    faults = {"packet_loss": 0.2, "latency_ms": 100.0}
+    config = {"mission": {"goal": [8.0, 0.0]}, "vehicle": {"link_timeout_s": 3.0}}
+    with rig(tmp_path, WORLDS / "post.yaml", sitl_extra=faults) as r:
+        r.start_daemon_thread(config, on_tick=ticks.record)
+        wait_truth(r, lambda t: t.position[0] > 1.5 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(1.0, 100.0)
+        time.sleep(1.0)
+        r.sitl.set_link_faults(0.2, 100.0)
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        hit = collisions(r)
+    assert np.linalg.norm(np.subtract(truth.position[:2], [8.0, 0.0])) < 0.6
+    assert hit == [] and truth.collisions == 0
+    recorded = ticks.all()
+    assert_no_motion_from_missing_data(recorded, link_timeout_s=3.0)
+    stale = [t for t in recorded if t.reason is not None and t.reason.startswith("stale position")]
+    assert stale and all(t.state == "holding" and not t.motion for t in stale)
+    assert any(t.motion for t in recorded if t.at_s > stale[-1].at_s)
+
+
+def garbage_datagrams(rng: np.random.Generator) -> tuple[list[bytes], int, int]:
+    """Random bytes, truncated frames that claim the vehicle's ids, duplicated frames and frames
+    from other system ids; returns them with the number truncated and the number from others."""
+    vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    other = mavlink2.MAVLink(None, srcSystem=42, srcComponent=1)
+    stranger = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
+    forged = bytes(vehicle.local_position_ned_encode(0, 9.0, 9.0, -2.0, 0, 0, 0).pack(vehicle))
+    beat = bytes(other.heartbeat_encode(2, 3, 0, 0, 4).pack(other))
+    elsewhere = bytes(stranger.local_position_ned_encode(0, 9.0, 9.0, -2.0, 0, 0, 0).pack(stranger))
+    datagrams: list[bytes] = []
+    truncated = from_others = 0
+    for _ in range(40):
+        datagrams.append(rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8).tobytes())
+        datagrams.append(forged[: int(rng.integers(1, len(forged) - 1))])
+        truncated += 1
+        datagrams += [beat + beat, beat + beat, elsewhere]
+        from_others += 5
+    return datagrams, truncated, from_others
+
+
+def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
+    """While hovering at the goal: random datagrams, truncated, duplicated and other-id MAVLink
+    frames on the daemon's port, a ~100,000 reports/s Zenoh flood and payloads over the size
+    limit. The loop keeps its rate, nothing forged is believed, and the status counts the
+    garbage (link counters), the overwritten flood samples (dropped) and the oversize payloads
+    (rejected_reports, last_error)."""
+    with rig(tmp_path) as r:
+        daemon = r.start_daemon_thread(
+            {"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_payload_bytes": 2048}}
+        )
+        before = r.wait_state("reached")
+        flood = start_flood(r.router_endpoint, f"apf/{VID}/obstacles/flood", FLOOD_RATE_HZ, FLOOD_S)
+        assert flood.stdout is not None and flood.stdout.readline().strip() == "flooding"
+        start_m, start_ticks = time.monotonic(), periodic_ticks(daemon)
+        datagrams, truncated, from_others = garbage_datagrams(np.random.default_rng(6))
+        for i in range(0, len(datagrams), 20):
+            send_udp(r.mavlink_port, datagrams[i : i + 20])
+            time.sleep(0.02)
+        oversize = json.dumps({"obstacles": [], "pad": "x" * 4096}).encode()
+        for _ in range(3):
+            r.put(f"apf/{VID}/obstacles/big", oversize)
+            time.sleep(0.3)
+        output, _ = flood.communicate(timeout=30.0)
+        elapsed_s, ticks = time.monotonic() - start_m, periodic_ticks(daemon) - start_ticks
+        after = r.wait_status(lambda s: "flood" in s["sources"], "the flood's source")
+        during = [s for s in r.status.all() if s["stamp"] > before["stamp"]]
+        truth = r.sitl.truth()
+    sent, flood_s = output.split()[-2:]
+    print(
+        f"flood: {int(sent)} reports in {float(flood_s):.2f} s; {ticks} ticks in {elapsed_s:.2f} s"
+    )
+    assert int(sent) / float(flood_s) > 10_000, output  # a flood, whatever this machine manages
+    assert ticks >= 0.6 * 20.0 * elapsed_s
+    assert all(s["state"] == "reached" for s in during)
+    believed = [np.linalg.norm(np.subtract(s["position"][:2], [3.0, 0.0])) for s in during]
+    assert max(believed) < 0.6 and np.linalg.norm(np.subtract(truth.position[:2], [3, 0])) < 0.6
+    link = after["link"]
+    assert link["bad_data"] - before["link"]["bad_data"] >= truncated
+    assert link["other_source"] - before["link"]["other_source"] >= from_others
+    assert after["dropped"].get("reports_superseded", 0) > 1000
+    assert after["rejected_reports"] - before["rejected_reports"] == 3
+    assert after["last_error"] is not None and "too large" in after["last_error"]
+    assert after["sources"]["flood"]["count"] == 1 and "big" not in after["sources"]
+
+
+def periodic_ticks(daemon: Daemon) -> int:
+    """Ticks at the loop's rate (without the extra ones a closer obstacle triggers)."""
+    return daemon.counters.ticks - daemon.counters.replans
+
+
+def report(obstacles: list[Primitive], stamp: float, ttl: float) -> bytes:
+    return encode_report(obstacles, stamp=stamp, ttl=ttl)
+
+
+def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Path) -> None:
+    """A 3 m jump of the vehicle's position mid-flight (an EKF reset) is flown on from the new
+    position; a report stamped a minute ahead is rejected, one a minute behind never acts and a
+    short-lived one expires; a goal inside an obstacle is refused with its reason while the
+    vehicle holds at its goal."""
+    ticks = TickLog()
+    goal = [5.0, 0.0, -2.0]
+    with rig(tmp_path) as r:
+        r.start_daemon_thread({"mission": {"goal": goal[:2]}}, on_tick=ticks.record)
+        wait_truth(r, lambda t: t.position[0] > 1.5 and t.mode == "GUIDED", "under way", 60.0)
+        jumped_m = time.monotonic()
+        r.sitl.jump((0.0, 3.0, 0.0))
+        before = r.wait_state("reached")
+        now = time.time()
+        point = [Primitive("point", np.array([[9.0, 9.0, -2.0]]))]
+        r.put(f"apf/{VID}/obstacles/ahead", report(point, now + 60.0, 1.0))
+        r.put(f"apf/{VID}/obstacles/behind", report(point, now - 60.0, 1.0))
+        r.put(f"apf/{VID}/obstacles/brief", report(point, now, 0.6))
+        ahead = r.wait_status(
+            lambda s: s["rejected_reports"] > before["rejected_reports"], "the future report"
+        )
+        r.wait_status(lambda s: "brief" in s["sources"], "the short-lived report")
+        r.wait_status(lambda s: "brief" not in s["sources"], "its expiry", 5.0)
+        wall = [Primitive("sphere", np.array([[5.0, 4.0, -2.0]]), radius=1.0)]
+        r.put(f"apf/{VID}/obstacles/map", report(wall, time.time(), 30.0))
+        r.wait_status(lambda s: "map" in s["sources"], "the map")
+        r.publish_goal({"position": [5.0, 4.0, -2.0]})
+        refused = r.wait_status(lambda s: s["rejected_goals"] > 0, "the refusal")
+        refused_m = time.monotonic()
+        time.sleep(1.0)
+        held = r.wait_status(lambda s: True, "a status")
+        near = wait_truth(r, lambda t: np.linalg.norm(np.subtract(t.position, goal)) < 0.3, "hold")
+        log = r.sitl_log()
+    assert any(line.get("event") == "position_jump" for line in log)
+    after_jump = ticks.since(jumped_m)
+    assert any(t.position is not None and t.position[1] > 2.0 for t in after_jump)
+    for t in after_jump:
+        if t.motion:
+            assert t.setpoint is not None and t.position is not None
+            assert np.linalg.norm(np.subtract(t.setpoint, t.position)) <= MAX_LEAD_M + 0.01, t
+    assert_no_motion_from_missing_data(ticks.all())
+    assert "ahead" in ahead["last_error"] and "in the future" in ahead["last_error"]
+    assert "ahead" not in ahead["sources"] and "behind" not in ahead["sources"]
+    assert ahead["dropped"].get("expired_on_arrival", 0) >= 1
+    assert "refused" in refused["last_error"] and "waypoint 0" in refused["last_error"]
+    for status in (refused, held):
+        assert status["state"] == "reached" and status["goal"] == goal
+    since = [t.setpoint for t in ticks.since(refused_m)]
+    assert since and all(sp is not None and np.allclose(sp, goal) for sp in since)  # held there
+    assert near.collision is False
+
+
+class Feed:
+    """A required feed in a session of its own: a liveliness token and a report every 0.1 s."""
+
+    def __init__(self, endpoint: str, name: str) -> None:
+        self.session = zenoh.open(zenoh_config(connect=[endpoint]))
+        key = f"apf/{VID}/obstacles/{name}"
+        self.token = self.session.liveliness().declare_token(key)
+        self.publisher = self.session.declare_publisher(key)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name=f"feed-{name}", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            # a long ttl: only the lost liveliness token can make the daemon hold quickly
+            self.publisher.put(encode_report([], stamp=time.time(), ttl=10.0))
+            self.stop.wait(0.1)
+
+    def kill(self) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.session.close()
+
+
+def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
+    """A required feed dies mid-flight: holding as soon as its liveliness token goes (its last
+    report had 10 s to live), navigating again when it is back. The stub dies: failsafe, with
+    nothing streamed; it restarts on the ground: the daemon flies on from the fresh position to
+    the goal. No motion setpoint ever came from missing data."""
+    ticks = TickLog()
+    config = {
+        "mission": {"goal": [5.0, 0.0]},
+        "feeds": {"sources": {"guard": {"policy": "required"}}},
+    }
+    with rig(tmp_path) as r:
+        feed = Feed(r.router_endpoint, "guard")
+        try:
+            r.start_daemon_thread(config, on_tick=ticks.record)
+            wait_truth(r, lambda t: t.position[0] > 1.0 and t.mode == "GUIDED", "under way", 60.0)
+            feed.kill()
+            killed_m = time.monotonic()
+            lost = r.wait_state("holding", timeout_s=3.0)
+            held_after_s = time.monotonic() - killed_m
+            feed = Feed(r.router_endpoint, "guard")
+            r.wait_state("navigating")
+            r.restart_sitl(down_s=LINK_TIMEOUT_S + 0.5)
+            restarted_m = time.monotonic()
+            r.wait_state("reached")
+            truth = r.sitl.truth()
+        finally:
+            feed.kill()
+    assert "guard" in lost["reason"] and held_after_s < 3.0
+    recorded = ticks.all()
+    assert_no_motion_from_missing_data(recorded)
+    failsafe = [t for t in recorded if t.state == "failsafe"]
+    assert failsafe and all(t.setpoint is None for t in failsafe)
+    resumed = [t for t in recorded if t.at_s > failsafe[-1].at_s and t.motion]
+    assert resumed and resumed[0].at_s > restarted_m
+    assert resumed[0].position is not None
+    # the stub restarted at its start, on the ground: the first step is from there
+    assert np.linalg.norm(resumed[0].position[:2]) < 0.3
+    assert np.linalg.norm(np.subtract(truth.position[:2], [5.0, 0.0])) < 0.6
+
+
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
+    """SIGKILL mid-flight: ArduPilot holds the last position target, never further than the
+    setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s COM_OF_LOSS_T
+    and stops. Started again, the daemon takes the mission from its config and flies to the
+    goal."""
+    goal = [8.0, 0.0]
+    control_mode = "GUIDED" if flavor == "ardupilot" else "OFFBOARD"
+    with rig(tmp_path, flavor=flavor) as r:
+        r.start_daemon_process({"mission": {"goal": goal}})
+        at_kill = wait_truth(
+            r, lambda t: t.position[0] > 2.0 and t.mode == control_mode, "under way", 60.0
+        )
+        r.kill_daemon_process()
+        if flavor == "px4":
+            left = wait_truth(r, lambda t: t.mode != "OFFBOARD", "PX4 leaving OFFBOARD", 5.0)
+            assert left.t - at_kill.t > 0.8, "PX4 left OFFBOARD before COM_OF_LOSS_T"
+        stopped = wait_truth(r, lambda t: np.linalg.norm(t.velocity) < 0.05, "a stop", 10.0)
+        r.start_daemon_process({"mission": {"goal": goal}})
+        reached = r.wait_state("reached")
+        truth = r.sitl.truth()
+        hit = collisions(r)
+    travelled_m = float(np.linalg.norm(np.subtract(stopped.position, at_kill.position)))
+    # ArduPilot: at most the setpoint's lead (+ 0.5 m: the kill lags `at_kill` by a few ticks).
+    # PX4 follows the last setpoint for COM_OF_LOSS_T (1 s) before it holds where it is then.
+    speed_m_s = float(np.linalg.norm(at_kill.velocity))
+    bound_m = MAX_LEAD_M + 0.5 + (speed_m_s * 1.2 if flavor == "px4" else 0.0)
+    assert travelled_m <= bound_m, (at_kill, stopped)
+    assert np.linalg.norm(np.subtract(stopped.position[:2], goal)) > 2.0  # it did not fly on
+    if flavor == "ardupilot":
+        assert stopped.mode == "GUIDED"
+    else:
+        assert stopped.mode != "OFFBOARD"
+    assert reached["state"] == "reached" and reached["mode"] == control_mode
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
+    assert hit == []
