@@ -327,7 +327,8 @@ class Daemon:
         for reason, count in inbound.dropped.items():
             dropped = self.counters.inbound_dropped
             dropped[reason] = dropped.get(reason, 0) + count
-        before = self._nearest_now()
+        obstacles_changed = bool(inbound.reports or inbound.liveliness)
+        before = self._nearest_now() if obstacles_changed else math.inf
         for change in inbound.liveliness:
             name = ("shared/" if change.shared else "") + change.source
             self.fusion.source_alive(name, change.alive, change.at)
@@ -348,7 +349,7 @@ class Daemon:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if not inbound.reports and not inbound.liveliness:
+        if not obstacles_changed:
             return False
         after = self._nearest_now()
         return after < before - 0.01
