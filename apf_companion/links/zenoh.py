@@ -99,8 +99,9 @@ class Inbound:
 def session_config(config: ZenohConfig) -> zenoh.Config:
     """The zenoh.Config for ``config``: the JSON5 file first (if any), then ``mode``, ``listen``
     and ``connect``; with a file, only the values that differ from our defaults override it.
-    Multicast scouting is off unless the file mentions it. A missing or invalid file raises
-    `ConfigError` at ``zenoh.config_file``."""
+    Multicast scouting and shared memory are off unless the file mentions them (zenoh's shared
+    memory creates, opens and unlinks ``/dev/shm/*.zenoh`` files; without it the daemon writes no
+    file at all). A missing or invalid file raises `ConfigError` at ``zenoh.config_file``."""
     if config.config_file is not None:
         path = Path(config.config_file)
         try:
@@ -111,12 +112,13 @@ def session_config(config: ZenohConfig) -> zenoh.Config:
             reason = str(exc).split(" at /", 1)[0]
             raise ConfigError("zenoh.config_file", f"{path}: {reason}") from None
         mentions_multicast = "multicast" in text
+        mentions_shm = "shared_memory" in text
         override_mode = config.mode != _DEFAULT.mode
         override_listen = config.listen != _DEFAULT.listen
         override_connect = config.connect != _DEFAULT.connect
     else:
         conf = zenoh.Config()
-        mentions_multicast = False
+        mentions_multicast = mentions_shm = False
         override_mode = override_listen = override_connect = True
     if override_mode:
         conf.insert_json5("mode", json.dumps(config.mode))
@@ -126,6 +128,8 @@ def session_config(config: ZenohConfig) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps(list(config.connect)))
     if not mentions_multicast:
         conf.insert_json5("scouting/multicast/enabled", "false")
+    if not mentions_shm:
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     return conf
 
 
