@@ -17,7 +17,9 @@ import zenoh
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from apf_companion.codec.reports import encode_report
+from apf_companion.config import ZenohConfig
 from apf_companion.geometry import Primitive
+from apf_companion.links.zenoh import session_config
 from tests.certs import Authority, peer_config, tls_section
 from tests.e2e.rig import REPO, VID, Rig, rig, send_udp
 from tests.helpers import free_tcp_port
@@ -139,6 +141,23 @@ def test_key_file_open_to_others_stops_the_daemon(tmp_path: Path) -> None:
     assert "vehicle.signing.key_file" in done.stderr
     assert "chmod 600" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_zenoh_session_writes_no_shared_memory_files(tmp_path: Path) -> None:
+    """The daemon's Zenoh session, with or without a config file that is silent about it, has
+    shared memory off: zenoh's shared memory is the one thing that made the daemon create (and
+    unlink) files, in /dev/shm (seen with strace). A file that asks for it gets it."""
+    silent = tmp_path / "silent.json5"
+    silent.write_text('{mode: "peer"}', encoding="utf-8")
+    asking = tmp_path / "asking.json5"
+    asking.write_text("{transport: {shared_memory: {enabled: true}}}", encoding="utf-8")
+    for config, expected in (
+        (ZenohConfig(), False),
+        (ZenohConfig(config_file=str(silent)), False),
+        (ZenohConfig(config_file=str(asking)), True),
+    ):
+        conf = session_config(config)
+        assert json.loads(conf.get_json("transport/shared_memory/enabled")) is expected
 
 
 # --- rogue Zenoh -----------------------------------------------------------------------------
