@@ -239,6 +239,8 @@ class MavlinkLink:
         """Open the connection and start the reader thread."""
         url = self.cfg.mavlink_url
         reconnect = url.startswith("tcp:") or not url.startswith(("udp", "tcp"))
+        if not url.startswith(("udp", "tcp")):
+            _check_serial_device(url)
         self._conn = mavutil.mavlink_connection(
             url,
             baud=self.cfg.baud,
@@ -758,6 +760,19 @@ class MavlinkLink:
     @staticmethod
     def _signing_now() -> int:
         return max(0, int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+def _check_serial_device(path: str) -> None:
+    """Refuse a device path that is not a serial port. pymavlink replays a regular file as a
+    log and executes one whose path holds /bin/ or ends in .elf, so ``/dev/../usr/bin/x`` would
+    run a program as the vehicle link. A path that does not exist yet (a USB adapter not plugged
+    in) is left to pymavlink's serial open."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return
+    if not stat.S_ISCHR(info.st_mode):
+        raise ConfigError("vehicle.mavlink_url", f"{path} is not a serial device")
 
 
 def _vec3(values: Sequence[float] | FloatArray, name: str) -> Vec3:
