@@ -143,6 +143,32 @@ def test_key_file_open_to_others_stops_the_daemon(tmp_path: Path) -> None:
     assert "Traceback" not in done.stderr
 
 
+def test_mavlink_url_naming_a_program_is_refused(tmp_path: Path) -> None:
+    """A ``vehicle.mavlink_url`` under /dev/ that resolves to a program is refused (exit 2): given
+    a regular file whose path holds /bin/, pymavlink would execute it as the vehicle link, so a
+    config path could make the daemon run anything and write where that program writes."""
+    program = tmp_path / "bin" / "vehicle"
+    program.parent.mkdir()
+    marker = tmp_path / "ran"
+    program.write_text(f"#!/bin/sh\ntouch {marker}\n", encoding="utf-8")
+    program.chmod(0o700)
+    config = tmp_path / "companion.yaml"
+    config.write_text(
+        f"vehicle:\n  mavlink_url: /dev/..{program}\nzenoh:\n  listen: []\n  connect: []\n",
+        encoding="utf-8",
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "apf_companion", "run", "--config", str(config)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2, done.stderr
+    assert "vehicle.mavlink_url" in done.stderr and "not a serial device" in done.stderr
+    assert not marker.exists()
+
+
 def test_zenoh_session_writes_no_shared_memory_files(tmp_path: Path) -> None:
     """The daemon's Zenoh session, with or without a config file that is silent about it, has
     shared memory off: zenoh's shared memory is the one thing that made the daemon create (and
