@@ -298,7 +298,7 @@ def fly_full_stack(world: CampaignWorld, tmp: Path, flavor: str = "ardupilot") -
             detail = f"{last.get('state')}: {last.get('reason')}"
         truth = r.sitl.truth()
         statuses = r.status.all()
-        log = r.sitl_log()
+    log = r.sitl_log()  # once the stub has stopped: its log is complete and flushed
     ticks = [line for line in log if "position" in line]
     track = np.array([line["position"][:2] for line in ticks]).reshape(-1, 2)
     legs = np.diff(track, axis=0)
