@@ -173,7 +173,12 @@ class ZenohLink:
         self._declared.append(s.declare_subscriber(f"{p}/{vid}/obstacles/*", self._on_report))
         self._declared.append(s.declare_subscriber(f"{p}/shared/obstacles/*", self._on_report))
         self._declared.append(s.declare_subscriber(f"{p}/{vid}/goal", self._on_goal))
-        self._declared.append(s.declare_subscriber(f"{p}/*/state", self._on_state))
+        # Our own state is published at the control rate: never deliver it back to us.
+        self._declared.append(
+            s.declare_subscriber(
+                f"{p}/*/state", self._on_state, allowed_origin=zenoh.Locality.REMOTE
+            )
+        )
         live = s.liveliness()
         for key in (f"{p}/{vid}/obstacles/*", f"{p}/shared/obstacles/*"):
             self._declared.append(live.declare_subscriber(key, self._on_liveliness, history=True))
