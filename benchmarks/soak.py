@@ -12,7 +12,7 @@ memory (/proc/<pid>/status VmRSS) and CPU time (/proc/<pid>/stat utime + stime) 
 its status gives ``dropped_ticks``. Targets: no dropped ticks, resident memory growth under 2 MB
 over 30 minutes (the growth after a one-minute warm-up, extrapolated by a straight-line fit).
 
-    .venv/bin/python benchmarks/soak.py --minutes N
+    .venv/bin/python benchmarks/soak.py --minutes N [--cloud-points P]
 """
 
 from __future__ import annotations
@@ -56,9 +56,9 @@ MAVLINK2_MAGIC = 0xFD
 TARGET_RSS_GROWTH_MB_PER_30_MIN = 2.0
 
 
-def wall_cloud() -> np.ndarray:
-    """CLOUD_POINTS points on a vertical wall (500 along x by 20 up), local NED."""
-    xs = np.linspace(-2.0, 10.0, CLOUD_POINTS // 20)
+def wall_cloud(points: int = CLOUD_POINTS) -> np.ndarray:
+    """About ``points`` points on a vertical wall (points / 20 along x by 20 up), local NED."""
+    xs = np.linspace(-2.0, 10.0, max(points // 20, 1))
     zs = np.linspace(-4.0, 0.0, 20)
     gx, gz = np.meshgrid(xs, zs)
     return np.stack([gx.ravel(), np.full(gx.size, WALL_Y_M), gz.ravel()], axis=1)
@@ -79,14 +79,15 @@ def world_yaml() -> dict[str, Any]:
 # --- the feed process ------------------------------------------------------------------------
 
 
-def run_feed(endpoint: str, vid: str) -> int:
-    """The feed: posts at REPORT_HZ, the wall cloud at CLOUD_HZ, until stdin closes."""
+def run_feed(endpoint: str, vid: str, cloud_points: int) -> int:
+    """The feed: posts at REPORT_HZ, the wall cloud at CLOUD_HZ (none with no points), until
+    stdin closes."""
     import zenoh
 
     from apf_companion.codec.reports import encode_cloud
     from tests.helpers import zenoh_config
 
-    cloud = wall_cloud()
+    cloud = wall_cloud(cloud_points)
     stop = threading.Event()
 
     def watch_stdin() -> None:
@@ -113,7 +114,7 @@ def run_feed(endpoint: str, vid: str) -> int:
         while not stop.is_set():
             now = time.time()
             posts.put(json.dumps({"stamp": now, "ttl": 0.5, "obstacles": list(POSTS)}))
-            if sent % every == 0:
+            if cloud_points and sent % every == 0:
                 payload, attachment = encode_cloud(cloud, stamp=now, ttl=0.5)
                 lidar.put(payload, attachment=attachment)
             sent += 1
@@ -205,6 +206,7 @@ class Sample:
 @dataclass
 class SoakResult:
     minutes: float
+    cloud_points: int
     samples: list[Sample] = field(default_factory=list)
     periods_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     legs: int = 0
@@ -220,14 +222,14 @@ def percentiles_ms(values: np.ndarray) -> str:
     return f"p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms, max {values.max() * 1e3:.2f} ms"
 
 
-def soak(minutes: float, out: Path) -> SoakResult:
+def soak(minutes: float, out: Path, cloud_points: int = CLOUD_POINTS) -> SoakResult:
     """Fly the soak for ``minutes``; sample the daemon every SAMPLE_PERIOD_S."""
     from tests.e2e.rig import VID, rig
     from tests.helpers import free_udp_port
 
     world_path = out / "soak.yaml"
     world_path.write_text(yaml.safe_dump(world_yaml()), encoding="utf-8")
-    result = SoakResult(minutes)
+    result = SoakResult(minutes, cloud_points)
     daemon_port = free_udp_port()
     relay = SetpointRelay(daemon_port).start()
     stub = {"mavlink_url": f"udpout:127.0.0.1:{relay.port}", "sensor_range_m": None}
@@ -236,7 +238,10 @@ def soak(minutes: float, out: Path) -> SoakResult:
             r.mavlink_port = daemon_port
             r.config["vehicle"]["mavlink_url"] = f"udpin:127.0.0.1:{daemon_port}"
             feed = subprocess.Popen(
-                [sys.executable, __file__, "--feed", r.router_endpoint, "--vid", VID],
+                [
+                    *(sys.executable, __file__, "--feed", r.router_endpoint, "--vid", VID),
+                    *("--cloud-points", str(cloud_points)),
+                ],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 text=True,
@@ -298,7 +303,7 @@ def report(result: SoakResult) -> tuple[str, bool]:
     """The table over time and the figures against the targets."""
     lines = [
         f"soak: {result.minutes:g} min at {RATE_HZ} Hz, feed {REPORT_HZ:g} Hz JSON + "
-        f"{CLOUD_HZ:g} Hz {CLOUD_POINTS}-point binary cloud",
+        f"{CLOUD_HZ:g} Hz {result.cloud_points}-point binary cloud",
         f"{'t s':>6} {'RSS MB':>8} {'CPU % (interval)':>17} {'dropped ticks':>14} {'legs':>5}",
     ]
     previous: Sample | None = None
@@ -355,15 +360,18 @@ def report(result: SoakResult) -> tuple[str, bool]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=3.0, help="soak length (3)")
+    parser.add_argument(
+        "--cloud-points", type=int, default=CLOUD_POINTS, help="points in the cloud (10000)"
+    )
     parser.add_argument("--feed", metavar="ENDPOINT", help=argparse.SUPPRESS)
     parser.add_argument("--vid", default="vehicle1", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.feed:
-        return run_feed(args.feed, args.vid)
+        return run_feed(args.feed, args.vid, args.cloud_points)
     if args.minutes * 60.0 <= WARM_UP_S + 2 * SAMPLE_PERIOD_S:
         parser.error(f"--minutes: more than {(WARM_UP_S + 2 * SAMPLE_PERIOD_S) / 60:g} needed")
     with tempfile.TemporaryDirectory(prefix="apf-soak-") as tmp:
-        text, ok = report(soak(args.minutes, Path(tmp)))
+        text, ok = report(soak(args.minutes, Path(tmp), args.cloud_points))
     print(text)
     return 0 if ok else 1
 
