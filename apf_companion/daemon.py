@@ -176,7 +176,9 @@ class Daemon:
         self._pending: CommandHandle | None = None
         self._pending_what = ""
         self._retry_after_m = -math.inf
-        self._takeoff_requested = False
+        self._takeoff_requested = False  # the climb is planned (the service flies it first)
+        self._takeoff_sent = False  # MAV_CMD_NAV_TAKEOFF sent (ArduPilot)
+        self._was_armed = False
         self._snapshot: Snapshot | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
 
@@ -433,8 +435,10 @@ class Daemon:
         cfg = self.config.vehicle
         mav = self._mav
         assert mav is not None
-        if not vs.armed:
-            self._takeoff_requested = False
+        if self._was_armed and not vs.armed:
+            # Landed and disarmed: the next flight takes off again.
+            self._takeoff_requested = self._takeoff_sent = False
+        self._was_armed = vs.armed
         if not self._check_pending(now_m):
             return
         mode = control_mode_of(vs)
@@ -442,6 +446,15 @@ class Daemon:
         if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
             return
         fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
+        if cfg.auto_arm and fresh and not self._takeoff_requested and _on_ground(vs):
+            # The climb comes first, planned before arming: an armed vehicle on the ground never
+            # gets a setpoint that would have it climb and travel at once (PX4 in OFFBOARD
+            # follows whatever it is given the moment it is armed).
+            assert vin.position is not None
+            altitude = self.config.mission.takeoff_altitude_m
+            self.state = service.request_takeoff(self.state, vin.position, altitude)
+            self._takeoff_requested = True
+            log.info("take-off to %.1f m planned before the mission", altitude)
         if cfg.auto_mode and vs.mode != mode:
             if mode == "OFFBOARD" and (
                 self._streaming_since_m is None
@@ -455,16 +468,17 @@ class Daemon:
         if not vs.armed:
             self._send_command(mav.arm(True), "arm")
             return
-        if not self._takeoff_requested and _on_ground(vs):
-            assert vin.position is not None
+        if (
+            vs.flavor == "ardupilot"
+            and self._takeoff_requested
+            and not self._takeoff_sent
+            and _on_ground(vs)
+        ):
+            # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
+            # setpoint above it that the service streams.
             altitude = self.config.mission.takeoff_altitude_m
-            self.state = service.request_takeoff(self.state, vin.position, altitude)
-            self._takeoff_requested = True
-            if vs.flavor == "ardupilot":
-                # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
-                # setpoint above it that the service now streams.
-                self._send_command(mav.takeoff(altitude), f"takeoff to {altitude} m")
-            log.info("taking off to %.1f m", altitude)
+            self._takeoff_sent = True
+            self._send_command(mav.takeoff(altitude), f"takeoff to {altitude} m")
 
     def _send_command(self, handle: CommandHandle, what: str) -> None:
         self._pending, self._pending_what = handle, what
@@ -483,6 +497,8 @@ class Daemon:
             # Its effect shows in the next heartbeats: do not ask again before they can arrive.
             self._retry_after_m = now_m + COMMAND_SETTLE_S
             return True
+        if self._pending_what.startswith("takeoff"):
+            self._takeoff_sent = False  # asked again after the retry delay
         message = f"autopilot refused {self._pending_what}: {handle.describe()}"
         self.last_error = message
         log.warning("%s", message)

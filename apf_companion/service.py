@@ -361,7 +361,18 @@ def _navigate(
 
     direction = offset / distance_m if distance_m > 0 else np.zeros_like(offset)
     to_goal_m = float(np.linalg.norm(goal - position))
+    # The vehicle lags: it still flies where it was going when the carrot turns (an escape can
+    # reverse it). Its own velocity must be one it can still stop from, too, or it is slowed.
+    actual_limit = math.inf
+    if vehicle.velocity is not None:
+        speed_now = float(np.linalg.norm(vehicle.velocity))
+        if speed_now > 1e-3:
+            heading_now = np.asarray(vehicle.velocity, dtype=np.float64) / speed_now
+            allowed_now = approach_speed_limit(position, heading_now, obstacles, settings)
+            if speed_now > allowed_now:
+                actual_limit = allowed_now
     speed_m_s = min(
+        actual_limit,
         approach_speed_limit(position, direction, obstacles, settings),
         # arrive at rest: at the carrot if the planner stops there, and at the goal
         math.sqrt(2.0 * settings.max_accel_m_s2 * distance_m),
