@@ -420,7 +420,13 @@ def rig(
         max_speed_m_s=5.0,
     )
     options = replace(options, **dict(sitl_extra or {}))
-    sitl = Sitl(options).start()
+    try:
+        sitl = Sitl(options).start()
+    except BaseException:
+        # An unclosed session keeps the interpreter from exiting: close it on every path.
+        subscriber.undeclare()
+        session.close()
+        raise
     the_rig = Rig(
         tmp=tmp,
         sitl=sitl,
