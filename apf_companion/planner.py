@@ -263,7 +263,8 @@ class PlannerState(NamedTuple):
       to the goal; ``stalled`` once a stall is declared;
     - ``last_heading``: the direction of the last step taken, to damp reversals;
     - ``mode``: ``field`` (APF), ``follow`` (boundary following) or ``direct`` (line to the goal);
-    - ``hit_*``: where boundary following started (Bug2's hit point) and its distance to the goal;
+    - ``hit_*``: where boundary following started (Bug2's hit point), its distance to the goal and
+      to the nearest surface; ``loops``: how often the following came back to it;
     - ``escape_from_m``: the distance to the goal at the stall that started the escape: once the
       escape has brought the robot ``g0`` closer than that, the field takes over again.
     """
@@ -278,6 +279,8 @@ class PlannerState(NamedTuple):
     mode: Mode = "field"
     hit_point: tuple[float, ...] | None = None
     hit_distance_m: float = math.inf
+    hit_clearance_m: float = 0.0  # the surface distance at the hit point
+    loops: int = 0  # completed loops round the followed boundary since the hit
     follow_side: int = 1
     follow_standoff_m: float = 0.0
     follow_steps: int = 0
@@ -512,19 +515,33 @@ def _on_stall(
         mode="direct",
         since_progress=0,
         window_steps=0,
+        loops=0,
         escape_from_m=rho_g,
     )
     return _direct_step(x, g, obstacles, params, new, near, result)
 
 
+def _look_ahead(params: PlannerParams, state: PlannerState) -> float:
+    """How far the goal line must be free to leave a boundary: the follow radius, or after a
+    loop round it (another obstacle near the goal line kept the wider check from passing) just
+    past the standoff, so the escape leaves and meets that obstacle as a boundary of its own."""
+    if state.loops == 0:
+        return _follow_radius(params)
+    return state.follow_standoff_m + 2.0 * params.step
+
+
 def _goal_line_free(
-    x: FloatArray, g: FloatArray, rho_g: float, obstacles: Obstacles, params: PlannerParams
+    x: FloatArray,
+    g: FloatArray,
+    rho_g: float,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    radius: float,
 ) -> bool:
-    """The goal direction is free: the line towards the goal, as far as the follow radius (a
-    local check, so its cost does not grow with the distance to the goal), keeps a quarter of
-    the standoff's margin (a narrow passage such as S1's ring passes, a grazing tangent does
-    not), or, for a goal nearer an obstacle than that, the goal's own clearance."""
-    radius = _follow_radius(params)
+    """The goal direction is free: the line towards the goal, as far as ``radius`` (a local
+    check, so its cost does not grow with the distance to the goal), keeps a quarter of the
+    standoff's margin (a narrow passage such as S1's ring passes, a grazing tangent does not),
+    or, for a goal nearer an obstacle than that, the goal's own clearance."""
     rr = params.robot_radius_m
     needed = rr + 0.25 * (_standoff(params) - rr)
     to_goal = rho_g <= radius
@@ -557,7 +574,10 @@ def _direct_step(
     clr = free_m - length
     if clr < standoff:
         clr = obstacles.segment_clearance(x, target)
-    if _clear(clr, params) and (clr >= standoff or _goal_line_free(x, g, rho_g, obstacles, params)):
+    ahead = _look_ahead(params, state)
+    if _clear(clr, params) and (
+        clr >= standoff or _goal_line_free(x, g, rho_g, obstacles, params, ahead)
+    ):
         new = state._replace(steps=state.steps + 1, last_heading=tuple(heading.tolist()))
         if state.stuck_events <= MAX_FIELD_RETURNS and rho_g - length < state.escape_from_m - (
             params.g0
@@ -570,6 +590,7 @@ def _direct_step(
                 window_anchor=tuple(target.tolist()),
                 window_steps=0,
                 hit_point=None,
+                loops=0,
                 escape_from_m=math.inf,
             )
             return result(target, heading, "moving", new, clr)
@@ -586,6 +607,8 @@ def _direct_step(
         mode="follow",
         hit_point=tuple(x.tolist()),
         hit_distance_m=rho_g,
+        hit_clearance_m=float(near_follow.distances.min()),
+        loops=0,
         follow_side=side,
         follow_steps=0,
         left_hit=False,
@@ -611,7 +634,8 @@ def _follow_step(
     radius = _follow_radius(params)
     rr = params.robot_radius_m
     nearer_goal = rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step
-    if leave and nearer_goal and _goal_line_free(x, g, rho_g, obstacles, params):
+    ahead = _look_ahead(params, state)
+    if leave and nearer_goal and _goal_line_free(x, g, rho_g, obstacles, params, ahead):
         return _direct_step(x, g, obstacles, params, state._replace(mode="direct"), near, result)
     near = obstacles.query(x, radius)
     if not len(near.distances):
@@ -619,15 +643,22 @@ def _follow_step(
         return _direct_step(x, g, obstacles, params, state._replace(mode="direct"), near, result)
     if state.hit_point is not None and state.follow_steps > 0:
         back = np.asarray(state.hit_point) - x
-        away = state.left_hit or math.sqrt(float(back @ back)) > 2.0 * params.step
-        if state.left_hit and math.sqrt(float(back @ back)) < params.step:
+        back_m = math.sqrt(float(back @ back))
+        # The hit point lies off the followed path: met at hit_clearance_m from the surface, the
+        # path keeps the standoff. A loop has come back when it passes the hit point within
+        # that difference (plus two steps), after having been two steps farther than that.
+        return_m = abs(state.follow_standoff_m - state.hit_clearance_m) + 2.0 * params.step
+        away = state.left_hit or back_m > return_m + 2.0 * params.step
+        if state.left_hit and back_m < return_m:
             # Around the whole obstacle without a way to the goal. A closer standoff may find the
-            # narrow passages the wider one went round (S1's ring); after that, no safe route.
+            # narrow passages the wider one went round (S1's ring), and the leave rule looks
+            # less far ahead (another obstacle near the goal line kept it from leaving); after
+            # that, no safe route.
             closer = rr + 0.5 * (state.follow_standoff_m - rr)
             if closer - rr < _MIN_STANDOFF_FRACTION * (_standoff(params) - rr):
                 return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))
             away = False
-            state = state._replace(follow_standoff_m=closer, follow_steps=0)
+            state = state._replace(follow_standoff_m=closer, follow_steps=0, loops=state.loops + 1)
         state = state._replace(left_hit=away)
     if state.follow_steps >= FOLLOW_MAX_STEPS:
         return result(x.copy(), np.zeros_like(x), "blocked", state, _nearest(near))

@@ -319,6 +319,43 @@ class TestStallAndEscape:
         for a, b in itertools.pairwise(positions):
             assert world.segment_clearance(a, b) > 0.0
 
+    # Campaign world l-pocket-1-249 (drone scale): the escape meets the L 0.73 m from its surface
+    # and follows it at 1.1 m, so the hit point lies off the followed path; spheres near the goal
+    # line kept the leave rule from passing and the old loop check never fired.
+    l_pocket = (
+        Primitive("polyline", np.array([[-4.123, -1.772], [-5.241, -3.297], [-2.91, -5.006]]), 0.1),
+        Primitive("sphere", np.array([[-6.242, -8.812]]), 0.8636),
+        Primitive("sphere", np.array([[-6.442, -7.602]]), 0.6654),
+        Primitive("sphere", np.array([[-7.961, -4.91]]), 0.7158),
+    )
+    drone = PlannerParams(g0=2.0, step=0.2, goal_tolerance=0.3, robot_radius_m=0.6)
+
+    def test_a_loop_round_a_boundary_that_misses_the_hit_point_still_ends(self) -> None:
+        """Boundary following in the L pocket with the spheres between it and the goal reaches
+        the goal after at most one loop (about 20 m), not hundreds of metres of circling, and
+        never comes within the robot radius of a surface."""
+        world = ObstacleSet.build(list(self.l_pocket))
+        goal = np.array([-7.836, -10.686])
+        positions, results = walk(np.zeros(2), goal, world, self.drone, 3000)
+        assert np.allclose(positions[-1], goal, atol=0.3)
+        assert max(r.state.loops for r in results) <= 1
+        length = float(np.linalg.norm(np.diff(np.array(positions), axis=0), axis=1).sum())
+        assert length < 3.0 * 13.98  # the shortest collision-free path is 13.98 m
+        for a, b in itertools.pairwise(positions):
+            assert world.segment_clearance(a, b) > 0.6
+
+    def test_an_unbroken_loop_round_the_goal_ends_blocked_after_a_few_loops(self) -> None:
+        """A goal walled in by a closed ring at drone scale (followed 1.1 m out, met closer):
+        the escape reports blocked after at most three loops at ever closer standoffs."""
+        ring = [[6 + 1.5 * np.cos(a), 1.5 * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 33)]
+        ring[-1] = ring[0]
+        world = ObstacleSet.build([Primitive("polyline", np.array(ring), 0.1)])
+        positions, results = walk(np.zeros(2), np.array([6.0, 0.0]), world, self.drone, 3000)
+        assert results[-1].status == "blocked"
+        assert max(r.state.loops for r in results) <= 3
+        length = float(np.linalg.norm(np.diff(np.array(positions), axis=0), axis=1).sum())
+        assert length < 4 * 2 * np.pi * (1.5 + 1.1) + 10.0
+
     def test_escape_on_declares_the_stall_sooner_than_the_paper_walker(self) -> None:
         """The damped walker settles and escapes before the plain one is declared stalled, and
         neither gives up before reaching the wall (4 m of free walking at 0.1 m a step)."""
