@@ -338,6 +338,15 @@ def _navigate(
     offset = carrot - position
     distance_m = float(np.linalg.norm(offset))
     if status in ("blocked", "stalled") and distance_m < 0.5 * params.step:
+        if status == "blocked" and nearest_m < params.robot_radius_m + params.step:
+            # Outside the margin but inside the planner's clearance (the tracking allowance):
+            # the planner finds no step from here, so step out to where it plans again.
+            clear_to_m = params.robot_radius_m + 0.5 * params.step
+            backing = _back_away(
+                state, position, obstacles, nearest_m, goal, settings, clear_to_m=clear_to_m
+            )
+            if backing[0].velocity is not None:
+                return backing
         reason = "no safe step" if status == "blocked" else "planner stalled in a local minimum"
         return _hold(
             replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
@@ -421,10 +430,13 @@ def _back_away(
     goal: FloatArray | None,
     settings: ServiceSettings,
     name: State = "navigating",
+    clear_to_m: float | None = None,
 ) -> tuple[Decision, ServiceState]:
     """An obstacle is inside the safety margin: move straight away from it before anything else
-    (``name``: the state shown meanwhile, navigating with a goal, holding without one)."""
-    near = obstacles.query(position, settings.keep_out_m)
+    (``name``: the state shown meanwhile, navigating with a goal, holding without one).
+    ``clear_to_m``: the distance from the vehicle's centre to reach (default the keep-out)."""
+    keep_out_m = settings.keep_out_m if clear_to_m is None else clear_to_m
+    near = obstacles.query(position, keep_out_m)
     if near.distances.shape[0] == 0:
         return _hold(
             state,
@@ -436,7 +448,7 @@ def _back_away(
             (position, None, None),
         )
     # Sum of the normals of everything inside the margin, weighted by how deep it is.
-    depth = settings.keep_out_m - near.distances
+    depth = keep_out_m - near.distances
     away = (near.normals * depth[:, None]).sum(axis=0)
     norm = float(np.linalg.norm(away))
     if norm == 0.0:
@@ -450,7 +462,7 @@ def _back_away(
             (position, None, None),
         )
     away = away / norm
-    needed_m = settings.keep_out_m - nearest_m + 0.1 * settings.safety_margin_m
+    needed_m = keep_out_m - nearest_m + 0.1 * settings.safety_margin_m
     # Away from one obstacle may be towards another (a pinch between two): the move never comes
     # closer to any surface than the vehicle is now; a shorter one, else a hold.
     for fraction in (1.0, 0.5, 0.25):
