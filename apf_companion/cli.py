@@ -13,9 +13,13 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from apf_companion import __version__
 from apf_companion.errors import InputError
+
+if TYPE_CHECKING:
+    from apf_companion.config import Config
 
 LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 EXIT_OK = 0
@@ -139,15 +143,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK if result.reached and not result.collided else EXIT_NOT_REACHED
 
 
-def cmd_check_config(args: argparse.Namespace) -> int:
-    """`apf-companion check-config`: every error at once, or a one-line summary."""
+def _load_config(path: Path) -> Config | None:
+    """The config at ``path``, or None after printing every error with its key path."""
     from apf_companion.config import ConfigErrors, load_config
 
     try:
-        config = load_config(args.config)
+        return load_config(path)
     except ConfigErrors as exc:
         for error in exc.errors:
-            print(f"{args.config}: {error}", file=sys.stderr)
+            print(f"{path}: {error}", file=sys.stderr)
+        return None
+
+
+def cmd_check_config(args: argparse.Namespace) -> int:
+    """`apf-companion check-config`: every error at once, or a one-line summary."""
+    config = _load_config(args.config)
+    if config is None:
         return EXIT_BAD_INPUT
     mission = config.mission
     goals = len(mission.waypoints) or (1 if mission.goal is not None else 0)
@@ -165,14 +176,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     """`apf-companion run`: the daemon, until SIGTERM/SIGINT."""
     import signal
 
-    from apf_companion.config import ConfigErrors, load_config
     from apf_companion.daemon import Daemon
 
-    try:
-        config = load_config(args.config)
-    except ConfigErrors as exc:
-        for error in exc.errors:
-            print(f"{args.config}: {error}", file=sys.stderr)
+    config = _load_config(args.config)
+    if config is None:
         return EXIT_BAD_INPUT
     daemon = Daemon(config)
 
