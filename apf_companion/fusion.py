@@ -24,7 +24,7 @@ import numpy as np
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
 from apf_companion.config import FeedsConfig, SourcePolicy
 from apf_companion.errors import ReportError
-from apf_companion.geometry import ObstacleSet, Primitive
+from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
 
 POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
 POSE_TOLERANCE_S = 0.5  # a body_frd stamp may lie this far outside the pose history, s
@@ -106,6 +106,10 @@ class Fusion:
         self._snapshot: Snapshot | None = None
         self._obstacles: ObstacleSet | None = None
         self._obstacles_version = -1
+        # Each source's report grouped for the index (clouds clustered), kept while the report
+        # is in force, so a change of one source does not re-cluster the others' clouds.
+        self._prepared: dict[str, tuple[_Entry, PreparedObstacles]] = {}
+        self._vehicles_prepared: PreparedObstacles | None = None
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -221,6 +225,7 @@ class Fusion:
             self._drop("bad_vehicle_position")
             return
         self._vehicles[vid] = _Vehicle(pos, stamp, stamp + self._feeds.default_ttl_s)
+        self._vehicles_prepared = None
         self._changed()
 
     def source_alive(self, source: str, alive: bool, now: float | None = None) -> None:
@@ -254,6 +259,8 @@ class Fusion:
         gone = [vid for vid, v in self._vehicles.items() if v.expires_at <= now]
         for vid in gone:
             del self._vehicles[vid]
+        if gone:
+            self._vehicles_prepared = None
         if expired or gone:
             self._changed()
         held, reason = self._hold(now)
@@ -267,13 +274,7 @@ class Fusion:
         ):
             return cached
         if self._obstacles is None or self._obstacles_version != self._version:
-            primitives: list[Primitive] = []
-            for entry in self._entries.values():
-                primitives.extend(entry.primitives)
-            radius = self._feeds.other_vehicle_radius_m
-            for vehicle in self._vehicles.values():
-                primitives.append(Primitive("sphere", vehicle.position[np.newaxis, :], radius))
-            self._obstacles = ObstacleSet.build(primitives, cell_size_m=self._cell_size_m)
+            self._obstacles = ObstacleSet.merge(self._parts())
             self._obstacles_version = self._version
         sources: dict[str, SourceStatus] = {}
         for name, entry in self._entries.items():
@@ -305,6 +306,28 @@ class Fusion:
         return snap
 
     # --- internals ----------------------------------------------------------------------------
+
+    def _parts(self) -> list[PreparedObstacles]:
+        """Every source's prepared report (prepared again only if it changed), in source order,
+        then the other vehicles: the same primitives, in the same order, as one build of all."""
+        parts: list[PreparedObstacles] = []
+        for name, entry in self._entries.items():
+            cached = self._prepared.get(name)
+            if cached is None or cached[0] is not entry:
+                cached = (entry, ObstacleSet.prepare(entry.primitives, self._cell_size_m))
+                self._prepared[name] = cached
+            parts.append(cached[1])
+        for name in [n for n in self._prepared if n not in self._entries]:
+            del self._prepared[name]
+        if self._vehicles_prepared is None:
+            radius = self._feeds.other_vehicle_radius_m
+            spheres = [
+                Primitive("sphere", v.position[np.newaxis, :], radius)
+                for v in self._vehicles.values()
+            ]
+            self._vehicles_prepared = ObstacleSet.prepare(spheres, self._cell_size_m)
+        parts.append(self._vehicles_prepared)
+        return parts
 
     def _changed(self) -> None:
         self._version += 1

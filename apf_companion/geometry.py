@@ -148,9 +148,12 @@ class _Grid:
     """Sorted cell keys -> slices of one index array (CSR): the dilated lists of one item kind."""
 
     def __init__(self, keys: np.ndarray, items: np.ndarray) -> None:
-        order = np.argsort(keys, kind="stable")
+        # Each cell lists its items in ascending order, so that grids of several parts' items
+        # (offset past each other) look up exactly as one grid of all of them (_GridSet).
+        order = _key_item_order(keys, items)
         keys = keys[order]
-        self.items: np.ndarray = items[order].astype(np.intp, copy=False)
+        items = items[order]
+        self.items: np.ndarray = items.astype(np.intp, copy=False)
         if keys.shape[0]:
             head = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
         else:
@@ -179,6 +182,69 @@ class _Grid:
         total = int(lens.sum())
         offs = np.repeat(lo - (np.cumsum(lens) - lens), lens)
         return self.items[offs + np.arange(total)]
+
+
+class _GridSet:
+    """Several grids looked up as one: each grid's items moved by its offset, the offsets putting
+    each grid's items past the previous grid's, so a cell's list is ascending as in one grid of
+    all of them. Merging prepared parts then costs nothing per listed item."""
+
+    __slots__ = ("count", "grids")
+
+    def __init__(self, grids: list[tuple[_Grid, int]]) -> None:
+        self.grids = [(g, off) for g, off in grids if g.count]
+        self.count = _distinct_cells([g for g, _ in self.grids])  # cells listing anything
+
+    def cell(self, key: int) -> np.ndarray:
+        """The dilated list of one cell, empty if the cell holds nothing."""
+        if len(self.grids) == 1:
+            grid, off = self.grids[0]
+            found = grid.cell(key)
+            return found + off if off and found.shape[0] else found
+        parts = [f + off for g, off in self.grids if (f := g.cell(key)).shape[0]]
+        if not parts:
+            return _EMPTY_INDEX
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def cells(self, keys: np.ndarray) -> np.ndarray:
+        """The concatenated dilated lists of many cells (items may repeat, in no set order)."""
+        parts = [f + off for g, off in self.grids if (f := g.cells(keys)).shape[0]]
+        if not parts:
+            return _EMPTY_INDEX
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _distinct_cells(grids: list[_Grid]) -> int:
+    """How many cells the grids list together (a cell several list counts once)."""
+    if not grids:
+        return 0
+    if len(grids) == 1:
+        return grids[0].count
+    big = max(grids, key=lambda g: g.count)
+    rest = np.unique(np.concatenate([g.keys for g in grids if g is not big]))
+    i = big.keys.searchsorted(rest)
+    i[i == big.count] = 0
+    return big.count + int(np.count_nonzero(big.keys[i] != rest))
+
+
+def _key_item_order(keys: np.ndarray, items: np.ndarray) -> np.ndarray:
+    """The permutation that sorts (key, item) pairs by key, then item.
+
+    The keys are ranked as dense (ix, iy) offsets, so that key * n + item fits an int64 for any
+    map the grid can hold in memory; the pairs of `_cell_pairs` come as a few runs already sorted
+    that way, which the stable sort (a merge of runs) costs little for."""
+    n = int(keys.shape[0])
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    # key = ix * 2^32 + iy with |iy| < 2^31: recover ix with iy's offset taken out.
+    ix = (keys + (_KEY_SHIFT >> 1)) >> 32
+    iy = keys - ix * _KEY_SHIFT
+    ix -= ix.min()
+    iy -= iy.min()
+    ny = int(iy.max()) + 1
+    if (int(ix.max()) * ny + ny) * n >= 1 << 62:
+        return np.lexsort((items, keys))
+    return np.argsort((ix * ny + iy) * n + items, kind="stable")
 
 
 def _cell_pairs(
@@ -250,23 +316,56 @@ def cluster_points(points: FloatArray, link_m: float) -> np.ndarray:
     """Cluster id (0..C-1) of each point: connected components of the occupied cells of size
     ``link_m`` under (3^d - 1)-neighbour adjacency. Points closer than ``link_m`` always share a
     cluster; points in non-adjacent cells (farther apart than ``link_m``) are linked only through
-    a chain of occupied cells. Grid-based, so it costs O(N log N) whatever the density."""
-    n, dim = points.shape
-    if n == 0:
+    a chain of occupied cells. Grid-based, so it costs O(N log N) whatever the density. Clusters
+    are numbered in the lexicographic order of their smallest cell."""
+    if points.shape[0] == 0:
         return np.zeros(0, dtype=np.intp)
-    idx = np.floor(points / link_m).astype(np.int64)
-    idx -= idx.min(axis=0)
+    return _cluster_cells(points, link_m).point_cluster
+
+
+@dataclass(frozen=True, eq=False)
+class _Clusters:
+    """The clustering of one set of points: each point's cluster, the occupied cells (absolute
+    integer cell coordinates (C, d), in lexicographic order), each cell's cluster, and each
+    cluster's smallest cell (K, d) (which orders the clusters)."""
+
+    point_cluster: np.ndarray
+    cells: np.ndarray
+    cell_cluster: np.ndarray
+    first_cells: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.first_cells.shape[0])
+
+
+def _flat_cells(cells: np.ndarray, lo: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Integer cells (C, d) -> one int64 key each, in the cells' lexicographic order."""
+    flat = np.zeros(cells.shape[0], dtype=np.int64)
+    for k in range(cells.shape[1]):
+        flat = flat * span[k] + (cells[:, k] - lo[k])
+    return flat
+
+
+def _neighbour_offsets(dim: int) -> np.ndarray:
+    """The 3^d integer offsets (-1, 0, 1 on every axis), (3^d, d)."""
+    offsets = np.stack(np.meshgrid(*([np.array([-1, 0, 1])] * dim), indexing="ij"), -1)
+    return offsets.reshape(-1, dim).astype(np.int64)
+
+
+def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
+    """`cluster_points` with the cells it found, so that clusterings of disjoint point sets can
+    be joined later (`_join_clusters`) into exactly the clustering of their union."""
+    dim = points.shape[1]
+    absolute = np.floor(points / link_m).astype(np.int64)
+    idx = absolute - absolute.min(axis=0)
     span = idx.max(axis=0) + 3
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
-    flat = np.zeros(n, dtype=np.int64)
-    for k in range(dim):
-        flat = flat * span[k] + (idx[:, k] + 1)
-    cells, cell_of_point = np.unique(flat, return_inverse=True)
-    offsets = np.stack(np.meshgrid(*([np.array([-1, 0, 1])] * dim), indexing="ij"), -1)
-    offsets = offsets.reshape(-1, dim)
+    flat = _flat_cells(idx + 1, np.zeros(dim, dtype=np.int64), span)
+    cells, first, cell_of_point = np.unique(flat, return_index=True, return_inverse=True)
     # Half of the neighbourhood suffices: each undirected adjacency is found from one side.
     weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
-    shift = offsets @ weights
+    shift = _neighbour_offsets(dim) @ weights
     shift = shift[shift > 0]
     us = []
     vs = []
@@ -277,8 +376,68 @@ def cluster_points(points: FloatArray, link_m: float) -> np.ndarray:
         us.append(np.flatnonzero(ok))
         vs.append(j[ok])
     labels = _components(np.concatenate(us), np.concatenate(vs), cells.shape[0])
-    _, cluster = np.unique(labels, return_inverse=True)
-    return np.asarray(cluster[cell_of_point], dtype=np.intp)
+    # A component's label is its smallest cell's index: numbering the labels in order numbers
+    # the clusters by their smallest cell.
+    roots, cell_cluster = np.unique(labels, return_inverse=True)
+    cell_coords = absolute[first]
+    return _Clusters(
+        np.asarray(cell_cluster[cell_of_point], dtype=np.intp),
+        cell_coords,
+        np.asarray(cell_cluster, dtype=np.intp),
+        cell_coords[roots],
+    )
+
+
+def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
+    """Clusterings of disjoint point sets (same link) -> for each, the id of each of its clusters
+    in the clustering of the union, and the union's cluster count.
+
+    Two parts' clusters join where a cell of one is occupied by, or next to a cell of, the other;
+    the joined clusters are numbered by their smallest cell, as `cluster_points` numbers them."""
+    if len(parts) == 1:
+        return [np.arange(parts[0].count)], parts[0].count
+    counts = [c.count for c in parts]
+    offs = np.concatenate(([0], np.cumsum(counts))).astype(np.intp)
+    total = int(offs[-1])
+    dim = parts[0].cells.shape[1]
+    offsets = _neighbour_offsets(dim)
+    us: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
+    vs: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
+    for i in range(len(parts)):
+        for j in range(i + 1, len(parts)):
+            a, b = parts[i], parts[j]
+            lo = np.minimum(a.cells.min(axis=0), b.cells.min(axis=0)) - 1
+            hi = np.maximum(a.cells.max(axis=0), b.cells.max(axis=0)) + 1
+            if np.any(a.cells.min(axis=0) > b.cells.max(axis=0) + 1) or np.any(
+                b.cells.min(axis=0) > a.cells.max(axis=0) + 1
+            ):
+                continue  # their cells' boxes are apart: nothing touches
+            span = hi - lo + 1
+            small, large, off_s, off_l = (a, b, offs[i], offs[j])
+            if a.cells.shape[0] > b.cells.shape[0]:
+                small, large, off_s, off_l = (b, a, offs[j], offs[i])
+            fs = _flat_cells(small.cells, lo, span)
+            fl = _flat_cells(large.cells, lo, span)
+            weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
+            # Every neighbour offset and 0 (a cell both parts occupy is one cell of the union).
+            for s in offsets @ weights:
+                target = fs + s
+                k = np.searchsorted(fl, target)
+                k[k == fl.shape[0]] = 0
+                ok = fl[k] == target
+                us.append(small.cell_cluster[ok] + off_s)
+                vs.append(large.cell_cluster[k[ok]] + off_l)
+    labels = _components(np.concatenate(us), np.concatenate(vs), total)
+    first = np.concatenate([c.first_cells for c in parts])
+    lo = first.min(axis=0)
+    key = _flat_cells(first, lo, first.max(axis=0) - lo + 1)
+    smallest = np.full(total, np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(smallest, labels, key)
+    roots = np.unique(labels)
+    rank = np.empty(total, dtype=np.intp)
+    rank[roots[np.argsort(smallest[roots])]] = np.arange(roots.shape[0])
+    ids = rank[labels]
+    return [ids[offs[i] : offs[i + 1]] for i in range(len(parts))], int(roots.shape[0])
 
 
 def _segment_rows(prim: Primitive) -> tuple[FloatArray, FloatArray]:
@@ -565,6 +724,145 @@ class _Block:
         return tuple(t for t in (self.planar, self.spatial) if t is not None)
 
 
+@dataclass(frozen=True, eq=False)
+class _Section:
+    """Packed elements (group and src columns local to their part), their grid lists and the
+    horizontal bounds of their surfaces."""
+
+    elems: FloatArray
+    grid: _Grid
+    lo: FloatArray
+    hi: FloatArray
+
+
+def _section(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) -> _Section:
+    elems = _pack_elements(starts, dirs, meta, cs)
+    rad = elems[:, _RAD : _RAD + 1]
+    ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
+    lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
+    hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
+    return _Section(elems, _Grid(*_cell_pairs(lo, hi, cs)), lo.min(axis=0), hi.max(axis=0))
+
+
+@dataclass(frozen=True, eq=False)
+class _CloudPart:
+    """A part's cloud points of one dimension: their section and their clustering."""
+
+    section: _Section
+    clusters: _Clusters
+
+
+@dataclass(frozen=True, eq=False)
+class _PolygonPart:
+    """A part's polygons: edge tables, where each starts, local group and src ids, grid lists."""
+
+    edges: FloatArray
+    start: np.ndarray
+    group: np.ndarray
+    src: np.ndarray
+    grid: _Grid
+    lo: FloatArray
+    hi: FloatArray
+
+
+class PreparedObstacles:
+    """One batch of primitives (a source's report) grouped into field primitives and listed on
+    the grid: what `ObstacleSet.merge` joins, so a change of one source costs that source's
+    grouping and a merge, not the clustering of every cloud held. Immutable; make it with
+    `ObstacleSet.prepare`."""
+
+    __slots__ = (
+        "cell_size_m",
+        "cloud_link_m",
+        "clouds",
+        "hi",
+        "lo",
+        "polygons",
+        "primitives",
+        "solid",
+        "solid_groups",
+    )
+
+    def __init__(self, primitives: tuple[Primitive, ...], cell_size_m: float, link_m: float):
+        self.primitives = primitives
+        self.cell_size_m = cell_size_m
+        self.cloud_link_m = link_m
+        cs = cell_size_m
+        starts: list[FloatArray] = []
+        dirs: list[FloatArray] = []
+        meta: list[FloatArray] = []  # rows of (w, radius, group, src)
+        poly_tables: list[FloatArray] = []
+        poly_group: list[int] = []
+        poly_src: list[int] = []
+        group = 0
+        members: dict[int, list[int]] = {2: [], 3: []}
+        for i, prim in enumerate(primitives):
+            if prim.kind == "cloud":
+                members[prim.dim].append(i)
+            elif prim.kind == "polygon":
+                poly_tables.append(_polygon_edges(prim.points))
+                poly_group.append(group)
+                poly_src.append(i)
+                group += 1
+            else:
+                a, d = _segment_rows(prim)
+                starts.append(a)
+                dirs.append(d)
+                row = (1.0 if prim.dim == 3 else 0.0, prim.radius, float(group), float(i))
+                meta.append(np.tile(row, (a.shape[0], 1)))
+                group += 1
+        # Capsules and polygons take one field primitive each, numbered in order; cloud
+        # clusters are numbered after every part's (at the merge).
+        self.solid_groups = group
+        self.solid: _Section | None = None
+        if starts:
+            self.solid = _section(
+                np.concatenate(starts), np.concatenate(dirs), np.concatenate(meta), cs
+            )
+        self.clouds: dict[int, _CloudPart] = {}
+        for dim, ids in members.items():
+            if not ids:
+                continue
+            pts = np.concatenate([primitives[i].points for i in ids])
+            src = np.repeat(ids, [primitives[i].points.shape[0] for i in ids])
+            clusters = _cluster_cells(pts, link_m)
+            a = np.zeros((pts.shape[0], 3))
+            a[:, :dim] = pts
+            m = np.empty((pts.shape[0], 4))
+            m[:, 0] = 1.0 if dim == 3 else 0.0
+            m[:, 1] = 0.0
+            m[:, 2] = clusters.point_cluster
+            m[:, 3] = src
+            self.clouds[dim] = _CloudPart(_section(a, np.zeros_like(a), m, cs), clusters)
+        self.polygons: _PolygonPart | None = None
+        if poly_tables:
+            sizes = [t.shape[0] for t in poly_tables]
+            plo = np.array([t[:, _PX : _PY + 1].min(axis=0) for t in poly_tables])
+            phi = np.array([t[:, _PX : _PY + 1].max(axis=0) for t in poly_tables])
+            self.polygons = _PolygonPart(
+                np.concatenate(poly_tables),
+                np.concatenate(([0], np.cumsum(sizes))).astype(np.intp),
+                np.asarray(poly_group, dtype=np.intp),
+                np.asarray(poly_src, dtype=np.intp),
+                _Grid(*_cell_pairs(plo, phi, cs)),
+                plo.min(axis=0),
+                phi.max(axis=0),
+            )
+        sections = [
+            x
+            for x in (self.solid, *(c.section for c in self.clouds.values()), self.polygons)
+            if x is not None
+        ]
+        self.lo: FloatArray | None = None
+        self.hi: FloatArray | None = None
+        if sections:
+            self.lo = np.min([x.lo for x in sections], axis=0)
+            self.hi = np.max([x.hi for x in sections], axis=0)
+
+    def __len__(self) -> int:
+        return len(self.primitives)
+
+
 class ObstacleSet:
     """An immutable, indexed obstacle snapshot: the primitives as given, their field primitives
     (one per primitive, one per cluster of cloud points) and a uniform grid over x, y.
@@ -594,12 +892,12 @@ class ObstacleSet:
         self._primitives: tuple[Primitive, ...] = ()
         self._cs = 1.0
         self._elems: FloatArray = np.zeros((0, _NCOL))
-        self._grid = _Grid(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp))
+        self._grid = _GridSet([])
         self._poly_edges: FloatArray = np.zeros((0, _PCOL))
         self._poly_start: np.ndarray = np.zeros(1, dtype=np.intp)
         self._poly_group: np.ndarray = np.zeros(0, dtype=np.intp)
         self._poly_src: np.ndarray = np.zeros(0, dtype=np.intp)
-        self._pgrid = _Grid(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp))
+        self._pgrid = _GridSet([])
         self._field_count = 0
         self._bounds: tuple[FloatArray, FloatArray] | None = None
         # Cell key -> its prepared _Block, filled on first use (a cache: the set stays immutable).
@@ -622,6 +920,16 @@ class ObstacleSet:
     ) -> ObstacleSet:
         """Index ``primitives`` on a grid of ``cell_size_m`` (normally g0). Cloud points closer than
         ``cloud_link_m`` (default half a cell) are grouped into one field primitive each."""
+        return cls.merge([cls.prepare(primitives, cell_size_m, cloud_link_m)])
+
+    @staticmethod
+    def prepare(
+        primitives: tuple[Primitive, ...] | list[Primitive],
+        cell_size_m: float = 1.0,
+        cloud_link_m: float | None = None,
+    ) -> PreparedObstacles:
+        """The costly part of `build` for one batch of primitives (one source's report): the
+        field primitives (cloud clustering) and their grid lists, kept for `merge`."""
         cs = float(cell_size_m)
         if not np.isfinite(cs) or cs <= 0:
             raise InputError("cell_size_m", f"must be a finite number > 0, got {cell_size_m!r}")
@@ -632,79 +940,73 @@ class ObstacleSet:
         for i, prim in enumerate(prims):
             if not isinstance(prim, Primitive):
                 raise InputError(f"primitives[{i}]", f"a {type(prim).__name__}, not a Primitive")
-        self = cls()
-        self._primitives = prims
-        self._cs = cs
-        if not prims:
-            return self
+        return PreparedObstacles(prims, cs, link)
 
-        starts: list[FloatArray] = []
-        dirs: list[FloatArray] = []
-        meta: list[FloatArray] = []  # rows of (w, radius, group, src)
-        poly_tables: list[FloatArray] = []
-        poly_group: list[int] = []
-        poly_src: list[int] = []
-        group = 0
-        clouds: dict[int, list[int]] = {2: [], 3: []}
-        for i, prim in enumerate(prims):
-            if prim.kind == "cloud":
-                clouds[prim.dim].append(i)
-            elif prim.kind == "polygon":
-                poly_tables.append(_polygon_edges(prim.points))
-                poly_group.append(group)
-                poly_src.append(i)
-                group += 1
-            else:
-                a, d = _segment_rows(prim)
-                starts.append(a)
-                dirs.append(d)
-                row = (1.0 if prim.dim == 3 else 0.0, prim.radius, float(group), float(i))
-                meta.append(np.tile(row, (a.shape[0], 1)))
-                group += 1
-        for dim, members in clouds.items():
+    @classmethod
+    def merge(cls, parts: tuple[PreparedObstacles, ...] | list[PreparedObstacles]) -> ObstacleSet:
+        """The set of all the parts' primitives, in order: exactly what `build` gives for their
+        concatenation (same field primitives, numbering and lists), at the cost of copying and
+        merging what the parts hold; clouds of different parts that touch are clustered as one.
+        """
+        parts = tuple(parts)
+        if not parts:
+            raise InputError("parts", "at least one prepared part is needed")
+        cs, link = parts[0].cell_size_m, parts[0].cloud_link_m
+        for part in parts[1:]:
+            if part.cell_size_m != cs or part.cloud_link_m != link:
+                raise InputError("parts", "prepared with different cell sizes or cloud links")
+        self = cls()
+        self._cs = cs
+        self._primitives = tuple(p for part in parts for p in part.primitives)
+        if not self._primitives:
+            return self
+        prim_off = np.concatenate(([0], np.cumsum([len(p.primitives) for p in parts])))
+        group_off = np.concatenate(([0], np.cumsum([p.solid_groups for p in parts])))
+        group = int(group_off[-1])
+        # Element order: every part's capsules, then every part's 2-D cloud points, then 3-D.
+        blocks: list[FloatArray] = []
+        grids: list[tuple[_Grid, int]] = []
+        n = 0
+        for k, part in enumerate(parts):
+            if part.solid is not None:
+                e = part.solid.elems.copy()
+                e[:, _GROUP] += group_off[k]
+                e[:, _SRC] += prim_off[k]
+                blocks.append(e)
+                grids.append((part.solid.grid, n))
+                n += e.shape[0]
+        for dim in (2, 3):
+            members = [(k, part.clouds[dim]) for k, part in enumerate(parts) if dim in part.clouds]
             if not members:
                 continue
-            pts = np.concatenate([prims[i].points for i in members])
-            src = np.repeat(members, [prims[i].points.shape[0] for i in members])
-            cluster = cluster_points(pts, link)
-            a = np.zeros((pts.shape[0], 3))
-            a[:, :dim] = pts
-            starts.append(a)
-            dirs.append(np.zeros_like(a))
-            m = np.empty((pts.shape[0], 4))
-            m[:, 0] = 1.0 if dim == 3 else 0.0
-            m[:, 1] = 0.0
-            m[:, 2] = group + cluster
-            m[:, 3] = src
-            meta.append(m)
-            group += int(cluster.max()) + 1
+            ids, count = _join_clusters([c.clusters for _, c in members])
+            for (k, cloud), gid in zip(members, ids, strict=True):
+                e = cloud.section.elems.copy()
+                e[:, _GROUP] = group + gid[cloud.clusters.point_cluster]
+                e[:, _SRC] += prim_off[k]
+                blocks.append(e)
+                grids.append((cloud.section.grid, n))
+                n += e.shape[0]
+            group += count
         self._field_count = group
-
-        los: list[FloatArray] = []
-        his: list[FloatArray] = []
-        if starts:
-            elems = _pack_elements(
-                np.concatenate(starts), np.concatenate(dirs), np.concatenate(meta), cs
-            )
-            self._elems = elems
-            rad = elems[:, _RAD : _RAD + 1]
-            ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
-            lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
-            hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
-            self._grid = _Grid(*_cell_pairs(lo, hi, cs))
-            los.append(lo.min(axis=0))
-            his.append(hi.max(axis=0))
-        if poly_tables:
-            self._poly_edges = np.concatenate(poly_tables)
-            sizes = [t.shape[0] for t in poly_tables]
+        los = [part.lo for part in parts if part.lo is not None]
+        his = [part.hi for part in parts if part.hi is not None]
+        if blocks:
+            self._elems = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+            self._grid = _GridSet(grids)
+        polys = [(k, part.polygons) for k, part in enumerate(parts) if part.polygons is not None]
+        if polys:
+            self._poly_edges = np.concatenate([pp.edges for _, pp in polys])
+            sizes = np.concatenate([np.diff(pp.start) for _, pp in polys])
             self._poly_start = np.concatenate(([0], np.cumsum(sizes))).astype(np.intp)
-            self._poly_group = np.asarray(poly_group, dtype=np.intp)
-            self._poly_src = np.asarray(poly_src, dtype=np.intp)
-            plo = np.array([t[:, _PX : _PY + 1].min(axis=0) for t in poly_tables])
-            phi = np.array([t[:, _PX : _PY + 1].max(axis=0) for t in poly_tables])
-            self._pgrid = _Grid(*_cell_pairs(plo, phi, cs))
-            los.append(plo.min(axis=0))
-            his.append(phi.max(axis=0))
+            self._poly_group = np.concatenate([pp.group + group_off[k] for k, pp in polys])
+            self._poly_src = np.concatenate([pp.src + prim_off[k] for k, pp in polys])
+            pgrids: list[tuple[_Grid, int]] = []
+            m = 0
+            for _, pp in polys:
+                pgrids.append((pp.grid, m))
+                m += pp.group.shape[0]
+            self._pgrid = _GridSet(pgrids)
         lo_all = np.min(los, axis=0)
         hi_all = np.max(his, axis=0)
         lo_all.setflags(write=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from apf_companion.codec.reports import ObstacleReport, encode_report
 from apf_companion.config import FeedsConfig, SourceConfig
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
-from apf_companion.geometry import Primitive
+from apf_companion.geometry import ObstacleSet, Primitive
 
 T = 1_765_500_000.0
 
@@ -307,6 +308,85 @@ class TestLimits:
             f.record_pose(now, np.zeros(3), 0.0)
         snap = f.snapshot(T + len(events) * 0.01)
         assert len(snap.sources) <= 4 and len(snap.obstacles.primitives) <= 8
+
+
+near = st.floats(-3.0, 3.0, allow_nan=False)
+near_point = st.lists(near, min_size=3, max_size=3)
+small_primitive = st.one_of(
+    near_point.map(lambda p: Primitive("point", np.array([p]))),
+    st.tuples(near_point, st.floats(0.1, 1.0)).map(
+        lambda a: Primitive("sphere", np.array([a[0]]), a[1])
+    ),
+    st.lists(near_point, min_size=1, max_size=15).map(lambda ps: Primitive("cloud", np.array(ps))),
+    st.lists(st.lists(near, min_size=2, max_size=2), min_size=1, max_size=15).map(
+        lambda ps: Primitive("cloud", np.array(ps))
+    ),
+)
+update = st.one_of(
+    st.tuples(
+        st.just("report"),
+        st.sampled_from("abc"),
+        st.lists(small_primitive, max_size=3),
+        st.sampled_from((0.05, 5.0)),
+    ),
+    st.tuples(st.just("dead"), st.sampled_from("abc")),
+    st.tuples(st.just("vehicle"), st.sampled_from("xy"), near_point),
+    st.tuples(st.just("wait"), st.sampled_from((0.02, 0.3))),
+)
+
+
+class TestIncrementalSnapshot:
+    @settings(max_examples=60, deadline=None)
+    @given(
+        updates=st.lists(update, min_size=1, max_size=12),
+        probes=st.lists(near_point, min_size=2, max_size=5),
+    )
+    def test_snapshot_answers_as_a_full_rebuild(
+        self, updates: list[tuple], probes: list[list[float]]
+    ) -> None:
+        """After any sequence of reports, clears, deaths, other vehicles and expiries, the
+        snapshot (which re-groups only the sources that changed) answers every distance,
+        nearest point and clearance exactly as a build of every primitive in force."""
+        feeds = FeedsConfig(default_ttl_s=1.0)
+        f = Fusion(feeds, 1.0)
+        entries: dict[str, tuple[list[Primitive], float]] = {}
+        vehicles: dict[str, tuple[list[float], float]] = {}
+        now = T
+        for u in updates:
+            now += 0.01  # every update is newer than the last, so none is refused as in flight
+            if u[0] == "report":
+                _, src, prims, ttl = u
+                assert f.accept(src, report(*prims, stamp=now, ttl=ttl), now)
+                entries[src] = (prims, now + ttl)
+            elif u[0] == "dead":
+                f.source_alive(u[1], False, now)
+                entries.pop(u[1], None)
+            elif u[0] == "vehicle":
+                f.other_vehicle(u[1], np.array(u[2]), now)
+                vehicles[u[1]] = (u[2], now + feeds.default_ttl_s)
+            else:
+                now += u[1]
+            for table in (entries, vehicles):
+                for key in [k for k, (_, expires) in table.items() if expires <= now]:
+                    del table[key]
+            got = f.snapshot(now).obstacles
+            spheres = [
+                Primitive("sphere", np.array([c]), feeds.other_vehicle_radius_m)
+                for c, _ in vehicles.values()
+            ]
+            want = ObstacleSet.build([p for ps, _ in entries.values() for p in ps] + spheres, 1.0)
+            assert got.field_count == want.field_count
+            assert [(p.kind, p.points.tolist(), p.radius) for p in got.primitives] == [
+                (p.kind, p.points.tolist(), p.radius) for p in want.primitives
+            ]
+            for a, b in itertools.pairwise(probes):
+                pa, pb = np.array(a), np.array(b)
+                assert got.distance(pa) == want.distance(pa)
+                assert got.segment_clearance(pa, pb) == want.segment_clearance(pa, pb)
+                g, w = got.query(pa, 1.0), want.query(pa, 1.0)
+                assert np.array_equal(g.distances, w.distances)
+                assert np.array_equal(g.points, w.points)
+                assert np.array_equal(g.normals, w.normals)
 
 
 class TestPurity:

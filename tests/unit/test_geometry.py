@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import InputError
@@ -484,3 +484,82 @@ class TestEmptyAndInput:
         """Something that is not a Primitive is an InputError naming its index."""
         with pytest.raises(InputError, match=r"primitives\[0\]"):
             ObstacleSet.build([{"type": "point"}])  # type: ignore[list-item]
+
+
+def assert_same_answers(got: ObstacleSet, want: ObstacleSet, probes: list[list[float]]) -> None:
+    """Every query of ``got`` answers exactly (same floats, same order) what ``want`` answers."""
+    assert got.field_count == want.field_count
+    assert got.primitives == want.primitives
+    if want.bounds is None:
+        assert got.bounds is None
+    else:
+        assert got.bounds is not None
+        assert np.array_equal(got.bounds[0], want.bounds[0])
+        assert np.array_equal(got.bounds[1], want.bounds[1])
+    for p, q in itertools.pairwise(probes):
+        if len(p) != len(q):
+            continue
+        pa, pb = np.array(p), np.array(q)
+        assert got.distance(pa) == want.distance(pa)
+        assert got.segment_clearance(pa, pb) == want.segment_clearance(pa, pb)
+        for r in (0.5, 1.0, 2.0):
+            g, w = got.query(pa, r), want.query(pa, r)
+            assert np.array_equal(g.distances, w.distances)
+            assert np.array_equal(g.points, w.points)
+            assert np.array_equal(g.normals, w.normals)
+            g_within, w_within = got.within(pa, r), want.within(pa, r)
+            assert [x.kind for x in g_within] == [x.kind for x in w_within]
+            for a, b in zip(g_within, w_within, strict=True):
+                assert np.array_equal(a.points, b.points)
+
+
+class TestMerge:
+    @SETTINGS
+    @given(
+        parts=st.lists(st.lists(primitives(), max_size=4), min_size=1, max_size=4),
+        probes=st.lists(st.one_of(point_of(2), point_of(3)), min_size=2, max_size=8),
+        cell=cell_sizes,
+    )
+    # Two points listed in one cell from opposite neighbours, in the two parts' reverse order.
+    @example(
+        parts=[
+            [
+                Primitive("point", np.array([[-0.05, -0.05]])),
+                Primitive("point", np.array([[9.5, 9.5]])),
+            ],
+            [Primitive("point", np.array([[1.05, 1.05]]))],
+        ],
+        probes=[[0.5, 0.5], [0.6, 0.5]],
+        cell=1.0,
+    )
+    def test_merge_of_parts_is_one_build(
+        self, parts: list[list[Primitive]], probes: list[list[float]], cell: float
+    ) -> None:
+        """Merging the parts prepared one by one answers every query exactly as one build of
+        all their primitives (distances, nearest points, normals, clearances, within)."""
+        prepared = [ObstacleSet.prepare(part, cell_size_m=cell) for part in parts]
+        merged = ObstacleSet.merge(prepared)
+        whole = ObstacleSet.build([p for part in parts for p in part], cell_size_m=cell)
+        assert_same_answers(merged, whole, probes)
+
+    def test_touching_clouds_of_two_parts_are_one_field_primitive(self) -> None:
+        """Two parts' clouds whose points lie within the link distance of each other merge
+        into one field primitive, as in one build; apart, they stay two."""
+        xs = np.linspace(0.0, 2.0, 21)
+        left = Primitive("cloud", np.c_[xs, np.zeros_like(xs)])
+        touching = Primitive("cloud", np.c_[xs + 2.05, np.zeros_like(xs)])
+        apart = Primitive("cloud", np.c_[xs + 5.0, np.zeros_like(xs)])
+        one = ObstacleSet.merge([ObstacleSet.prepare([left]), ObstacleSet.prepare([touching])])
+        two = ObstacleSet.merge([ObstacleSet.prepare([left]), ObstacleSet.prepare([apart])])
+        assert one.field_count == 1
+        assert two.field_count == 2
+        assert len(one.query(np.array([2.02, 0.3]), 1.0)) == 1
+
+    def test_parts_of_different_cell_sizes_refused(self) -> None:
+        """Parts prepared for different grids cannot be merged (InputError naming parts)."""
+        a = ObstacleSet.prepare([Primitive("point", np.array([[0.0, 0.0]]))], cell_size_m=1.0)
+        b = ObstacleSet.prepare([Primitive("point", np.array([[1.0, 0.0]]))], cell_size_m=0.5)
+        with pytest.raises(InputError, match="parts"):
+            ObstacleSet.merge([a, b])
+        with pytest.raises(InputError, match="parts"):
+            ObstacleSet.merge([])
