@@ -446,7 +446,7 @@ def _nearest(near: Any) -> float:
 
 def _standoff(params: PlannerParams) -> float:
     """The distance kept from the surface while following it: a step, or a quarter of g0."""
-    return params.robot_radius_m + max(params.step, 0.25 * params.g0)
+    return params.robot_radius_m + max(params.step, 0.125 * params.g0)
 
 
 def _follow_radius(params: PlannerParams) -> float:
