@@ -25,6 +25,7 @@ from apf_companion.config import Config
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
 from apf_companion.geo import global_to_ned, ned_to_global
+from apf_companion.geometry import FloatArray
 from apf_companion.links.mavlink import CommandHandle, MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
@@ -300,9 +301,18 @@ class Daemon:
             # (3 s) after the last message (ModeGuided::posvel_control_run feeds it through
             # AC_PosControl::input_pos_vel_accel_xy, which integrates it), so a companion that
             # dies mid-stream would leave the vehicle flying on at the feed-forward speed. A
-            # position-only target is held where it is: ArduPilot gets no feed-forward.
-            velocity = None if vs.flavor == "ardupilot" else decision.velocity
-            mav.send_position_target(decision.setpoint, velocity, decision.yaw_rad)
+            # position-only target is held where it is: ArduPilot gets no feed-forward. PX4 drops
+            # out of OFFBOARD after COM_OF_LOSS_T without setpoints; it gets the feed-forward with
+            # the position it leads to (see service.feed_forward_target).
+            target: FloatArray | None = decision.setpoint
+            velocity: FloatArray | None = None
+            if vs.flavor != "ardupilot" and vin.position is not None:
+                target = service.feed_forward_target(
+                    decision, vin.position, 1.0 / self.config.control.rate_hz
+                )
+                velocity = decision.velocity
+            assert target is not None
+            mav.send_position_target(target, velocity, decision.yaw_rad)
             self.counters.setpoints_sent += 1
             if self._streaming_since_m is None:
                 self._streaming_since_m = now_m

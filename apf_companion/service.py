@@ -206,6 +206,25 @@ def stop_point(
     return position + velocity * (speed / (2.0 * max_accel_m_s2))
 
 
+def feed_forward_target(
+    decision: Decision, position: FloatArray, period_s: float
+) -> FloatArray | None:
+    """The position to send with ``decision``'s velocity feed-forward (PX4's position+velocity
+    setpoint): where that velocity takes the vehicle in one control period, never past the
+    carrot. PX4's position controller flies the feed-forward plus a P correction towards the
+    position (vel_sp = vel_ff + MPC_XY_P * (pos_sp - pos)): a carrot metres ahead would add its
+    whole correction on top of the speed the service limited, and the vehicle would close on
+    an obstacle faster than it can stop. A hold (no velocity) is sent as it is."""
+    if decision.setpoint is None or decision.velocity is None:
+        return decision.setpoint
+    speed = float(np.linalg.norm(decision.velocity))
+    offset = decision.setpoint - position
+    distance_m = float(np.linalg.norm(offset))
+    if speed * period_s >= distance_m:
+        return decision.setpoint
+    return position + decision.velocity * period_s
+
+
 def speed_limit(clearance_m: float, settings: ServiceSettings) -> float:
     """The speed from which the vehicle can still stop before the keep-out (v^2 = 2 a d);
     ``clearance_m`` is the distance from the vehicle's centre to the nearest surface."""

@@ -52,6 +52,7 @@ KEEP_OUT_M = BODY_RADIUS_M + SAFETY_MARGIN_M  # the planner's robot radius, and 
 G0_M = 2.0  # planner influence distance
 STEP_M = 0.2  # planner step
 GOAL_TOLERANCE_M = 0.3
+REACHED_SLACK_M = 0.3  # full stack: the vehicle may settle this far past the daemon's tolerance
 MAX_STEPS = 3000  # offline: 600 m of steps, 40 times the longest straight line
 WALL_RADIUS_M = 0.1  # walls are segments of this inflation radius (20 cm thick)
 CLEAR_ENDS_M = KEEP_OUT_M + 0.1  # start and goal keep at least this from every surface
@@ -306,7 +307,7 @@ def fly_full_stack(world: CampaignWorld, tmp: Path, flavor: str = "ardupilot") -
     done = [s["stamp"] for s in statuses if s["state"] == "reached"]
     flight_s = done[0] - stamps[0] if reached and stamps and done else math.nan
     at_goal = float(np.linalg.norm(np.array(truth.position[:2]) - world.goal))
-    reached = reached and at_goal <= GOAL_TOLERANCE_M + 0.3
+    reached = reached and at_goal <= GOAL_TOLERANCE_M + REACHED_SLACK_M
     collided = truth.collisions > 0 or any(line.get("collision") for line in ticks)
     return Outcome(
         world.name,

@@ -8,6 +8,8 @@ import pytest
 
 from benchmarks.campaign import (
     FULL_LENGTH_M,
+    GOAL_TOLERANCE_M,
+    REACHED_SLACK_M,
     Summary,
     first_world,
     fly_full_stack,
@@ -51,4 +53,6 @@ def test_full_stack_flies_a_campaign_world(
     assert outcome.reached, outcome.detail
     assert not outcome.collided
     assert outcome.min_clearance_m > 0.0
-    assert outcome.path_m >= world.reference_m * (1.0 - 1e-3)
+    # The reference runs to the goal itself; a flight counts as reached anywhere within the
+    # tolerance of it (and the stub's slack), so it may end that much short of the reference.
+    assert outcome.path_m >= world.reference_m - (GOAL_TOLERANCE_M + REACHED_SLACK_M)

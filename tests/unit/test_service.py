@@ -22,6 +22,7 @@ from apf_companion.service import (
     ServiceState,
     VehicleInput,
     cancel,
+    feed_forward_target,
     request_takeoff,
     set_waypoints,
     speed_limit,
@@ -199,6 +200,43 @@ class TestStopPoint:
         np.testing.assert_allclose(np.linalg.norm(offset), speed**2 / (2 * accel), atol=1e-9)
         if speed > 1e-6:
             np.testing.assert_allclose(offset @ velocity, np.linalg.norm(offset) * speed, rtol=1e-9)
+
+
+class TestFeedForwardTarget:
+    def _decision(self, setpoint: FloatArray | None, velocity: FloatArray | None) -> Decision:
+        return Decision("navigating", None, setpoint, velocity, None, "moving", math.inf, None)
+
+    def test_a_hold_is_sent_as_it_is(self) -> None:
+        """No feed-forward: the position is the hold point itself."""
+        point = vec(1.0, 2.0, ALT)
+        got = feed_forward_target(self._decision(point, None), vec(0.0, 0.0, ALT), 0.05)
+        assert got is not None
+        np.testing.assert_array_equal(got, point)
+
+    @given(
+        carrot=st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+        speed=st.floats(0.0, 5.0),
+        period=st.floats(0.01, 0.5),
+    )
+    def test_leads_by_one_period_along_the_velocity_never_past_the_carrot(
+        self, carrot: list[float], speed: float, period: float
+    ) -> None:
+        """The position sent with a feed-forward is one period of that velocity ahead of the
+        vehicle (so PX4's P correction adds nearly nothing to the limited speed), or the carrot
+        when that is nearer."""
+        position = vec(0.5, -0.5, ALT)
+        target = vec(*carrot)
+        offset = target - position
+        distance = float(np.linalg.norm(offset))
+        assume(distance > 1e-6)
+        velocity = offset / distance * speed
+        got = feed_forward_target(self._decision(target, velocity), position, period)
+        assert got is not None
+        lead = float(np.linalg.norm(got - position))
+        assert lead <= distance + 1e-9
+        np.testing.assert_allclose(lead, min(speed * period, distance), atol=1e-9)
+        if lead > 1e-9:  # along the velocity, towards the carrot
+            np.testing.assert_allclose((got - position) @ offset, lead * distance, rtol=1e-9)
 
 
 class TestNavigating:
