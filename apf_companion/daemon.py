@@ -466,6 +466,8 @@ class Daemon:
             self._takeoff_requested = True
             log.info("take-off to %.1f m planned before the mission", altitude)
         if cfg.auto_mode and vs.mode != mode:
+            if not fresh:
+                return  # both refuse GUIDED / OFFBOARD until their position estimate is ready
             if mode == "OFFBOARD" and (
                 self._streaming_since_m is None
                 or now_m - self._streaming_since_m < PX4_STREAM_BEFORE_OFFBOARD_S

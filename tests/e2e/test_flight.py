@@ -16,9 +16,11 @@ WORLDS = Path(__file__).parent / "worlds"
 def test_flies_around_an_obstacle_known_only_from_the_feed(tmp_path: Path, flavor: str) -> None:
     """Armed, taken off and flown to the goal by the daemon; the stub's world saw no collision."""
     with rig(tmp_path, WORLDS / "post.yaml", flavor=flavor) as r:
-        r.start_daemon_thread({"mission": {"goal": [8.0, 0.0]}})
+        daemon = r.start_daemon_thread({"mission": {"goal": [8.0, 0.0]}})
         reached = r.wait_state("reached")
         truth = r.sitl.truth()
+        # Mode, arming and take-off were each asked once the autopilot could accept them.
+        assert daemon.last_error is None, daemon.last_error
         assert np.linalg.norm(np.array(truth.position[:2]) - [8.0, 0.0]) < 0.6
         assert reached["sources"]["sitl"]["count"] >= 0
         log = r.sitl_log()
