@@ -243,6 +243,8 @@ _ROTATIONS_DEG = (
 )
 _SHORTENINGS = (1.0, 0.5, 0.25)
 _SAFETY_MARGIN_STEPS = 1e-6
+# Rays probed either side of the goal direction to choose the side to follow (degrees).
+_PROBE_DEG = tuple(range(10, 181, 10))
 # Boundary following halves its standoff after each full loop down to this fraction of it.
 _MIN_STANDOFF_FRACTION = 0.2
 # Boundary following gives up (blocked) after this many steps of one escape; it also ends
@@ -358,6 +360,17 @@ def plan_step(
     force = fld.force
     norm = math.sqrt(float(force @ force))
     heading = force / norm if norm > 0 else zero
+    # The goal-line shortcut (ours, like the escape): with m = 2 far from the goal the repulsion
+    # is rho_g^2 times the classic one, so the force turns the walker away from an obstacle it
+    # would pass anyway and holds it near g0 off every surface (campaign: a detour of about a fifth
+    # of the shortest path). Where the line to the goal is free as far as the follow radius
+    # (the escape's own leave test), step along it: the field steers only where that line is
+    # blocked, and the walker passes obstacles at the standoff instead of at g0. Local: the check
+    # looks no farther than the escape does, and _safe_step still checks the step itself.
+    shortcut = params.escape and fld.f_rep.any() and rho_g > 0.0
+    if shortcut and _goal_line_free(x, g, rho_g, obstacles, params, _follow_radius(params)):
+        heading = offset / rho_g
+        norm = 1.0
     scale = 1.0
     equilibrium = norm == 0.0
     reversal = False
@@ -530,6 +543,12 @@ def _look_ahead(params: PlannerParams, state: PlannerState) -> float:
     return state.follow_standoff_m + 2.0 * params.step
 
 
+def _free_margin(params: PlannerParams) -> float:
+    """The clearance a line needs to count as free: a quarter of the standoff's margin."""
+    rr = params.robot_radius_m
+    return rr + 0.25 * (_standoff(params) - rr)
+
+
 def _goal_line_free(
     x: FloatArray,
     g: FloatArray,
@@ -542,8 +561,7 @@ def _goal_line_free(
     check, so its cost does not grow with the distance to the goal), keeps a quarter of the
     standoff's margin (a narrow passage such as S1's ring passes, a grazing tangent does not),
     or, for a goal nearer an obstacle than that, the goal's own clearance."""
-    rr = params.robot_radius_m
-    needed = rr + 0.25 * (_standoff(params) - rr)
+    needed = _free_margin(params)
     to_goal = rho_g <= radius
     end = g if to_goal else x + (radius / rho_g) * (g - x)
     clr = obstacles.segment_clearance(x, end)
@@ -601,8 +619,12 @@ def _direct_step(
     normal = near_follow.normals[int(np.argmin(near_follow.distances))]
     tangent = np.zeros_like(x)
     tangent[0], tangent[1] = -normal[1], normal[0]
-    # Follow the side that turns less away from the goal; an exact tie goes left (deterministic).
-    side = 1 if float(tangent @ heading) >= 0.0 else -1
+    # Follow the side whose way round looks shorter (see _probe_side); when neither side opens
+    # within the follow radius (a long wall), the side that turns less away from the goal, an
+    # exact tie going left (deterministic).
+    side = _probe_side(x, g, heading, obstacles, params)
+    if not side:
+        side = 1 if float(tangent @ heading) >= 0.0 else -1
     new = state._replace(
         mode="follow",
         hit_point=tuple(x.tolist()),
@@ -615,6 +637,36 @@ def _direct_step(
         follow_standoff_m=_standoff(params),
     )
     return _follow_step(x, g, obstacles, params, new, near_follow, result, leave=False)
+
+
+def _probe_side(
+    x: FloatArray, g: FloatArray, heading: FloatArray, obstacles: Obstacles, params: PlannerParams
+) -> int:
+    """The side to follow from a hit (1 or -1, as ``follow_side``), or 0 when neither opens.
+
+    Tangent Bug's choice with a range sensor of the follow radius: on each side, the first ray
+    turned from the goal direction (in _PROBE_DEG steps) that is free as far as that radius
+    (the margin of _goal_line_free) ends at a point round the obstacle's edge as seen from here;
+    the side whose point is nearer the goal is the shorter way round. The nearest-surface
+    tangent alone picks the side of the local slope, which at a wall met off its middle is
+    often the long way (campaign: that choice was about half of the escape's excess).
+    """
+    radius = _follow_radius(params)
+    needed = _free_margin(params)
+    best: tuple[float, int] | None = None
+    for side in (1, -1):
+        for degrees in _PROBE_DEG:
+            # follow_side 1 turns the tangent counter-clockwise from the outward normal, which
+            # with the obstacle ahead is a clockwise turn from the goal direction.
+            direction = _rotate(heading, math.radians(-side * degrees))
+            end = x + radius * direction
+            if obstacles.segment_clearance(x, end) >= needed:
+                rest = g - end
+                left_m = math.sqrt(float(rest @ rest))
+                if best is None or left_m < best[0]:  # a tie keeps side 1 (deterministic)
+                    best = (left_m, side)
+                break
+    return 0 if best is None else best[1]
 
 
 def _follow_step(

@@ -242,6 +242,22 @@ class TestStepRule:
         result = plan_step(np.zeros(2), np.array([3.0, 0.0]), world, params, PlannerState.initial())
         assert result.setpoint[0] < 0.5
 
+    @pytest.mark.parametrize("kind", ["apf", "modified"])
+    def test_steps_along_the_goal_line_where_it_is_free(self, kind: PlannerKind) -> None:
+        """An obstacle beside the line repels, yet the line to the goal is free: the step goes
+        straight at the goal (the shortcut) with the escape on, along the force with it off."""
+        world = ObstacleSet.build([Primitive("sphere", np.array([[1.5, 1.2]]), 0.3)])
+        x, goal = np.zeros(2), np.array([8.0, 0.0])
+        on = PlannerParams(kind=kind, g0=2.0, step=0.2, robot_radius_m=0.3)
+        result = plan_step(x, goal, world, on, PlannerState.initial())
+        assert np.any(result.f_rep)
+        assert np.allclose(result.heading, [1.0, 0.0])
+        off = replace(on, escape=False)
+        plain = plan_step(x, goal, world, off, PlannerState.initial())
+        force = plain.f_att + plain.f_rep
+        assert np.allclose(plain.heading, force / np.linalg.norm(force))
+        assert plain.heading[1] < -1e-3
+
     @pytest.mark.parametrize("seed", range(12))
     @pytest.mark.parametrize("kind", ["apf", "modified"])
     def test_no_step_comes_closer_than_robot_radius_in_random_fields(
@@ -306,6 +322,20 @@ class TestStallAndEscape:
         assert np.array_equal(positions[-1], self.goal)
         for a, b in itertools.pairwise(positions):
             assert world.segment_clearance(a, b) > 0.2
+
+    def test_escape_goes_round_the_nearer_end_of_a_wall(self) -> None:
+        """A wall across the line, with a short end on one side and a long one on the other (the
+        field stalls on the line, where the local tangent is a tie): the escape
+        follows it round the short end, the side the probe finds shorter."""
+        wall = Primitive("segment", np.array([[5.0, 1.2], [5.0, -6.0]]))
+        world = ObstacleSet.build([wall], cell_size_m=1.0)
+        params = PlannerParams(g0=2.0, step=0.2, robot_radius_m=0.6)
+        positions, results = walk(self.start, self.goal, world, params, max_steps=3000)
+        assert "escaping" in {r.status for r in results}
+        assert np.array_equal(positions[-1], self.goal)
+        assert min(p[1] for p in positions) > -1.0  # never down the long side
+        for a, b in itertools.pairwise(positions):
+            assert world.segment_clearance(a, b) > 0.6
 
     def test_goal_inside_a_closed_ring_is_blocked_not_a_crash(self) -> None:
         """A goal walled in by a closed ring: the escape goes round once, then reports blocked."""
