@@ -455,31 +455,19 @@ def _back_away(
     (``name``: the state shown meanwhile, navigating with a goal, holding without one).
     ``clear_to_m``: the distance from the vehicle's centre to reach (default the keep-out)."""
     keep_out_m = settings.keep_out_m if clear_to_m is None else clear_to_m
+
+    def hold(reason: str) -> tuple[Decision, ServiceState]:
+        return _hold(state, "holding", reason, nearest_m, goal, settings, (position, None, None))
+
     near = obstacles.query(position, keep_out_m)
     if near.distances.shape[0] == 0:
-        return _hold(
-            state,
-            "holding",
-            "obstacle inside the safety margin",
-            nearest_m,
-            goal,
-            settings,
-            (position, None, None),
-        )
+        return hold("obstacle inside the safety margin")
     # Sum of the normals of everything inside the margin, weighted by how deep it is.
     depth = keep_out_m - near.distances
     away = (near.normals * depth[:, None]).sum(axis=0)
     norm = float(np.linalg.norm(away))
     if norm == 0.0:
-        return _hold(
-            state,
-            "holding",
-            "obstacle inside the safety margin, no way out",
-            nearest_m,
-            goal,
-            settings,
-            (position, None, None),
-        )
+        return hold("obstacle inside the safety margin, no way out")
     away = away / norm
     needed_m = keep_out_m - nearest_m + 0.1 * settings.safety_margin_m
     # Away from one obstacle may be towards another (a pinch between two): the move never comes
@@ -489,15 +477,7 @@ def _back_away(
         if obstacles.segment_clearance(position, target) >= nearest_m - 1e-9:
             break
     else:
-        return _hold(
-            state,
-            "holding",
-            "obstacle inside the safety margin, no way out",
-            nearest_m,
-            goal,
-            settings,
-            (position, None, None),
-        )
+        return hold("obstacle inside the safety margin, no way out")
     reason = f"backing away: obstacle {nearest_m:.2f} m from the vehicle centre"
     speed = min(settings.max_speed_m_s, 0.5)
     decision = Decision(

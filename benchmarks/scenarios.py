@@ -48,7 +48,8 @@ def _with(scenario: Scenario, escape: bool) -> Scenario:
     return replace(scenario, planner=replace(scenario.planner, escape=escape))
 
 
-def _s1_phase(scenario: Scenario, phase_rad: float) -> Scenario:
+def s1_phase(scenario: Scenario, phase_rad: float) -> Scenario:
+    """S1 with its ring of 10 points (radius 0.18 m about (10, 10)) turned by ``phase_rad``."""
     ring = tuple(
         Primitive(
             "point",
@@ -103,7 +104,7 @@ def main() -> None:
     print(f"\nS1 over {args.phases} ring phases (evenly spaced over the ring's 36 degree period):")
     for escape in (False, True):
         for kind in ("apf", "modified"):
-            results = [run(_with(_s1_phase(base, p), escape), kind) for p in phases]
+            results = [run(_with(s1_phase(base, p), escape), kind) for p in phases]
             reached = [r for r in results if r.reached]
             mean_steps = np.mean([r.steps for r in reached]) if reached else math.nan
             collided = sum(r.collided for r in results)

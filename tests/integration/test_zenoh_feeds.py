@@ -238,7 +238,8 @@ class TestPolicies:
         token = feed.liveliness().declare_token(f"apf/{VID}/obstacles/lidar")
         put_report(publisher(feed, f"apf/{VID}/obstacles/lidar"), point(1, 0), ttl=60.0)
         service.wait_for(lambda: not service.snapshot().held, "the report")
-        assert service.snapshot().sources["lidar"].alive is True
+        # The token's liveliness event travels apart from the report and may come after it.
+        service.wait_for(lambda: service.snapshot().sources["lidar"].alive is True, "the token")
         token.undeclare()
         service.wait_for(lambda: service.snapshot().held, "death")
         snap = service.snapshot()

@@ -16,7 +16,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import ScenarioError
-from apf_companion.geometry import Primitive
 from apf_companion.planner import PlannerKind
 from apf_companion.scenario import (
     SCENARIO_DIR,
@@ -26,6 +25,7 @@ from apf_companion.scenario import (
     resolve_scenario,
 )
 from apf_companion.simulate import run
+from benchmarks.scenarios import s1_phase
 
 BUNDLED = sorted(SCENARIO_DIR.glob("*.yaml"))
 MINIMAL: dict[str, Any] = {"start": [0, 0], "goal": [1, 1]}
@@ -49,22 +49,7 @@ def with_escape(scenario: Scenario, escape: bool) -> Scenario:
 
 def s1_with_phase(phase_rad: float) -> Scenario:
     """S1 with its ring of 10 points turned by ``phase_rad``."""
-    base = load_scenario(resolve_scenario("s1-ring"))
-    ring = tuple(
-        Primitive(
-            "point",
-            np.array(
-                [
-                    [
-                        10 + 0.18 * math.cos(phase_rad + k * math.pi / 5),
-                        10 + 0.18 * math.sin(phase_rad + k * math.pi / 5),
-                    ]
-                ]
-            ),
-        )
-        for k in range(10)
-    )
-    return replace(base, obstacles=ring)
+    return s1_phase(load_scenario(resolve_scenario("s1-ring")), phase_rad)
 
 
 class TestLoader:
