@@ -214,6 +214,17 @@ class _GridSet:
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
+def _distinct(idx: np.ndarray, n: int) -> np.ndarray:
+    """The distinct values of ``idx`` (indices below ``n``), ascending: by a mask over the n
+    elements when the list is long enough for that to be cheaper than a sort (a block of many
+    cells lists a dense cloud's points several times over), else by np.unique."""
+    if idx.shape[0] * 16 < n:
+        return np.unique(idx)
+    mask = np.zeros(n, dtype=bool)
+    mask[idx] = True
+    return np.flatnonzero(mask)
+
+
 def _distinct_cells(grids: list[_Grid]) -> int:
     """How many cells the grids list together (a cell several list counts once)."""
     if not grids:
@@ -613,6 +624,7 @@ class _Table:
         "A",
         "AD",
         "D",
+        "_unique_groups",
         "e",
         "group",
         "has_rad",
@@ -620,23 +632,31 @@ class _Table:
         "n",
         "points_only",
         "rad",
-        "unique_groups",
     )
 
     def __init__(self, rows: FloatArray, dim: int) -> None:
         self.n = int(rows.shape[0])
         self.A: FloatArray = np.ascontiguousarray(rows[:, _AX : _AX + dim])
         self.D: FloatArray = np.ascontiguousarray(rows[:, _DX : _DX + dim])
-        self.e: FloatArray = np.einsum("ij,ij->i", self.D, self.D)
-        self.inv: FloatArray = np.divide(
-            1.0, self.e, out=np.zeros_like(self.e), where=self.e > _TINY_LEN2
-        )
-        self.AD: FloatArray = np.einsum("ij,ij->i", self.A, self.D)
+        self.points_only = not bool(self.D.any())
+        if self.points_only:  # a cloud's points: the segment terms are never read
+            self.e = self.inv = self.AD = np.zeros(self.n)
+        else:
+            self.e = np.einsum("ij,ij->i", self.D, self.D)
+            self.inv = np.divide(1.0, self.e, out=np.zeros_like(self.e), where=self.e > _TINY_LEN2)
+            self.AD = np.einsum("ij,ij->i", self.A, self.D)
         self.rad: FloatArray = np.ascontiguousarray(rows[:, _RAD])
         self.group: FloatArray = np.ascontiguousarray(rows[:, _GROUP])
-        self.points_only = not bool(self.D.any())
         self.has_rad = bool(self.rad.any())
-        self.unique_groups = int(np.unique(self.group).shape[0]) == self.n
+        self._unique_groups: bool | None = None
+
+    @property
+    def unique_groups(self) -> bool:
+        """Whether every element is a field primitive of its own (computed on first use: a
+        sort of the groups, which a block used only for distances never needs)."""
+        if self._unique_groups is None:
+            self._unique_groups = int(np.unique(self.group).shape[0]) == self.n
+        return self._unique_groups
 
     def at_point(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Offset from each element's axis to q, its length, and the signed surface distance."""
@@ -700,7 +720,7 @@ class _Block:
     2-D queries: planar ones and the horizontal projection of 3-D ones), the planar and the 3-D
     elements apart (for 3-D queries), and the polygon ids."""
 
-    __slots__ = ("flat", "hi_x", "hi_y", "lo_x", "lo_y", "pids", "planar", "spatial")
+    __slots__ = ("_flat", "_rows", "hi_x", "hi_y", "lo_x", "lo_y", "pids", "planar", "spatial")
 
     def __init__(
         self, rows: FloatArray, pids: np.ndarray, lo_x: float, lo_y: float, hi_x: float, hi_y: float
@@ -708,10 +728,12 @@ class _Block:
         # The square [lo, hi] (x, y) whose every obstacle surface point is listed here.
         self.lo_x, self.lo_y, self.hi_x, self.hi_y = lo_x, lo_y, hi_x, hi_y
         planar = rows[:, _W] == 0
-        self.flat = _Table(rows, 2) if rows.shape[0] else None
         self.planar = _Table(rows[planar], 2) if planar.any() else None
         self.spatial = _Table(rows[~planar], 3) if not planar.all() else None
         self.pids = pids
+        # The 2-D table of every element, made on the first 2-D query (the daemon's are 3-D).
+        self._rows = rows
+        self._flat: _Table | None = None
 
     def margin(self, lo_x: float, lo_y: float, hi_x: float, hi_y: float) -> float:
         """How far beyond the box [lo, hi] this block is complete (negative if it sticks out)."""
@@ -720,7 +742,13 @@ class _Block:
     def tables(self, dim: int) -> tuple[_Table, ...]:
         """The tables a query of dimension ``dim`` evaluates."""
         if dim == 2:
-            return (self.flat,) if self.flat is not None else ()
+            if not self._rows.shape[0]:
+                return ()
+            flat = self._flat
+            if flat is None:
+                flat = self.planar if self.spatial is None else None
+                self._flat = flat = flat if flat is not None else _Table(self._rows, 2)
+            return (flat,)
         return tuple(t for t in (self.planar, self.spatial) if t is not None)
 
 
@@ -1161,7 +1189,7 @@ class ObstacleSet:
             idx, pids = self._gather_cells(
                 ix - halo + 1, iy - halo + 1, ix + halo - 1, iy + halo - 1
             )
-            idx = np.unique(idx)
+            idx = _distinct(idx, self._elems.shape[0])
             pids = np.unique(pids)
         block = _Block(self._elems[idx], pids, lo_x, lo_y, hi_x, hi_y)
         if idx.shape[0] <= _BLOCK_CACHE_MAX_ELEMENTS:
@@ -1281,8 +1309,23 @@ class ObstacleSet:
             return math.inf
         return self._search(pa, pb, along=True)
 
-    def _search(self, pa: FloatArray, pb: FloatArray, along: bool) -> float:
-        """Least signed distance to the point pa (along=False) or the segment pa -> pb."""
+    def segment_clear(self, a: FloatArray, b: FloatArray, clearance_m: float) -> bool:
+        """Whether every point of the segment a -> b is at least ``clearance_m`` from every
+        surface: `segment_clearance` >= ``clearance_m``, decided as soon as the nearest elements
+        settle it (often from a smaller block than the exact value needs)."""
+        pa = _as_query(a, "a")
+        pb = _as_query(b, "b")
+        if pa.shape != pb.shape:
+            raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
+        if self._bounds is None:
+            return True
+        return self._search(pa, pb, along=True, enough=float(clearance_m)) >= clearance_m
+
+    def _search(
+        self, pa: FloatArray, pb: FloatArray, along: bool, enough: float = math.inf
+    ) -> float:
+        """Least signed distance to the point pa (along=False) or the segment pa -> pb; with
+        ``enough``, a value >= ``enough`` (not the least) once the least is known to be."""
         cs = self._cs
         al = pa.tolist()
         bl = pb.tolist()
@@ -1322,8 +1365,11 @@ class ObstacleSet:
                         best = min(best, _polygon_along(pa[:2], pb[:2], self._poly_rows(pid)))
                 else:
                     best = min(best, float(self._polygons_at(pa, block.pids)[0].min()))
-            if best <= margin:
-                return best
+            if best <= margin or margin >= enough:
+                # Everything outside this block's square is farther than the margin.
+                return best if best <= margin else max(margin, enough)
+            if best < enough < math.inf:
+                return best  # already below: a larger block only finds less
 
     def within(self, position: FloatArray, radius_m: float) -> tuple[Primitive, ...]:
         """The primitives as given whose surface lies within ``radius_m`` of ``position``, in

@@ -133,6 +133,9 @@ class Obstacles(Protocol):
     def segment_clearance(self, a: FloatArray, b: FloatArray) -> float:
         """The smallest signed surface distance anywhere on the segment a -> b."""
 
+    def segment_clear(self, a: FloatArray, b: FloatArray, clearance_m: float) -> bool:
+        """Whether `segment_clearance` is at least ``clearance_m`` (decided with less work)."""
+
     def distance(self, position: FloatArray) -> float:
         """The signed surface distance of the nearest obstacle (inf if none)."""
 
@@ -564,10 +567,13 @@ def _goal_line_free(
     needed = _free_margin(params)
     to_goal = rho_g <= radius
     end = g if to_goal else x + (radius / rho_g) * (g - x)
+    # The margin lies a quarter step or more above _clear's bound: one test decides both.
+    if obstacles.segment_clear(x, end, needed - 1e-9):
+        return True
+    if not to_goal:
+        return False
     clr = obstacles.segment_clearance(x, end)
-    if to_goal and clr < needed:
-        needed = min(needed, obstacles.distance(g))
-    return _clear(clr, params) and clr >= needed - 1e-9
+    return _clear(clr, params) and clr >= min(needed, obstacles.distance(g)) - 1e-9
 
 
 def _direct_step(

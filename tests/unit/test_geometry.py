@@ -320,9 +320,37 @@ class TestSegmentClearance:
         ]
         sampled = min(ref_set_distance(prims, s) for s in samples)
         half_spacing = math.dist(a, b) / n / 2
-        assert sampled - half_spacing - 1e-9 <= got <= sampled + 1e-9
-        assert got <= obstacles.distance(np.array(a)) + 1e-12
-        assert got <= obstacles.distance(np.array(b)) + 1e-12
+        # Rounding: the closest points of two nearly parallel segments are solved from a
+        # denominator near 0 (a 1.1 m wall and a 1 m segment 6e-8 m off parallel, meeting at an
+        # end: 7e-10 m instead of 0). A nanometre is far below anything the planner resolves.
+        eps = 1e-8
+        assert sampled - half_spacing - eps <= got <= sampled + eps
+        assert got <= obstacles.distance(np.array(a)) + eps
+        assert got <= obstacles.distance(np.array(b)) + eps
+
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=6),
+        dim=st.sampled_from((2, 3)),
+        data=st.data(),
+        cell=cell_sizes,
+        needed=st.floats(-0.5, 3.0),
+    )
+    def test_segment_clear_decides_as_the_exact_clearance(
+        self,
+        prims: list[Primitive],
+        dim: int,
+        data: st.DataObject,
+        cell: float,
+        needed: float,
+    ) -> None:
+        """segment_clear(a, b, c) is segment_clearance(a, b) >= c, though it may stop early."""
+        a = np.array(data.draw(point_of(dim)))
+        b = np.array(data.draw(point_of(dim)))
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        exact = obstacles.segment_clearance(a, b)
+        assume(abs(exact - needed) > 1e-9)  # rounding at the boundary may go either way
+        assert obstacles.segment_clear(a, b, needed) == (exact >= needed)
 
     @SETTINGS
     @given(
