@@ -248,6 +248,10 @@ _SHORTENINGS = (1.0, 0.5, 0.25)
 _SAFETY_MARGIN_STEPS = 1e-6
 # Rays probed either side of the goal direction to choose the side to follow (degrees).
 _PROBE_DEG = tuple(range(10, 181, 10))
+# At a hit, boundary following is simulated this many steps on each side to choose the side.
+_SIDE_LOOK_AHEAD_STEPS = 40
+# A look-ahead that comes back this close (step lengths) to a point it passed has no way on.
+_REVISIT_STEPS = 0.5
 # Boundary following halves its standoff after each full loop down to this fraction of it.
 _MIN_STANDOFF_FRACTION = 0.2
 # Boundary following gives up (blocked) after this many steps of one escape; it also ends
@@ -625,24 +629,103 @@ def _direct_step(
     normal = near_follow.normals[int(np.argmin(near_follow.distances))]
     tangent = np.zeros_like(x)
     tangent[0], tangent[1] = -normal[1], normal[0]
-    # Follow the side whose way round looks shorter (see _probe_side); when neither side opens
-    # within the follow radius (a long wall), the side that turns less away from the goal, an
-    # exact tie going left (deterministic).
-    side = _probe_side(x, g, heading, obstacles, params)
-    if not side:
-        side = 1 if float(tangent @ heading) >= 0.0 else -1
     new = state._replace(
         mode="follow",
         hit_point=tuple(x.tolist()),
         hit_distance_m=rho_g,
         hit_clearance_m=float(near_follow.distances.min()),
         loops=0,
-        follow_side=side,
         follow_steps=0,
         left_hit=False,
         follow_standoff_m=_standoff(params),
     )
+    # Follow the side whose way round is shorter, by a look-ahead of the follower itself (see
+    # _look_ahead_side); when that ties (a symmetric wall), the side whose probe ray opens nearer
+    # the goal (see _probe_side); when neither ray opens within the follow radius, the side that
+    # turns less away from the goal, an exact tie going left (deterministic).
+    side = _look_ahead_side(x, g, obstacles, params, new, near_follow, result)
+    if not side:
+        side = _probe_side(x, g, heading, obstacles, params)
+    if not side:
+        side = 1 if float(tangent @ heading) >= 0.0 else -1
+    new = new._replace(follow_side=side)
     return _follow_step(x, g, obstacles, params, new, near_follow, result, leave=False)
+
+
+def _look_ahead_side(
+    x: FloatArray,
+    g: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    hit: PlannerState,
+    near: Any,
+    result: _ResultFn,
+) -> int:
+    """The side to follow from a hit (1 or -1, as ``follow_side``), or 0 on a tie.
+
+    Each side's follow is simulated with the follower's own step (pure, at most
+    _SIDE_LOOK_AHEAD_STEPS steps) until Bug2's leave rule would let it go; its cost is the path so
+    far plus the straight distance left to the goal, a lower bound on the way round that side.
+    The cheaper side wins. Rays from the hit (_probe_side) cross a gap in a wall at a slant and
+    rarely count it as open, so alone they choose the way round the wall's far end about as often
+    as the gap (campaign gap worlds flown offline at the daemon's planning radius 0.75: median
+    path ratio 1.64 with the rays alone, 1.23 with this look-ahead).
+    """
+    costs = []
+    bound = math.inf  # the second side stops once its lower bound exceeds the first side's cost
+    for side in (1, -1):
+        cost = _follow_cost(
+            x, g, obstacles, params, hit._replace(follow_side=side), near, result, bound
+        )
+        costs.append(cost)
+        bound = min(bound, cost)
+    if costs[0] == costs[1]:
+        return 0
+    return 1 if costs[0] < costs[1] else -1
+
+
+def _follow_cost(
+    x: FloatArray,
+    g: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+    near: Any,
+    result: _ResultFn,
+    bound: float,
+) -> float:
+    """The look-ahead of one side (see _look_ahead_side): path length plus the distance left, at
+    the first point where the follower would leave or after the last step; infinite when the
+    follow is blocked, comes back to where it was (it is caught between two surfaces, or has
+    gone round a small obstacle) or its lower bound passes ``bound``."""
+    position = x
+    path_m = 0.0
+    visited = np.empty((_SIDE_LOOK_AHEAD_STEPS + 1, len(x)))
+    visited[0] = x
+    leave_below_m = state.hit_distance_m - STALL_PROGRESS_STEPS * params.step
+    for index in range(_SIDE_LOOK_AHEAD_STEPS + 1):
+        offset = g - position
+        rho_g = math.sqrt(float(offset @ offset))
+        if path_m + rho_g > bound:
+            return math.inf
+        if index == _SIDE_LOOK_AHEAD_STEPS:
+            break
+        if index > 0 and rho_g < leave_below_m:
+            ahead = _look_ahead(params, state)
+            if _goal_line_free(position, g, rho_g, obstacles, params, ahead):
+                break
+        out = _follow_step(position, g, obstacles, params, state, near, result, leave=False)
+        if out.status != "escaping":
+            return math.inf
+        moved = out.setpoint - position
+        path_m += math.sqrt(float(moved @ moved))
+        position, state = out.setpoint, out.state
+        visited[index + 1] = position
+        if index > 0:
+            back = np.linalg.norm(visited[:index] - position, axis=1)
+            if float(back.min()) < _REVISIT_STEPS * params.step:
+                return math.inf
+    return path_m + rho_g
 
 
 def _probe_side(

@@ -337,6 +337,27 @@ class TestStallAndEscape:
         for a, b in itertools.pairwise(positions):
             assert world.segment_clearance(a, b) > 0.6
 
+    def test_escape_takes_a_gap_off_the_goal_line_not_the_way_round(self) -> None:
+        """A long wall across the line with a 1.9 m gap off it, for a robot of radius 0.75 (the
+        daemon's planning radius): rays from the hit cross the gap at a slant and do not see it
+        open, the look-ahead of the follower does, and the escape goes through the gap."""
+        gap_y, width = 1.5, 1.9
+        walls = [
+            Primitive("segment", np.array([[5.0, -6.0], [5.0, gap_y - width / 2]])),
+            Primitive("segment", np.array([[5.0, gap_y + width / 2], [5.0, 6.0]])),
+        ]
+        world = ObstacleSet.build(walls, cell_size_m=1.0)
+        params = PlannerParams(g0=2.0, step=0.2, robot_radius_m=0.75)
+        positions, results = walk(self.start, self.goal, world, params, max_steps=3000)
+        assert "escaping" in {r.status for r in results}
+        assert np.array_equal(positions[-1], self.goal)
+        length = sum(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(positions))
+        assert length < 12.5  # through the gap about 11.2 m; round the wall's end about 20 m
+        crossing = next(p for p in positions if p[0] >= 5.0)
+        assert abs(crossing[1] - gap_y) < width / 2
+        for a, b in itertools.pairwise(positions):
+            assert world.segment_clearance(a, b) > 0.75
+
     def test_goal_inside_a_closed_ring_is_blocked_not_a_crash(self) -> None:
         """A goal walled in by a closed ring: the escape goes round once, then reports blocked."""
         ring = [[2 + np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 25)]
