@@ -26,6 +26,7 @@ from apf_companion.config import FeedsConfig, SourcePolicy
 from apf_companion.errors import ReportError
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
 
+PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
 POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
 POSE_TOLERANCE_S = 0.5  # a body_frd stamp may lie this far outside the pose history, s
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
@@ -106,9 +107,9 @@ class Fusion:
         self._snapshot: Snapshot | None = None
         self._obstacles: ObstacleSet | None = None
         self._obstacles_version = -1
-        # Each source's report grouped for the index (clouds clustered), kept while the report
-        # is in force, so a change of one source does not re-cluster the others' clouds.
-        self._prepared: dict[str, tuple[_Entry, PreparedObstacles]] = {}
+        # The reports grouped for the index (clouds clustered), by the first source of each
+        # part, with the reports they were prepared from (see _parts).
+        self._prepared: dict[str, tuple[tuple[_Entry, ...], PreparedObstacles]] = {}
         self._vehicles_prepared: PreparedObstacles | None = None
 
     # --- inputs -------------------------------------------------------------------------------
@@ -308,17 +309,43 @@ class Fusion:
     # --- internals ----------------------------------------------------------------------------
 
     def _parts(self) -> list[PreparedObstacles]:
-        """Every source's prepared report (prepared again only if it changed), in source order,
-        then the other vehicles: the same primitives, in the same order, as one build of all."""
+        """Every source's primitives prepared for the index, in source order, then the other
+        vehicles: the same primitives, in the same order, as one build of all.
+
+        A large report (a cloud of PREPARED_ALONE_POINTS or more) is one part, prepared when it
+        arrives and kept while it is in force, so a small report elsewhere does not re-cluster
+        it. Consecutive small reports are prepared together as one part (a call per source
+        would cost more than the vectorised whole: a hundred small sources), again only when
+        one of them changed."""
         parts: list[PreparedObstacles] = []
-        for name, entry in self._entries.items():
+        kept: dict[str, tuple[tuple[_Entry, ...], PreparedObstacles]] = {}
+        run: list[tuple[str, _Entry]] = []
+
+        def add(group: list[tuple[str, _Entry]]) -> None:
+            name = group[0][0]
+            entries = tuple(entry for _, entry in group)
             cached = self._prepared.get(name)
-            if cached is None or cached[0] is not entry:
-                cached = (entry, ObstacleSet.prepare(entry.primitives, self._cell_size_m))
-                self._prepared[name] = cached
+            if (
+                cached is None
+                or len(cached[0]) != len(entries)
+                or any(a is not b for a, b in zip(cached[0], entries, strict=True))
+            ):
+                primitives = [p for entry in entries for p in entry.primitives]
+                cached = (entries, ObstacleSet.prepare(primitives, self._cell_size_m))
+            kept[name] = cached
             parts.append(cached[1])
-        for name in [n for n in self._prepared if n not in self._entries]:
-            del self._prepared[name]
+
+        for name, entry in self._entries.items():
+            if sum(p.points.shape[0] for p in entry.primitives) >= PREPARED_ALONE_POINTS:
+                if run:
+                    add(run)
+                    run = []
+                add([(name, entry)])
+            else:
+                run.append((name, entry))
+        if run:
+            add(run)
+        self._prepared = kept
         if self._vehicles_prepared is None:
             radius = self._feeds.other_vehicle_radius_m
             spheres = [

@@ -411,33 +411,28 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
     offs = np.concatenate(([0], np.cumsum(counts))).astype(np.intp)
     total = int(offs[-1])
     dim = parts[0].cells.shape[1]
-    offsets = _neighbour_offsets(dim)
+    # Every part's occupied cells in one sorted list (a cell several parts occupy appears once
+    # per part), each with its cluster's id in the union's numbering before the join. A cell
+    # joins the first entry of itself (offset 0: the parts that share it) and of each of its
+    # neighbours found from one side: one pass whatever the number of parts.
+    cells = np.concatenate([c.cells for c in parts])
+    cluster = np.concatenate([c.cell_cluster + offs[k] for k, c in enumerate(parts)])
+    lo = cells.min(axis=0) - 1
+    span = cells.max(axis=0) - lo + 2
+    flat = _flat_cells(cells, lo, span)
+    order = np.argsort(flat, kind="stable")
+    flat, cluster = flat[order], cluster[order]
+    weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
+    shifts = _neighbour_offsets(dim) @ weights
     us: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
     vs: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
-    for i in range(len(parts)):
-        for j in range(i + 1, len(parts)):
-            a, b = parts[i], parts[j]
-            lo = np.minimum(a.cells.min(axis=0), b.cells.min(axis=0)) - 1
-            hi = np.maximum(a.cells.max(axis=0), b.cells.max(axis=0)) + 1
-            if np.any(a.cells.min(axis=0) > b.cells.max(axis=0) + 1) or np.any(
-                b.cells.min(axis=0) > a.cells.max(axis=0) + 1
-            ):
-                continue  # their cells' boxes are apart: nothing touches
-            span = hi - lo + 1
-            small, large, off_s, off_l = (a, b, offs[i], offs[j])
-            if a.cells.shape[0] > b.cells.shape[0]:
-                small, large, off_s, off_l = (b, a, offs[j], offs[i])
-            fs = _flat_cells(small.cells, lo, span)
-            fl = _flat_cells(large.cells, lo, span)
-            weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
-            # Every neighbour offset and 0 (a cell both parts occupy is one cell of the union).
-            for s in offsets @ weights:
-                target = fs + s
-                k = np.searchsorted(fl, target)
-                k[k == fl.shape[0]] = 0
-                ok = fl[k] == target
-                us.append(small.cell_cluster[ok] + off_s)
-                vs.append(large.cell_cluster[k[ok]] + off_l)
+    for shift in shifts[shifts >= 0].tolist():
+        target = flat + shift
+        k = np.searchsorted(flat, target)
+        k[k == flat.shape[0]] = 0
+        ok = flat[k] == target
+        us.append(cluster[ok])
+        vs.append(cluster[k[ok]])
     labels = _components(np.concatenate(us), np.concatenate(vs), total)
     first = np.concatenate([c.first_cells for c in parts])
     lo = first.min(axis=0)
