@@ -110,7 +110,7 @@ class Fusion:
         # The reports grouped for the index (clouds clustered), by the first source of each
         # part, with the reports they were prepared from (see _parts).
         self._prepared: dict[str, tuple[tuple[_Entry, ...], PreparedObstacles]] = {}
-        self._vehicles_prepared: PreparedObstacles | None = None
+        self._vehicles_prepared: tuple[tuple[_Vehicle, ...], PreparedObstacles] | None = None
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -226,7 +226,6 @@ class Fusion:
             self._drop("bad_vehicle_position")
             return
         self._vehicles[vid] = _Vehicle(pos, stamp, stamp + self._feeds.default_ttl_s)
-        self._vehicles_prepared = None
         self._changed()
 
     def source_alive(self, source: str, alive: bool, now: float | None = None) -> None:
@@ -260,8 +259,6 @@ class Fusion:
         gone = [vid for vid, v in self._vehicles.items() if v.expires_at <= now]
         for vid in gone:
             del self._vehicles[vid]
-        if gone:
-            self._vehicles_prepared = None
         if expired or gone:
             self._changed()
         held, reason = self._hold(now)
@@ -325,11 +322,7 @@ class Fusion:
             name = group[0][0]
             entries = tuple(entry for _, entry in group)
             cached = self._prepared.get(name)
-            if (
-                cached is None
-                or len(cached[0]) != len(entries)
-                or any(a is not b for a, b in zip(cached[0], entries, strict=True))
-            ):
+            if cached is None or cached[0] != entries:  # entries compare by identity
                 primitives = [p for entry in entries for p in entry.primitives]
                 cached = (entries, ObstacleSet.prepare(primitives, self._cell_size_m))
             kept[name] = cached
@@ -346,14 +339,12 @@ class Fusion:
         if run:
             add(run)
         self._prepared = kept
-        if self._vehicles_prepared is None:
+        vehicles = tuple(self._vehicles.values())
+        if self._vehicles_prepared is None or self._vehicles_prepared[0] != vehicles:
             radius = self._feeds.other_vehicle_radius_m
-            spheres = [
-                Primitive("sphere", v.position[np.newaxis, :], radius)
-                for v in self._vehicles.values()
-            ]
-            self._vehicles_prepared = ObstacleSet.prepare(spheres, self._cell_size_m)
-        parts.append(self._vehicles_prepared)
+            spheres = [Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles]
+            self._vehicles_prepared = (vehicles, ObstacleSet.prepare(spheres, self._cell_size_m))
+        parts.append(self._vehicles_prepared[1])
         return parts
 
     def _changed(self) -> None:

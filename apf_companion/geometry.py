@@ -350,12 +350,15 @@ class _Clusters:
         return int(self.first_cells.shape[0])
 
 
+def _cell_weights(span: np.ndarray) -> np.ndarray:
+    """The mixed-radix weights (d,) that turn integer cell offsets within ``span`` into one int64
+    key in lexicographic order (and a neighbour offset into a key shift)."""
+    return np.array([int(np.prod(span[k + 1 :])) for k in range(span.shape[0])], dtype=np.int64)
+
+
 def _flat_cells(cells: np.ndarray, lo: np.ndarray, span: np.ndarray) -> np.ndarray:
     """Integer cells (C, d) -> one int64 key each, in the cells' lexicographic order."""
-    flat = np.zeros(cells.shape[0], dtype=np.int64)
-    for k in range(cells.shape[1]):
-        flat = flat * span[k] + (cells[:, k] - lo[k])
-    return flat
+    return np.asarray((cells - lo) @ _cell_weights(span), dtype=np.int64)
 
 
 def _neighbour_offsets(dim: int) -> np.ndarray:
@@ -375,8 +378,7 @@ def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     flat = _flat_cells(idx + 1, np.zeros(dim, dtype=np.int64), span)
     cells, first, cell_of_point = np.unique(flat, return_index=True, return_inverse=True)
     # Half of the neighbourhood suffices: each undirected adjacency is found from one side.
-    weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
-    shift = _neighbour_offsets(dim) @ weights
+    shift = _neighbour_offsets(dim) @ _cell_weights(span)
     shift = shift[shift > 0]
     us = []
     vs = []
@@ -422,8 +424,7 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
     flat = _flat_cells(cells, lo, span)
     order = np.argsort(flat, kind="stable")
     flat, cluster = flat[order], cluster[order]
-    weights = np.array([int(np.prod(span[k + 1 :])) for k in range(dim)], dtype=np.int64)
-    shifts = _neighbour_offsets(dim) @ weights
+    shifts = _neighbour_offsets(dim) @ _cell_weights(span)
     us: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
     vs: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
     for shift in shifts[shifts >= 0].tolist():
@@ -739,11 +740,10 @@ class _Block:
         if dim == 2:
             if not self._rows.shape[0]:
                 return ()
-            flat = self._flat
-            if flat is None:
-                flat = self.planar if self.spatial is None else None
-                self._flat = flat = flat if flat is not None else _Table(self._rows, 2)
-            return (flat,)
+            if self._flat is None:  # all planar: the planar table is the 2-D one
+                planar = self.planar if self.spatial is None else None
+                self._flat = planar if planar is not None else _Table(self._rows, 2)
+            return (self._flat,)
         return tuple(t for t in (self.planar, self.spatial) if t is not None)
 
 
@@ -1296,25 +1296,22 @@ class ObstacleSet:
         """The exact smallest signed surface distance anywhere on the segment a -> b (inf if no
         obstacles): segment-capsule distances, and segment-polygon including crossing and inside.
         Only the elements listed around the segment are evaluated (blocks of doubling size)."""
+        return self._along(a, b, math.inf)
+
+    def segment_clear(self, a: FloatArray, b: FloatArray, clearance_m: float) -> bool:
+        """Whether every point of the segment a -> b is at least ``clearance_m`` from every
+        surface: `segment_clearance` >= ``clearance_m``, decided as soon as the nearest elements
+        settle it (often from a smaller block than the exact value needs)."""
+        return self._along(a, b, float(clearance_m)) >= clearance_m
+
+    def _along(self, a: FloatArray, b: FloatArray, enough: float) -> float:
         pa = _as_query(a, "a")
         pb = _as_query(b, "b")
         if pa.shape != pb.shape:
             raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
         if self._bounds is None:
             return math.inf
-        return self._search(pa, pb, along=True)
-
-    def segment_clear(self, a: FloatArray, b: FloatArray, clearance_m: float) -> bool:
-        """Whether every point of the segment a -> b is at least ``clearance_m`` from every
-        surface: `segment_clearance` >= ``clearance_m``, decided as soon as the nearest elements
-        settle it (often from a smaller block than the exact value needs)."""
-        pa = _as_query(a, "a")
-        pb = _as_query(b, "b")
-        if pa.shape != pb.shape:
-            raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
-        if self._bounds is None:
-            return True
-        return self._search(pa, pb, along=True, enough=float(clearance_m)) >= clearance_m
+        return self._search(pa, pb, along=True, enough=enough)
 
     def _search(
         self, pa: FloatArray, pb: FloatArray, along: bool, enough: float = math.inf
@@ -1362,7 +1359,7 @@ class ObstacleSet:
                     best = min(best, float(self._polygons_at(pa, block.pids)[0].min()))
             if best <= margin or margin >= enough:
                 # Everything outside this block's square is farther than the margin.
-                return best if best <= margin else max(margin, enough)
+                return min(best, margin)
             if best < enough < math.inf:
                 return best  # already below: a larger block only finds less
 

@@ -702,7 +702,6 @@ def _follow_cost(
     path_m = 0.0
     visited = np.empty((_SIDE_LOOK_AHEAD_STEPS + 1, len(x)))
     visited[0] = x
-    leave_below_m = state.hit_distance_m - STALL_PROGRESS_STEPS * params.step
     for index in range(_SIDE_LOOK_AHEAD_STEPS + 1):
         offset = g - position
         rho_g = math.sqrt(float(offset @ offset))
@@ -710,10 +709,8 @@ def _follow_cost(
             return math.inf
         if index == _SIDE_LOOK_AHEAD_STEPS:
             break
-        if index > 0 and rho_g < leave_below_m:
-            ahead = _look_ahead(params, state)
-            if _goal_line_free(position, g, rho_g, obstacles, params, ahead):
-                break
+        if index > 0 and _may_leave(position, g, rho_g, obstacles, params, state):
+            break
         out = _follow_step(position, g, obstacles, params, state, near, result, leave=False)
         if out.status != "escaping":
             return math.inf
@@ -749,13 +746,28 @@ def _probe_side(
             # with the obstacle ahead is a clockwise turn from the goal direction.
             direction = _rotate(heading, math.radians(-side * degrees))
             end = x + radius * direction
-            if obstacles.segment_clearance(x, end) >= needed:
+            if obstacles.segment_clear(x, end, needed):
                 rest = g - end
                 left_m = math.sqrt(float(rest @ rest))
                 if best is None or left_m < best[0]:  # a tie keeps side 1 (deterministic)
                     best = (left_m, side)
                 break
     return 0 if best is None else best[1]
+
+
+def _may_leave(
+    x: FloatArray,
+    g: FloatArray,
+    rho_g: float,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    state: PlannerState,
+) -> bool:
+    """Bug2's leave rule while following: closer to the goal than the hit point (by the stall
+    progress), and the goal direction free as far as the leave look-ahead."""
+    if rho_g >= state.hit_distance_m - STALL_PROGRESS_STEPS * params.step:
+        return False
+    return _goal_line_free(x, g, rho_g, obstacles, params, _look_ahead(params, state))
 
 
 def _follow_step(
@@ -774,9 +786,7 @@ def _follow_step(
     rho_g = math.sqrt(float(offset @ offset))
     radius = _follow_radius(params)
     rr = params.robot_radius_m
-    nearer_goal = rho_g < state.hit_distance_m - STALL_PROGRESS_STEPS * params.step
-    ahead = _look_ahead(params, state)
-    if leave and nearer_goal and _goal_line_free(x, g, rho_g, obstacles, params, ahead):
+    if leave and _may_leave(x, g, rho_g, obstacles, params, state):
         return _direct_step(x, g, obstacles, params, state._replace(mode="direct"), near, result)
     near = obstacles.query(x, radius)
     if not len(near.distances):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -15,6 +14,7 @@ from apf_companion.config import FeedsConfig, SourceConfig
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
 from apf_companion.geometry import ObstacleSet, Primitive
+from tests.unit.test_geometry import assert_same_answers
 
 T = 1_765_500_000.0
 
@@ -346,7 +346,7 @@ class TestIncrementalSnapshot:
     ) -> None:
         """After any sequence of reports, clears, deaths, other vehicles and expiries, the
         snapshot (which re-groups only the sources that changed) answers every distance,
-        nearest point and clearance exactly as a build of every primitive in force."""
+        nearest point, clearance and within exactly as a build of every primitive in force."""
         feeds = FeedsConfig(default_ttl_s=1.0)
         f = Fusion(feeds, 1.0)
         entries: dict[str, tuple[list[Primitive], float]] = {}
@@ -375,18 +375,7 @@ class TestIncrementalSnapshot:
                 for c, _ in vehicles.values()
             ]
             want = ObstacleSet.build([p for ps, _ in entries.values() for p in ps] + spheres, 1.0)
-            assert got.field_count == want.field_count
-            assert [(p.kind, p.points.tolist(), p.radius) for p in got.primitives] == [
-                (p.kind, p.points.tolist(), p.radius) for p in want.primitives
-            ]
-            for a, b in itertools.pairwise(probes):
-                pa, pb = np.array(a), np.array(b)
-                assert got.distance(pa) == want.distance(pa)
-                assert got.segment_clearance(pa, pb) == want.segment_clearance(pa, pb)
-                g, w = got.query(pa, 1.0), want.query(pa, 1.0)
-                assert np.array_equal(g.distances, w.distances)
-                assert np.array_equal(g.points, w.points)
-                assert np.array_equal(g.normals, w.normals)
+            assert_same_answers(got, want, probes)
 
 
 class TestPurity:

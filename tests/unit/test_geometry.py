@@ -517,7 +517,9 @@ class TestEmptyAndInput:
 def assert_same_answers(got: ObstacleSet, want: ObstacleSet, probes: list[list[float]]) -> None:
     """Every query of ``got`` answers exactly (same floats, same order) what ``want`` answers."""
     assert got.field_count == want.field_count
-    assert got.primitives == want.primitives
+    assert [(p.kind, p.points.tolist(), p.radius) for p in got.primitives] == [
+        (p.kind, p.points.tolist(), p.radius) for p in want.primitives
+    ]
     if want.bounds is None:
         assert got.bounds is None
     else:

@@ -326,7 +326,7 @@ class TestStallAndEscape:
     def test_escape_goes_round_the_nearer_end_of_a_wall(self) -> None:
         """A wall across the line, with a short end on one side and a long one on the other (the
         field stalls on the line, where the local tangent is a tie): the escape
-        follows it round the short end, the side the probe finds shorter."""
+        follows it round the short end, the side the look-ahead finds shorter."""
         wall = Primitive("segment", np.array([[5.0, 1.2], [5.0, -6.0]]))
         world = ObstacleSet.build([wall], cell_size_m=1.0)
         params = PlannerParams(g0=2.0, step=0.2, robot_radius_m=0.6)
