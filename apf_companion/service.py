@@ -263,7 +263,7 @@ def tick(
     nearest_m = obstacles.distance(position)
     clearance_m = nearest_m - settings.robot_radius_m
     latch = (position, vehicle.velocity, vehicle.yaw_rad)
-    if not vehicle.in_control_mode:
+    if not vehicle.in_control_mode and state.hold_point is not None:
         # The pilot or another mode flies the vehicle: any hold must start where it is now.
         state = replace(state, hold_point=None)
 
@@ -561,12 +561,20 @@ def _hold(
         nearest_m,
         goal,
     )
-    return decision, replace(state, state=name, reason=reason, carrot=None)
+    return decision, _settled(state, name, reason)
 
 
 def _nothing(state: ServiceState, name: State, reason: str) -> tuple[Decision, ServiceState]:
     decision = Decision(name, reason, None, None, None, None, math.inf, None)
-    return decision, replace(state, state=name, reason=reason, carrot=None)
+    return decision, _settled(state, name, reason)
+
+
+def _settled(state: ServiceState, name: State, reason: str) -> ServiceState:
+    """``state`` in ``name`` for ``reason``, with no carrot. A hold repeats every tick with the
+    same state and reason: then it is the same object, not a copy."""
+    if state.state == name and state.reason == reason and state.carrot is None:
+        return state
+    return replace(state, state=name, reason=reason, carrot=None)
 
 
 def _fmt(point: FloatArray) -> str:

@@ -410,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short windows, few probes")
     args = parser.parse_args(argv)
-    idle_s, flying_s, probes = (2.0, 3.0, 15) if args.quick else (5.0, 10.0, 60)
+    idle_s, flying_s, probes = (2.0, 3.0, 15) if args.quick else (15.0, 10.0, 60)
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="apf-loop-") as tmp:
         for rate in (20.0, 50.0):

@@ -18,6 +18,7 @@ POSITION_TARGET_TYPEMASK in offboard mode), PX4 custom modes (main mode << 16, s
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import logging
@@ -68,7 +69,8 @@ COMMAND_ATTEMPT_TIMEOUT_S = 1.0  # wait this long for an ACK before retransmitti
 COMMAND_ATTEMPTS = 3  # first send plus two retransmissions (confirmation 0, 1, 2)
 COMMAND_IN_PROGRESS_TIMEOUT_S = 10.0  # after MAV_RESULT_IN_PROGRESS, how long a final ACK may take
 _REBOOT_BACKSTEP_MS = 1000  # time_boot_ms going back this far means the autopilot restarted
-_POLL_S = 0.05  # the reader wakes at least this often to retransmit and time out commands
+_POLL_S = 0.05  # with a command in flight, the reader wakes this often to retransmit or time out
+_IDLE_POLL_S = 0.5  # with none, it sleeps until input, a new command or close (the wake pipe)
 
 
 class LinkError(RuntimeError):
@@ -222,8 +224,11 @@ class MavlinkLink:
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._wake_r, self._wake_w = -1, -1  # the reader's wake pipe, while open
         self._state = VehicleState(now=clock(), link_timeout_s=cfg.link_timeout_s)
-        self._counters = LinkCounters()
+        # Counted in place under _state_lock (every message and every send counts): frozen into
+        # a LinkCounters only when a snapshot is asked for.
+        self._counts = dict.fromkeys(LinkCounters.__dataclass_fields__, 0)
         self._last_boot_ms: int | None = None
         self._origin_from_ekf = False
         self._intervals: dict[int, float] = {}  # re-sent to an autopilot that restarted
@@ -232,6 +237,16 @@ class MavlinkLink:
         self._unsigned_seen = 0
         self._boot = clock()
         self._heartbeat_waiters = threading.Condition(self._state_lock)
+        self._handlers: dict[str, Callable[[Any, float], None]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "LOCAL_POSITION_NED": self._on_local_position_ned,
+            "ATTITUDE": self._on_attitude,
+            "GPS_GLOBAL_ORIGIN": self._on_gps_global_origin,
+            "HOME_POSITION": self._on_home_position,
+            "EXTENDED_SYS_STATE": self._on_extended_sys_state,
+            "STATUSTEXT": self._on_statustext,
+            "COMMAND_ACK": self._on_command_ack,
+        }
 
     # ---- lifetime --------------------------------------------------------------------------
 
@@ -263,6 +278,9 @@ class MavlinkLink:
             # genuine packet after it look like a replay: verify first, then move the window.
             self._conn.mav.check_signature = self._check_signature
         self._stop.clear()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
         self._thread = threading.Thread(target=self._run, name="mavlink-reader", daemon=True)
         self._thread.start()
         log.info("MAVLink link open on %s as %d/%d%s", url, self.cfg.system_id,
@@ -272,10 +290,16 @@ class MavlinkLink:
     def close(self) -> None:
         """Stop the reader and close the connection; pending commands end as timed out."""
         self._stop.set()
+        with self._io_lock:
+            self._wake_reader()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
         with self._io_lock:
+            if self._wake_r >= 0:
+                os.close(self._wake_r)
+                os.close(self._wake_w)
+                self._wake_r, self._wake_w = -1, -1
             for handle in list(self._pending.values()):
                 handle._finish(None, timed_out=True)
             for queue in self._queued.values():
@@ -320,17 +344,18 @@ class MavlinkLink:
         return True
 
     def _counters_now(self) -> LinkCounters:
-        counters = self._counters
+        """The counts frozen; caller holds _state_lock."""
+        counts = self._counts
         if self._conn is not None and self._key is not None:
             signing = self._conn.mav.signing
             # pymavlink asks the unsigned callback about badly signed frames too: count each
             # refused frame once, under the reason it was refused for.
-            counters = replace(
-                counters,
+            counts = dict(
+                counts,
                 unsigned_dropped=self._unsigned_seen - signing.badsig_count,
                 bad_signature=signing.badsig_count,
             )
-        return counters
+        return LinkCounters(**counts)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -338,8 +363,13 @@ class MavlinkLink:
                 conn = self._conn
                 if conn is None:
                     return
-                readable, _, _ = select.select([conn.fd], [], [], _POLL_S)
-                if readable:
+                # Idle, the reader wakes only for input: no polling while nothing is in flight.
+                timeout = _POLL_S if self._pending else _IDLE_POLL_S
+                readable, _, _ = select.select([conn.fd, self._wake_r], [], [], timeout)
+                if self._wake_r in readable:
+                    with contextlib.suppress(BlockingIOError):
+                        os.read(self._wake_r, 512)
+                if conn.fd in readable:
                     self._drain()
                 self._service_commands()
             except (OSError, ValueError) as error:
@@ -384,10 +414,9 @@ class MavlinkLink:
             mav.buf = bytearray()
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        messages = mav.parse_buffer(data) or []
-        for msg in messages:
-            conn.post_message(msg)
-        return messages
+        # Not handed to conn.post_message: pymavlink's per-system bookkeeping (last messages,
+        # sequence loss, its own idea of the target) is not read here, and costs every message.
+        return mav.parse_buffer(data) or []
 
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -403,14 +432,14 @@ class MavlinkLink:
             return
         now = self._clock()
         self._count(believed=1)
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        handler = self._handlers.get(kind)
         if handler is not None:
             handler(msg, now)
 
     def _count(self, **increments: int) -> None:
         with self._state_lock:
-            values = {k: getattr(self._counters, k) + v for k, v in increments.items()}
-            self._counters = replace(self._counters, **values)
+            for name, increment in increments.items():
+                self._counts[name] += increment
 
     def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
         # Called by pymavlink for every packet without a valid signature while signing is on;
@@ -484,7 +513,7 @@ class MavlinkLink:
                 global_origin=None,
                 landed=None,
             )
-            self._counters = replace(self._counters, restarts=self._counters.restarts + 1)
+            self._counts["restarts"] += 1
             self._last_boot_ms = None
             self._origin_from_ekf = False
             intervals = dict(self._intervals)
@@ -602,7 +631,15 @@ class MavlinkLink:
             else:
                 self._pending[command] = handle
                 self._transmit(handle, self._clock())
+            self._wake_reader()
         return handle
+
+    def _wake_reader(self) -> None:
+        """Make the reader look again now (a command to time, or close); the pipe is closed
+        under _io_lock, so other threads call this holding it."""
+        if self._wake_w >= 0:
+            with contextlib.suppress(BlockingIOError):
+                os.write(self._wake_w, b"\0")  # a full pipe already wakes it
 
     def _start_next(self, command: int, now: float) -> None:
         queue = self._queued.get(command)
@@ -755,7 +792,7 @@ class MavlinkLink:
             mav.signing.timestamp = max(mav.signing.timestamp, self._signing_now())
         mav.send(msg)
         with self._state_lock:
-            self._counters = replace(self._counters, sent=self._counters.sent + 1)
+            self._counts["sent"] += 1
 
     @staticmethod
     def _signing_now() -> int:
@@ -778,8 +815,8 @@ def _check_serial_device(path: str) -> None:
 def _vec3(values: Sequence[float] | FloatArray, name: str) -> Vec3:
     if len(values) != 3:
         raise ValueError(f"{name} must have 3 components, got {len(values)}")
-    x, y, z = (float(v) for v in values)
-    if not all(math.isfinite(v) for v in (x, y, z)):
+    x, y, z = float(values[0]), float(values[1]), float(values[2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} must be finite, got {values!r}")
     return (x, y, z)
 

@@ -96,6 +96,9 @@ class Inbound:
     dropped: MappingProxyType[str, int]  # overwritten or refused by the buffers since last drain
 
 
+_NOTHING = Inbound((), (), (), (), MappingProxyType({}))
+
+
 def session_config(config: ZenohConfig) -> zenoh.Config:
     """The zenoh.Config for ``config``: the JSON5 file first (if any), then ``mode``, ``listen``
     and ``connect``; with a file, only the values that differ from our defaults override it.
@@ -272,6 +275,10 @@ class ZenohLink:
         """Everything pending, without blocking; clears the buffers and `wakeup`."""
         with self._lock:
             self.wakeup.clear()
+            if not (
+                self._reports or self._goals or self._states or self._liveliness or self._dropped
+            ):
+                return _NOTHING  # most ticks: nothing arrived
             pending = self._reports
             self._reports = {}
             goals = tuple(self._goals)
