@@ -367,37 +367,92 @@ def _neighbour_offsets(dim: int) -> np.ndarray:
     return offsets.reshape(-1, dim).astype(np.int64)
 
 
+# A box of cells (the cloud's bounding box in link cells) this size or smaller is looked up in an
+# occupancy table, one byte a cell, above it by binary search in the sorted occupied cells. The
+# table is cleared by the OS on first touch and read once per neighbour offset and occupied cell,
+# where a binary search costs about 16 ns: it pays until the box holds a few hundred cells per
+# occupied one; 2^24 cells are 16 MB.
+_TABLE_CELLS_MAX = 1 << 24
+_TABLE_CELLS_PER_OCCUPIED = 256
+
+
+def _neighbours(
+    cells: np.ndarray, shifts: list[int], size: int, table: bool
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """For each key shift, the occupied cells (indices into the sorted distinct ``cells``, keys
+    below ``size``) whose neighbour at that shift is occupied too, and that neighbour's index.
+
+    With ``table``, an occupancy table over every key finds which neighbours exist, so that only
+    those (a few per cell in a surface, none in open space) are searched for their index."""
+    occupied = None
+    if table:
+        occupied = np.zeros(size, dtype=bool)
+        occupied[cells] = True
+    us: list[np.ndarray] = []
+    vs: list[np.ndarray] = []
+    for s in shifts:
+        target = cells + s
+        if occupied is not None:
+            u = np.flatnonzero(occupied[target])
+            us.append(u)
+            vs.append(np.searchsorted(cells, target[u]))
+        else:
+            j = np.searchsorted(cells, target)
+            j[j == cells.shape[0]] = 0
+            ok = cells[j] == target
+            us.append(np.flatnonzero(ok))
+            vs.append(j[ok])
+    return us, vs
+
+
+def _column_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=0)`` of a tall (N, d) array, a column at a time: numpy reduces the few
+    columns of a C-ordered array along axis 0 about ten times slower."""
+    return np.array([a[:, k].min() for k in range(a.shape[1])], dtype=a.dtype)
+
+
+def _column_max(a: np.ndarray) -> np.ndarray:
+    """``a.max(axis=0)`` of a tall (N, d) array, a column at a time (see `_column_min`)."""
+    return np.array([a[:, k].max() for k in range(a.shape[1])], dtype=a.dtype)
+
+
 def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     """`cluster_points` with the cells it found, so that clusterings of disjoint point sets can
     be joined later (`_join_clusters`) into exactly the clustering of their union."""
-    dim = points.shape[1]
+    n, dim = points.shape
     absolute = np.floor(points / link_m).astype(np.int64)
-    idx = absolute - absolute.min(axis=0)
-    span = idx.max(axis=0) + 3
+    idx = absolute - _column_min(absolute)
+    span = _column_max(idx) + 3
+    weights = _cell_weights(span)
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
-    flat = _flat_cells(idx + 1, np.zeros(dim, dtype=np.int64), span)
-    cells, first, cell_of_point = np.unique(flat, return_index=True, return_inverse=True)
+    flat = (idx + 1) @ weights
+    # The distinct cells, sorted, and each point's: keys are equal exactly within a cell, so an
+    # unstable sort groups them as np.unique would (a few times faster than its stable sort).
+    order = np.argsort(flat)
+    ordered = flat[order]
+    head = np.empty(n, dtype=bool)
+    head[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=head[1:])
+    cells = ordered[head]
+    cell_of_point = np.empty(n, dtype=np.intp)
+    cell_of_point[order] = np.cumsum(head) - 1
     # Half of the neighbourhood suffices: each undirected adjacency is found from one side.
-    shift = _neighbour_offsets(dim) @ _cell_weights(span)
-    shift = shift[shift > 0]
-    us = []
-    vs = []
-    for s in shift:
-        j = np.searchsorted(cells, cells + s)
-        j[j == cells.shape[0]] = 0
-        ok = cells[j] == cells + s
-        us.append(np.flatnonzero(ok))
-        vs.append(j[ok])
+    shift = _neighbour_offsets(dim) @ weights
+    shifts = shift[shift > 0].tolist()
+    size = math.prod(span.tolist())  # Python ints: the table test must not wrap around
+    table = size <= min(_TABLE_CELLS_MAX, _TABLE_CELLS_PER_OCCUPIED * cells.shape[0] + 65536)
+    us, vs = _neighbours(cells, shifts, size, table)
     labels = _components(np.concatenate(us), np.concatenate(vs), cells.shape[0])
-    # A component's label is its smallest cell's index: numbering the labels in order numbers
-    # the clusters by their smallest cell.
-    roots, cell_cluster = np.unique(labels, return_inverse=True)
-    cell_coords = absolute[first]
+    # A component's label is its smallest cell's index, so the roots are the cells labelled
+    # with themselves, and counting them in cell order numbers the clusters by smallest cell.
+    is_root = labels == np.arange(cells.shape[0])
+    cell_cluster = (np.cumsum(is_root) - 1)[labels]
+    cell_coords = absolute[order[head]]
     return _Clusters(
-        np.asarray(cell_cluster[cell_of_point], dtype=np.intp),
+        cell_cluster[cell_of_point],
         cell_coords,
-        np.asarray(cell_cluster, dtype=np.intp),
-        cell_coords[roots],
+        cell_cluster,
+        cell_coords[is_root],
     )
 
 

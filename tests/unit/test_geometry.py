@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import InputError
-from apf_companion.geometry import ObstacleSet, Primitive, cluster_points
+from apf_companion.geometry import ObstacleSet, Primitive, _neighbours, cluster_points
 
 # Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
 pytestmark = pytest.mark.filterwarnings("error")
@@ -54,6 +54,30 @@ def ref_distance(prim: Primitive, p: list[float]) -> float:
     ring = pts[:-1] if pts[0] == pts[-1] else pts
     edge = min(_point_segment(q, ring[i], ring[(i + 1) % len(ring)]) for i in range(len(ring)))
     return -edge if _winding_inside(q, ring) else edge
+
+
+def ref_clusters(points: list[list[float]], link: float) -> list[int]:
+    """Cluster number of each point by the definition: occupied cells of size ``link``, joined
+    when they touch (faces, edges or corners), numbered by their smallest cell."""
+    cell_of = [tuple(math.floor(c / link) for c in p) for p in points]
+    occupied = set(cell_of)
+    offsets = [o for o in itertools.product((-1, 0, 1), repeat=len(points[0])) if any(o)]
+    component: dict[tuple[int, ...], int] = {}
+    smallest: list[tuple[int, ...]] = []
+    for start in sorted(occupied):
+        if start in component:
+            continue
+        component[start] = len(smallest)
+        smallest.append(start)  # cells are visited in order: the first is the smallest
+        queue = [start]
+        while queue:
+            cell = queue.pop()
+            for o in offsets:
+                nb = tuple(c + d for c, d in zip(cell, o, strict=True))
+                if nb in occupied and nb not in component:
+                    component[nb] = component[start]
+                    queue.append(nb)
+    return [component[c] for c in cell_of]
 
 
 def ref_set_distance(prims: list[Primitive], p: list[float]) -> float:
@@ -430,6 +454,43 @@ class TestClouds:
             for j in range(i + 1, len(pts)):
                 if math.dist(pts[i], pts[j]) < link:
                     assert labels[i] == labels[j]
+
+    @SETTINGS
+    @given(
+        dim=st.sampled_from((2, 3)),
+        scale=st.sampled_from((0.5, 3.0, 40.0)),
+        link=st.sampled_from((0.25, 0.5, 1.3)),
+        seed=st.integers(0, 2**32 - 1),
+        n=st.integers(1, 300),
+    )
+    def test_partition_and_numbering_match_the_definition(
+        self, dim: int, scale: float, link: float, seed: int, n: int
+    ) -> None:
+        """cluster_points gives exactly the definition's clusters and numbers: components of
+        the occupied link cells under (3^d - 1)-neighbour adjacency, numbered in the order of
+        their smallest cell (a breadth-first search over a dict of cells, in plain Python)."""
+        rng = np.random.default_rng(seed)
+        pts = rng.uniform(-scale, scale, size=(n, dim))
+        # Repeated points and points on cell borders, where floor decides.
+        pts[: n // 4] = pts[n // 4 : 2 * (n // 4)]
+        pts[-1] = np.round(pts[-1] / link) * link
+        assert cluster_points(pts, link).tolist() == ref_clusters(pts.tolist(), link)
+
+    @SETTINGS
+    @given(
+        cells=st.lists(st.integers(0, 2000), min_size=1, max_size=200, unique=True),
+        shifts=st.lists(st.integers(1, 60), min_size=1, max_size=13, unique=True),
+    )
+    def test_neighbour_table_finds_what_the_search_finds(
+        self, cells: list[int], shifts: list[int]
+    ) -> None:
+        """The occupancy-table neighbour lookup (for compact clouds) and the binary search (for
+        sparse ones) find the same neighbours, in the same order."""
+        keys = np.array(sorted(cells), dtype=np.int64)
+        by_table = _neighbours(keys, shifts, 2061, table=True)
+        by_search = _neighbours(keys, shifts, 2061, table=False)
+        for got, want in zip(by_table, by_search, strict=True):
+            assert [x.tolist() for x in got] == [x.tolist() for x in want]
 
 
 class TestWithin:
