@@ -98,6 +98,9 @@ _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
 # Squared lengths below this are points: their reciprocals would overflow (1e-100 m is nothing).
 _TINY_LEN2 = 1e-200
 _ZERO_INDEX = np.zeros(1, dtype=np.intp)
+# The 3 x 3 cells from a cell's lower-left neighbour: x and y offsets 0, 1, 2, x major.
+_SQUARE_X = np.repeat(np.arange(3, dtype=np.int64), 3)
+_SQUARE_Y = np.tile(np.arange(3, dtype=np.int64), 3)
 # Prepared cells kept at most; a planner run touches a few hundred, a long flight more.
 _BLOCK_CACHE_CELLS = 1 << 15
 _BLOCK_CACHE_MAX_ELEMENTS = 4096
@@ -147,19 +150,19 @@ def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str)
 class _Grid:
     """Sorted cell keys -> slices of one index array (CSR): the dilated lists of one item kind."""
 
-    def __init__(self, keys: np.ndarray, items: np.ndarray) -> None:
+    def __init__(self, lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float) -> None:
+        """The dilated lists of items whose boxes are [lo_xy, hi_xy] (one row per item)."""
         # Each cell lists its items in ascending order, so that grids of several parts' items
         # (offset past each other) look up exactly as one grid of all of them (_GridSet).
-        order = _key_item_order(keys, items)
-        keys = keys[order]
-        items = items[order]
+        rank, items, origin, ny = _cell_pairs(lo_xy, hi_xy, cell_size_m)
         self.items: np.ndarray = items.astype(np.intp, copy=False)
-        if keys.shape[0]:
-            head = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+        if rank.shape[0]:
+            head = np.flatnonzero(np.concatenate(([True], rank[1:] != rank[:-1])))
         else:
             head = np.zeros(0, dtype=np.intp)
-        self.keys: np.ndarray = keys[head]
-        self.starts: np.ndarray = np.append(head, keys.shape[0]).astype(np.intp)
+        cells = rank[head]
+        self.keys: np.ndarray = (cells // ny + origin[0]) * _KEY_SHIFT + (cells % ny + origin[1])
+        self.starts: np.ndarray = np.append(head, rank.shape[0]).astype(np.intp)
         self.count = int(self.keys.shape[0])
 
     def cell(self, key: int) -> np.ndarray:
@@ -238,66 +241,65 @@ def _distinct_cells(grids: list[_Grid]) -> int:
     return big.count + int(np.count_nonzero(big.keys[i] != rest))
 
 
-def _key_item_order(keys: np.ndarray, items: np.ndarray) -> np.ndarray:
-    """The permutation that sorts (key, item) pairs by key, then item.
-
-    The keys are ranked as dense (ix, iy) offsets, so that key * n + item fits an int64 for any
-    map the grid can hold in memory; the pairs of `_cell_pairs` come as a few runs already sorted
-    that way, which the stable sort (a merge of runs) costs little for."""
-    n = int(keys.shape[0])
-    if n == 0:
-        return np.zeros(0, dtype=np.intp)
-    # key = ix * 2^32 + iy with |iy| < 2^31: recover ix with iy's offset taken out.
-    ix = (keys + (_KEY_SHIFT >> 1)) >> 32
-    iy = keys - ix * _KEY_SHIFT
-    ix -= ix.min()
-    iy -= iy.min()
-    ny = int(iy.max()) + 1
-    if (int(ix.max()) * ny + ny) * n >= 1 << 62:
-        return np.lexsort((items, keys))
-    return np.argsort((ix * ny + iy) * n + items, kind="stable")
-
-
 def _cell_pairs(
     lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(key, item) for every cell within one cell of each item's box [lo, hi] (vectorised).
-
-    Items whose box lies in one cell (cloud points, short pieces: nearly all of a large map) are
-    emitted as nine runs, one per neighbour offset, each sorted by key, so that the stable sort
-    of the grid only merges runs."""
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int], int]:
+    """(cell rank, item) for every cell within one cell of each item's box [lo, hi], sorted by
+    rank, then item; the origin cell (x0, y0) and the row length ny of the ranks. A cell's rank
+    is (ix - x0) * ny + (iy - y0), which orders cells as their keys do (ix, then iy)."""
+    n = int(lo_xy.shape[0])
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp), (0, 0), 1
     i0 = np.floor(lo_xy / cell_size_m).astype(np.int64) - 1
     i1 = np.floor(hi_xy / cell_size_m).astype(np.int64) + 1
-    if i0.size and (np.abs(i0).max() >= _MAX_CELL_INDEX or np.abs(i1).max() >= _MAX_CELL_INDEX):
+    x0, y0 = int(i0[:, 0].min()), int(i0[:, 1].min())
+    x1, y1 = int(i1[:, 0].max()), int(i1[:, 1].max())
+    if max(-x0, -y0, x1, y1) >= _MAX_CELL_INDEX:
         raise InputError("cell_size_m", "obstacles lie too far from the origin for this cell size")
-    nx = i1[:, 0] - i0[:, 0] + 1
-    ny = i1[:, 1] - i0[:, 1] + 1
-    count = nx * ny
-    small = count == 9
-    keys_out: list[np.ndarray] = []
-    items_out: list[np.ndarray] = []
-    if small.any():
-        own = np.flatnonzero(small)
-        base = (i0[own, 0] + 1) * _KEY_SHIFT + (i0[own, 1] + 1)
-        order = np.argsort(base, kind="stable")
-        base = base[order]
-        own = own[order]
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                keys_out.append(base + (dx * _KEY_SHIFT + dy))
-                items_out.append(own)
-    big = np.flatnonzero(~small)
-    if big.shape[0]:
-        cnt = count[big]
-        item = np.repeat(big, cnt)
-        local = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        ix = i0[item, 0] + local // ny[item]
-        iy = i0[item, 1] + local % ny[item]
-        keys_out.append(ix * _KEY_SHIFT + iy)
-        items_out.append(item)
-    if not keys_out:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp)
-    return np.concatenate(keys_out), np.concatenate(items_out)
+    ny = y1 - y0 + 1
+    rank0 = (i0[:, 0] - x0) * ny + (i0[:, 1] - y0)  # each box's first cell
+    nx_box = i1[:, 0] - i0[:, 0] + 1
+    ny_box = i1[:, 1] - i0[:, 1] + 1
+    item_bits = (n - 1).bit_length()
+    if ((x1 - x0 + 1) * ny - 1).bit_length() + item_bits > 63:
+        # Too sparse a map to pack a pair in an int64: sort by the two keys.
+        item, dx, dy = _box_cells(np.arange(n), nx_box, ny_box)
+        rank = rank0[item] + dx * ny + dy
+        order = np.lexsort((item, rank))
+        return rank[order], item[order], (x0, y0), ny
+    # Pack (rank, item) into one int64 from the start, so that one plain sort of the packed
+    # values orders the pairs (a few times cheaper than sorting indices by two keys; the pairs
+    # are distinct, so any sort gives the one order) and a cell step is one addition.
+    base = rank0 << item_bits
+    base |= np.arange(n)
+    step = (_SQUARE_X * ny + _SQUARE_Y) << item_bits
+    small = (nx_box == 3) & (ny_box == 3)
+    if small.all():
+        # Every box in one cell (cloud points, short pieces: nearly all of a large map): the
+        # 3 x 3 cells around it, one broadcast.
+        packed = (base[None, :] + step[:, None]).ravel()
+    else:
+        item, dx, dy = _box_cells(np.flatnonzero(~small), nx_box, ny_box)
+        packed = np.concatenate(
+            (
+                (base[small][None, :] + step[:, None]).ravel(),
+                base[item] + ((dx * ny + dy) << item_bits),
+            )
+        )
+    packed.sort()
+    return packed >> item_bits, packed & ((1 << item_bits) - 1), (x0, y0), ny
+
+
+def _box_cells(
+    sel: np.ndarray, nx_box: np.ndarray, ny_box: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(item, x offset, y offset) of every cell of the selected items' boxes of nx_box x ny_box
+    cells, offsets from each box's first cell."""
+    cnt = (nx_box * ny_box)[sel]
+    item = np.repeat(sel, cnt)
+    local = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    row = ny_box[item]
+    return item, local // row, local % row
 
 
 def _components(edges_u: np.ndarray, edges_v: np.ndarray, n: int) -> np.ndarray:
@@ -819,7 +821,7 @@ def _section(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) 
     ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
     lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
     hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
-    return _Section(elems, _Grid(*_cell_pairs(lo, hi, cs)), lo.min(axis=0), hi.max(axis=0))
+    return _Section(elems, _Grid(lo, hi, cs), lo.min(axis=0), hi.max(axis=0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -922,7 +924,7 @@ class PreparedObstacles:
                 np.concatenate(([0], np.cumsum(sizes))).astype(np.intp),
                 np.asarray(poly_group, dtype=np.intp),
                 np.asarray(poly_src, dtype=np.intp),
-                _Grid(*_cell_pairs(plo, phi, cs)),
+                _Grid(plo, phi, cs),
                 plo.min(axis=0),
                 phi.max(axis=0),
             )

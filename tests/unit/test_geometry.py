@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import InputError
-from apf_companion.geometry import ObstacleSet, Primitive, _neighbours, cluster_points
+from apf_companion.geometry import ObstacleSet, Primitive, _Grid, _neighbours, cluster_points
 
 # Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
 pytestmark = pytest.mark.filterwarnings("error")
@@ -270,6 +270,40 @@ class TestQuery:
         got = ball.query(np.array([3.0, 0.0]), 5.0)
         assert got.points == pytest.approx(np.array([[1.0, 0.0]]))
         assert got.distances.tolist() == pytest.approx([2.0])
+
+
+class TestGridLists:
+    @SETTINGS
+    @given(
+        scale=st.sampled_from((3.0, 40.0, 1e8)),
+        cell=cell_sizes,
+        seed=st.integers(0, 2**32 - 1),
+        n=st.integers(1, 60),
+        boxes=st.booleans(),
+    )
+    def test_cells_list_every_item_within_one_cell_ascending(
+        self, scale: float, cell: float, seed: int, n: int, boxes: bool
+    ) -> None:
+        """Each cell lists, in ascending order, exactly the items whose box [lo, hi] lies within
+        one cell of it: points (one-cell boxes) and larger boxes, on compact maps and on maps
+        too sparse to pack a cell and an item into one integer."""
+        rng = np.random.default_rng(seed)
+        # A few clumps far apart, so that cells list several items even on a sparse map.
+        centres = rng.uniform(-scale, scale, size=(3, 2))
+        lo = centres[rng.integers(0, 3, size=n)] + rng.uniform(-2 * cell, 2 * cell, size=(n, 2))
+        hi = lo + (rng.uniform(0.0, 3.0 * cell, size=(n, 2)) if boxes else 0.0)
+        grid = _Grid(lo, hi, cell)
+        want: dict[int, list[int]] = {}
+        for i in range(n):
+            x0, y0 = (math.floor(v / cell) - 1 for v in lo[i])
+            x1, y1 = (math.floor(v / cell) + 1 for v in hi[i])
+            for ix in range(x0, x1 + 1):
+                for iy in range(y0, y1 + 1):
+                    want.setdefault(ix * 2**32 + iy, []).append(i)
+        assert grid.keys.tolist() == sorted(want)
+        assert grid.count == len(want)
+        got = {k: grid.cell(k).tolist() for k in grid.keys.tolist()}
+        assert got == want
 
 
 class TestIndexAtScale:
