@@ -821,7 +821,21 @@ def _section(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) 
     ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
     lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
     hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
-    return _Section(elems, _Grid(lo, hi, cs), lo.min(axis=0), hi.max(axis=0))
+    return _Section(elems, _Grid(lo, hi, cs), _column_min(lo), _column_max(hi))
+
+
+def _point_section(points: FloatArray, group: np.ndarray, src: np.ndarray, cs: float) -> _Section:
+    """`_section` of cloud points (K, d): elements of no length and no radius, so that every
+    derived column is zero and each element's box is its point; none of it is computed."""
+    n, dim = points.shape
+    elems = np.zeros((n, _NCOL))
+    elems[:, _AX : _AX + dim] = points
+    if dim == 3:
+        elems[:, _W] = 1.0
+    elems[:, _GROUP] = group
+    elems[:, _SRC] = src
+    xy = elems[:, _AX : _AY + 1]
+    return _Section(elems, _Grid(xy, xy, cs), _column_min(xy), _column_max(xy))
 
 
 @dataclass(frozen=True, eq=False)
@@ -906,14 +920,8 @@ class PreparedObstacles:
             pts = np.concatenate([primitives[i].points for i in ids])
             src = np.repeat(ids, [primitives[i].points.shape[0] for i in ids])
             clusters = _cluster_cells(pts, link_m)
-            a = np.zeros((pts.shape[0], 3))
-            a[:, :dim] = pts
-            m = np.empty((pts.shape[0], 4))
-            m[:, 0] = 1.0 if dim == 3 else 0.0
-            m[:, 1] = 0.0
-            m[:, 2] = clusters.point_cluster
-            m[:, 3] = src
-            self.clouds[dim] = _CloudPart(_section(a, np.zeros_like(a), m, cs), clusters)
+            section = _point_section(pts, clusters.point_cluster, src, cs)
+            self.clouds[dim] = _CloudPart(section, clusters)
         self.polygons: _PolygonPart | None = None
         if poly_tables:
             sizes = [t.shape[0] for t in poly_tables]
