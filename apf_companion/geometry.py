@@ -98,6 +98,9 @@ _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
 # Squared lengths below this are points: their reciprocals would overflow (1e-100 m is nothing).
 _TINY_LEN2 = 1e-200
 _ZERO_INDEX = np.zeros(1, dtype=np.intp)
+# The 3 x 3 cells from a cell's lower-left neighbour: x and y offsets 0, 1, 2, x major.
+_SQUARE_X = np.repeat(np.arange(3, dtype=np.int64), 3)
+_SQUARE_Y = np.tile(np.arange(3, dtype=np.int64), 3)
 # Prepared cells kept at most; a planner run touches a few hundred, a long flight more.
 _BLOCK_CACHE_CELLS = 1 << 15
 _BLOCK_CACHE_MAX_ELEMENTS = 4096
@@ -147,19 +150,19 @@ def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str)
 class _Grid:
     """Sorted cell keys -> slices of one index array (CSR): the dilated lists of one item kind."""
 
-    def __init__(self, keys: np.ndarray, items: np.ndarray) -> None:
+    def __init__(self, lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float) -> None:
+        """The dilated lists of items whose boxes are [lo_xy, hi_xy] (one row per item)."""
         # Each cell lists its items in ascending order, so that grids of several parts' items
         # (offset past each other) look up exactly as one grid of all of them (_GridSet).
-        order = _key_item_order(keys, items)
-        keys = keys[order]
-        items = items[order]
+        rank, items, origin, ny = _cell_pairs(lo_xy, hi_xy, cell_size_m)
         self.items: np.ndarray = items.astype(np.intp, copy=False)
-        if keys.shape[0]:
-            head = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+        if rank.shape[0]:
+            head = np.flatnonzero(np.concatenate(([True], rank[1:] != rank[:-1])))
         else:
             head = np.zeros(0, dtype=np.intp)
-        self.keys: np.ndarray = keys[head]
-        self.starts: np.ndarray = np.append(head, keys.shape[0]).astype(np.intp)
+        cells = rank[head]
+        self.keys: np.ndarray = (cells // ny + origin[0]) * _KEY_SHIFT + (cells % ny + origin[1])
+        self.starts: np.ndarray = np.append(head, rank.shape[0]).astype(np.intp)
         self.count = int(self.keys.shape[0])
 
     def cell(self, key: int) -> np.ndarray:
@@ -238,66 +241,65 @@ def _distinct_cells(grids: list[_Grid]) -> int:
     return big.count + int(np.count_nonzero(big.keys[i] != rest))
 
 
-def _key_item_order(keys: np.ndarray, items: np.ndarray) -> np.ndarray:
-    """The permutation that sorts (key, item) pairs by key, then item.
-
-    The keys are ranked as dense (ix, iy) offsets, so that key * n + item fits an int64 for any
-    map the grid can hold in memory; the pairs of `_cell_pairs` come as a few runs already sorted
-    that way, which the stable sort (a merge of runs) costs little for."""
-    n = int(keys.shape[0])
-    if n == 0:
-        return np.zeros(0, dtype=np.intp)
-    # key = ix * 2^32 + iy with |iy| < 2^31: recover ix with iy's offset taken out.
-    ix = (keys + (_KEY_SHIFT >> 1)) >> 32
-    iy = keys - ix * _KEY_SHIFT
-    ix -= ix.min()
-    iy -= iy.min()
-    ny = int(iy.max()) + 1
-    if (int(ix.max()) * ny + ny) * n >= 1 << 62:
-        return np.lexsort((items, keys))
-    return np.argsort((ix * ny + iy) * n + items, kind="stable")
-
-
 def _cell_pairs(
     lo_xy: FloatArray, hi_xy: FloatArray, cell_size_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(key, item) for every cell within one cell of each item's box [lo, hi] (vectorised).
-
-    Items whose box lies in one cell (cloud points, short pieces: nearly all of a large map) are
-    emitted as nine runs, one per neighbour offset, each sorted by key, so that the stable sort
-    of the grid only merges runs."""
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int], int]:
+    """(cell rank, item) for every cell within one cell of each item's box [lo, hi], sorted by
+    rank, then item; the origin cell (x0, y0) and the row length ny of the ranks. A cell's rank
+    is (ix - x0) * ny + (iy - y0), which orders cells as their keys do (ix, then iy)."""
+    n = int(lo_xy.shape[0])
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp), (0, 0), 1
     i0 = np.floor(lo_xy / cell_size_m).astype(np.int64) - 1
     i1 = np.floor(hi_xy / cell_size_m).astype(np.int64) + 1
-    if i0.size and (np.abs(i0).max() >= _MAX_CELL_INDEX or np.abs(i1).max() >= _MAX_CELL_INDEX):
+    x0, y0 = int(i0[:, 0].min()), int(i0[:, 1].min())
+    x1, y1 = int(i1[:, 0].max()), int(i1[:, 1].max())
+    if max(-x0, -y0, x1, y1) >= _MAX_CELL_INDEX:
         raise InputError("cell_size_m", "obstacles lie too far from the origin for this cell size")
-    nx = i1[:, 0] - i0[:, 0] + 1
-    ny = i1[:, 1] - i0[:, 1] + 1
-    count = nx * ny
-    small = count == 9
-    keys_out: list[np.ndarray] = []
-    items_out: list[np.ndarray] = []
-    if small.any():
-        own = np.flatnonzero(small)
-        base = (i0[own, 0] + 1) * _KEY_SHIFT + (i0[own, 1] + 1)
-        order = np.argsort(base, kind="stable")
-        base = base[order]
-        own = own[order]
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                keys_out.append(base + (dx * _KEY_SHIFT + dy))
-                items_out.append(own)
-    big = np.flatnonzero(~small)
-    if big.shape[0]:
-        cnt = count[big]
-        item = np.repeat(big, cnt)
-        local = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        ix = i0[item, 0] + local // ny[item]
-        iy = i0[item, 1] + local % ny[item]
-        keys_out.append(ix * _KEY_SHIFT + iy)
-        items_out.append(item)
-    if not keys_out:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.intp)
-    return np.concatenate(keys_out), np.concatenate(items_out)
+    ny = y1 - y0 + 1
+    rank0 = (i0[:, 0] - x0) * ny + (i0[:, 1] - y0)  # each box's first cell
+    nx_box = i1[:, 0] - i0[:, 0] + 1
+    ny_box = i1[:, 1] - i0[:, 1] + 1
+    item_bits = (n - 1).bit_length()
+    if ((x1 - x0 + 1) * ny - 1).bit_length() + item_bits > 63:
+        # Too sparse a map to pack a pair in an int64: sort by the two keys.
+        item, dx, dy = _box_cells(np.arange(n), nx_box, ny_box)
+        rank = rank0[item] + dx * ny + dy
+        order = np.lexsort((item, rank))
+        return rank[order], item[order], (x0, y0), ny
+    # Pack (rank, item) into one int64 from the start, so that one plain sort of the packed
+    # values orders the pairs (a few times cheaper than sorting indices by two keys; the pairs
+    # are distinct, so any sort gives the one order) and a cell step is one addition.
+    base = rank0 << item_bits
+    base |= np.arange(n)
+    step = (_SQUARE_X * ny + _SQUARE_Y) << item_bits
+    small = (nx_box == 3) & (ny_box == 3)
+    if small.all():
+        # Every box in one cell (cloud points, short pieces: nearly all of a large map): the
+        # 3 x 3 cells around it, one broadcast.
+        packed = (base[None, :] + step[:, None]).ravel()
+    else:
+        item, dx, dy = _box_cells(np.flatnonzero(~small), nx_box, ny_box)
+        packed = np.concatenate(
+            (
+                (base[small][None, :] + step[:, None]).ravel(),
+                base[item] + ((dx * ny + dy) << item_bits),
+            )
+        )
+    packed.sort()
+    return packed >> item_bits, packed & ((1 << item_bits) - 1), (x0, y0), ny
+
+
+def _box_cells(
+    sel: np.ndarray, nx_box: np.ndarray, ny_box: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(item, x offset, y offset) of every cell of the selected items' boxes of nx_box x ny_box
+    cells, offsets from each box's first cell."""
+    cnt = (nx_box * ny_box)[sel]
+    item = np.repeat(sel, cnt)
+    local = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    row = ny_box[item]
+    return item, local // row, local % row
 
 
 def _components(edges_u: np.ndarray, edges_v: np.ndarray, n: int) -> np.ndarray:
@@ -367,37 +369,92 @@ def _neighbour_offsets(dim: int) -> np.ndarray:
     return offsets.reshape(-1, dim).astype(np.int64)
 
 
+# A box of cells (the cloud's bounding box in link cells) this size or smaller is looked up in an
+# occupancy table, one byte a cell, above it by binary search in the sorted occupied cells. The
+# table is cleared by the OS on first touch and read once per neighbour offset and occupied cell,
+# where a binary search costs about 16 ns: it pays until the box holds a few hundred cells per
+# occupied one; 2^24 cells are 16 MB.
+_TABLE_CELLS_MAX = 1 << 24
+_TABLE_CELLS_PER_OCCUPIED = 256
+
+
+def _neighbours(
+    cells: np.ndarray, shifts: list[int], size: int, table: bool
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """For each key shift, the occupied cells (indices into the sorted distinct ``cells``, keys
+    below ``size``) whose neighbour at that shift is occupied too, and that neighbour's index.
+
+    With ``table``, an occupancy table over every key finds which neighbours exist, so that only
+    those (a few per cell in a surface, none in open space) are searched for their index."""
+    occupied = None
+    if table:
+        occupied = np.zeros(size, dtype=bool)
+        occupied[cells] = True
+    us: list[np.ndarray] = []
+    vs: list[np.ndarray] = []
+    for s in shifts:
+        target = cells + s
+        if occupied is not None:
+            u = np.flatnonzero(occupied[target])
+            us.append(u)
+            vs.append(np.searchsorted(cells, target[u]))
+        else:
+            j = np.searchsorted(cells, target)
+            j[j == cells.shape[0]] = 0
+            ok = cells[j] == target
+            us.append(np.flatnonzero(ok))
+            vs.append(j[ok])
+    return us, vs
+
+
+def _column_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=0)`` of a tall (N, d) array, a column at a time: numpy reduces the few
+    columns of a C-ordered array along axis 0 about ten times slower."""
+    return np.array([a[:, k].min() for k in range(a.shape[1])], dtype=a.dtype)
+
+
+def _column_max(a: np.ndarray) -> np.ndarray:
+    """``a.max(axis=0)`` of a tall (N, d) array, a column at a time (see `_column_min`)."""
+    return np.array([a[:, k].max() for k in range(a.shape[1])], dtype=a.dtype)
+
+
 def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     """`cluster_points` with the cells it found, so that clusterings of disjoint point sets can
     be joined later (`_join_clusters`) into exactly the clustering of their union."""
-    dim = points.shape[1]
+    n, dim = points.shape
     absolute = np.floor(points / link_m).astype(np.int64)
-    idx = absolute - absolute.min(axis=0)
-    span = idx.max(axis=0) + 3
+    idx = absolute - _column_min(absolute)
+    span = _column_max(idx) + 3
+    weights = _cell_weights(span)
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
-    flat = _flat_cells(idx + 1, np.zeros(dim, dtype=np.int64), span)
-    cells, first, cell_of_point = np.unique(flat, return_index=True, return_inverse=True)
+    flat = (idx + 1) @ weights
+    # The distinct cells, sorted, and each point's: keys are equal exactly within a cell, so an
+    # unstable sort groups them as np.unique would (a few times faster than its stable sort).
+    order = np.argsort(flat)
+    ordered = flat[order]
+    head = np.empty(n, dtype=bool)
+    head[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=head[1:])
+    cells = ordered[head]
+    cell_of_point = np.empty(n, dtype=np.intp)
+    cell_of_point[order] = np.cumsum(head) - 1
     # Half of the neighbourhood suffices: each undirected adjacency is found from one side.
-    shift = _neighbour_offsets(dim) @ _cell_weights(span)
-    shift = shift[shift > 0]
-    us = []
-    vs = []
-    for s in shift:
-        j = np.searchsorted(cells, cells + s)
-        j[j == cells.shape[0]] = 0
-        ok = cells[j] == cells + s
-        us.append(np.flatnonzero(ok))
-        vs.append(j[ok])
+    shift = _neighbour_offsets(dim) @ weights
+    shifts = shift[shift > 0].tolist()
+    size = math.prod(span.tolist())  # Python ints: the table test must not wrap around
+    table = size <= min(_TABLE_CELLS_MAX, _TABLE_CELLS_PER_OCCUPIED * cells.shape[0] + 65536)
+    us, vs = _neighbours(cells, shifts, size, table)
     labels = _components(np.concatenate(us), np.concatenate(vs), cells.shape[0])
-    # A component's label is its smallest cell's index: numbering the labels in order numbers
-    # the clusters by their smallest cell.
-    roots, cell_cluster = np.unique(labels, return_inverse=True)
-    cell_coords = absolute[first]
+    # A component's label is its smallest cell's index, so the roots are the cells labelled
+    # with themselves, and counting them in cell order numbers the clusters by smallest cell.
+    is_root = labels == np.arange(cells.shape[0])
+    cell_cluster = (np.cumsum(is_root) - 1)[labels]
+    cell_coords = absolute[order[head]]
     return _Clusters(
-        np.asarray(cell_cluster[cell_of_point], dtype=np.intp),
+        cell_cluster[cell_of_point],
         cell_coords,
-        np.asarray(cell_cluster, dtype=np.intp),
-        cell_coords[roots],
+        cell_cluster,
+        cell_coords[is_root],
     )
 
 
@@ -764,7 +821,21 @@ def _section(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) 
     ends = elems[:, _AX : _AY + 1] + elems[:, _DX : _DY + 1]
     lo = np.minimum(elems[:, _AX : _AY + 1], ends) - rad
     hi = np.maximum(elems[:, _AX : _AY + 1], ends) + rad
-    return _Section(elems, _Grid(*_cell_pairs(lo, hi, cs)), lo.min(axis=0), hi.max(axis=0))
+    return _Section(elems, _Grid(lo, hi, cs), _column_min(lo), _column_max(hi))
+
+
+def _point_section(points: FloatArray, group: np.ndarray, src: np.ndarray, cs: float) -> _Section:
+    """`_section` of cloud points (K, d): elements of no length and no radius, so that every
+    derived column is zero and each element's box is its point; none of it is computed."""
+    n, dim = points.shape
+    elems = np.zeros((n, _NCOL))
+    elems[:, _AX : _AX + dim] = points
+    if dim == 3:
+        elems[:, _W] = 1.0
+    elems[:, _GROUP] = group
+    elems[:, _SRC] = src
+    xy = elems[:, _AX : _AY + 1]
+    return _Section(elems, _Grid(xy, xy, cs), _column_min(xy), _column_max(xy))
 
 
 @dataclass(frozen=True, eq=False)
@@ -849,14 +920,8 @@ class PreparedObstacles:
             pts = np.concatenate([primitives[i].points for i in ids])
             src = np.repeat(ids, [primitives[i].points.shape[0] for i in ids])
             clusters = _cluster_cells(pts, link_m)
-            a = np.zeros((pts.shape[0], 3))
-            a[:, :dim] = pts
-            m = np.empty((pts.shape[0], 4))
-            m[:, 0] = 1.0 if dim == 3 else 0.0
-            m[:, 1] = 0.0
-            m[:, 2] = clusters.point_cluster
-            m[:, 3] = src
-            self.clouds[dim] = _CloudPart(_section(a, np.zeros_like(a), m, cs), clusters)
+            section = _point_section(pts, clusters.point_cluster, src, cs)
+            self.clouds[dim] = _CloudPart(section, clusters)
         self.polygons: _PolygonPart | None = None
         if poly_tables:
             sizes = [t.shape[0] for t in poly_tables]
@@ -867,7 +932,7 @@ class PreparedObstacles:
                 np.concatenate(([0], np.cumsum(sizes))).astype(np.intp),
                 np.asarray(poly_group, dtype=np.intp),
                 np.asarray(poly_src, dtype=np.intp),
-                _Grid(*_cell_pairs(plo, phi, cs)),
+                _Grid(plo, phi, cs),
                 plo.min(axis=0),
                 phi.max(axis=0),
             )
