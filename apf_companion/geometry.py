@@ -97,6 +97,9 @@ _MAX_CELL_INDEX = 1 << 30
 _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
 # Squared lengths below this are points: their reciprocals would overflow (1e-100 m is nothing).
 _TINY_LEN2 = 1e-200
+# Subtracted from a clearance bound carried over from another segment (segment_clear): the
+# rounding of the bound, far below anything the planner resolves.
+_LIPSCHITZ_SLACK_M = 1e-9
 _ZERO_INDEX = np.zeros(1, dtype=np.intp)
 # The 3 x 3 cells from a cell's lower-left neighbour: x and y offsets 0, 1, 2, x major.
 _SQUARE_X = np.repeat(np.arange(3, dtype=np.int64), 3)
@@ -963,6 +966,7 @@ class ObstacleSet:
         "_all_block",
         "_blocks",
         "_bounds",
+        "_clear_segment",
         "_cs",
         "_elems",
         "_field_count",
@@ -991,6 +995,9 @@ class ObstacleSet:
         # Cell key -> its prepared _Block, filled on first use (a cache: the set stays immutable).
         self._blocks: dict[tuple[int, int, int], _Block] = {}
         self._all_block: _Block | None = None
+        # The last segment segment_clear found clear, as lists of floats, and a lower bound on
+        # its clearance (a cache too: see segment_clear).
+        self._clear_segment: tuple[list[float], list[float], float] | None = None
 
     # -- construction -------------------------------------------------------------------------
 
@@ -1308,7 +1315,7 @@ class ObstacleSet:
                     continue
                 sel = _ZERO_INDEX
             else:
-                sel = np.flatnonzero(dist <= radius)
+                sel = (dist <= radius).nonzero()[0]
                 if not sel.shape[0]:
                     continue
                 if not table.unique_groups and sel.shape[0] > 1:
@@ -1361,22 +1368,44 @@ class ObstacleSet:
         """The exact smallest signed surface distance anywhere on the segment a -> b (inf if no
         obstacles): segment-capsule distances, and segment-polygon including crossing and inside.
         Only the elements listed around the segment are evaluated (blocks of doubling size)."""
-        return self._along(a, b, math.inf)
+        pa, pb = self._segment_ends(a, b)
+        if self._bounds is None:
+            return math.inf
+        return self._search(pa, pb, along=True)
 
     def segment_clear(self, a: FloatArray, b: FloatArray, clearance_m: float) -> bool:
         """Whether every point of the segment a -> b is at least ``clearance_m`` from every
         surface: `segment_clearance` >= ``clearance_m``, decided as soon as the nearest elements
-        settle it (often from a smaller block than the exact value needs)."""
-        return self._along(a, b, float(clearance_m)) >= clearance_m
+        settle it (often from a smaller block than the exact value needs).
 
-    def _along(self, a: FloatArray, b: FloatArray, enough: float) -> float:
+        The last segment found clear is remembered with a lower bound c on its clearance. The
+        signed distance is 1-Lipschitz, so a segment whose points all lie within h of that one
+        keeps at least c - h; h is the larger of its ends' distances to the remembered segment
+        (the distance to a segment is convex along a segment). A walker checking the line ahead
+        of it each step moves that line by a step: while c - h still suffices, no search."""
+        needed = float(clearance_m)
+        pa, pb = self._segment_ends(a, b)
+        if self._bounds is None:
+            return math.inf >= needed
+        al, bl = pa.tolist(), pb.tolist()
+        known = self._clear_segment
+        if known is not None and len(known[0]) == len(al):
+            ka, kb, bound = known
+            h = max(_to_segment(al, ka, kb), _to_segment(bl, ka, kb))
+            if bound - h - _LIPSCHITZ_SLACK_M >= needed:
+                return True
+        found = self._search(pa, pb, along=True, enough=needed)
+        if found >= needed:
+            self._clear_segment = (al, bl, found)
+        return found >= needed
+
+    @staticmethod
+    def _segment_ends(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
         pa = _as_query(a, "a")
         pb = _as_query(b, "b")
         if pa.shape != pb.shape:
             raise ValueError(f"a and b must have the same dimension, got {pa.shape} and {pb.shape}")
-        if self._bounds is None:
-            return math.inf
-        return self._search(pa, pb, along=True, enough=enough)
+        return pa, pb
 
     def _search(
         self, pa: FloatArray, pb: FloatArray, along: bool, enough: float = math.inf
@@ -1392,7 +1421,7 @@ class ObstacleSet:
         iy = math.floor((lo_y + hi_y) / (2.0 * cs))
         dim = len(al)
         d1 = pb - pa
-        dl = [y - x for x, y in zip(al, bl, strict=True)]
+        dl = d1.tolist()
         # d1 . d1 and a . d1, horizontal (for planar tables) and full.
         aa2 = dl[0] * dl[0] + dl[1] * dl[1]
         ad2 = al[0] * dl[0] + al[1] * dl[1]
@@ -1487,6 +1516,22 @@ def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: f
     elems[:, _INV3] = np.divide(1.0, e3, out=np.zeros_like(e3), where=e3 > _TINY_LEN2)
     elems[:, _INV2] = np.divide(1.0, e2, out=np.zeros_like(e2), where=e2 > _TINY_LEN2)
     return elems
+
+
+def _to_segment(p: list[float], a: list[float], b: list[float]) -> float:
+    """Euclidean distance from the point p to the segment a -> b (2-D or 3-D), in Python floats:
+    cheaper than numpy for one point."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    wx, wy = p[0] - a[0], p[1] - a[1]
+    dz = wz = 0.0
+    if len(p) == 3:
+        dz, wz = b[2] - a[2], p[2] - a[2]
+    dd = dx * dx + dy * dy + dz * dz
+    t = 0.0
+    if dd > _TINY_LEN2:
+        t = min(max((wx * dx + wy * dy + wz * dz) / dd, 0.0), 1.0)
+    ex, ey, ez = wx - t * dx, wy - t * dy, wz - t * dz
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
 
 
 def _axis_normals_of(D: FloatArray) -> FloatArray:

@@ -340,7 +340,6 @@ def plan_step(
     fld = evaluate_field(x, g, near.distances, near.normals, params)
     offset = g - x
     rho_g = math.sqrt(float(offset @ offset))
-    zero = np.zeros_like(x)
 
     def result(
         setpoint: FloatArray, heading: FloatArray, status: Status, new: PlannerState, clr: float
@@ -353,7 +352,7 @@ def plan_step(
     if rho_g <= params.tolerance:
         clr = obstacles.segment_clearance(x, g) if rho_g > 0 else _nearest(near)
         if _clear(clr, params):
-            heading = offset / rho_g if rho_g > 0 else zero
+            heading = offset / rho_g if rho_g > 0 else np.zeros_like(x)
             reached = state._replace(steps=state.steps + 1)
             return result(g.copy(), heading, "reached", reached, clr)
 
@@ -366,7 +365,7 @@ def plan_step(
     # from the goal); the heading is the unit force vector, atan2 in 2-D.
     force = fld.force
     norm = math.sqrt(float(force @ force))
-    heading = force / norm if norm > 0 else zero
+    heading = force / norm if norm > 0 else np.zeros_like(x)
     # The goal-line shortcut (ours, like the escape): with m = 2 far from the goal the repulsion
     # is rho_g^2 times the classic one, so the force turns the walker away from an obstacle it
     # would pass anyway and holds it near g0 off every surface (campaign: a detour of about a fifth
@@ -374,7 +373,8 @@ def plan_step(
     # (the escape's own leave test), step along it: the field steers only where that line is
     # blocked, and the walker passes obstacles at the standoff instead of at g0. Local: the check
     # looks no farther than the escape does, and _safe_step still checks the step itself.
-    shortcut = params.escape and fld.f_rep.any() and rho_g > 0.0
+    repelled = bool(fld.f_rep.any())
+    shortcut = params.escape and repelled and rho_g > 0.0
     if shortcut and _goal_line_free(x, g, rho_g, obstacles, params, _follow_radius(params)):
         heading = offset / rho_g
         norm = 1.0
@@ -411,7 +411,7 @@ def plan_step(
     if found is None:
         return result(x.copy(), heading, "blocked", new, _nearest(near))
     target, direction, clr = found
-    if not reversal or not fld.f_rep.any():
+    if not reversal or not repelled:
         new = new._replace(last_heading=tuple(direction.tolist()))
     return result(target, direction, "moving", new, clr)
 

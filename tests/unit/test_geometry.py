@@ -412,6 +412,40 @@ class TestSegmentClearance:
 
     @SETTINGS
     @given(
+        prims=st.lists(primitives(), min_size=1, max_size=6),
+        dim=st.sampled_from((2, 3)),
+        data=st.data(),
+        cell=cell_sizes,
+        below=st.floats(0.0, 0.3),
+        moves=st.lists(st.lists(st.floats(-0.15, 0.15), min_size=6, max_size=6), max_size=12),
+    )
+    def test_segment_clear_of_a_moving_segment_decides_as_the_exact_clearance(
+        self,
+        prims: list[Primitive],
+        dim: int,
+        data: st.DataObject,
+        cell: float,
+        below: float,
+        moves: list[list[float]],
+    ) -> None:
+        """A walker checking the line ahead of it, step after step, on one set: each answer is
+        the exact clearance's, whether the set searched or carried over the bound of a segment
+        it found clear before (segment_clear remembers the last one). The threshold sits just
+        below the first segment's clearance, so the moves take later ones across it."""
+        a = np.array(data.draw(point_of(dim)))
+        b = np.array(data.draw(point_of(dim)))
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        exact_set = ObstacleSet.build(prims, cell_size_m=cell)  # never asked segment_clear
+        needed = exact_set.segment_clearance(a, b) - below
+        for move in [[0.0] * 6, *moves]:  # each end moves on its own
+            a, b = a + np.array(move[:dim]), b + np.array(move[3 : 3 + dim])
+            exact = exact_set.segment_clearance(a, b)
+            if abs(exact - needed) <= 1e-9:
+                continue  # rounding at the boundary may go either way
+            assert obstacles.segment_clear(a, b, needed) == (exact >= needed)
+
+    @SETTINGS
+    @given(
         prims=st.lists(primitives(), min_size=1, max_size=5),
         p=st.one_of(point_of(2), point_of(3)),
         cell=cell_sizes,
