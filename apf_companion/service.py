@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.geometry import FloatArray, Nearest, ObstacleSet
 from apf_companion.planner import PlannerParams, PlannerState, plan_step
 
 State = Literal[
@@ -391,17 +391,18 @@ def _navigate(
     to_goal_m = float(np.linalg.norm(goal - position))
     # The vehicle lags: it still flies where it was going when the carrot turns (an escape can
     # reverse it). Its own velocity must be one it can still stop from, too, or it is slowed.
+    near = approached(position, obstacles, settings)
     actual_limit = math.inf
     if vehicle.velocity is not None:
         speed_now = float(np.linalg.norm(vehicle.velocity))
         if speed_now > 1e-3:
             heading_now = np.asarray(vehicle.velocity, dtype=np.float64) / speed_now
-            allowed_now = approach_speed_limit(position, heading_now, obstacles, settings)
+            allowed_now = approach_speed_limit(near, heading_now, settings)
             if speed_now > allowed_now:
                 actual_limit = allowed_now
     speed_m_s = min(
         actual_limit,
-        approach_speed_limit(position, direction, obstacles, settings),
+        approach_speed_limit(near, direction, settings),
         # arrive at rest: at the carrot if the planner stops there, and at the goal
         math.sqrt(2.0 * settings.max_accel_m_s2 * distance_m),
         math.sqrt(
@@ -420,16 +421,22 @@ def _navigate(
     return decision, replace(state, reason=note)
 
 
-def approach_speed_limit(
-    position: FloatArray, direction: FloatArray, obstacles: ObstacleSet, settings: ServiceSettings
-) -> float:
+def approached(position: FloatArray, obstacles: ObstacleSet, settings: ServiceSettings) -> Nearest:
+    """The obstacles that can limit the speed at ``position``: every one within the keep-out
+    plus the braking distance from the top speed (what `approach_speed_limit` reads)."""
+    limit = settings.max_speed_m_s
+    return obstacles.query(
+        position, settings.keep_out_m + limit**2 / (2.0 * settings.max_accel_m_s2)
+    )
+
+
+def approach_speed_limit(near: Nearest, direction: FloatArray, settings: ServiceSettings) -> float:
     """The highest speed along ``direction`` from which the vehicle can still stop before the
     keep-out distance of every obstacle it approaches (v_n^2 = 2 a d for the speed component
-    v_n towards each one): it shrinks with the distance to the obstacles ahead, while flying
-    along a wall is not slowed by it."""
+    v_n towards each one, of the obstacles ``near``, from `approached`): it shrinks with the
+    distance to the obstacles ahead, while flying along a wall is not slowed by it."""
     a = settings.max_accel_m_s2
     limit = settings.max_speed_m_s
-    near = obstacles.query(position, settings.keep_out_m + limit**2 / (2.0 * a))
     if near.distances.shape[0] == 0:
         return limit
     closing = -(near.normals @ direction)  # speed fraction towards each obstacle
