@@ -355,14 +355,19 @@ class TestIndexAtScale:
             assert obstacles.distance(p) == pytest.approx(min(ref), abs=1e-9)
 
 
+# What each segment test draws: a few primitives, the segment's dimension (its ends come from
+# ``data``) and a cell size.
+SEGMENT_CASES = {
+    "prims": st.lists(primitives(), min_size=1, max_size=6),
+    "dim": st.sampled_from((2, 3)),
+    "data": st.data(),
+    "cell": cell_sizes,
+}
+
+
 class TestSegmentClearance:
     @SETTINGS
-    @given(
-        prims=st.lists(primitives(), min_size=1, max_size=6),
-        dim=st.sampled_from((2, 3)),
-        data=st.data(),
-        cell=cell_sizes,
-    )
+    @given(**SEGMENT_CASES)
     def test_matches_dense_sampling(
         self, prims: list[Primitive], dim: int, data: st.DataObject, cell: float
     ) -> None:
@@ -388,10 +393,7 @@ class TestSegmentClearance:
 
     @SETTINGS
     @given(
-        prims=st.lists(primitives(), min_size=1, max_size=6),
-        dim=st.sampled_from((2, 3)),
-        data=st.data(),
-        cell=cell_sizes,
+        **SEGMENT_CASES,
         needed=st.floats(-0.5, 3.0),
     )
     def test_segment_clear_decides_as_the_exact_clearance(
@@ -412,10 +414,7 @@ class TestSegmentClearance:
 
     @SETTINGS
     @given(
-        prims=st.lists(primitives(), min_size=1, max_size=6),
-        dim=st.sampled_from((2, 3)),
-        data=st.data(),
-        cell=cell_sizes,
+        **SEGMENT_CASES,
         below=st.floats(0.0, 0.3),
         moves=st.lists(st.lists(st.floats(-0.15, 0.15), min_size=6, max_size=6), max_size=12),
     )
