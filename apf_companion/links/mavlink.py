@@ -30,7 +30,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -228,7 +228,7 @@ class MavlinkLink:
         self._state = VehicleState(now=clock(), link_timeout_s=cfg.link_timeout_s)
         # Counted in place under _state_lock (every message and every send counts): frozen into
         # a LinkCounters only when a snapshot is asked for.
-        self._counts = dict.fromkeys(LinkCounters.__dataclass_fields__, 0)
+        self._counts = {f.name: 0 for f in fields(LinkCounters)}
         self._last_boot_ms: int | None = None
         self._origin_from_ekf = False
         self._intervals: dict[int, float] = {}  # re-sent to an autopilot that restarted
