@@ -355,6 +355,32 @@ class _Clusters:
         return int(self.first_cells.shape[0])
 
 
+# Cells are mixed into one int64 key while the product of their spans stays below this.
+_KEY_LIMIT = 1 << 62
+
+
+def _packable(cells: np.ndarray) -> np.ndarray:
+    """``cells`` (C, d) integer cell coordinates, ready to be mixed into one int64 key each: as
+    they are, or, when their spans multiply past `_KEY_LIMIT` (a 3-D cloud some 1,000 km across
+    at a 0.3 m link, where the keys would wrap round silently), with every gap of more than one
+    cell along each axis closed to two. The cells' order and which of them are neighbours are
+    unchanged, and each axis then spans at most 2C cells."""
+    if not cells.shape[0]:
+        return cells
+    span = (_column_max(cells) - _column_min(cells) + 3).tolist()  # Python ints: no wrap
+    if math.prod(span) < _KEY_LIMIT:
+        return cells
+    out = np.empty_like(cells)
+    for k in range(cells.shape[1]):
+        values, inverse = np.unique(cells[:, k], return_inverse=True)
+        steps = np.minimum(np.diff(values), 2)
+        out[:, k] = np.concatenate(([0], np.cumsum(steps)))[inverse]
+    span = (_column_max(out) + 3).tolist()
+    if math.prod(span) >= _KEY_LIMIT:
+        raise InputError("points", f"too many cells to index: spans {span}")
+    return out
+
+
 def _cell_weights(span: np.ndarray) -> np.ndarray:
     """The mixed-radix weights (d,) that turn integer cell offsets within ``span`` into one int64
     key in lexicographic order (and a neighbour offset into a key shift)."""
@@ -426,7 +452,8 @@ def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     be joined later (`_join_clusters`) into exactly the clustering of their union."""
     n, dim = points.shape
     absolute = np.floor(points / link_m).astype(np.int64)
-    idx = absolute - _column_min(absolute)
+    idx = _packable(absolute)
+    idx = idx - _column_min(idx)
     span = _column_max(idx) + 3
     weights = _cell_weights(span)
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
@@ -477,7 +504,7 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
     # per part), each with its cluster's id in the union's numbering before the join. A cell
     # joins the first entry of itself (offset 0: the parts that share it) and of each of its
     # neighbours found from one side: one pass whatever the number of parts.
-    cells = np.concatenate([c.cells for c in parts])
+    cells = _packable(np.concatenate([c.cells for c in parts]))
     cluster = np.concatenate([c.cell_cluster + offs[k] for k, c in enumerate(parts)])
     lo = cells.min(axis=0) - 1
     span = cells.max(axis=0) - lo + 2
@@ -495,7 +522,7 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
         us.append(cluster[ok])
         vs.append(cluster[k[ok]])
     labels = _components(np.concatenate(us), np.concatenate(vs), total)
-    first = np.concatenate([c.first_cells for c in parts])
+    first = _packable(np.concatenate([c.first_cells for c in parts]))
     lo = first.min(axis=0)
     key = _flat_cells(first, lo, first.max(axis=0) - lo + 1)
     smallest = np.full(total, np.iinfo(np.int64).max, dtype=np.int64)
@@ -1001,6 +1028,13 @@ class ObstacleSet:
 
     # -- construction -------------------------------------------------------------------------
 
+    @staticmethod
+    def max_coordinate_m(cell_size_m: float) -> float:
+        """How far from the origin (x and y, each way) an obstacle surface may lie on a grid of
+        ``cell_size_m``: the cell indices must fit the grid's keys. Farther, `build` and
+        `prepare` raise InputError; at g0 = 1 m that is about a million km."""
+        return (_MAX_CELL_INDEX - 3) * float(cell_size_m)
+
     @classmethod
     def empty(cls) -> ObstacleSet:
         """The set with no obstacles: every distance is inf, every query empty."""
@@ -1155,13 +1189,14 @@ class ObstacleSet:
         ix1 = math.floor(hi_x / cs)
         iy1 = math.floor(hi_y / cs)
         has_poly = self._pgrid.count > 0
-        if ix1 - ix0 <= 2 and iy1 - iy0 <= 2:
+        beyond = max(-ix0, -iy0, ix1, iy1) >= _MAX_CELL_INDEX  # past the keys: see _block
+        if ix1 - ix0 <= 2 and iy1 - iy0 <= 2 and not beyond:
             # One dilated list covers the 3 x 3 cells around its own cell.
             key = (ix0 + 1) * _KEY_SHIFT + (iy0 + 1)
             pids = self._pgrid.cell(key) if has_poly else _EMPTY_INDEX
             return self._grid.cell(key), pids, covers
         n_keys = ((ix1 - ix0) // 3 + 1) * ((iy1 - iy0) // 3 + 1)
-        if covers or n_keys > 4 * (self._grid.count + self._pgrid.count) + 64:
+        if covers or beyond or n_keys > 4 * (self._grid.count + self._pgrid.count) + 64:
             return (
                 np.arange(self._elems.shape[0]),
                 np.arange(self._poly_group.shape[0]),
@@ -1224,6 +1259,10 @@ class ObstacleSet:
         block = self._blocks.get(cache_key)
         if block is not None:
             return block
+        if abs(ix) >= _MAX_CELL_INDEX or abs(iy) >= _MAX_CELL_INDEX:
+            # Beyond the grid's keys (a query from a position far out, e.g. a garbage one):
+            # every obstacle lies inside them, so all of them is the complete, exact answer.
+            return self._every_block()
         cs = self._cs
         halo = 1 << level
         bounds = self._bounds
@@ -1237,17 +1276,8 @@ class ObstacleSet:
             and hi_y >= bounds[1][1]
         )
         if covers or (2 * halo + 1) ** 2 > 9 * (self._grid.count + self._pgrid.count) + 81:
-            # A square this large is cheaper (and complete) as every element; one shared copy.
-            if self._all_block is None:
-                self._all_block = _Block(
-                    self._elems,
-                    np.arange(self._poly_group.shape[0]),
-                    -math.inf,
-                    -math.inf,
-                    math.inf,
-                    math.inf,
-                )
-            return self._all_block
+            # A square this large is cheaper (and complete) as every element.
+            return self._every_block()
         if level == 0:
             key = ix * _KEY_SHIFT + iy
             idx = self._grid.cell(key)
@@ -1265,6 +1295,19 @@ class ObstacleSet:
                 self._blocks = {}
             self._blocks[cache_key] = block
         return block
+
+    def _every_block(self) -> _Block:
+        """The block of every element and polygon, complete everywhere; one shared copy."""
+        if self._all_block is None:
+            self._all_block = _Block(
+                self._elems,
+                np.arange(self._poly_group.shape[0]),
+                -math.inf,
+                -math.inf,
+                math.inf,
+                math.inf,
+            )
+        return self._all_block
 
     def _gather_cells(
         self, ix0: int, iy0: int, ix1: int, iy1: int

@@ -13,7 +13,15 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import InputError
-from apf_companion.geometry import ObstacleSet, Primitive, _Grid, _neighbours, cluster_points
+from apf_companion.geometry import (
+    ObstacleSet,
+    Primitive,
+    _cluster_cells,
+    _Grid,
+    _join_clusters,
+    _neighbours,
+    cluster_points,
+)
 
 # Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
 pytestmark = pytest.mark.filterwarnings("error")
@@ -176,6 +184,40 @@ class TestDistance:
         assert obstacles.distance(np.array(q)) == pytest.approx(
             ref_set_distance(prims, q), abs=1e-9
         )
+
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=1, max_size=6),
+        p=st.one_of(point_of(2), point_of(3)),
+        cell=cell_sizes,
+        exponent=st.floats(9.0, 30.0),
+        sign=st.sampled_from((-1.0, 1.0)),
+        axis=st.sampled_from((0, 1)),
+    )
+    def test_queries_from_far_beyond_the_grid(
+        self,
+        prims: list[Primitive],
+        p: list[float],
+        cell: float,
+        exponent: float,
+        sign: float,
+        axis: int,
+    ) -> None:
+        """A position past the grid's cell keys (a garbage position, 1e9 to 1e30 m out) is
+        answered from every obstacle, exactly, instead of failing: distance, query, segment
+        clearance, segment_clear and within."""
+        obstacles = ObstacleSet.build(prims, cell_size_m=cell)
+        q = list(p)
+        q[axis] += sign * 10.0**exponent
+        far = np.array(q)
+        want = ref_set_distance(prims, q)
+        assert obstacles.distance(far) == pytest.approx(want, rel=1e-9)
+        assert len(obstacles.query(far, 1.0)) == 0
+        assert obstacles.within(far, 1.0) == ()
+        near = np.array(p)
+        clearance = obstacles.segment_clearance(near, far)
+        assert clearance <= obstacles.distance(near) + 1e-9
+        assert obstacles.segment_clear(far, far + 1.0, 1.0)
 
     def test_polygon_inside_is_negative(self) -> None:
         """A point inside a polygon has minus its distance to the boundary."""
@@ -545,6 +587,23 @@ class TestClouds:
 
     @SETTINGS
     @given(
+        dim=st.sampled_from((2, 3)),
+        seed=st.integers(0, 2**32 - 1),
+        blobs=st.integers(1, 6),
+        half_width_m=st.sampled_from((1e5, 1e6, 1e8)),
+    )
+    def test_clouds_thousands_of_km_across_cluster_as_the_definition(
+        self, dim: int, seed: int, blobs: int, half_width_m: float
+    ) -> None:
+        """Blobs of points spread over a region so wide (at a 0.3 m link) that one int64 key per
+        cell would wrap round: the clusters are still exactly the definition's."""
+        rng = np.random.default_rng(seed)
+        centres = rng.uniform(-half_width_m, half_width_m, size=(blobs, dim))
+        pts = np.concatenate([c + rng.uniform(0.0, 0.8, size=(5, dim)) for c in centres])
+        assert cluster_points(pts, 0.3).tolist() == ref_clusters(pts.tolist(), 0.3)
+
+    @SETTINGS
+    @given(
         cells=st.lists(st.integers(0, 2000), min_size=1, max_size=200, unique=True),
         shifts=st.lists(st.integers(1, 60), min_size=1, max_size=13, unique=True),
     )
@@ -712,6 +771,30 @@ class TestMerge:
         assert one.field_count == 1
         assert two.field_count == 2
         assert len(one.query(np.array([2.02, 0.3]), 1.0)) == 1
+
+    @SETTINGS
+    @given(
+        seed=st.integers(0, 2**32 - 1),
+        parts=st.integers(2, 5),
+        half_width_m=st.sampled_from((10.0, 1e6, 1e8)),
+    )
+    def test_joined_clusters_of_parts_far_apart_are_the_definitions(
+        self, seed: int, parts: int, half_width_m: float
+    ) -> None:
+        """Parts clustered alone and joined (as the merge does) number every point's cluster
+        exactly as the definition numbers the union's, also when the parts lie so far apart
+        (at a 0.3 m link) that one int64 key per cell of the union would wrap round; some
+        parts' blobs touch, so clusters of different parts join."""
+        rng = np.random.default_rng(seed)
+        centres = rng.uniform(-half_width_m, half_width_m, size=(parts, 3))
+        clouds = [c + rng.uniform(0.0, 0.8, size=(6, 3)) for c in centres]
+        clouds.append(clouds[0] + 0.5)  # touches the first part's blob
+        clustered = [_cluster_cells(c, 0.3) for c in clouds]
+        ids, count = _join_clusters(clustered)
+        got = np.concatenate([i[c.point_cluster] for i, c in zip(ids, clustered, strict=True)])
+        want = ref_clusters(np.concatenate(clouds).tolist(), 0.3)
+        assert got.tolist() == want
+        assert count == len(set(want))
 
     def test_parts_of_different_cell_sizes_refused(self) -> None:
         """Parts prepared for different grids cannot be merged (InputError naming parts)."""
