@@ -105,6 +105,7 @@ class FeedsConfig:
     max_points: int = 300000  # points in one report (a 128-beam 3-D lidar scan is ~262,000)
     max_payload_bytes: int = 8 * 1024 * 1024  # a larger payload is rejected before decoding
     max_future_s: float = 2.0  # a stamp further ahead of our clock than this is rejected, s
+    max_coordinate_m: float = 1e6  # a coordinate or radius farther from 0 is rejected, m
 
 
 @dataclass(frozen=True)
@@ -519,7 +520,7 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     path = "feeds"
     keys = (
         "default_ttl_s", "sources", "other_vehicle_radius_m", "max_sources", "max_primitives",
-        "max_points", "max_payload_bytes", "max_future_s",
+        "max_points", "max_payload_bytes", "max_future_s", "max_coordinate_m",
     )  # fmt: skip
     d = r.section(data, path, keys)
     base = FeedsConfig()
@@ -551,6 +552,9 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
         max_points=r.integer(d, "max_points", path, base.max_points, 1, big),
         max_payload_bytes=r.integer(d, "max_payload_bytes", path, base.max_payload_bytes, 1, big),
         max_future_s=r.number(d, "max_future_s", path, base.max_future_s, minimum=0.0),
+        max_coordinate_m=r.number(
+            d, "max_coordinate_m", path, base.max_coordinate_m, minimum=0.0, exclusive=True
+        ),
     )
 
 

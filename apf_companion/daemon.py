@@ -408,7 +408,7 @@ class Daemon:
 
     def _goal(self, payload: bytes) -> None:
         try:
-            command = decode_goal(payload)
+            command = decode_goal(payload, self.config.feeds.max_coordinate_m)
         except ReportError as exc:
             self._refuse_goal(f"goal: {exc}")
             return

@@ -93,6 +93,11 @@ class Fusion:
         self._feeds = feeds
         self.limits = ReportLimits.from_feeds(feeds)
         self._cell_size_m = cell_size_m
+        # Decoding bounds every coordinate and radius of a local report by feeds.max_coordinate_m,
+        # so its surfaces lie within twice that: when the index holds that much, only reports
+        # moved here from the body frame need the check (see _check_extent).
+        self._reach_m = ObstacleSet.max_coordinate_m(cell_size_m)
+        self._check_local = 2.0 * feeds.max_coordinate_m > self._reach_m
         self._entries: dict[str, _Entry] = {}
         self._last_heard: dict[str, float] = {}  # required sources only: stamp of last report
         self._dead_since: dict[str, float] = {}  # sources whose liveliness token disappeared
@@ -153,12 +158,15 @@ class Fusion:
             self._drop("expired_on_arrival")
             return False
         primitives = report.obstacles
-        if report.frame == "body_frd" and primitives:
-            try:
+        try:
+            if report.frame == "body_frd" and primitives:
                 primitives = self._to_local(primitives, report.stamp)
-            except ReportError as exc:
-                self.reject(name, exc, now)
-                return False
+                self._check_extent(primitives)
+            elif self._check_local:
+                self._check_extent(primitives)
+        except ReportError as exc:
+            self.reject(name, exc, now)
+            return False
         self._entries[name] = _Entry(primitives, report.stamp, expires_at, report.count)
         if self.policy(name) == "required":
             self._last_heard[name] = report.stamp
@@ -222,7 +230,11 @@ class Fusion:
             self._drop("out_of_order")
             return
         pos = np.asarray(position, dtype=np.float64).reshape(-1).copy()
-        if pos.shape[0] not in (2, 3) or not np.isfinite(pos).all():
+        if (
+            pos.shape[0] not in (2, 3)
+            or not np.isfinite(pos).all()
+            or float(np.abs(pos).max()) + self._feeds.other_vehicle_radius_m > self._reach_m
+        ):
             self._drop("bad_vehicle_position")
             return
         self._vehicles[vid] = _Vehicle(pos, stamp, stamp + self._feeds.default_ttl_s)
@@ -407,6 +419,19 @@ class Fusion:
         # yaw along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
         dyaw = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
         return p0 + w * (p1 - p0), y0 + w * dyaw
+
+    def _check_extent(self, primitives: tuple[Primitive, ...]) -> None:
+        """ReportError naming the first primitive whose surface lies beyond what the obstacle
+        index holds (a body-frame report placed with a pose far out, or a grid too fine for
+        feeds.max_coordinate_m): such a report is rejected, not left to fail the snapshot."""
+        for i, p in enumerate(primitives):
+            extent = float(np.abs(p.points).max()) + p.radius
+            if extent > self._reach_m:
+                raise ReportError(
+                    f"obstacles[{i}]",
+                    f"lies {extent:g} m from the local origin, beyond the {self._reach_m:g} m "
+                    f"the obstacle index holds at planner.g0 = {self._cell_size_m:g} m",
+                )
 
     def _to_local(self, primitives: tuple[Primitive, ...], stamp: float) -> tuple[Primitive, ...]:
         """body_frd (x forward, y right, z down) -> local NED with the pose at ``stamp``."""

@@ -71,3 +71,4 @@ feeds:
   max_points: 300000                  # points in one report; default 300000
   max_payload_bytes: 8388608          # larger payloads are rejected before decoding, bytes; default 8 MiB
   max_future_s: 2.0                   # stamps further ahead of our clock are rejected, s; default 2.0
+  max_coordinate_m: 1000000.0         # reports and goals with a coordinate (or radius) beyond +-this are rejected, m; default 1e6

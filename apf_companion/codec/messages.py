@@ -68,8 +68,10 @@ def _reject_constant(name: str) -> Any:
 _DECODER = json.JSONDecoder(parse_constant=_reject_constant)
 
 
-def decode_goal(payload: bytes) -> GoalCommand:
-    """``{"position": p}``, ``{"waypoints": [p, ...]}`` or ``{"cancel": true}``; exactly one key."""
+def decode_goal(payload: bytes, max_coordinate_m: float = math.inf) -> GoalCommand:
+    """``{"position": p}``, ``{"waypoints": [p, ...]}`` or ``{"cancel": true}``; exactly one key.
+    A coordinate farther from 0 than ``max_coordinate_m`` (``feeds.max_coordinate_m``) is
+    refused."""
     obj = _load_object(payload, "goal command")
     keys = set(obj)
     if len(keys) != 1 or not keys <= {"position", "waypoints", "cancel"}:
@@ -83,7 +85,8 @@ def decode_goal(payload: bytes) -> GoalCommand:
         return GoalCommand("cancel", ())
     if "position" in obj:
         return GoalCommand(
-            "position", (tuple(parse_point(obj["position"], "position", ReportError)),)
+            "position",
+            (tuple(parse_point(obj["position"], "position", ReportError, max_coordinate_m)),),
         )
     items = obj["waypoints"]
     if not isinstance(items, list):
@@ -92,7 +95,10 @@ def decode_goal(payload: bytes) -> GoalCommand:
         raise ReportError("waypoints", "empty (use cancel to stop)")
     if len(items) > MAX_WAYPOINTS:
         raise ReportError("waypoints", f"too many: {len(items)} > limit {MAX_WAYPOINTS}")
-    points = [tuple(parse_point(p, f"waypoints[{i}]", ReportError)) for i, p in enumerate(items)]
+    points = [
+        tuple(parse_point(p, f"waypoints[{i}]", ReportError, max_coordinate_m))
+        for i, p in enumerate(items)
+    ]
     for i, p in enumerate(points):
         if len(p) != len(points[0]):
             raise ReportError(f"waypoints[{i}]", "all waypoints must have the same dimension")

@@ -40,50 +40,77 @@ def parse_number(value: Any, path: str, error: type[InputError]) -> float:
     return number
 
 
-def parse_point(value: Any, path: str, error: type[InputError]) -> list[float]:
-    """A point: a list of 2 or 3 finite numbers."""
+def parse_point(
+    value: Any, path: str, error: type[InputError], limit: float = math.inf
+) -> list[float]:
+    """A point: a list of 2 or 3 finite numbers, none farther than ``limit`` from 0."""
     if (
         type(value) is list
         and 2 <= len(value) <= 3
         and all(type(v) is float for v in value)
         and all(map(math.isfinite, value))
+        and max(map(abs, value)) <= limit
     ):
         return list(value)  # the common case, without building a path per coordinate
     if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
         raise error(path, f"expected a point [x, y] or [x, y, z], got {type(value).__name__}")
     if len(value) not in (2, 3):
         raise error(path, f"a point has 2 or 3 coordinates, got {len(value)}")
-    return [parse_number(v, f"{path}[{i}]", error) for i, v in enumerate(value)]
+    point = [parse_number(v, f"{path}[{i}]", error) for i, v in enumerate(value)]
+    for i, v in enumerate(point):
+        if abs(v) > limit:
+            raise error(f"{path}[{i}]", beyond_limit(v, limit))
+    return point
+
+
+def beyond_limit(value: float, limit: float) -> str:
+    """The reason for a coordinate or radius past the configured limit."""
+    return f"{value:g} m is beyond the limit of {limit:g} m (feeds.max_coordinate_m)"
 
 
 def parse_points(
-    value: Any, path: str, error: type[InputError], min_points: int, max_points: int | None
+    value: Any,
+    path: str,
+    error: type[InputError],
+    min_points: int,
+    max_points: int | None,
+    limit: float = math.inf,
 ) -> np.ndarray:
-    """A list of points of one dimension, as an (K, d) array."""
+    """A list of points of one dimension, as an (K, d) array (coordinates within ±``limit``)."""
     if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
         raise error(path, f"expected a list of points, got {type(value).__name__}")
     if len(value) < min_points:
         raise error(path, f"needs at least {min_points} points, got {len(value)}")
     if max_points is not None and len(value) > max_points:
         raise error(path, f"too many points: {len(value)} > limit {max_points}")
-    pts = [parse_point(p, f"{path}[{i}]", error) for i, p in enumerate(value)]
+    pts = [parse_point(p, f"{path}[{i}]", error, limit) for i, p in enumerate(value)]
     dims = {len(p) for p in pts}
     if len(dims) != 1:
         raise error(path, "all points of one obstacle must have the same dimension")
     return np.asarray(pts, dtype=np.float64)
 
 
-def parse_radius(value: Any, path: str, error: type[InputError], positive: bool) -> float:
+def parse_radius(
+    value: Any, path: str, error: type[InputError], positive: bool, limit: float = math.inf
+) -> float:
     r = parse_number(value, path, error)
     if r < 0 or (positive and r == 0):
         raise error(path, "radius must be > 0" if positive else "radius must be >= 0")
+    if r > limit:
+        raise error(path, beyond_limit(r, limit))
     return r
 
 
 def parse_obstacle(
-    obj: Any, path: str, error: type[InputError], max_points: int | None = None
+    obj: Any,
+    path: str,
+    error: type[InputError],
+    max_points: int | None = None,
+    max_coordinate_m: float = math.inf,
 ) -> Primitive:
-    """One obstacle dict -> `Primitive`; anything wrong raises ``error`` naming the field."""
+    """One obstacle dict -> `Primitive`; anything wrong raises ``error`` naming the field. With
+    ``max_coordinate_m``, every coordinate and the radius must lie within it."""
+    lim = max_coordinate_m
     if not isinstance(obj, Mapping):
         raise error(path, f"an obstacle is an object with a 'type', got {type(obj).__name__}")
     kind = obj.get("type")
@@ -100,19 +127,20 @@ def parse_obstacle(
             raise error(f"{path}.{key}", f"missing (a {kind} needs {', '.join(sorted(required))})")
     radius = 0.0
     if "r" in obj:
-        radius = parse_radius(obj["r"], f"{path}.r", error, positive=kind == "sphere")
+        radius = parse_radius(obj["r"], f"{path}.r", error, kind == "sphere", lim)
     if kind == "point":
-        pts = np.asarray([parse_point(obj["p"], f"{path}.p", error)])
+        pts = np.asarray([parse_point(obj["p"], f"{path}.p", error, lim)])
     elif kind == "sphere":
-        pts = np.asarray([parse_point(obj["c"], f"{path}.c", error)])
+        pts = np.asarray([parse_point(obj["c"], f"{path}.c", error, lim)])
     elif kind == "segment":
-        a = parse_point(obj["a"], f"{path}.a", error)
-        b = parse_point(obj["b"], f"{path}.b", error)
+        a = parse_point(obj["a"], f"{path}.a", error, lim)
+        b = parse_point(obj["b"], f"{path}.b", error, lim)
         if len(a) != len(b):
             raise error(f"{path}.b", "a and b must have the same dimension")
         pts = np.asarray([a, b])
     else:
-        pts = parse_points(obj["points"], f"{path}.points", error, _MIN_POINTS[kind], max_points)
+        where = f"{path}.points"
+        pts = parse_points(obj["points"], where, error, _MIN_POINTS[kind], max_points, lim)
     return Primitive(kind, pts, radius)
 
 

@@ -20,7 +20,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from apf_companion.codec.obstacles import parse_number, parse_obstacle, primitive_to_dict
+from apf_companion.codec.obstacles import (
+    beyond_limit,
+    parse_number,
+    parse_obstacle,
+    primitive_to_dict,
+)
 from apf_companion.config import FeedsConfig
 from apf_companion.errors import ReportError
 from apf_companion.geometry import Primitive
@@ -47,11 +52,16 @@ class ReportLimits:
     max_points: int = 300000  # points in one report, over all its primitives
     max_payload_bytes: int = 8 * 1024 * 1024  # checked before any decoding
     max_future_s: float = 2.0  # a stamp further ahead of the receiver's clock is rejected, s
+    max_coordinate_m: float = 1e6  # a coordinate or radius farther from 0 is rejected, m
 
     @classmethod
     def from_feeds(cls, feeds: FeedsConfig) -> ReportLimits:
         return cls(
-            feeds.max_primitives, feeds.max_points, feeds.max_payload_bytes, feeds.max_future_s
+            feeds.max_primitives,
+            feeds.max_points,
+            feeds.max_payload_bytes,
+            feeds.max_future_s,
+            feeds.max_coordinate_m,
         )
 
 
@@ -207,7 +217,9 @@ def _decode_json(payload: bytes, now: float, limits: ReportLimits) -> ObstacleRe
         if numbers_only and type(item) is dict and item.get("type") == "cloud":
             prim = _fast_cloud(item, path, limits)
         if prim is None:
-            prim = parse_obstacle(item, path, ReportError, max_points=limits.max_points)
+            prim = parse_obstacle(
+                item, path, ReportError, limits.max_points, limits.max_coordinate_m
+            )
         total_points += prim.points.shape[0]
         if total_points > limits.max_points:
             raise ReportError(
@@ -236,7 +248,7 @@ def _fast_cloud(item: Any, path: str, limits: ReportLimits) -> Primitive | None:
     if arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] not in (2, 3):
         return None
     pts = arr.astype(np.float64)
-    if not np.isfinite(pts).all():
+    if not np.isfinite(pts).all() or float(np.abs(pts).max()) > limits.max_coordinate_m:
         return None
     return Primitive("cloud", pts, 0.0)
 
@@ -267,4 +279,10 @@ def _decode_cloud(
     if not finite.all():
         first = int(np.argmin(finite))
         raise ReportError(f"points[{first}]", "must be finite (NaN and inf are rejected)")
+    limit = limits.max_coordinate_m
+    beyond = (np.abs(pts) > limit).any(axis=1)
+    if beyond.any():
+        first = int(np.argmax(beyond))
+        far = float(pts[first][np.argmax(np.abs(pts[first]))])
+        raise ReportError(f"points[{first}]", beyond_limit(far, limit))
     return ObstacleReport(frame, stamp, ttl, (Primitive("cloud", pts.astype(np.float64), 0.0),))

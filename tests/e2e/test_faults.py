@@ -148,6 +148,37 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
     assert after["sources"]["flood"]["count"] == 1 and "big" not in after["sources"]
 
 
+def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Path) -> None:
+    """While hovering at the goal, with feeds.max_coordinate_m at 100 km: a report with a point
+    500 km out and a goal 200 km out are refused whole (named in last_error, counted); the
+    source keeps its last good report and the vehicle holds its goal at the loop's rate."""
+    with rig(tmp_path) as r:
+        daemon = r.start_daemon_thread(
+            {"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_coordinate_m": 1e5}}
+        )
+        r.wait_state("reached")
+        good = [Primitive("point", np.array([[9.0, 9.0, -2.0]]))]
+        r.put(f"apf/{VID}/obstacles/map", report(good, time.time(), 30.0))
+        before = r.wait_status(lambda s: "map" in s["sources"], "the good report")
+        far = [*good, Primitive("cloud", np.array([[9.0, 9.0, -2.0], [5e5, 0.0, -2.0]]))]
+        r.put(f"apf/{VID}/obstacles/map", report(far, time.time(), 30.0))
+        rejected = r.wait_status(
+            lambda s: s["rejected_reports"] > before["rejected_reports"], "the far report"
+        )
+        r.publish_goal({"position": [2e5, 0.0, -2.0]})
+        refused = r.wait_status(lambda s: s["rejected_goals"] > 0, "the far goal")
+        ticks = periodic_ticks(daemon)
+        time.sleep(1.0)
+        ticked = periodic_ticks(daemon) - ticks
+        held = r.wait_status(lambda s: True, "a status")
+    assert "map: obstacles[1].points[1][0]" in rejected["last_error"]
+    assert "max_coordinate_m" in rejected["last_error"]
+    assert rejected["sources"]["map"]["count"] == 1  # the good report is still in force
+    assert refused["last_error"].startswith("goal: position[0]")
+    assert held["state"] == "reached" and held["goal"][:2] == [3.0, 0.0]
+    assert ticked >= 0.6 * 20.0
+
+
 def periodic_ticks(daemon: Daemon) -> int:
     """Ticks at the loop's rate (without the extra ones a closer obstacle triggers)."""
     return daemon.counters.ticks - daemon.counters.replans

@@ -61,6 +61,14 @@ class TestGoal:
         """Each wrong goal names its field."""
         assert goal_error(obj).path == path
 
+    def test_beyond_the_coordinate_limit(self) -> None:
+        """A goal coordinate past feeds.max_coordinate_m is refused, naming it; within, taken."""
+        far = json.dumps({"waypoints": [[1.0, 2.0, -3.0], [1.0, 2e6, -3.0]]}).encode()
+        with pytest.raises(ReportError, match="max_coordinate_m") as info:
+            decode_goal(far, 1e6)
+        assert info.value.path == "waypoints[1][1]"
+        assert decode_goal(far, 3e6).waypoints[1] == (1.0, 2e6, -3.0)
+
     def test_not_json(self) -> None:
         """Bytes that are no JSON object are rejected."""
         with pytest.raises(ReportError, match="bad JSON"):

@@ -201,6 +201,41 @@ class TestRejectedJson:
         assert info.value.path == "encoding"
 
 
+class TestCoordinateLimit:
+    """Coordinates and radii beyond feeds.max_coordinate_m (1e6 m by default) are rejected whole,
+    naming the coordinate: the obstacle index (and float precision) have a range."""
+
+    @pytest.mark.parametrize(
+        ("obstacle", "path"),
+        [
+            ({"type": "point", "p": [1.0, 2e6, -2.0]}, "obstacles[1].p[1]"),
+            ({"type": "point", "p": [1, -2000000, -2]}, "obstacles[1].p[1]"),  # JSON integers
+            ({"type": "sphere", "c": [0.0, 0.0], "r": 5e6}, "obstacles[1].r"),
+            ({"type": "segment", "a": [0.0, 0.0], "b": [1e12, 0.0]}, "obstacles[1].b[0]"),
+            (
+                {"type": "polygon", "points": [[0, 0], [1, 0], [1, 3e6]]},
+                "obstacles[1].points[2][1]",
+            ),
+            (
+                {"type": "cloud", "points": [[0.0, 0, 0], [0.0, 0, 1.5e6]]},
+                "obstacles[1].points[1][2]",
+            ),
+        ],
+    )
+    def test_beyond_the_limit_named(self, obstacle: dict[str, Any], path: str) -> None:
+        error = error_of(with_obstacle(obstacle))
+        assert error.path == path and "max_coordinate_m" in str(error)
+
+    def test_within_the_limit_kept(self) -> None:
+        """Up to the limit (either sign) a report decodes; the limit comes from the config."""
+        obj = with_obstacle({"type": "cloud", "points": [[-1e6, 0.0, 0.0], [0.0, 1e6, 0.0]]})
+        assert decode_obj(obj).count == 3  # the point of with_obstacle, and 2 here
+        limits = ReportLimits.from_feeds(FeedsConfig(max_coordinate_m=10.0))
+        assert error_of(obj, limits).path == "obstacles[1].points[0][0]"
+        small = with_obstacle({"type": "sphere", "c": [9.0, -9.0, 0.0], "r": 10.0})
+        assert decode_obj(small, limits).count == 2
+
+
 class TestBinaryCloud:
     def test_round_trip(self) -> None:
         """encode_cloud then decode_report gives the float32 points and the metadata."""
@@ -238,6 +273,16 @@ class TestBinaryCloud:
         with pytest.raises(ReportError) as info:
             decode_report(pts.tobytes(), BIN, None, NOW, LIMITS)
         assert info.value.path == "points[3]"
+
+    def test_point_beyond_the_coordinate_limit_named(self) -> None:
+        """A float32 point farther out than feeds.max_coordinate_m is rejected, naming it."""
+        pts = np.zeros((5, 3), "<f4")
+        pts[2, 2] = -3e7
+        with pytest.raises(ReportError, match="max_coordinate_m") as info:
+            decode_report(pts.tobytes(), BIN, None, NOW, ReportLimits(max_coordinate_m=1e7))
+        assert info.value.path == "points[2]" and "-3e+07" in str(info.value)
+        pts[2, 2] = -9e6
+        assert decode_report(pts.tobytes(), BIN, None, NOW, ReportLimits(max_coordinate_m=1e7))
 
     def test_too_many_points(self) -> None:
         """More float32 triples than max_points is rejected."""

@@ -67,6 +67,7 @@ VALID: dict[str, Any] = {
         "sources": {"lidar": {"policy": "required", "ttl_s": 0.5}, "map": {}},
         "other_vehicle_radius_m": 1.2,
         "max_points": 1000,
+        "max_coordinate_m": 5000.0,
     },
 }
 
@@ -103,7 +104,7 @@ class TestDefaults:
             for key in body:
                 assert re.search(rf"^\s+{key}:", text, re.M), f"{section}.{key}"
         for key in ("policy", "ttl_s", "max_sources", "max_primitives", "max_payload_bytes",
-                    "max_future_s", "goal"):  # fmt: skip
+                    "max_future_s", "max_coordinate_m", "goal"):  # fmt: skip
             assert key in text, key
 
 
@@ -167,6 +168,13 @@ class TestErrors:
             "mission.goal[1]",
             "feeds.sources.lidar.policy",
         ]
+
+    def test_coordinate_limit_must_be_positive(self) -> None:
+        """feeds.max_coordinate_m is a distance > 0; the value read is the one given."""
+        assert errors_of({"feeds": {"max_coordinate_m": 0}})[0].startswith(
+            "feeds.max_coordinate_m:"
+        )
+        assert parse_config(VALID).feeds.max_coordinate_m == 5000.0
 
     def test_wrong_types(self) -> None:
         """A string for a number, a number for a list, a list for a section are refused."""

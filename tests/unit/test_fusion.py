@@ -250,6 +250,22 @@ class TestBodyFrame:
         snap = f.snapshot(T + 1.5)
         assert snap.rejected_reports == 1 and "pose" in (snap.last_error or "")
 
+    def test_placed_beyond_the_index_is_rejected(self) -> None:
+        """A body-frame report that a far-out pose (garbage from the autopilot) places beyond
+        what the obstacle index holds is rejected, counted and named; the last good report of
+        that source stays and the snapshot is built (it does not fail on the bad one)."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.record_pose(T, np.zeros(3), 0.0)
+        assert f.accept("cam", report(point(1, 0), frame="body_frd"), T)
+        f.record_pose(T + 0.1, np.array([5e9, 0.0, -2.0]), 0.0)
+        assert not f.accept("cam", report(point(1, 0), stamp=T + 0.1, frame="body_frd"), T + 0.1)
+        snap = f.snapshot(T + 0.1)
+        assert snap.rejected_reports == 1
+        assert "cam: obstacles[0]" in (snap.last_error or "") and "planner.g0" in (
+            snap.last_error or ""
+        )
+        assert centres(f, T + 0.1) == [[1, 0, -2]]
+
     def test_no_pose_at_all_is_rejected(self) -> None:
         """Before any pose, body_frd reports are rejected, local_ned ones are not."""
         f = Fusion(FeedsConfig(), 1.0)
@@ -275,6 +291,25 @@ class TestOtherVehicles:
 
 
 class TestLimits:
+    def test_local_report_beyond_a_fine_grid_is_rejected(self) -> None:
+        """On a grid too fine for feeds.max_coordinate_m (g0 = 0.1 mm holds about 107 km), a
+        local report inside that limit but beyond the index is rejected, not left to fail the
+        snapshot; one within the index is kept."""
+        f = Fusion(FeedsConfig(), 1e-4)
+        assert ObstacleSet.max_coordinate_m(1e-4) < 2e5
+        assert f.accept("a", report(point(1e5, 0)), T)
+        assert not f.accept("a", report(point(5e5, 0), stamp=T + 0.1), T + 0.1)
+        snap = f.snapshot(T + 0.1)
+        assert snap.rejected_reports == 1 and "obstacles[0]" in (snap.last_error or "")
+        assert centres(f, T + 0.1) == [[1e5, 0, -2]]
+
+    def test_other_vehicle_beyond_the_index_is_dropped(self) -> None:
+        """Another vehicle placed beyond what the index holds is dropped and counted."""
+        f = Fusion(FeedsConfig(), 1e-4)
+        f.other_vehicle("v2", np.array([3e5, 0.0, -5.0]), T)
+        snap = f.snapshot(T)
+        assert snap.obstacle_count == 0 and snap.dropped["bad_vehicle_position"] == 1
+
     def test_sources_over_limit_dropped_and_counted(self) -> None:
         """Sources beyond max_sources are refused and counted."""
         f = Fusion(FeedsConfig(max_sources=2), 1.0)
