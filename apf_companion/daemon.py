@@ -340,7 +340,10 @@ class Daemon:
             dropped = self.counters.inbound_dropped
             dropped[reason] = dropped.get(reason, 0) + count
         obstacles_changed = bool(inbound.reports or inbound.liveliness)
-        before = self._nearest_now() if obstacles_changed else math.inf
+        # Before and after at one position: the vehicle moving on while the reports are fused
+        # is not an obstacle coming closer (a new position can arrive meanwhile).
+        here = self._mav.state().position_ned if obstacles_changed else None
+        before = self._nearest_at(here)
         for change in inbound.liveliness:
             name = ("shared/" if change.shared else "") + change.source
             self.fusion.source_alive(name, change.alive, change.at)
@@ -361,17 +364,17 @@ class Daemon:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if not obstacles_changed:
+        if here is None:
             return False
-        after = self._nearest_now()
+        after = self._nearest_at(here)
         return after < before - 0.01
 
-    def _nearest_now(self) -> float:
-        assert self._mav is not None
-        vs = self._mav.state()
-        if vs.position_ned is None:
+    def _nearest_at(self, position: tuple[float, float, float] | None) -> float:
+        """The nearest obstacle surface to ``position`` in the fused picture now (inf if none,
+        or no position)."""
+        if position is None:
             return math.inf
-        return self.fusion.snapshot(self.clock.wall()).nearest(np.asarray(vs.position_ned))
+        return self.fusion.snapshot(self.clock.wall()).nearest(np.asarray(position))
 
     def _record_pose(self, vs: VehicleState, now_m: float, now_w: float) -> None:
         """Feed the fusion's pose history (for body-frame reports) with each new position."""

@@ -15,7 +15,7 @@ import pytest
 import zenoh
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from apf_companion.codec.reports import encode_report
+from apf_companion.codec.reports import encode_cloud, encode_report
 from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
 from tests.e2e.rig import VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
@@ -177,6 +177,43 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
     assert refused["last_error"].startswith("goal: position[0]")
     assert held["state"] == "reached" and held["goal"][:2] == [3.0, 0.0]
     assert ticked >= 0.6 * 20.0
+
+
+def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
+    """Flying north past a wall (a 10,000-point cloud 6 m to the side, republished unchanged at
+    20 Hz): the repeats trigger no immediate replan, although the vehicle moves on while each
+    cloud is fused; a post put ahead of the vehicle does."""
+    xs = np.linspace(-5.0, 45.0, 10_000)
+    wall = np.c_[xs, np.full_like(xs, 6.0), np.full_like(xs, -2.0)]
+    with rig(tmp_path) as r:
+        daemon = r.start_daemon_thread({"mission": {"goal": [40.0, 0.0]}})
+        wait_truth(r, lambda t: float(np.linalg.norm(t.velocity[:2])) > 1.0, "under way", 60.0)
+
+        def put_wall() -> None:
+            payload, attachment = encode_cloud(wall, stamp=time.time(), ttl=5.0)
+            r.session.put(
+                f"apf/{VID}/obstacles/wall",
+                payload,
+                encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
+                attachment=attachment,
+            )
+
+        put_wall()
+        r.wait_status(lambda s: "wall" in s["sources"], "the wall")
+        time.sleep(0.3)
+        replans = daemon.counters.replans
+        for _ in range(60):
+            put_wall()
+            time.sleep(0.05)
+        time.sleep(0.3)
+        repeated = daemon.counters.replans - replans
+        ahead = r.sitl.truth().position
+        post = [Primitive("sphere", np.array([[ahead[0] + 3.0, ahead[1] + 1.0, -2.0]]), 0.3)]
+        r.put(f"apf/{VID}/obstacles/post", report(post, time.time(), 5.0))
+        r.wait_status(lambda s: "post" in s["sources"], "the post")
+        closer = daemon.counters.replans - replans - repeated
+    assert repeated == 0
+    assert closer >= 1
 
 
 def periodic_ticks(daemon: Daemon) -> int:
