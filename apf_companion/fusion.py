@@ -233,7 +233,7 @@ class Fusion:
         if (
             pos.shape[0] not in (2, 3)
             or not np.isfinite(pos).all()
-            or float(np.abs(pos).max()) + self._feeds.other_vehicle_radius_m > self._reach_m
+            or _extent_m(pos, self._feeds.other_vehicle_radius_m) > self._reach_m
         ):
             self._drop("bad_vehicle_position")
             return
@@ -425,7 +425,7 @@ class Fusion:
         index holds (a body-frame report placed with a pose far out, or a grid too fine for
         feeds.max_coordinate_m): such a report is rejected, not left to fail the snapshot."""
         for i, p in enumerate(primitives):
-            extent = float(np.abs(p.points).max()) + p.radius
+            extent = _extent_m(p.points, p.radius)
             if extent > self._reach_m:
                 raise ReportError(
                     f"obstacles[{i}]",
@@ -447,3 +447,8 @@ class Fusion:
                 moved[:, 2] = position[2] + pts[:, 2]
             out.append(Primitive(p.kind, moved, p.radius))
         return tuple(out)
+
+
+def _extent_m(points: np.ndarray, radius: float) -> float:
+    """How far from the local origin (on any axis) a primitive's surface may reach."""
+    return float(np.abs(points).max()) + radius

@@ -95,6 +95,8 @@ _PCOL = 9
 _KEY_SHIFT = 1 << 32
 _MAX_CELL_INDEX = 1 << 30
 _EMPTY_INDEX = np.zeros(0, dtype=np.intp)
+
+
 # Squared lengths below this are points: their reciprocals would overflow (1e-100 m is nothing).
 _TINY_LEN2 = 1e-200
 # Subtracted from a clearance bound carried over from another segment (segment_clear): the
@@ -148,6 +150,11 @@ def _as_query(position: FloatArray | list[float] | tuple[float, ...], what: str)
     if not all(map(math.isfinite, p.tolist())):
         raise ValueError(f"{what} must be finite, got {p.tolist()}")
     return p
+
+
+def _outside_keys(ix0: int, iy0: int, ix1: int, iy1: int) -> bool:
+    """Whether the cells [ix0, ix1] x [iy0, iy1] reach past what a grid key can hold."""
+    return max(-ix0, -iy0, ix1, iy1) >= _MAX_CELL_INDEX
 
 
 class _Grid:
@@ -257,7 +264,7 @@ def _cell_pairs(
     i1 = np.floor(hi_xy / cell_size_m).astype(np.int64) + 1
     x0, y0 = int(i0[:, 0].min()), int(i0[:, 1].min())
     x1, y1 = int(i1[:, 0].max()), int(i1[:, 1].max())
-    if max(-x0, -y0, x1, y1) >= _MAX_CELL_INDEX:
+    if _outside_keys(x0, y0, x1, y1):
         raise InputError("cell_size_m", "obstacles lie too far from the origin for this cell size")
     ny = y1 - y0 + 1
     rank0 = (i0[:, 0] - x0) * ny + (i0[:, 1] - y0)  # each box's first cell
@@ -359,17 +366,18 @@ class _Clusters:
 _KEY_LIMIT = 1 << 62
 
 
-def _packable(cells: np.ndarray) -> np.ndarray:
-    """``cells`` (C, d) integer cell coordinates, ready to be mixed into one int64 key each: as
-    they are, or, when their spans multiply past `_KEY_LIMIT` (a 3-D cloud some 1,000 km across
-    at a 0.3 m link, where the keys would wrap round silently), with every gap of more than one
-    cell along each axis closed to two. The cells' order and which of them are neighbours are
-    unchanged, and each axis then spans at most 2C cells."""
+def _cell_offsets(cells: np.ndarray) -> np.ndarray:
+    """``cells`` (C, d) integer cell coordinates as offsets from their lowest cell on each axis,
+    ready to be mixed into one int64 key each; when the spans multiply past `_KEY_LIMIT` (a 3-D
+    cloud some 1,000 km across at a 0.3 m link, where the keys would wrap round silently), every
+    gap of more than one cell along an axis is closed to two. The cells' order and which of
+    them are neighbours are unchanged, and each axis then spans at most 2C cells."""
     if not cells.shape[0]:
         return cells
-    span = (_column_max(cells) - _column_min(cells) + 3).tolist()  # Python ints: no wrap
+    lowest = _column_min(cells)
+    span = (_column_max(cells) - lowest + 3).tolist()  # Python ints: no wrap
     if math.prod(span) < _KEY_LIMIT:
-        return cells
+        return cells - lowest
     out = np.empty_like(cells)
     for k in range(cells.shape[1]):
         values, inverse = np.unique(cells[:, k], return_inverse=True)
@@ -408,16 +416,17 @@ _TABLE_CELLS_PER_OCCUPIED = 256
 
 
 def _neighbours(
-    cells: np.ndarray, shifts: list[int], size: int, table: bool
+    cells: np.ndarray, shifts: list[int], table_size: int | None
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """For each key shift, the occupied cells (indices into the sorted distinct ``cells``, keys
-    below ``size``) whose neighbour at that shift is occupied too, and that neighbour's index.
+    """For each key shift, the cells (indices into the sorted keys ``cells``) whose neighbour at
+    that shift is listed too, and that neighbour's index (its first entry if a key repeats).
 
-    With ``table``, an occupancy table over every key finds which neighbours exist, so that only
-    those (a few per cell in a surface, none in open space) are searched for their index."""
+    With ``table_size`` (every key below it), an occupancy table finds which neighbours exist,
+    so that only those (a few per cell in a surface, none in open space) are searched for their
+    index; None: a binary search for every one."""
     occupied = None
-    if table:
-        occupied = np.zeros(size, dtype=bool)
+    if table_size is not None:
+        occupied = np.zeros(table_size, dtype=bool)
         occupied[cells] = True
     us: list[np.ndarray] = []
     vs: list[np.ndarray] = []
@@ -452,8 +461,7 @@ def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     be joined later (`_join_clusters`) into exactly the clustering of their union."""
     n, dim = points.shape
     absolute = np.floor(points / link_m).astype(np.int64)
-    idx = _packable(absolute)
-    idx = idx - _column_min(idx)
+    idx = _cell_offsets(absolute)
     span = _column_max(idx) + 3
     weights = _cell_weights(span)
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
@@ -473,7 +481,7 @@ def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     shifts = shift[shift > 0].tolist()
     size = math.prod(span.tolist())  # Python ints: the table test must not wrap around
     table = size <= min(_TABLE_CELLS_MAX, _TABLE_CELLS_PER_OCCUPIED * cells.shape[0] + 65536)
-    us, vs = _neighbours(cells, shifts, size, table)
+    us, vs = _neighbours(cells, shifts, size if table else None)
     labels = _components(np.concatenate(us), np.concatenate(vs), cells.shape[0])
     # A component's label is its smallest cell's index, so the roots are the cells labelled
     # with themselves, and counting them in cell order numbers the clusters by smallest cell.
@@ -504,7 +512,7 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
     # per part), each with its cluster's id in the union's numbering before the join. A cell
     # joins the first entry of itself (offset 0: the parts that share it) and of each of its
     # neighbours found from one side: one pass whatever the number of parts.
-    cells = _packable(np.concatenate([c.cells for c in parts]))
+    cells = _cell_offsets(np.concatenate([c.cells for c in parts]))
     cluster = np.concatenate([c.cell_cluster + offs[k] for k, c in enumerate(parts)])
     lo = cells.min(axis=0) - 1
     span = cells.max(axis=0) - lo + 2
@@ -512,17 +520,11 @@ def _join_clusters(parts: list[_Clusters]) -> tuple[list[np.ndarray], int]:
     order = np.argsort(flat, kind="stable")
     flat, cluster = flat[order], cluster[order]
     shifts = _neighbour_offsets(dim) @ _cell_weights(span)
-    us: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
-    vs: list[np.ndarray] = [np.zeros(0, dtype=np.intp)]
-    for shift in shifts[shifts >= 0].tolist():
-        target = flat + shift
-        k = np.searchsorted(flat, target)
-        k[k == flat.shape[0]] = 0
-        ok = flat[k] == target
-        us.append(cluster[ok])
-        vs.append(cluster[k[ok]])
-    labels = _components(np.concatenate(us), np.concatenate(vs), total)
-    first = _packable(np.concatenate([c.first_cells for c in parts]))
+    us, vs = _neighbours(flat, shifts[shifts >= 0].tolist(), None)
+    labels = _components(
+        np.concatenate([cluster[u] for u in us]), np.concatenate([cluster[v] for v in vs]), total
+    )
+    first = _cell_offsets(np.concatenate([c.first_cells for c in parts]))
     lo = first.min(axis=0)
     key = _flat_cells(first, lo, first.max(axis=0) - lo + 1)
     smallest = np.full(total, np.iinfo(np.int64).max, dtype=np.int64)
@@ -1189,7 +1191,7 @@ class ObstacleSet:
         ix1 = math.floor(hi_x / cs)
         iy1 = math.floor(hi_y / cs)
         has_poly = self._pgrid.count > 0
-        beyond = max(-ix0, -iy0, ix1, iy1) >= _MAX_CELL_INDEX  # past the keys: see _block
+        beyond = _outside_keys(ix0, iy0, ix1, iy1)  # a rectangle far out: see _block
         if ix1 - ix0 <= 2 and iy1 - iy0 <= 2 and not beyond:
             # One dilated list covers the 3 x 3 cells around its own cell.
             key = (ix0 + 1) * _KEY_SHIFT + (iy0 + 1)
@@ -1259,7 +1261,7 @@ class ObstacleSet:
         block = self._blocks.get(cache_key)
         if block is not None:
             return block
-        if abs(ix) >= _MAX_CELL_INDEX or abs(iy) >= _MAX_CELL_INDEX:
+        if _outside_keys(ix, iy, ix, iy):
             # Beyond the grid's keys (a query from a position far out, e.g. a garbage one):
             # every obstacle lies inside them, so all of them is the complete, exact answer.
             return self._every_block()

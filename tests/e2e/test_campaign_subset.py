@@ -18,10 +18,10 @@ from benchmarks.campaign import (
 )
 
 OFFLINE_WORLDS = 50
-# Seed 1's first 50 worlds are all reached. 4 of its first 1000 are not (the escape follows a
+# Seed 1's first 50 worlds are all reached. 2 of its first 1000 are not (the escape follows a
 # boundary until it runs out of steps when another obstacle lies across the way out).
 SEED = 1
-# The issue's target is a median of 1.25 over 1000 worlds (seed 1: 1.236, see the README); these
+# The issue's target is a median of 1.25 over 1000 worlds (seed 1: 1.209, see the README); these
 # first 50 give 1.29 today. The bound catches a regression of the escape or the goal-line step
 # (before them this subset gave 1.51).
 MEDIAN_RATIO_BOUND = 1.35

@@ -180,38 +180,52 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
 
 
 def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
-    """Flying north past a wall (a 10,000-point cloud 6 m to the side, republished unchanged at
-    20 Hz): the repeats trigger no immediate replan, although the vehicle moves on while each
-    cloud is fused; a post put ahead of the vehicle does."""
-    xs = np.linspace(-5.0, 45.0, 10_000)
-    wall = np.c_[xs, np.full_like(xs, 6.0), np.full_like(xs, -2.0)]
+    """Flying towards a post ahead and to the side (a 60,000-point cloud, republished unchanged
+    at 20 Hz): the repeats trigger no immediate replan, although the vehicle comes closer to the
+    post while each one is decoded (the nearest obstacle is compared at one position); a new
+    post put just ahead of the vehicle does."""
+    angles = np.linspace(0.0, 2.0 * np.pi, 60_000, endpoint=False)
     with rig(tmp_path) as r:
         daemon = r.start_daemon_thread({"mission": {"goal": [40.0, 0.0]}})
-        wait_truth(r, lambda t: float(np.linalg.norm(t.velocity[:2])) > 1.0, "under way", 60.0)
+        start = wait_truth(
+            r, lambda t: float(np.linalg.norm(t.velocity[:2])) > 1.0, "under way", 60.0
+        ).position
+        centre = (start[0] + 14.0, start[1] + 4.0)
+        ring = np.c_[
+            centre[0] + 0.5 * np.cos(angles),
+            centre[1] + 0.5 * np.sin(angles),
+            np.full_like(angles, -2.0),
+        ]
 
-        def put_wall() -> None:
-            payload, attachment = encode_cloud(wall, stamp=time.time(), ttl=5.0)
+        def put_ring() -> None:
+            payload, attachment = encode_cloud(ring, stamp=time.time(), ttl=5.0)
             r.session.put(
-                f"apf/{VID}/obstacles/wall",
+                f"apf/{VID}/obstacles/ring",
                 payload,
                 encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
                 attachment=attachment,
             )
 
-        put_wall()
-        r.wait_status(lambda s: "wall" in s["sources"], "the wall")
+        put_ring()
+        r.wait_status(lambda s: "ring" in s["sources"], "the ring")
         time.sleep(0.3)
         replans = daemon.counters.replans
         for _ in range(60):
-            put_wall()
+            put_ring()
             time.sleep(0.05)
         time.sleep(0.3)
         repeated = daemon.counters.replans - replans
-        ahead = r.sitl.truth().position
-        post = [Primitive("sphere", np.array([[ahead[0] + 3.0, ahead[1] + 1.0, -2.0]]), 0.3)]
-        r.put(f"apf/{VID}/obstacles/post", report(post, time.time(), 5.0))
+        approached = r.sitl.truth().position
+        ahead = [
+            Primitive("sphere", np.array([[approached[0] + 3.0, approached[1] - 1.0, -2.0]]), 0.3)
+        ]
+        r.put(f"apf/{VID}/obstacles/post", report(ahead, time.time(), 5.0))
         r.wait_status(lambda s: "post" in s["sources"], "the post")
         closer = daemon.counters.replans - replans - repeated
+    assert (
+        np.linalg.norm(np.subtract(approached[:2], centre))
+        < np.linalg.norm(np.subtract(start[:2], centre)) - 3.0
+    )  # the vehicle did come closer to the ring while it was republished
     assert repeated == 0
     assert closer >= 1
 

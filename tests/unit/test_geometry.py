@@ -476,11 +476,10 @@ class TestSegmentClearance:
         a = np.array(data.draw(point_of(dim)))
         b = np.array(data.draw(point_of(dim)))
         obstacles = ObstacleSet.build(prims, cell_size_m=cell)
-        exact_set = ObstacleSet.build(prims, cell_size_m=cell)  # never asked segment_clear
-        needed = exact_set.segment_clearance(a, b) - below
+        needed = obstacles.segment_clearance(a, b) - below  # the exact value: no memo
         for move in [[0.0] * 6, *moves]:  # each end moves on its own
             a, b = a + np.array(move[:dim]), b + np.array(move[3 : 3 + dim])
-            exact = exact_set.segment_clearance(a, b)
+            exact = obstacles.segment_clearance(a, b)
             if abs(exact - needed) <= 1e-9:
                 continue  # rounding at the boundary may go either way
             assert obstacles.segment_clear(a, b, needed) == (exact >= needed)
@@ -613,8 +612,8 @@ class TestClouds:
         """The occupancy-table neighbour lookup (for compact clouds) and the binary search (for
         sparse ones) find the same neighbours, in the same order."""
         keys = np.array(sorted(cells), dtype=np.int64)
-        by_table = _neighbours(keys, shifts, 2061, table=True)
-        by_search = _neighbours(keys, shifts, 2061, table=False)
+        by_table = _neighbours(keys, shifts, 2061)
+        by_search = _neighbours(keys, shifts, None)
         for got, want in zip(by_table, by_search, strict=True):
             assert [x.tolist() for x in got] == [x.tolist() for x in want]
 
