@@ -61,15 +61,22 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
     round the post to the goal without a collision, holds (no motion) while the position is
     stale, and no motion setpoint ever came from a position older than its timeout. The link
     timeout is the product's default (3 s): the rig's 1.5 s is less than two 1 Hz heartbeats,
-    and 20 % loss loses two in a row every few seconds."""
+    and 20 % loss loses two in a row every few seconds. The 1.5 s either side of the blackout
+    lose nothing, so that a heartbeat arrives on each side of it: else two heartbeats lost next
+    to it (a few % of runs) make it a link loss (failsafe, tested elsewhere), not a stale
+    position."""
     ticks = TickLog()
     faults = {"packet_loss": 0.2, "latency_ms": 100.0}
     config = {"mission": {"goal": [8.0, 0.0]}, "vehicle": {"link_timeout_s": 3.0}}
     with rig(tmp_path, WORLDS / "post.yaml", sitl_extra=faults) as r:
         r.start_daemon_thread(config, on_tick=ticks.record)
         wait_truth(r, lambda t: t.position[0] > 1.5 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(0.0, 100.0)
+        time.sleep(1.5)
         r.sitl.set_link_faults(1.0, 100.0)
         time.sleep(1.0)
+        r.sitl.set_link_faults(0.0, 100.0)
+        time.sleep(1.5)
         r.sitl.set_link_faults(0.2, 100.0)
         r.wait_state("reached")
         truth = r.sitl.truth()
