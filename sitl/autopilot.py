@@ -17,11 +17,20 @@ COMMAND_ACKs. Sources of each rule:
   (src/modules/commander/px4_custom_mode.h): custom_mode = main << 16 | sub << 24; main modes
   MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub modes READY 1,
   TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
-- PX4 offboard: docs.px4.io/main/en/flight_modes/offboard.html: setpoints must stream before the
-  switch (we ask one second of them), only MAV_FRAME_LOCAL_NED and MAV_FRAME_BODY_NED,
-  COM_OF_LOSS_T (1 s) without setpoints -> failsafe; without RC the failsafe is Hold
-  (AUTO.LOITER). Commander answers a refused mode change or arming with
-  VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED, an unknown mode with DENIED.
+- PX4 offboard: every valid SET_POSITION_TARGET_LOCAL_NED is PX4's "proof of life", in any mode
+  (``src/modules/mavlink/mavlink_receiver.cpp`` publishes offboard_control_mode on each one).
+  OFFBOARD can run, so a switch to it or arming in it is accepted, as soon as the last one is
+  younger than COM_OF_LOSS_T (1 s) and the local position is valid
+  (``src/modules/commander/HealthAndArmingChecks/checks/offboardCheck.cpp``: data_is_recent,
+  local_position_invalid): one setpoint, then the mode command at once (MAVSDK's
+  ``set_position_ned`` then ``start``), is enough. COM_OF_LOSS_T after the last one the mode
+  fallback engages (``src/modules/commander/failsafe/failsafe.cpp`` checkModeFallback,
+  fromOffboardLossActParam) with the COM_OBL_RC_ACT action; the stub models COM_OBL_RC_ACT = 5,
+  Hold (AUTO.LOITER where the vehicle is), what a vehicle without RC needs (docs/
+  stub-fidelity.md, section PX4, has what the default 0 does on the real SITL). Only
+  MAV_FRAME_LOCAL_NED and MAV_FRAME_BODY_NED. Commander answers a refused mode change or arming
+  with VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED, an unknown mode with DENIED.
+- PX4's position controller lags its setpoints: the PX4 flavour flies `sitl.px4_control`.
 - PX4 MAV_CMD_NAV_TAKEOFF param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT 2.5 m above home); the
   vehicle goes to AUTO.TAKEOFF, then AUTO.LOITER at the altitude. ArduCopter's param7 is the
   altitude above home and needs GUIDED, armed and landed.
@@ -132,8 +141,6 @@ _PX4_MANUAL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL
 
 GUID_TIMEOUT_S = 3.0  # ArduCopter GUID_TIMEOUT default
 COM_OF_LOSS_T_S = 1.0  # PX4 COM_OF_LOSS_T default
-OFFBOARD_STREAM_MIN_S = 1.0  # setpoints streamed this long before OFFBOARD is accepted
-OFFBOARD_STREAM_MAX_GAP_S = 0.5  # PX4 wants > 2 Hz; a longer gap restarts the stream
 MIS_TAKEOFF_ALT_M = 2.5  # PX4 default takeoff altitude
 DISARM_DELAY_S = 10.0  # ArduCopter DISARM_DELAY / PX4 COM_DISARM_PRFLT
 LAND_SPEED_M_S = 0.7  # close to ArduCopter LAND_SPEED 50 cm/s and PX4 MPC_LAND_SPEED 0.7
@@ -209,7 +216,6 @@ class Autopilot:
         self._target_yaw_rate: float | None = None
         self._target_time = 0.0
         self._takeoff_alt_z: float | None = None  # NED z of a takeoff in progress
-        self._stream_start: float | None = None
         self._last_setpoint: float | None = None
         self._landing = False
 
@@ -376,13 +382,9 @@ class Autopilot:
     # -- setpoints ---------------------------------------------------------------------------
 
     def offboard_stream_ok(self, now: float) -> bool:
-        """True when setpoints have streamed long enough, and recently enough, for OFFBOARD."""
-        return (
-            self._stream_start is not None
-            and self._last_setpoint is not None
-            and now - self._last_setpoint <= COM_OF_LOSS_T_S
-            and self._last_setpoint - self._stream_start >= OFFBOARD_STREAM_MIN_S
-        )
+        """True when the last setpoint is younger than COM_OF_LOSS_T (offboardCheck.cpp's
+        data_is_recent): OFFBOARD can run."""
+        return self._last_setpoint is not None and now - self._last_setpoint < COM_OF_LOSS_T_S
 
     def setpoint(self, now: float, sp: Setpoint, state: VehicleState) -> str:
         """SET_POSITION_TARGET_LOCAL_NED -> what became of it (``followed``, ``ignored: ...``,
@@ -474,12 +476,6 @@ class Autopilot:
         if not use_position and not use_velocity:
             return "ignored: type_mask has neither position nor velocity"
         # Any valid setpoint is PX4's offboard "proof of life", in whatever mode.
-        if (
-            self._last_setpoint is None
-            or self._stream_start is None
-            or now - self._last_setpoint > OFFBOARD_STREAM_MAX_GAP_S
-        ):
-            self._stream_start = now
         self._last_setpoint = now
         if self.mode != "OFFBOARD":
             return "ignored: not in OFFBOARD"
@@ -501,11 +497,8 @@ class Autopilot:
                 and not (self.mode == "OFFBOARD" and self._target_wants_climb(state))
             ):
                 self._disarm(now, "auto-disarm on the ground")
-        if (
-            self.flavor == "px4"
-            and self.mode == "OFFBOARD"
-            and (self._last_setpoint is None or now - self._last_setpoint > COM_OF_LOSS_T_S)
-        ):
+        if self.flavor == "px4" and self.mode == "OFFBOARD" and not self.offboard_stream_ok(now):
+            # failsafe.cpp checkModeFallback: offboard_control_signal_lost -> COM_OBL_RC_ACT.
             self._set_mode(now, "AUTO.LOITER", state, "offboard lost")
             self._event(now, "offboard_lost", failsafe="AUTO.LOITER")
         if (

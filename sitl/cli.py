@@ -159,6 +159,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="acceleration limit (default %(default)s)",
     )
     a(
+        "--tracking",
+        choices=("auto", "kinematic", "px4"),
+        default=d.tracking,
+        help="how the vehicle follows its setpoints: px4 is PX4's position-controller cascade "
+        "with its lag (MPC_* gains, SIH drag; --max-accel does not apply, MPC_TILTMAX_AIR "
+        "does), kinematic reaches any velocity at --max-accel at once; auto (default): px4 "
+        "for --flavor px4, kinematic for ardupilot",
+    )
+    a(
         "--max-yaw-rate",
         type=float,
         default=d.max_yaw_rate_deg_s,
@@ -246,6 +255,7 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         max_climb_m_s=args.max_climb_m_s,
         max_descent_m_s=args.max_descent_m_s,
         max_accel_m_s2=args.max_accel_m_s2,
+        tracking=args.tracking,
         max_yaw_rate_deg_s=args.max_yaw_rate_deg_s,
         ekf_delay_s=args.ekf_delay_s,
         packet_loss=args.packet_loss,

@@ -24,6 +24,8 @@ import numpy as np
 from sitl.autopilot import Autopilot, Flavor
 from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
 from sitl.kinematics import Limits, VehicleState, step
+from sitl.px4_control import Px4ControlState, Px4Gains
+from sitl.px4_control import step as px4_step
 from sitl.sensor import SensorFormat, SensorFrame, SensorParams, ZenohSensor, sense, sensor_key
 from sitl.world import World, empty_world, load_world
 
@@ -61,6 +63,9 @@ class SitlOptions:
     position_noise_m: float = 0.0
     signing_key_file: Path | None = None
     rate_hz: float = 50.0  # simulated physics and log rate
+    # auto: the PX4 flavour flies PX4's position-controller cascade (sitl.px4_control), the
+    # ArduPilot flavour the kinematic model; kinematic: the kinematic model for both
+    tracking: str = "auto"
     system_id: int = 1
 
     def validate(self) -> None:
@@ -90,6 +95,7 @@ class SitlOptions:
             ),
             (math.isfinite(self.rate_hz) and 1 <= self.rate_hz <= 1000, "--rate-hz: 1..1000"),
             (1 <= self.system_id <= 255, "--system-id: 1..255"),
+            (self.tracking in ("auto", "kinematic", "px4"), "--tracking: auto, kinematic or px4"),
             (
                 -90 <= self.home[0] <= 90
                 and -180 <= self.home[1] <= 180
@@ -164,6 +170,11 @@ class Sitl:
         self._log_file: IO[str] | None = None
         self._endpoint: MavlinkEndpoint | None = None
         self._state = VehicleState(position=self.world.start)
+        tracking = options.tracking
+        if tracking == "auto":
+            tracking = "px4" if options.flavor == "px4" else "kinematic"
+        self._px4_gains: Px4Gains | None = Px4Gains() if tracking == "px4" else None
+        self._px4_control = Px4ControlState()
         self._autopilot = Autopilot(options.flavor, options.ekf_delay_s, options.home[2])
         self._t = 0.0
         self._collision = False
@@ -345,7 +356,12 @@ class Sitl:
                 self._state = replace(self._state, position=(x + jump[0], y + jump[1], z + jump[2]))
                 self._write({"t": round(t, 6), "event": "position_jump", "offset": list(jump)})
             command = self._autopilot.update(t, self._state)
-            state = step(self._state, command, self.limits, dt_s)
+            if self._px4_gains is not None:
+                state, self._px4_control = px4_step(
+                    self._state, self._px4_control, command, self.limits, self._px4_gains, dt_s
+                )
+            else:
+                state = step(self._state, command, self.limits, dt_s)
             clearance = self.world.clearance(state.position)
             collision = self.world.collides(clearance)
             events = self._autopilot.drain_events()

@@ -258,20 +258,35 @@ class TestPx4Offboard:
         ap = ready("px4")
         assert ap.request_mode(0.0, "OFFBOARD", GROUND) == MAV_RESULT_TEMPORARILY_REJECTED
 
-    def test_offboard_refused_after_a_short_stream(self) -> None:
-        """Half a second of setpoints is not enough."""
+    def test_offboard_accepted_after_one_setpoint(self) -> None:
+        """One setpoint, then OFFBOARD at once (MAVSDK's set-then-start): accepted, as
+        offboardCheck.cpp asks only for a setpoint younger than COM_OF_LOSS_T."""
         ap = ready("px4")
-        stream(ap, 0.0, 0.5, GROUND)
-        assert ap.request_mode(0.5, "OFFBOARD", GROUND) == MAV_RESULT_TEMPORARILY_REJECTED
+        ap.setpoint(0.0, sp(TYPE_MASK_POSITION_ONLY), GROUND)
+        assert ap.request_mode(0.0, "OFFBOARD", GROUND) == MAV_RESULT_ACCEPTED
+        assert ap.mode == "OFFBOARD"
 
-    def test_offboard_accepted_after_a_second_of_setpoints(self) -> None:
-        """After a second of 20 Hz setpoints OFFBOARD is accepted."""
+    def test_offboard_refused_with_a_setpoint_older_than_com_of_loss_t(self) -> None:
+        """The one setpoint must be recent: COM_OF_LOSS_T after it, OFFBOARD is refused."""
         ap = ready("px4")
-        stream(ap, 0.0, 1.0, GROUND)
-        assert ap.request_mode(1.0, "OFFBOARD", GROUND) == MAV_RESULT_ACCEPTED
+        ap.setpoint(0.0, sp(TYPE_MASK_POSITION_ONLY), GROUND)
+        assert ap.request_mode(COM_OF_LOSS_T_S - 0.01, "OFFBOARD", GROUND) == MAV_RESULT_ACCEPTED
+        ap2 = ready("px4")
+        ap2.setpoint(0.0, sp(TYPE_MASK_POSITION_ONLY), GROUND)
+        assert (
+            ap2.request_mode(COM_OF_LOSS_T_S + 0.01, "OFFBOARD", GROUND)
+            == MAV_RESULT_TEMPORARILY_REJECTED
+        )
+
+    def test_offboard_refused_without_a_valid_local_position(self) -> None:
+        """A recent setpoint but no position estimate yet (local_position_invalid): refused."""
+        ap = Autopilot("px4", ekf_delay_s=5.0)
+        ap.setpoint(1.0, sp(TYPE_MASK_POSITION_ONLY), GROUND)
+        assert ap.request_mode(1.0, "OFFBOARD", GROUND) == MAV_RESULT_TEMPORARILY_REJECTED
 
     def test_offboard_lost_after_com_of_loss_t(self) -> None:
-        """No setpoint for COM_OF_LOSS_T (1 s): failsafe to AUTO.LOITER holding position."""
+        """COM_OF_LOSS_T (1 s) after the last setpoint, not before: the COM_OBL_RC_ACT Hold,
+        AUTO.LOITER where the vehicle is."""
         ap = ready("px4")
         stream(ap, 0.0, 1.0, AIR)
         ap.request_mode(1.0, "OFFBOARD", AIR)
