@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint format typecheck bench clean
+.PHONY: demo test test-sitl-real lint format typecheck bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,11 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/pytest
+
+# The real-autopilot tier (tests/sitl_real): needs APF_ARDUCOPTER_SITL and/or APF_PX4_SITL (README,
+# "Real autopilots"); without them its tests skip and say how to get the binaries.
+test-sitl-real: $(STAMP)
+	$(BIN)/pytest -m sitl_real tests/sitl_real
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

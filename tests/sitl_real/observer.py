@@ -1,0 +1,146 @@
+"""A second MAVLink link to a real autopilot: what the vehicle itself reports, to judge a flight.
+
+The daemon's status is its own word; a flight is judged by the autopilot's LOCAL_POSITION_NED, its
+HEARTBEAT (mode, armed) and its STATUSTEXT, read here on a link of their own (ArduCopter's SERIAL1
+TCP port, PX4's GCS UDP link). The observer identifies as a GCS (component 190), sends a
+heartbeat at 1 Hz and asks for LOCAL_POSITION_NED at `rate_hz` with MAV_CMD_SET_MESSAGE_INTERVAL
+(both autopilots honour it: ArduPilot GCS_MAVLINK::handle_command_set_message_interval, PX4
+MavlinkReceiver::handle_message_command_long).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # MAVLINK20 must be set before the import
+
+LOCAL_POSITION_NED = 32
+HEARTBEAT_INTERVAL_S = 1.0
+
+
+@dataclass(frozen=True)
+class PositionSample:
+    t: float  # our monotonic clock at receipt, s
+    position: tuple[float, float, float]  # local NED, m
+    velocity: tuple[float, float, float]  # local NED, m/s
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.hypot(*self.velocity)
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    t: float
+    custom_mode: int
+    armed: bool
+
+
+class Observer:
+    """Reads one autopilot on its own link in a thread; every record is stamped on receipt."""
+
+    def __init__(self, url: str, target_system: int = 1, rate_hz: float = 20.0) -> None:
+        self.url = url
+        self.target_system = target_system
+        self.rate_hz = rate_hz
+        self.positions: list[PositionSample] = []
+        self.heartbeats: list[Heartbeat] = []
+        self.statustexts: list[tuple[float, str]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._conn = mavutil.mavlink_connection(
+            url, source_system=255, source_component=190, autoreconnect=True
+        )
+        self._thread = threading.Thread(target=self._run, name="observer", daemon=True)
+        self._thread.start()
+
+    def _request_stream(self) -> None:
+        self._conn.mav.command_long_send(
+            self.target_system,
+            1,
+            mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            LOCAL_POSITION_NED,
+            1e6 / self.rate_hz,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def _run(self) -> None:
+        next_beat = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_beat:
+                next_beat = now + HEARTBEAT_INTERVAL_S
+                try:
+                    self._conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, 8, 0, 0, 0)
+                    if not self.positions or now - self.positions[-1].t > 1.0:
+                        self._request_stream()
+                except OSError:
+                    pass  # the TCP link may not be up yet; autoreconnect retries
+            msg = self._conn.recv_match(blocking=True, timeout=0.1)
+            if msg is None or msg.get_srcSystem() != self.target_system:
+                continue
+            kind = msg.get_type()
+            t = time.monotonic()
+            with self._lock:
+                if kind == "LOCAL_POSITION_NED":
+                    self.positions.append(
+                        PositionSample(t, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
+                    )
+                elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                    armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    self.heartbeats.append(Heartbeat(t, int(msg.custom_mode), armed))
+                elif kind == "STATUSTEXT":
+                    self.statustexts.append((t, str(msg.text)))
+
+    def latest(self) -> PositionSample | None:
+        with self._lock:
+            return self.positions[-1] if self.positions else None
+
+    def since(self, t: float) -> list[PositionSample]:
+        with self._lock:
+            return [s for s in self.positions if s.t >= t]
+
+    def wait_for(
+        self, predicate: Callable[[PositionSample], bool], timeout_s: float, what: str
+    ) -> PositionSample:
+        """The first new sample meeting `predicate`, or AssertionError naming `what`."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            sample = self.latest()
+            if sample is not None and predicate(sample):
+                return sample
+            time.sleep(0.05)
+        last = self.latest()
+        texts = [text for _, text in self.statustexts[-10:]]
+        raise AssertionError(
+            f"the autopilot did not report {what} within {timeout_s} s "
+            f"(last position {last.position if last else None}, last STATUSTEXT {texts})"
+        )
+
+    def wait_heartbeat(self, timeout_s: float = 10.0) -> Heartbeat:
+        """The autopilot's next HEARTBEAT (mode and armed state), or AssertionError."""
+        deadline = time.monotonic() + timeout_s
+        start = time.monotonic()
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self.heartbeats and self.heartbeats[-1].t >= start:
+                    return self.heartbeats[-1]
+            time.sleep(0.05)
+        raise AssertionError(f"no HEARTBEAT from the autopilot within {timeout_s} s")
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._conn.close()
