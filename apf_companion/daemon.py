@@ -38,6 +38,11 @@ COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again
 COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
 PX4_STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 refuses OFFBOARD without ~1 s of setpoints before it
 TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
+# PX4 flies on for about this long before a slower setpoint brakes it (measured on the real PX4
+# SITL: 0.57 m past a stop commanded at 2 m/s and 2 m/s^2, and the fitted 0.3 s setpoint-to-
+# response delay; docs/stub-fidelity.md, section PX4): the speed limits near obstacles leave
+# room for it.
+PX4_REACTION_TIME_S = 1.0
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
 # MAVLink STATUSTEXT severities (MAV_SEVERITY)
 SEVERITY_WARNING = 4
@@ -286,6 +291,8 @@ class Daemon:
         self._snapshot = snapshot
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
+        if vs.flavor == "px4" and self.settings.reaction_time_s != PX4_REACTION_TIME_S:
+            self.settings = replace(self.settings, reaction_time_s=PX4_REACTION_TIME_S)
         self._bring_up(vs, vin, now_m)
         self.last_input = vin
         previous = self.state.state

@@ -93,6 +93,10 @@ class ServiceSettings:
     yaw_mode: YawMode = "hold"
     geofence: Geofence | None = None
     takeoff_altitude_m: float | None = None  # 2-D waypoints are flown at this altitude
+    # How long the autopilot flies on at its speed before a slower setpoint starts to brake it, s:
+    # the stopping distance is v t + v^2 / 2a. 0 for an autopilot that brakes at once; PX4 lags
+    # by about 0.3 s (docs/stub-fidelity.md, section PX4), and the daemon sets it for PX4.
+    reaction_time_s: float = 0.0
 
     @property
     def keep_out_m(self) -> float:
@@ -225,11 +229,25 @@ def feed_forward_target(
     return position + decision.velocity * period_s
 
 
+def stoppable_speed(room_m: float, accel_m_s2: float, reaction_s: float) -> float:
+    """The highest speed that stops within ``room_m``, braking at ``accel_m_s2`` after flying on
+    for ``reaction_s``: the root of v t + v^2 / 2a = d (v = sqrt(2 a d) when t = 0)."""
+    room_m = max(room_m, 0.0)
+    if reaction_s <= 0.0:
+        return math.sqrt(2.0 * accel_m_s2 * room_m)
+    at = accel_m_s2 * reaction_s
+    return math.sqrt(at * at + 2.0 * accel_m_s2 * room_m) - at
+
+
 def speed_limit(clearance_m: float, settings: ServiceSettings) -> float:
-    """The speed from which the vehicle can still stop before the keep-out (v^2 = 2 a d);
-    ``clearance_m`` is the distance from the vehicle's centre to the nearest surface."""
-    room_m = max(clearance_m - settings.keep_out_m, 0.0)
-    return min(settings.max_speed_m_s, math.sqrt(2.0 * settings.max_accel_m_s2 * room_m))
+    """The speed from which the vehicle can still stop before the keep-out (v t + v^2 / 2a = d,
+    t the autopilot's reaction time); ``clearance_m`` is the distance from the vehicle's centre
+    to the nearest surface."""
+    room_m = clearance_m - settings.keep_out_m
+    return min(
+        settings.max_speed_m_s,
+        stoppable_speed(room_m, settings.max_accel_m_s2, settings.reaction_time_s),
+    )
 
 
 def tick(
@@ -425,16 +443,16 @@ def approached(position: FloatArray, obstacles: ObstacleSet, settings: ServiceSe
     """The obstacles that can limit the speed at ``position``: every one within the keep-out
     plus the braking distance from the top speed (what `approach_speed_limit` reads)."""
     limit = settings.max_speed_m_s
-    return obstacles.query(
-        position, settings.keep_out_m + limit**2 / (2.0 * settings.max_accel_m_s2)
-    )
+    braking_m = limit * settings.reaction_time_s + limit**2 / (2.0 * settings.max_accel_m_s2)
+    return obstacles.query(position, settings.keep_out_m + braking_m)
 
 
 def approach_speed_limit(near: Nearest, direction: FloatArray, settings: ServiceSettings) -> float:
     """The highest speed along ``direction`` from which the vehicle can still stop before the
-    keep-out distance of every obstacle it approaches (v_n^2 = 2 a d for the speed component
-    v_n towards each one, of the obstacles ``near``, from `approached`): it shrinks with the
-    distance to the obstacles ahead, while flying along a wall is not slowed by it."""
+    keep-out distance of every obstacle it approaches (v_n t + v_n^2 / 2a = d for the speed
+    component v_n towards each one, t the autopilot's reaction time, of the obstacles ``near``,
+    from `approached`): it shrinks with the distance to the obstacles ahead, while flying along
+    a wall is not slowed by it."""
     a = settings.max_accel_m_s2
     limit = settings.max_speed_m_s
     if near.distances.shape[0] == 0:
@@ -444,7 +462,8 @@ def approach_speed_limit(near: Nearest, direction: FloatArray, settings: Service
     if not approaching.any():
         return limit
     room_m = np.maximum(near.distances[approaching] - settings.keep_out_m, 0.0)
-    allowed = np.sqrt(2.0 * a * room_m) / closing[approaching]
+    at = a * settings.reaction_time_s
+    allowed = (np.sqrt(at * at + 2.0 * a * room_m) - at) / closing[approaching]
     return float(min(limit, allowed.min()))
 
 

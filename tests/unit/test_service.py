@@ -27,6 +27,7 @@ from apf_companion.service import (
     set_waypoints,
     speed_limit,
     stop_point,
+    stoppable_speed,
     tick,
 )
 
@@ -290,6 +291,41 @@ class TestNavigating:
         assert speed_limit(keep - 0.2, SETTINGS) == 0.0
         expected = math.sqrt(2 * SETTINGS.max_accel_m_s2 * 0.3)
         assert math.isclose(speed_limit(keep + 0.3, SETTINGS), expected)
+
+    @given(
+        st.floats(0.0, 50.0),
+        st.floats(0.1, 10.0),
+        st.floats(0.0, 3.0),
+    )
+    def test_stoppable_speed_stops_within_the_room(
+        self, room_m: float, accel: float, reaction_s: float
+    ) -> None:
+        """The speed that flies on for the reaction time and then brakes stops exactly within the
+        room (v t + v^2 / 2a = d); with no reaction time it is sqrt(2 a d)."""
+        v = stoppable_speed(room_m, accel, reaction_s)
+        assert v >= 0.0
+        assert math.isclose(
+            v * reaction_s + v * v / (2 * accel), room_m, rel_tol=1e-9, abs_tol=1e-9
+        )
+        if reaction_s == 0.0:
+            assert v == math.sqrt(2 * accel * room_m)
+
+    def test_a_reaction_time_slows_the_approach(self) -> None:
+        """With PX4's reaction time the speed towards an obstacle is lower than without, and
+        still one that stops before the keep-out (v t + v^2 / 2a <= d - keep_out)."""
+        lagging = make_settings(reaction_time_s=1.0)
+        gap_m = 1.8
+        world = obstacles(sphere(gap_m + 0.5, 0.0, ALT, 0.5))
+        goal = (gap_m + 6.0, 0.0, ALT)
+        quick, _ = run(vehicle(), with_goal(goal, world=world), world)
+        slow, _ = run(vehicle(), with_goal(goal, world=world, cfg=lagging), world, cfg=lagging)
+        assert quick.velocity is not None and slow.velocity is not None
+        v_quick = float(quick.velocity[0])
+        v_slow = float(slow.velocity[0])
+        assert 0.0 < v_slow < v_quick
+        room = slow.nearest_obstacle_m - lagging.keep_out_m
+        a = lagging.max_accel_m_s2
+        assert v_slow * 1.0 + v_slow**2 / (2 * a) <= room + 1e-9
 
     def test_feed_forward_falls_to_zero_at_the_goal(self) -> None:
         """Approaching the goal the feed-forward decreases as sqrt(2 a (d - tol/2)) towards 0."""
