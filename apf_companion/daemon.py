@@ -36,6 +36,17 @@ log = logging.getLogger("apf_companion.daemon")
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
 COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again after this
 COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
+# A bring-up (mode, arming, take-off) that fails this many times (a refusal, a command left
+# unanswered, a disarm before the climb is over) is given up: the service holds, saying why.
+# The waits between tries double from COMMAND_RETRY_S (2, 4, 8, 16 s: ~30 s in all, longer
+# than ArduCopter's pre-arm checks take to pass after its position estimate is first sent).
+BRING_UP_ATTEMPTS = 5
+# The autopilot's own climb (ArduCopter) is given this long, plus the altitude at 0.5 m/s
+# (WPNAV_SPEED_UP is 2.5 m/s by default), before the bring-up is given up.
+CLIMB_TIMEOUT_BASE_S = 20.0
+CLIMB_TIMEOUT_RATE_M_S = 0.5
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
 PX4_STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 refuses OFFBOARD without ~1 s of setpoints before it
 TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
@@ -179,6 +190,9 @@ class Daemon:
         self._retry_after_m = -math.inf
         self._takeoff_requested = False  # the climb is planned (the service flies it first)
         self._takeoff_sent = False  # MAV_CMD_NAV_TAKEOFF sent (ArduPilot)
+        self._takeoff_accepted_m: float | None = None  # when ArduPilot accepted it
+        self._climb_seen = False  # ArduPilot reported MAV_LANDED_STATE_TAKEOFF since then
+        self._bring_up_failures = 0  # since the last successful bring-up or new goal
         self._was_armed = False
         self._snapshot: Snapshot | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
@@ -287,6 +301,7 @@ class Daemon:
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
         self._bring_up(vs, vin, now_m)
+        vin = self._climb_input(vs, vin)
         self.last_input = vin
         previous = self.state.state
         decision, self.state = service.tick(
@@ -318,6 +333,17 @@ class Daemon:
                 self._streaming_since_m = now_m
         else:
             self._streaming_since_m = None
+        if (
+            self._takeoff_requested
+            and self.state.takeoff_point is None
+            and decision.state
+            not in (
+                "failsafe",
+                "waiting_for_vehicle",
+                "waiting_for_position",
+            )
+        ):
+            self._bring_up_done()
         self.last_decision = decision
         self.counters.ticks += 1
         if decision.state != previous:
@@ -432,6 +458,7 @@ class Daemon:
             self._refuse_goal(f"goal from {origin}: {error}")
             return
         self.state = new_state
+        self._bring_up_failures = 0  # a new goal is a new try at bringing the vehicle up
         log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
 
     def _refuse_goal(self, message: str) -> None:
@@ -444,16 +471,29 @@ class Daemon:
     # --- vehicle bring-up: only what the config allows ---------------------------------------
 
     def _bring_up(self, vs: VehicleState, vin: VehicleInput, now_m: float) -> None:
-        """Mode (vehicle.auto_mode), arming and takeoff (vehicle.auto_arm), one command at once."""
+        """Mode (vehicle.auto_mode), arming and takeoff (vehicle.auto_arm), one command at once.
+
+        Each refusal, unanswered command or disarm before the climb is over is reported
+        (last_error, the log, a STATUSTEXT, with the autopilot's own last STATUSTEXT) and tried
+        again after a growing wait, BRING_UP_ATTEMPTS times at most; then the service holds with
+        ``bring-up failed: ...`` until a new goal comes."""
         cfg = self.config.vehicle
         mav = self._mav
         assert mav is not None
         if self._was_armed and not vs.armed:
+            in_bring_up = self._takeoff_requested and self.state.takeoff_point is not None
             # Landed and disarmed: the next flight takes off again.
             self._takeoff_requested = self._takeoff_sent = False
+            self._takeoff_accepted_m = None
+            self._climb_seen = False
+            if in_bring_up:
+                self._bring_up_failure(vs, "the vehicle disarmed before the climb was over", now_m)
         self._was_armed = vs.armed
-        if not self._check_pending(now_m):
+        if not self._check_pending(vs, now_m):
             return
+        if self.state.bring_up_failed is not None:
+            return
+        self._watch_climb(vs, now_m)
         mode = control_mode_of(vs)
         has_mission = self.state.index < len(self.state.waypoints) and not self.state.cancelled
         if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
@@ -495,11 +535,67 @@ class Daemon:
             self._takeoff_sent = True
             self._send_command(mav.takeoff(altitude), f"takeoff to {altitude} m")
 
+    def _climb_input(self, vs: VehicleState, vin: VehicleInput) -> VehicleInput:
+        """ArduCopter flies the take-off itself from the moment the climb is planned: the
+        service must stream nothing until it is over (see service.tick), which ArduCopter
+        reports by EXTENDED_SYS_STATE leaving MAV_LANDED_STATE_TAKEOFF for IN_AIR
+        (GCS_MAVLINK_Copter::landed_state: TAKEOFF while ModeGuided::is_taking_off)."""
+        if vs.flavor != "ardupilot" or not self._takeoff_requested:
+            return vin
+        done = self._climb_seen and vs.landed_state == MAV_LANDED_STATE_IN_AIR
+        return replace(vin, autopilot_climbs=True, climb_done=done)
+
+    def _watch_climb(self, vs: VehicleState, now_m: float) -> None:
+        """Follow ArduCopter's climb after NAV_TAKEOFF was accepted; give up past its timeout."""
+        if self._takeoff_accepted_m is None or self.state.takeoff_point is None:
+            return
+        if vs.landed_state == MAV_LANDED_STATE_TAKEOFF:
+            self._climb_seen = True
+        altitude_m = self.config.mission.takeoff_altitude_m
+        limit_s = CLIMB_TIMEOUT_BASE_S + altitude_m / CLIMB_TIMEOUT_RATE_M_S
+        if now_m - self._takeoff_accepted_m > limit_s:
+            self._give_up(vs, f"the climb to {altitude_m:.1f} m took longer than {limit_s:.0f} s")
+
+    def _bring_up_done(self) -> None:
+        """The climb is over: the mission flies; failures count from zero again."""
+        self._takeoff_accepted_m = None
+        self._climb_seen = False
+        if self._bring_up_failures:
+            log.info("bring-up succeeded after %d failed tries", self._bring_up_failures)
+        self._bring_up_failures = 0
+
+    def _bring_up_failure(self, vs: VehicleState, what: str, now_m: float) -> None:
+        """One failed try: report it; try again after a growing wait, or give up."""
+        self._bring_up_failures += 1
+        if self._bring_up_failures >= BRING_UP_ATTEMPTS:
+            self._give_up(vs, f"{what}; gave up after {self._bring_up_failures} tries")
+            return
+        wait_s = COMMAND_RETRY_S * 2.0 ** (self._bring_up_failures - 1)
+        self._retry_after_m = now_m + wait_s
+        self._report(vs, f"{what}; try {self._bring_up_failures + 1} in {wait_s:.0f} s")
+
+    def _give_up(self, vs: VehicleState, why: str) -> None:
+        message = self._report(vs, why)
+        self.state = service.bring_up_failed(self.state, message)
+        self._takeoff_requested = self._takeoff_sent = False
+        self._takeoff_accepted_m = None
+        self._climb_seen = False
+
+    def _report(self, vs: VehicleState, what: str) -> str:
+        """``what`` with the autopilot's last STATUSTEXT, to last_error, the log and the GCS."""
+        text = vs.last_statustext
+        message = what if not text else f"{what} (autopilot: {text!r})"
+        self.last_error = message
+        log.warning("bring-up: %s", message)
+        if self._mav is not None:
+            self._mav.statustext(SEVERITY_WARNING, f"APF: {what}")
+        return message
+
     def _send_command(self, handle: CommandHandle, what: str) -> None:
         self._pending, self._pending_what = handle, what
         log.info("asking the autopilot: %s", what)
 
-    def _check_pending(self, now_m: float) -> bool:
+    def _check_pending(self, vs: VehicleState, now_m: float) -> bool:
         """True when no command is in flight (the last one's outcome reported)."""
         handle = self._pending
         if handle is None:
@@ -511,13 +607,15 @@ class Daemon:
             log.info("autopilot accepted: %s", self._pending_what)
             # Its effect shows in the next heartbeats: do not ask again before they can arrive.
             self._retry_after_m = now_m + COMMAND_SETTLE_S
+            if self._pending_what.startswith("takeoff"):
+                self._takeoff_accepted_m = now_m
+                self._climb_seen = False
             return True
         if self._pending_what.startswith("takeoff"):
             self._takeoff_sent = False  # asked again after the retry delay
-        message = f"autopilot refused {self._pending_what}: {handle.describe()}"
-        self.last_error = message
-        log.warning("%s", message)
-        self._retry_after_m = now_m + COMMAND_RETRY_S
+        self._bring_up_failure(
+            vs, f"autopilot refused {self._pending_what}: {handle.describe()}", now_m
+        )
         return True
 
     # --- outputs ------------------------------------------------------------------------------

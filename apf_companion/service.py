@@ -11,6 +11,10 @@ section 4). It never sends a motion setpoint computed from data older than its t
 - a stale position, a dead required feed, a cancel, no safe step, a setpoint outside the geofence,
   a goal inside an obstacle -> ``holding``: the setpoint is the stop point latched from the last
   fresh data (where the vehicle can stop at the configured deceleration), never a step forward;
+- a vehicle bring-up that failed for good -> ``holding`` with ``bring-up failed: ...``;
+- a take-off the autopilot flies itself (ArduCopter's MAV_CMD_NAV_TAKEOFF) -> ``navigating``
+  with nothing streamed until the climb is done: any SET_POSITION_TARGET_LOCAL_NED in GUIDED
+  would end ArduCopter's TakeOff sub-mode (see `tick`);
 - otherwise ``idle`` (no goal: hold), ``navigating`` or ``reached`` (hold at the goal).
 
 Time comes in as ``now`` (the daemon's monotonic clock); the function keeps no clock of its own.
@@ -111,6 +115,11 @@ class VehicleInput:
     yaw_rad: float | None = None
     armed: bool = False
     in_control_mode: bool = False  # GUIDED (ArduPilot) or OFFBOARD (PX4)
+    # The autopilot flies the take-off climb itself (ArduCopter after MAV_CMD_NAV_TAKEOFF):
+    # nothing may be streamed until the climb is done. ``climb_done``: the autopilot said so
+    # (ArduCopter's EXTENDED_SYS_STATE went from MAV_LANDED_STATE_TAKEOFF to IN_AIR).
+    autopilot_climbs: bool = False
+    climb_done: bool = False
 
 
 @dataclass(frozen=True)
@@ -148,6 +157,7 @@ class ServiceState:
     state: State = "waiting_for_vehicle"
     reason: str | None = None
     last_planner_status: str | None = None
+    bring_up_failed: str | None = None  # why mode / arming / take-off failed for good
 
 
 def set_waypoints(
@@ -179,6 +189,7 @@ def set_waypoints(
         active_goal=None,
         planner=PlannerState.initial(),
         carrot=None,
+        bring_up_failed=None,  # a new goal is a new try
     )
     return new, None
 
@@ -192,6 +203,19 @@ def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float
     """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
     point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
     return replace(state, takeoff_point=point, planner=PlannerState.initial(), carrot=None)
+
+
+def bring_up_failed(state: ServiceState, why: str) -> ServiceState:
+    """The vehicle could not be brought up (mode, arming, take-off): hold, saying why, until a
+    new goal; the planned climb is dropped (the next try plans its own)."""
+    return replace(state, bring_up_failed=why, takeoff_point=None, hold_point=None)
+
+
+def takeoff_done(state: ServiceState) -> ServiceState:
+    """The climb is over (reached, or the autopilot says so): the waypoints come next."""
+    if state.takeoff_point is None:
+        return state
+    return replace(state, takeoff_point=None, planner=PlannerState.initial(), carrot=None)
 
 
 def stop_point(
@@ -274,8 +298,28 @@ def tick(
         return _hold(
             state, "holding", "cancelled by the operator", nearest_m, None, settings, latch
         )
+    if state.bring_up_failed is not None and not too_close:
+        reason = f"bring-up failed: {state.bring_up_failed}"
+        return _hold(state, "holding", reason, nearest_m, None, settings, latch)
     if feeds_hold_reason is not None:
         return _hold(state, "holding", feeds_hold_reason, nearest_m, None, settings, latch)
+
+    if state.takeoff_point is not None and vehicle.autopilot_climbs:
+        # ArduCopter: every SET_POSITION_TARGET_LOCAL_NED in GUIDED ends the TakeOff sub-mode
+        # (GCS_MAVLINK_Copter::handle_message_set_position_target_local_ned -> ModeGuided::
+        # set_pos_NED_m / set_destination -> pos_control_start), and position control on a
+        # landed copter only runs make_safe_ground_handling (ModeGuided::pos_control_run): one
+        # target before the climb is over and the copter stays on the ground. Send nothing.
+        target_z = float(state.takeoff_point[2])
+        altitude_m = max(-float(position[2]), 0.0)
+        if vehicle.climb_done or abs(float(position[2]) - target_z) <= settings.goal_tolerance_m:
+            state = takeoff_done(state)
+        else:
+            what = "climbs" if vehicle.armed else "arms for the climb"
+            reason = (
+                f"taking off: the autopilot {what} to {-target_z:.1f} m (at {altitude_m:.1f} m)"
+            )
+            return _nothing(replace(state, hold_point=None), "navigating", reason)
 
     state, goal = _active_goal(state, position, settings)
     if too_close:

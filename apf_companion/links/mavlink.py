@@ -137,6 +137,7 @@ class VehicleState:
     attitude_time: float | None = None
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
+    landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) as sent
     last_statustext: str | None = None  # the vehicle's last STATUSTEXT
     link_timeout_s: float = 3.0
     counters: LinkCounters = LinkCounters()
@@ -512,6 +513,7 @@ class MavlinkLink:
                 attitude_time=None,
                 global_origin=None,
                 landed=None,
+                landed_state=None,
             )
             self._counts["restarts"] += 1
             self._last_boot_ms = None
@@ -572,7 +574,7 @@ class MavlinkLink:
         elif landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
             landed = False
         with self._state_lock:
-            self._state = replace(self._state, landed=landed)
+            self._state = replace(self._state, landed=landed, landed_state=landed_state)
 
     def _on_statustext(self, msg: Any, now: float) -> None:
         text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")

@@ -134,16 +134,21 @@ def test_stub_killed_means_failsafe_without_setpoints(outage: Outage) -> None:
 
 
 def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
-    """After the failsafe, the first setpoint is computed from the restarted vehicle's position
-    (on the ground at its start), not from the last position before the kill; the mission then
-    goes on to the goal."""
+    """After the failsafe, the daemon starts from the restarted vehicle's position (on the ground
+    at its start), not from the last position before the kill: the autopilot flies the new
+    take-off (ArduCopter: no setpoint until the climb is over), the first setpoint comes from
+    above the start, and the mission then goes on to the goal."""
     killed_at = outage.before_kill[-1]["position"]
     assert killed_at[0] > KILLED_AT_X_M and killed_at[2] < -1.0
     states = [s["state"] for s in outage.during]
     after_failsafe = outage.during[states.index("failsafe") :]
+    back = after_failsafe[[s["state"] for s in after_failsafe].index("navigating") :]
+    seen = next(s for s in back if s["position"] is not None)
+    assert np.hypot(seen["position"][0], seen["position"][1]) < 0.3
+    assert seen["position"][2] > -0.3
     first = next(s for s in after_failsafe if s["setpoint"] is not None)
     assert np.hypot(first["position"][0], first["position"][1]) < 0.3
-    assert first["position"][2] > -0.3
+    assert first["position"][2] < -1.0
     truth = outage.after_resume
     assert np.hypot(truth.position[0] - GOAL[0], truth.position[1] - GOAL[1]) < 0.6
     assert truth.collisions == 0
