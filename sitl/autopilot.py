@@ -25,10 +25,24 @@ COMMAND_ACKs. Sources of each rule:
 - PX4 MAV_CMD_NAV_TAKEOFF param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT 2.5 m above home); the
   vehicle goes to AUTO.TAKEOFF, then AUTO.LOITER at the altitude. ArduCopter's param7 is the
   altitude above home and needs GUIDED, armed and landed.
+- ArduCopter GUIDED take-off (read in ArduCopter/GCS_MAVLink_Copter.cpp and mode_guided.cpp,
+  ArduPilot master of 2025-10): every SET_POSITION_TARGET_LOCAL_NED in GUIDED, on the ground or
+  in the air, ends the TakeOff sub-mode: handle_message_set_position_target_local_ned calls
+  ModeGuided::set_pos_NED_m / set_vel_accel / set_pos_vel_accel (-> pos_control_start,
+  velaccel_control_start, posvelaccel_control_start, each setting guided_mode), or init(true) for
+  a frame or mask it cannot use (velaccel_control_start). A landed copter under any of those
+  controllers only runs make_safe_ground_handling (ModeGuided::pos_control_run,
+  velaccel_control_run, posvelaccel_control_run: ``if (is_disarmed_or_landed())``): it stays on
+  the ground. Only ModeGuided::takeoff_run (_AutoTakeoff::run, ArduCopter/takeoff.cpp) lifts it.
+- ArduCopter auto-disarm (Copter::auto_disarm_check, ArduCopter/motors.cpp): armed and landed
+  (ap.land_complete) for DISARM_DELAY (10 s) without a break -> disarm; the timer restarts
+  whenever the copter is not landed, so it counts from arming, or from touching down.
+- ArduCopter EXTENDED_SYS_STATE (GCS_MAVLINK_Copter::landed_state): ON_GROUND while landed,
+  TAKEOFF while ModeGuided::is_taking_off (the climb not complete), else IN_AIR.
 - Both: no arming before the position estimate is ready (ArduPilot "PreArm: EKF not ready",
   PX4 "Preflight Fail: No valid position"), unless forced (param2 = 21196); disarming in the air
-  only when forced; auto-disarm 10 s after arming if still on the ground (DISARM_DELAY /
-  COM_DISARM_PRFLT) and after landing.
+  only when forced; PX4 auto-disarms 10 s after arming if still on the ground
+  (COM_DISARM_PRFLT) and after landing.
 """
 
 from __future__ import annotations
@@ -202,6 +216,7 @@ class Autopilot:
         self.armed = False
         self.events: list[Event] = []
         self._armed_at = 0.0
+        self._landed_since = 0.0  # ArduCopter's auto_disarm_begin: last arming or touch-down
         self._hold_position: Vec3 | None = None
         self._target_position: Vec3 | None = None
         self._target_velocity: Vec3 | None = None
@@ -325,6 +340,7 @@ class Autopilot:
                     return MAV_RESULT_TEMPORARILY_REJECTED
             self.armed = True
             self._armed_at = now
+            self._landed_since = now
             self._event(now, "armed", forced=force)
             return MAV_RESULT_ACCEPTED
         if not self.armed:
@@ -429,12 +445,17 @@ class Autopilot:
             None if sp.type_mask & TYPE_MASK_YAW_RATE_IGNORE else sp.yaw_rate_rad_s
         )
         self._target_time = now
-        if not state.on_ground:
-            # A target replaces a takeoff in progress once airborne; on the ground the takeoff
-            # goes on (ArduCopter keeps a landed vehicle on the ground until it has climbed).
+        if self.flavor == "ardupilot" or not state.on_ground:
+            # ArduCopter: any target ends the TakeOff sub-mode, on the ground too
+            # (ModeGuided::set_pos_NED_m and friends switch guided_mode; see the module
+            # docstring), and a landed copter then stays landed. PX4: a target replaces a
+            # takeoff in progress once airborne.
             self._takeoff_alt_z = None
 
     def _stop(self, state: VehicleState) -> None:
+        if self.flavor == "ardupilot":
+            # ModeGuided::init(true): velaccel_control_start, the take-off is over too.
+            self._takeoff_alt_z = None
         self._target_position = None
         self._target_velocity = None
         self._hold_position = None if state.on_ground else state.position
@@ -491,7 +512,17 @@ class Autopilot:
 
     def update(self, now: float, state: VehicleState) -> Command:
         """Timeouts and mode progress at ``now``, then the command for the airframe."""
-        if self.armed:
+        if self.armed and self.flavor == "ardupilot":
+            # Copter::auto_disarm_check: DISARM_DELAY landed without a break; LAND mode
+            # disarms on touch-down (ModeLand::run, ArduCopter/mode_land.cpp: land_complete at
+            # ground idle -> disarm).
+            if not state.on_ground:
+                self._landed_since = now
+            elif self._landing:
+                self._disarm(now, "landed")
+            elif now - self._landed_since >= DISARM_DELAY_S:
+                self._disarm(now, "auto-disarm on the ground")
+        elif self.armed:
             if state.on_ground and self._landing:
                 self._disarm(now, "landed")
             elif (

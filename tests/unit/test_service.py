@@ -21,6 +21,7 @@ from apf_companion.service import (
     ServiceSettings,
     ServiceState,
     VehicleInput,
+    bring_up_failed,
     cancel,
     feed_forward_target,
     request_takeoff,
@@ -667,3 +668,46 @@ class TestProperties:
         ahead = float(np.linalg.norm(d.setpoint - now))
         assert ahead <= max(stopping, SETTINGS.planner.step) + SETTINGS.planner.step + 1e-9
         assert world.segment_clearance(now, d.setpoint) >= SETTINGS.robot_radius_m
+
+
+class TestAutopilotTakeoff:
+    """ArduCopter flies MAV_CMD_NAV_TAKEOFF itself, and any position target ends it
+    (GCS_MAVLINK_Copter::handle_message_set_position_target_local_ned): nothing is streamed
+    until the climb is over."""
+
+    def climbing(self, z: float, done: bool = False, armed: bool = True) -> VehicleInput:
+        return replace(
+            vehicle(position=(0.0, 0.0, z)), autopilot_climbs=True, climb_done=done, armed=armed
+        )
+
+    def test_nothing_sent_during_the_climb(self) -> None:
+        """Below the take-off altitude, armed or not yet: navigating, no setpoint, a reason."""
+        s = request_takeoff(with_goal((10.0, 0.0, ALT)), vec(0.0, 0.0, 0.0), 5.0)
+        for z, armed in ((0.0, False), (0.0, True), (-2.0, True), (-4.6, True)):
+            d, s = run(self.climbing(z, armed=armed), s)
+            assert d.state == "navigating" and d.setpoint is None and d.velocity is None
+            assert d.reason is not None and d.reason.startswith("taking off")
+
+    def test_mission_after_the_altitude_is_reached(self) -> None:
+        """Within the goal tolerance of the take-off altitude the mission's setpoints begin."""
+        s = request_takeoff(with_goal((10.0, 0.0, ALT)), vec(0.0, 0.0, 0.0), 5.0)
+        d, s = run(self.climbing(-4.8), s)
+        assert d.setpoint is not None and d.goal is not None
+        np.testing.assert_allclose(d.goal, vec(10.0, 0.0, ALT))
+
+    def test_mission_when_the_autopilot_reports_the_climb_done(self) -> None:
+        """ArduCopter's IN_AIR after TAKEOFF ends the wait even short of the altitude."""
+        s = request_takeoff(with_goal((10.0, 0.0, ALT)), vec(0.0, 0.0, 0.0), 5.0)
+        d, _ = run(self.climbing(-4.0, done=True), s)
+        assert d.state == "navigating" and d.setpoint is not None
+
+    def test_bring_up_failed_holds_with_the_reason(self) -> None:
+        """A failed bring-up holds, saying why, until a new goal clears it."""
+        s = bring_up_failed(with_goal((10.0, 0.0, ALT)), "autopilot refused arm")
+        d, s = run(vehicle(), s)
+        assert d.state == "holding" and d.reason == "bring-up failed: autopilot refused arm"
+        assert d.velocity is None
+        s, error = set_waypoints(s, (vec(10.0, 0.0, ALT),), EMPTY, SETTINGS.keep_out_m)
+        assert error is None
+        d, _ = run(vehicle(), s)
+        assert d.state == "navigating"

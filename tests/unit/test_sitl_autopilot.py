@@ -10,12 +10,16 @@ from hypothesis import strategies as st
 
 from sitl.autopilot import (
     COM_OF_LOSS_T_S,
+    DISARM_DELAY_S,
     GUID_TIMEOUT_S,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_AUTOPILOT_PX4,
     MAV_FRAME_BODY_NED,
     MAV_FRAME_LOCAL_NED,
     MAV_FRAME_LOCAL_OFFSET_NED,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
@@ -311,3 +315,94 @@ class TestPx4Offboard:
         stream(ap, 0.0, 1.0, GROUND)
         ap.request_mode(1.0, "OFFBOARD", GROUND)
         assert ap.arm(3.0, True, False, GROUND) == MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def armed_guided_on_ground() -> Autopilot:
+    ap = ready("ardupilot")
+    assert ap.request_mode(0.0, "GUIDED", GROUND) == MAV_RESULT_ACCEPTED
+    assert ap.arm(0.0, True, False, GROUND) == MAV_RESULT_ACCEPTED
+    return ap
+
+
+class TestArduCopterTakeoffRules:
+    """ArduCopter's GUIDED take-off as ArduCopter/GCS_MAVLink_Copter.cpp, mode_guided.cpp,
+    takeoff.cpp and motors.cpp define it (sitl/autopilot.py docstring)."""
+
+    def test_position_target_on_the_ground_ends_the_takeoff(self) -> None:
+        """A position target right after NAV_TAKEOFF ends the TakeOff sub-mode: the copter stays
+        on the ground (ModeGuided::pos_control_run on a landed copter), its EXTENDED_SYS_STATE
+        never says TAKEOFF, and it disarms DISARM_DELAY after arming."""
+        ap = armed_guided_on_ground()
+        assert ap.takeoff(1.0, 3.0, GROUND) == MAV_RESULT_ACCEPTED
+        assert ap.setpoint(1.0, sp(TYPE_MASK_POSITION_ONLY, position=(0.0, 0.0, -3.0)), GROUND)
+        state, t = GROUND, 1.0
+        while t < DISARM_DELAY_S - DT:
+            t += DT
+            ap.setpoint(t, sp(TYPE_MASK_POSITION_ONLY, position=(0.0, 0.0, -3.0)), state)
+            state = step(state, ap.update(t, state), Limits(), DT)
+            assert state.on_ground and ap.landed_state(state) == MAV_LANDED_STATE_ON_GROUND
+        assert ap.armed
+        ap.update(DISARM_DELAY_S, state)
+        assert not ap.armed
+
+    @pytest.mark.parametrize("mask", [TYPE_MASK_VELOCITY_ONLY, TYPE_MASK_POSITION_VELOCITY])
+    def test_velocity_targets_end_it_too(self, mask: int) -> None:
+        """Velocity and position+velocity targets (set_vel_accel / set_pos_vel_accel) end the
+        take-off the same way: no climb."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(0.0, 3.0, GROUND)
+        ap.setpoint(0.0, sp(mask, velocity=(0.0, 0.0, -1.0)), GROUND)
+        assert fly(ap, GROUND, 0.0, 3.0).on_ground
+
+    def test_unusable_frame_ends_the_takeoff(self) -> None:
+        """A target in a frame GUIDED cannot use (ModeGuided::init(true)) ends it as well."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(0.0, 3.0, GROUND)
+        assert ap.setpoint(0.0, sp(TYPE_MASK_POSITION_ONLY, frame=6), GROUND).startswith("stopped")
+        assert fly(ap, GROUND, 0.0, 3.0).on_ground
+
+    def test_takeoff_left_alone_climbs_and_reports_takeoff_then_in_air(self) -> None:
+        """Without targets the take-off climbs to param7, saying TAKEOFF on the way and IN_AIR
+        once it is complete (GCS_MAVLINK_Copter::landed_state); a target then flies."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(0.0, 3.0, GROUND)
+        state, t, seen = GROUND, 0.0, set()
+        while t < 10.0:
+            t += DT
+            state = step(state, ap.update(t, state), Limits(), DT)
+            seen.add(ap.landed_state(state))
+        assert abs(state.position[2] + 3.0) < 0.25
+        assert MAV_LANDED_STATE_TAKEOFF in seen
+        assert ap.landed_state(state) == MAV_LANDED_STATE_IN_AIR
+        ap.setpoint(t, sp(TYPE_MASK_POSITION_ONLY, position=(4.0, 0.0, -3.0)), state)
+        assert fly(ap, state, t, t + 8.0).position[0] > 3.5
+
+    def test_target_after_lift_off_flies_from_the_air(self) -> None:
+        """Once the copter has left the ground a target ends the climb but is flown (the copter
+        is no longer landed)."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(0.0, 3.0, GROUND)
+        state = fly(ap, GROUND, 0.0, 1.0)
+        assert not state.on_ground
+        ap.setpoint(1.0, sp(TYPE_MASK_POSITION_ONLY, position=(0.0, 0.0, -1.5)), state)
+        assert ap.landed_state(state) == MAV_LANDED_STATE_IN_AIR
+        assert abs(fly(ap, state, 1.0, 6.0).position[2] + 1.5) < 0.1
+
+    def test_auto_disarm_counts_from_touch_down(self) -> None:
+        """Landed again in GUIDED (a target on the ground), the copter disarms DISARM_DELAY after
+        touching down, not at once although it armed long before (auto_disarm_begin restarts
+        while not landed)."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(0.0, 2.0, GROUND)
+        state = fly(ap, GROUND, 0.0, 20.0)
+        assert not state.on_ground and ap.armed
+        ap.setpoint(20.0, sp(TYPE_MASK_POSITION_ONLY, position=(0.0, 0.0, 0.5)), state)
+        t = 20.0
+        while not state.on_ground:
+            t += DT
+            state = step(state, ap.update(t, state), Limits(), DT)
+        touch_down = t
+        fly(ap, state, t, touch_down + DISARM_DELAY_S - 0.1)
+        assert ap.armed
+        fly(ap, state, touch_down + DISARM_DELAY_S - 0.1, touch_down + DISARM_DELAY_S + 0.1)
+        assert not ap.armed
