@@ -47,12 +47,15 @@ CLIMB_TIMEOUT_BASE_S = 20.0
 CLIMB_TIMEOUT_RATE_M_S = 0.5
 MAV_LANDED_STATE_IN_AIR = 2
 MAV_LANDED_STATE_TAKEOFF = 3
-PX4_STREAM_BEFORE_OFFBOARD_S = 1.2  # PX4 refuses OFFBOARD without ~1 s of setpoints before it
+# PX4 takes OFFBOARD once one setpoint younger than COM_OF_LOSS_T has arrived (offboardCheck.cpp);
+# a few streamed first leave room for a lost datagram.
+PX4_STREAM_BEFORE_OFFBOARD_S = 0.3
 TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
-# PX4 flies on for about this long before a slower setpoint brakes it (measured on the real PX4
-# SITL: 0.57 m past a stop commanded at 2 m/s and 2 m/s^2, and the fitted 0.3 s setpoint-to-
-# response delay; docs/stub-fidelity.md, section PX4): the speed limits near obstacles leave
-# room for it.
+# The time PX4 flies on at its speed before a slower setpoint brakes it, as the speed limits near
+# obstacles count it (v t + v^2 / 2a): found on the real PX4 SITL, where 0, 0.4 and 0.8 s let
+# the daemon into the keep-out by 0.46, 0.25 and 0.12 m and 1.0 s kept it (docs/stub-fidelity.md,
+# section PX4: PX4's 0.3 s setpoint-to-response delay, its velocity loop and the integrator
+# that held the drag).
 PX4_REACTION_TIME_S = 1.0
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
 # MAVLink STATUSTEXT severities (MAV_SEVERITY)

@@ -59,7 +59,8 @@ def fly_trapezoid(px4: bool) -> tuple[float, float]:
 class TestPx4Lag:
     def test_a_commanded_stop_overshoots_as_real_px4_does(self) -> None:
         """Braking at 2 m/s^2 from 2 m/s to a stop point: real PX4 SITL went 0.57 m past it and
-        peaked at 2.45 m/s; the cascade goes 0.3 to 0.8 m past, the kinematic model < 0.1 m."""
+        peaked at 2.45 m/s; the cascade goes 0.3 to 0.8 m past (the velocity integrator that
+        held SIH's drag pushes on: without it, 0.03 m), the kinematic model < 0.1 m."""
         overshoot, peak = fly_trapezoid(px4=True)
         assert 0.3 <= overshoot <= 0.8, overshoot
         assert 2.0 <= peak <= 2.6, peak
@@ -67,17 +68,15 @@ class TestPx4Lag:
         assert kinematic_overshoot < 0.1
 
     def test_a_setpoint_takes_effect_after_the_delay(self) -> None:
-        """The fitted 0.3 s from setpoint to response: before it the vehicle has not moved."""
-        gains = Px4Gains()
+        """The fitted 0.3 s from setpoint to response: 0.26 s after a new setpoint the vehicle
+        has not moved; a second later it is on its way."""
         state, control = HOVER, Px4ControlState()
         command = Command(position=(5.0, 0.0, -5.0))
-        t = 0.0
-        while t < gains.delay_s - 2 * DT:
-            state, control = step(state, control, command, LIMITS, gains, DT)
-            t += DT
+        for _ in range(13):  # 0.26 s
+            state, control = step(state, control, command, LIMITS, Px4Gains(), DT)
         assert abs(state.position[0]) < 1e-6
         for _ in range(50):
-            state, control = step(state, control, command, LIMITS, gains, DT)
+            state, control = step(state, control, command, LIMITS, Px4Gains(), DT)
         assert state.position[0] > 0.3
 
     def test_a_position_step_settles_on_the_setpoint(self) -> None:

@@ -1,0 +1,50 @@
+"""PX4's lag on the stub (sitl/px4_control.py) and what the daemon does about it: the PX4-flavour
+stub now eats the margin as real PX4 did (issue 12), and the daemon's reaction time for PX4
+keeps the keep-out. Judged by the stub's log (its truth), not by the daemon."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from apf_companion import daemon as daemon_module
+from sitl.world import load_world
+from tests.e2e.rig import rig
+
+WALL = Path(__file__).resolve().parents[1] / "sitl_real" / "worlds" / "wall.yaml"
+# The config file's defaults: radius 0.5 m + margin 0.5 m, 2 m/s, 2 m/s^2, its planner.
+CONFIG: dict[str, Any] = {
+    "vehicle": {"radius_m": 0.5},
+    "planner": {"g0": 1.0, "step": 0.1, "goal_tolerance": 0.3},
+    "control": {"safety_margin_m": 0.5, "max_speed_m_s": 2.0, "max_accel_m_s2": 2.0},
+    "mission": {"goal": [14.0, 0.0], "takeoff_altitude_m": 3.0},
+}
+KEEP_OUT_M = 1.0
+
+
+def _closest(tmp_path: Path) -> float:
+    world = load_world(WALL)
+    with rig(tmp_path, WALL, flavor="px4", sitl_extra={"max_speed_m_s": 12.0}) as r:
+        r.start_daemon_thread(CONFIG)
+        r.wait_state("reached", timeout_s=90.0)
+        log = r.sitl_log()
+    ticks = [line for line in log if "position" in line]
+    assert not any(line["collision"] for line in ticks)
+    return min(world.clearance(tuple(line["position"])) for line in ticks)
+
+
+def test_the_daemon_keeps_the_keep_out_on_the_lagging_px4_stub(tmp_path: Path) -> None:
+    """Round the wall on the PX4 stub: no tick of the stub's log comes more than 0.1 m inside
+    radius + margin."""
+    assert _closest(tmp_path) >= KEEP_OUT_M - 0.1
+
+
+def test_without_the_reaction_time_the_px4_stub_eats_the_margin(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The daemon as it was (speed limits with no reaction time) on the lagging stub: more
+    than 0.1 m into the keep-out, as on real PX4 (0.54 m from the wall there)."""
+    monkeypatch.setattr(daemon_module, "PX4_REACTION_TIME_S", 0.0)
+    assert _closest(tmp_path) < KEEP_OUT_M - 0.1
