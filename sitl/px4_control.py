@@ -43,7 +43,9 @@ class Px4Gains:
     # MPC_XY_VEL_P_ACC is 1.8; the fit to the real SITL gives 2.5 as the effective gain (the
     # hover-thrust scaling of _velocityControl and SIH's rotor model are not modelled)
     xy_vel_p: float = 2.5  # m/s^2 per m/s
-    xy_vel_i: float = 0.4  # MPC_XY_VEL_I_ACC, m/s^2 per m
+    # MPC_XY_VEL_I_ACC is 0.4; 0.7 makes a commanded stop overshoot as the real SITL's does
+    # (0.56 m against 0.58 m; the position RMS of the fit goes from 0.254 to 0.266 m)
+    xy_vel_i: float = 0.7  # m/s^2 per m
     xy_vel_d: float = 0.2  # MPC_XY_VEL_D_ACC, m/s^2 per m/s^2
     z_vel_p: float = 4.0  # MPC_Z_VEL_P_ACC
     z_vel_i: float = 2.0  # MPC_Z_VEL_I_ACC
