@@ -34,6 +34,7 @@ CLIMB_TOLERANCE_M = 0.3  # the daemon's goal tolerance in this config
 # one planner step (0.2 m) ahead of the vehicle: the farthest a last target can be.
 CARROT_REACH_M = 1.0 + 0.2
 OVERSHOOT_M = 0.3  # ArduCopter's position controller settling on a target, measured < 0.1 m
+BRAKE_OVERSHOOT_M = 0.6  # ... and braking hard onto one close ahead
 
 
 def mid_flight(flight: RealFlight) -> None:
@@ -92,8 +93,11 @@ def test_sigterm_mid_flight_holds_where_it_is(tmp_path: Path) -> None:
         time.sleep(10.0)
         after = flight.observer.since(at_stop.t)
         heartbeat = flight.observer.wait_heartbeat()
-    # The final hold is the stop point (service.stop_point: braking at max_accel_m_s2).
-    brake_m = at_stop.speed_m_s**2 / (2.0 * 2.0) + OVERSHOOT_M
+    # The final hold is the stop point (service.stop_point: braking at max_accel_m_s2) from a
+    # position up to a tick and a link old; ArduCopter's jerk-limited braking overshoots it
+    # (measured 0.4 m from 1 m/s, AC_PosControl::input_pos_NEU_cm shapes with WPNAV_JERK).
+    v = at_stop.speed_m_s
+    brake_m = v**2 / (2.0 * 2.0) + 0.2 * v + BRAKE_OVERSHOOT_M
     start = np.array(at_stop.position)
     drift = [float(np.linalg.norm(np.array(s.position) - start)) for s in after]
     assert max(drift) < brake_m, (max(drift), brake_m)
