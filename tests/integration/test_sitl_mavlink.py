@@ -187,6 +187,27 @@ class TestArduPilot:
         _, client = ardupilot
         airborne_guided(client, 3.0)
 
+    def test_position_target_right_after_takeoff_grounds_it_then_it_disarms(
+        self, ardupilot
+    ) -> None:
+        """As ArduCopter (GCS_MAVLINK_Copter::handle_message_set_position_target_local_ned,
+        ModeGuided::pos_control_run, Copter::auto_disarm_check): a position target sent right
+        after NAV_TAKEOFF ends the take-off, the copter stays on the ground, and it disarms
+        itself DISARM_DELAY (10 s) after arming; its HEARTBEAT says so."""
+        sitl, client = ardupilot
+        ready(client)
+        assert client.command(CMD_DO_SET_MODE, 1, 4) == MAV_RESULT_ACCEPTED
+        assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
+        armed_at = sitl.truth().t
+        assert client.command(CMD_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == MAV_RESULT_ACCEPTED
+        client.setpoint(TYPE_MASK_POSITION_ONLY, (0.0, 0.0, -3.0))
+        disarmed = client.recv(
+            "HEARTBEAT", 10.0, lambda m: m.autopilot == 3 and not m.base_mode & 128
+        )
+        assert disarmed is not None
+        assert sitl.truth().t - armed_at >= 10.0
+        assert sitl.truth().position[2] == 0.0
+
     def test_position_setpoint_followed(self, ardupilot) -> None:
         """A position-only setpoint (0x0DF8) in GUIDED is flown to."""
         _, client = ardupilot
