@@ -12,8 +12,8 @@ the keep-out.
 
 Backends are pluggable: `BACKENDS` maps a name to a `Backend` (a `fly` method). `stub-ardupilot`
 and `stub-px4` need nothing; `arducopter` needs APF_ARDUCOPTER_SITL (tests/sitl_real/peers.py).
-A PX4 SITL backend is one more entry: a class whose `fly` starts the autopilot, the daemon and an
-observer, and returns a `Flown` (see `ArduCopterBackend`).
+`px4` needs APF_PX4_SITL. A backend is a class whose `fly` starts the vehicle, the daemon and an
+observer, and returns a `Flown`.
 """
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ from tests.sitl_real.flight import (
     real_flight,
     samples_after,
 )
+from tests.sitl_real.px4_flight import px4_flight
 
 WORLDS = Path(__file__).resolve().parent / "worlds"
 ALTITUDE_M = 3.0
@@ -167,10 +168,40 @@ class ArduCopterBackend:
         return Flown(times[start:], positions[start:], velocities[start:])
 
 
+class Px4Backend:
+    """The real PX4 SITL (APF_PX4_SITL) with its SIH quad at PX4_SIM_SPEED_FACTOR 1, judged by
+    its own LOCAL_POSITION_NED on its GCS link (tests/sitl_real/px4_flight.py). The daemon gets
+    this benchmark's config and feed, as on the stubs; only its link and ids are PX4's."""
+
+    def fly(self, mission: Mission, tmp: Path) -> Flown:
+        with px4_flight(tmp, str(mission.world), ALTITUDE_M, feed=False) as flight:
+            feed = WorldFeed(flight.router, load_world(mission.world))
+            try:
+                config = daemon_config(0, flight.router_endpoint, mission.goal, ALTITUDE_M)
+                vehicle = config["vehicle"]
+                vehicle["mavlink_url"] = flight.sitl.companion_url
+                vehicle["system_id"] = vehicle["target_system"] = flight.sitl.system_id
+                flight.config = config
+                started = time.monotonic()
+                flight.start_daemon_process()
+                try:
+                    flight.wait_airborne(60.0)
+                    flight.wait_goal(FLIGHT_TIMEOUT_S)
+                except AssertionError as exc:
+                    print(f"  {mission.name}: {exc}", file=sys.stderr)
+                samples = flight.observer.since(started)
+            finally:
+                feed.close()
+        times, positions, velocities = samples_after(samples, -math.inf)
+        start = _climb_end(times, positions)
+        return Flown(times[start:], positions[start:], velocities[start:])
+
+
 BACKENDS: dict[str, Callable[[], Backend]] = {
     "stub-ardupilot": lambda: StubBackend("ardupilot"),
     "stub-px4": lambda: StubBackend("px4"),
     "arducopter": ArduCopterBackend,
+    "px4": Px4Backend,
 }
 
 
@@ -232,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     backends = args.backend or (
         ["stub-ardupilot", "stub-px4"]
         + (["arducopter"] if os.environ.get("APF_ARDUCOPTER_SITL") else [])
+        + (["px4"] if os.environ.get("APF_PX4_SITL") else [])
     )
     results: dict[str, dict[str, FlightMetrics]] = {}
     for name in args.mission or list(MISSIONS):

@@ -219,7 +219,7 @@ class Px4Flight:
     router: zenoh.Session
     router_endpoint: str
     status: StatusLog
-    feed: WorldFeed
+    feed: WorldFeed | None
     config: dict[str, Any]
     tmp: Path
     relay: UdpRelay | None = None
@@ -334,9 +334,11 @@ def px4_flight(
     relay: bool = False,
     speed_factor: float = 1.0,
     params: Mapping[str, float] | None = None,
+    feed: bool = True,
 ) -> Iterator[Px4Flight]:
-    """PX4 up and ready (its estimator streaming a position), the feed and the router running;
-    the daemon is the test's to start."""
+    """PX4 up and ready (its estimator streaming a position), the feed (unless ``feed`` is
+    False: the caller brings its own on ``router``) and the router running; the daemon is the
+    test's to start."""
     world_path, goal = resolve_world(world_name)
     world = load_world(world_path)
     sitl = peers.start_px4(peers.px4(), tmp / "px4", speed_factor=speed_factor)
@@ -356,8 +358,9 @@ def px4_flight(
             sample = observer.latest()
             return None if sample is None else sample.position
 
-        feed = WorldFeed(world, reported, router_endpoint)
-        parts.append(feed)
+        world_feed = WorldFeed(world, reported, router_endpoint) if feed else None
+        if world_feed is not None:
+            parts.append(world_feed)
         the_relay = None
         companion_url = sitl.companion_url
         if relay:
