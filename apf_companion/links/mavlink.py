@@ -8,6 +8,15 @@ signed packets) and never stops on bad input. The control loop reads immutable s
 (:meth:`MavlinkLink.state`) and sends without waiting: commands return a :class:`CommandHandle`
 that fills in when the COMMAND_ACK arrives, retransmitted per the MAVLink command protocol.
 
+On a ``udpin:`` (or ``udp:``) link the link also owns where it sends (:class:`_UdpPeer`):
+pymavlink's mavudp would send to every address it has heard from, so anyone who sprays the port
+would receive our setpoints and could crowd the autopilot out. Here the destination is the
+address of the vehicle's HEARTBEAT (believed: the configured ids, signed when signing is on), and
+only that address is believed afterwards. It moves only on a believed HEARTBEAT from a new address
+once the old one has sent nothing believed for ``vehicle.link_timeout_s`` (a rebooted autopilot, a
+new source port); before the first, nothing is sent. ``udpout:``, ``tcp:`` and serial links have a
+fixed destination and are left as pymavlink opens them.
+
 References: MAVLink command protocol (https://mavlink.io/en/services/command.html), message
 signing (https://mavlink.io/en/guide/message_signing.html), ArduPilot's guided-mode commands with
 the SET_POSITION_TARGET_LOCAL_NED type masks
@@ -19,12 +28,14 @@ POSITION_TARGET_TYPEMASK in offboard mode), PX4 custom modes (main mode << 16, s
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import hmac
 import logging
 import math
 import os
 import select
+import socket
 import stat
 import threading
 import time
@@ -115,7 +126,10 @@ class LinkCounters:
     unsigned_dropped: int = 0  # unsigned packets refused while signing is on
     bad_signature: int = 0  # signed with another key, or a replayed (old) timestamp
     reader_errors: int = 0  # unexpected errors in the reader (logged; the reader goes on)
+    other_address: int = 0  # from the vehicle's ids, but not from the address we talk to (udpin)
     sent: int = 0  # messages written
+    unsent: int = 0  # not written: a udpin link before the vehicle's first heartbeat
+    address_moves: int = 0  # times a udpin link followed the vehicle to a new address
     restarts: int = 0  # times the vehicle came back after a lost link or rebooted
 
 
@@ -138,6 +152,7 @@ class VehicleState:
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
     last_statustext: str | None = None  # the vehicle's last STATUSTEXT
+    peer_address: tuple[str, int] | None = None  # where a udpin link sends; None before, or fixed
     link_timeout_s: float = 3.0
     counters: LinkCounters = LinkCounters()
 
@@ -208,6 +223,62 @@ class CommandHandle:
         self._done.set()
 
 
+Address = tuple[str, int]
+PeerVerdict = Literal["peer", "adopted", "moved", "refused"]
+
+
+class _UdpPeer:
+    """The one address a udpin link believes and sends to. It is the pymavlink MAVLink object's
+    ``file``, so ``MAVLink.send`` writes through :meth:`write` and nothing leaves for any other
+    address (pymavlink's own mavudp.write sends to every address it ever heard from).
+
+    The first believed vehicle HEARTBEAT sets the address. A believed vehicle HEARTBEAT from
+    another address replaces it only once nothing believed has come from the current one for
+    longer than ``timeout_s``: an autopilot that rebooted or came back on a new source port is
+    followed, a sender that merely talks louder is not. Everything else from another address is
+    refused."""
+
+    def __init__(self, sock: socket.socket, timeout_s: float) -> None:
+        self._sock = sock
+        self._timeout_s = timeout_s
+        self._lock = threading.Lock()  # admit (the reader) against write (any sending thread)
+        self._address: Address | None = None
+        self._heard = 0.0  # our clock at the last believed packet from _address
+
+    @property
+    def address(self) -> Address | None:
+        with self._lock:
+            return self._address
+
+    def admit(self, source: Address | None, now: float, vehicle_heartbeat: bool) -> PeerVerdict:
+        """Whether a packet that passed the id and signature checks comes from the peer; a
+        vehicle heartbeat may make its sender the peer ("adopted" first, "moved" later)."""
+        with self._lock:
+            if source is not None and source == self._address:
+                self._heard = now
+                return "peer"
+            if source is None or not vehicle_heartbeat:
+                return "refused"
+            if self._address is not None and now - self._heard <= self._timeout_s:
+                return "refused"
+            verdict: PeerVerdict = "adopted" if self._address is None else "moved"
+            self._address, self._heard = source, now
+            return verdict
+
+    def silent_s(self, now: float) -> float:
+        """Seconds since the peer last sent anything believed."""
+        with self._lock:
+            return now - self._heard
+
+    def write(self, buf: bytes | bytearray) -> None:
+        """Called by ``MAVLink.send`` under the link's _io_lock, which has checked that there is
+        an address; like mavudp.write, a socket error loses the datagram, never the caller."""
+        address = self.address
+        if address is not None:
+            with contextlib.suppress(OSError):
+                self._sock.sendto(bytes(buf), address)
+
+
 class MavlinkLink:
     """The pymavlink connection from ``VehicleConfig``, as a context manager. ``clock`` stamps
     every arrival and drives command timeouts (monotonic seconds)."""
@@ -220,6 +291,7 @@ class MavlinkLink:
             # I/O at open time, not in the config parser: the file is checked where it is used.
             self._key = load_signing_key(cfg.signing.key_file)
         self._conn: Any = None
+        self._peer: _UdpPeer | None = None  # a udpin link's one address (see _UdpPeer)
         self._io_lock = threading.Lock()  # pymavlink's parser and packer share state
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
@@ -265,6 +337,10 @@ class MavlinkLink:
             autoreconnect=reconnect,
         )
         self._conn.mav.robust_parsing = True
+        self._peer = None
+        if isinstance(self._conn, mavutil.mavudp) and self._conn.udp_server:
+            self._peer = _UdpPeer(self._conn.port, self.cfg.link_timeout_s)
+            self._conn.mav.file = self._peer
         if self._key is not None:
             self._conn.setup_signing(
                 self._key,
@@ -386,26 +462,36 @@ class MavlinkLink:
                 with self._io_lock:
                     if self._conn is None:
                         return
+                    received: tuple[list[Any], Address | None] | None
                     if isinstance(self._conn, mavutil.mavudp):
-                        messages = self._read_datagram(self._conn)
+                        received = self._read_datagram(self._conn)
                     else:
                         msg = self._conn.recv_msg()
-                        messages = None if msg is None else [msg]
-                if messages is None:
+                        received = None if msg is None else ([msg], None)  # a fixed peer
+                if received is None:
                     return
+                messages, source = received
                 for msg in messages:
-                    self._handle(msg)
+                    self._handle(msg, source)
             except (OSError, ValueError):
                 raise
             except Exception:  # the reader must outlive any input; counted and logged, not hidden
                 self._count(reader_errors=1)
                 log.exception("MAVLink reader: unexpected error on input")
 
-    def _read_datagram(self, conn: Any) -> list[Any] | None:
-        """Parse one UDP datagram whole. Caller holds _io_lock. A frame never spans datagrams,
-        so what a truncated frame left in the parser is dropped before the next datagram;
-        otherwise one bad sender's fragment would swallow the vehicle's next good frame."""
-        data = conn.recv()
+    def _read_datagram(self, conn: Any) -> tuple[list[Any], Address] | None:
+        """Parse one UDP datagram whole; its messages and the address it came from. Caller
+        holds _io_lock. A frame never spans datagrams, so what a truncated frame left in the
+        parser is dropped before the next datagram; otherwise one bad sender's fragment would
+        swallow the vehicle's next good frame. Read from the socket itself, not mavudp.recv,
+        which would add every sender to the addresses pymavlink writes to."""
+        try:
+            data, source = conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+        except OSError as error:
+            # As mavudp.recv: nothing waiting, or an ICMP error from an earlier send.
+            if error.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return None
+            raise
         if not data:
             return None
         mav = conn.mav
@@ -416,9 +502,9 @@ class MavlinkLink:
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         # Not handed to conn.post_message: pymavlink's per-system bookkeeping (last messages,
         # sequence loss, its own idea of the target) is not read here, and costs every message.
-        return mav.parse_buffer(data) or []
+        return (mav.parse_buffer(data) or []), (str(source[0]), int(source[1]))
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any, source: Address | None = None) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             if "signature" not in str(getattr(msg, "reason", "")):
@@ -431,10 +517,37 @@ class MavlinkLink:
             self._count(other_source=1)
             return
         now = self._clock()
+        if self._peer is not None and not self._from_peer(msg, kind, source, now):
+            self._count(other_address=1)
+            return
         self._count(believed=1)
         handler = self._handlers.get(kind)
         if handler is not None:
             handler(msg, now)
+
+    def _from_peer(self, msg: Any, kind: str, source: Address | None, now: float) -> bool:
+        """Whether a udpin packet from the vehicle's ids comes from the address we talk to,
+        after letting a vehicle heartbeat set or move that address (see _UdpPeer)."""
+        assert self._peer is not None
+        vehicle_heartbeat = kind == "HEARTBEAT" and _is_vehicle_heartbeat(msg)
+        silent_s = self._peer.silent_s(now)
+        verdict = self._peer.admit(source, now, vehicle_heartbeat)
+        if verdict == "refused":
+            return False
+        if verdict != "peer":
+            assert source is not None  # admit sets or moves the address only to a real one
+            with self._state_lock:
+                self._state = replace(self._state, peer_address=source)
+                if verdict == "moved":
+                    self._counts["address_moves"] += 1
+            where = f"{source[0]}:{source[1]}"
+            if verdict == "adopted":
+                log.info("MAVLink: vehicle heard from %s; sending there", where)
+            else:
+                log.warning(
+                    "MAVLink: vehicle now at %s (old address silent %.1f s)", where, silent_s
+                )
+        return True
 
     def _count(self, **increments: int) -> None:
         with self._state_lock:
@@ -471,7 +584,7 @@ class MavlinkLink:
         return True
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
-        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if not _is_vehicle_heartbeat(msg):
             return  # another onboard component or a GCS using the autopilot's ids: not a vehicle
         flavor: Flavor | None = None
         if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
@@ -784,6 +897,12 @@ class MavlinkLink:
     def _send_locked(self, msg: Any) -> None:
         # Caller holds _io_lock. pymavlink's mavudp swallows socket errors on write, so a send
         # never blocks or raises beyond the socket write itself.
+        if self._peer is not None and self._peer.address is None:
+            # A udpin link before the vehicle's first heartbeat has nobody to send to: the
+            # datagram is dropped here rather than sent to whoever happened to talk first.
+            with self._state_lock:
+                self._counts["unsent"] += 1
+            return
         mav = self._conn.mav
         if self._key is not None:
             # The signing spec wants the timestamp to follow real time (10 us units since
@@ -797,6 +916,12 @@ class MavlinkLink:
     @staticmethod
     def _signing_now() -> int:
         return max(0, int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+def _is_vehicle_heartbeat(msg: Any) -> bool:
+    """A HEARTBEAT from an autopilot; MAV_AUTOPILOT_INVALID is what companions and ground
+    stations send (MAVLink HEARTBEAT docs), so it neither sets the mode nor moves the link."""
+    return bool(msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
 
 
 def _check_serial_device(path: str) -> None:

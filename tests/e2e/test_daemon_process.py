@@ -101,9 +101,16 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
         during = r.status.all()[len(before_kill) :]
         resumed_log = r.sitl_log()
 
+        restarts = r.status.all()[-1]["link"]["restarts"]
         r.restart_sitl(0.0, sensor_range_m=None)
+        # Back at once on a new port: the link follows it after the link timeout (a rogue
+        # address is never followed), so the hold to look at is the one after that.
         feed_hold = r.wait_status(
-            lambda s: s["state"] == "holding" and "sitl" in (s["reason"] or ""),
+            lambda s: (
+                s["state"] == "holding"
+                and "sitl" in (s["reason"] or "")
+                and s["link"]["restarts"] > restarts
+            ),
             "a hold for the lost feed",
         )
         time.sleep(1.0)

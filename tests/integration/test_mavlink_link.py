@@ -520,6 +520,7 @@ def test_forged_future_timestamp_does_not_lock_out_the_vehicle(
     with make_link(port, clock, signing=signing) as link:
         good, forger = Peer(port), Peer(port)
         good.conn.setup_signing(bytes.fromhex(KEY_HEX), sign_outgoing=True, link_id=1)
+        good.heartbeat()  # a udpin link believes the address of the vehicle's heartbeat
         good.position(1.0, 1.0, -1.0)
         wait_for(lambda: link.state().position_ned == (1.0, 1.0, -1.0))
         future = good.conn.mav.signing.timestamp + 10**12
