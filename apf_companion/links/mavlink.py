@@ -126,7 +126,7 @@ class LinkCounters:
     unsigned_dropped: int = 0  # unsigned packets refused while signing is on
     bad_signature: int = 0  # signed with another key, or a replayed (old) timestamp
     reader_errors: int = 0  # unexpected errors in the reader (logged; the reader goes on)
-    other_address: int = 0  # from the vehicle's ids, but not from the address we talk to (udpin)
+    other_address: int = 0  # the vehicle's ids, not from its address (udpin; or before it is known)
     sent: int = 0  # messages written
     unsent: int = 0  # not written: a udpin link before the vehicle's first heartbeat
     address_moves: int = 0  # times a udpin link followed the vehicle to a new address
