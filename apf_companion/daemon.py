@@ -602,6 +602,9 @@ class Daemon:
                 "unsigned_dropped": vs.counters.unsigned_dropped,
                 "bad_signature": vs.counters.bad_signature,
                 "restarts": vs.counters.restarts,
+                "other_address": vs.counters.other_address,
+                "unsent": vs.counters.unsent,
+                "address_moves": vs.counters.address_moves,
             },
         }
 
