@@ -44,13 +44,16 @@ class PlannerParams:
     kind: PlannerKind = "modified"
     k_s: float = 1.1  # attraction gain (the paper's k_S)
     z: float | None = None  # repulsion gain (the paper's Z); None: k_s * g0^(4 - m)
-    g0: float = 1.0  # influence distance (the paper's G0), m: no repulsion beyond it
+    # Influence distance (the paper's G0), m: no repulsion farther than g0 beyond the keep-out
+    # (the clearance rho is measured from the surface grown by robot_radius_m; see evaluate_field).
+    g0: float = 1.0
     m: float = 2.0  # regulative exponent on the distance to the goal (the paper's M); modified only
     step: float = 0.1  # step length L, m
     goal_tolerance: float | None = None  # reached when distance to goal <= this, m; None: step
     escape: bool = True  # leave local minima (ours, beyond the paper); False reproduces the paper
     max_steps: int = 10000  # simulate gives up after this many steps
-    # No step comes closer than this to an obstacle surface; set from robot_radius, not a file key.
+    # No step comes closer than this to an obstacle surface, and the field's rho is measured from
+    # it (the keep-out); set from robot_radius, not a file key.
     robot_radius_m: float = 0.0
 
     @property
@@ -173,17 +176,26 @@ def evaluate_field(
 ) -> Field:
     """The field of the planner ``params.kind`` at ``position``, one repulsion per primitive.
 
-    ``distances`` (P,) are the signed surface distances rho and ``normals`` (P, d) the unit vectors
-    e_OR (obstacle -> robot) of the field primitives; those beyond g0 contribute nothing.
+    ``distances`` (P,) are the signed surface distances and ``normals`` (P, d) the unit vectors
+    e_OR (obstacle -> robot) of the field primitives. The field acts on the clearance beyond the
+    keep-out, rho = distance - ``params.robot_radius_m``; primitives with rho beyond g0 contribute
+    nothing.
     """
     f_att, u_att = attraction(position, goal, params.k_s)
     g0 = params.g0
     z = params.z_effective
     if not distances.shape[0]:
         return Field(f_att, np.zeros_like(position), u_att, 0.0)
-    # Inside an obstacle (rho <= 0) the field is undefined; the step rule never goes there, and a
+    # The paper's R_R is the distance to the obstacle itself: its robot is a point. Ours has a
+    # radius r (the vehicle plus its margins), and no step comes closer than r to a surface, so on
+    # R_R a field with g0 <= r would never act and g0 would mean something else for every vehicle
+    # size. The field is therefore that of configuration-space obstacles (every surface grown by
+    # r): rho = R_R - r, and g0 is the influence distance beyond the keep-out (ALGORITHM.md,
+    # "Symbols"). With r = 0, the paper's scenarios, rho is R_R.
+    rho = distances - params.robot_radius_m
+    # Inside the keep-out (rho <= 0) the field is undefined; the step rule never goes there, and a
     # floor keeps the numbers finite if a moving obstacle overlaps the vehicle.
-    rho = np.maximum(distances, _RHO_FLOOR_FRACTION * g0)
+    rho = np.maximum(rho, _RHO_FLOOR_FRACTION * g0)
     # Clipping at zero is the "no repulsion beyond g0" of both potentials, without an index.
     excess = np.maximum(1.0 / rho - 1.0 / g0, 0.0)
     # Eq. 8 prints Z(1/R_R - 1/R_R^3)(1/R_R^3), without G0 and negative below 1 m (it would
@@ -210,8 +222,9 @@ def evaluate_field(
 def field_at(
     position: FloatArray, goal: FloatArray, obstacles: Obstacles, params: PlannerParams
 ) -> Field:
-    """The field at ``position`` from the primitives within g0 of it (for plots and traces)."""
-    near = obstacles.query(position, params.g0)
+    """The field at ``position`` from the primitives within g0 of its keep-out (for plots and
+    traces)."""
+    near = obstacles.query(position, params.robot_radius_m + params.g0)
     return evaluate_field(position, goal, near.distances, near.normals, params)
 
 
@@ -328,9 +341,9 @@ def plan_step(
 ) -> StepResult:
     """The next setpoint from ``position`` towards ``goal`` (ALGORITHM.md, "The step rule").
 
-    Pure: the same inputs give the same result. Only obstacles within g0 (or the step's reach)
-    are queried, and the escape looks no farther than its follow radius (standoff + g0 + 2 L),
-    so the cost does not depend on the size of the map.
+    Pure: the same inputs give the same result. Only obstacles within g0 of the keep-out (or the
+    step's reach) are queried, and the escape looks no farther than its follow radius (standoff +
+    g0 + 2 L), so the cost does not depend on the size of the map.
     """
     x = np.asarray(position, dtype=np.float64)
     g = np.asarray(goal, dtype=np.float64)
@@ -368,11 +381,12 @@ def plan_step(
     heading = force / norm if norm > 0 else np.zeros_like(x)
     # The goal-line shortcut (ours, like the escape): with m = 2 far from the goal the repulsion
     # is rho_g^2 times the classic one, so the force turns the walker away from an obstacle it
-    # would pass anyway and holds it near g0 off every surface (campaign: a detour of about a fifth
-    # of the shortest path). Where the line to the goal is free as far as the follow radius
-    # (the escape's own leave test), step along it: the field steers only where that line is
-    # blocked, and the walker passes obstacles at the standoff instead of at g0. Local: the check
-    # looks no farther than the escape does, and _safe_step still checks the step itself.
+    # would pass anyway and holds it near g0 beyond the keep-out of every surface (campaign: a
+    # detour of about a fifth of the shortest path). Where the line to the goal is free as far
+    # as the follow radius (the escape's own leave test), step along it: the field steers only
+    # where that line is blocked, and the walker passes obstacles at the standoff instead of
+    # near g0 beyond it. Local: the check looks no farther than the escape does, and _safe_step
+    # still checks the step itself.
     repelled = bool(fld.f_rep.any())
     shortcut = params.escape and repelled and rho_g > 0.0
     if shortcut and _goal_line_free(x, g, rho_g, obstacles, params, _follow_radius(params)):
@@ -450,8 +464,9 @@ def _advance(
 
 
 def _reach(params: PlannerParams) -> float:
-    """The radius of the planner's query: g0, or farther if one step (plus the robot) reaches."""
-    return max(params.g0, params.step + params.robot_radius_m)
+    """The radius of the planner's query: every surface the field feels (within g0 of the
+    keep-out, robot_radius + g0) or that one step can reach (robot_radius + step)."""
+    return params.robot_radius_m + max(params.g0, params.step)
 
 
 def _clear(clearance_m: float, params: PlannerParams) -> bool:

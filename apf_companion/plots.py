@@ -122,9 +122,11 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
     for index in np.ndindex(gx.shape):
         # A 3-D scenario is cut at the start's altitude.
         point = np.array([gx[index], gy[index], *scenario.start[2:]], dtype=np.float64)
-        near = world.query(point, params.g0)
+        # The field acts within g0 of the keep-out and is undefined inside it (planner.py).
+        keep_out_m = params.robot_radius_m
+        near = world.query(point, keep_out_m + params.g0)
         fld = evaluate_field(point, goal, near.distances, near.normals, params)
-        inside = bool(len(near.distances)) and float(near.distances.min()) <= 0.0
+        inside = bool(len(near.distances)) and float(near.distances.min()) <= keep_out_m
         potential[index] = np.nan if inside else fld.u_att + fld.u_rep
     # The repulsion grows without bound at the surfaces; cap it where the attraction tops out so
     # that the shape of the whole field stays visible.

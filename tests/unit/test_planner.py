@@ -21,6 +21,7 @@ from apf_companion.planner import (
     StepResult,
     attraction,
     evaluate_field,
+    field_at,
     plan_step,
 )
 
@@ -185,6 +186,129 @@ class TestForces:
             "assert not bad, bad\n"
         )
         subprocess.run([sys.executable, "-c", code], check=True)
+
+
+ROBOT_RADII_M = (0.0, 0.3, 1.0, 2.0)
+
+
+def keep_out_world(kind: str, surface_m: float) -> tuple[ObstacleSet, np.ndarray, np.ndarray]:
+    """One obstacle (a point, a sphere or a wall segment) and a position ``surface_m`` from its
+    surface, with the outward normal there: e_OR. The goal is set by the caller."""
+    if kind == "point":
+        prim = Primitive("point", np.array([[1.0, -0.5]]))
+        normal = np.array([0.6, 0.8])
+        return ObstacleSet.build([prim]), np.array([1.0, -0.5]) + surface_m * normal, normal
+    if kind == "sphere":
+        prim = Primitive("sphere", np.array([[-2.0, 1.0]]), 0.7)
+        normal = np.array([-0.8, 0.6])
+        position = np.array([-2.0, 1.0]) + (0.7 + surface_m) * normal
+        return ObstacleSet.build([prim]), position, normal
+    prim = Primitive("segment", np.array([[0.0, -20.0], [0.0, 20.0]]))
+    return ObstacleSet.build([prim]), np.array([surface_m, 0.4]), np.array([1.0, 0.0])
+
+
+class TestFieldBeyondTheKeepOut:
+    """The field acts on the clearance beyond the keep-out, rho = surface distance - robot
+    radius (configuration-space obstacles), so g0 means the same for every vehicle size."""
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        kind=st.sampled_from(["apf", "modified"]),
+        radius=st.sampled_from(ROBOT_RADII_M),
+        shape=st.sampled_from(["point", "sphere", "segment"]),
+        g0=st.floats(0.2, 3.0),
+        fraction=st.floats(0.01, 0.99),
+    )
+    def test_repulsion_acts_within_g0_of_the_keep_out_at_every_robot_radius(
+        self, kind: PlannerKind, radius: float, shape: str, g0: float, fraction: float
+    ) -> None:
+        """0 < rho < g0 beyond the keep-out: the planner's own step (its query and field) and
+        field_at both report a repulsion and a repulsive energy, pushing away from the obstacle
+        (the goal lies on the robot's side of it)."""
+        world, position, normal = keep_out_world(shape, radius + fraction * g0)
+        goal = position + 3.0 * normal + np.array([-normal[1], normal[0]])
+        params = PlannerParams(kind=kind, g0=g0, step=0.1, robot_radius_m=radius)
+        result = plan_step(position, goal, world, params, PlannerState.initial())
+        assert result.u_rep > 0.0
+        assert float(result.f_rep @ normal) > 0.0
+        fld = field_at(position, goal, world, params)
+        assert fld.u_rep == pytest.approx(result.u_rep)
+        assert np.allclose(fld.f_rep, result.f_rep)
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        kind=st.sampled_from(["apf", "modified"]),
+        radius=st.sampled_from(ROBOT_RADII_M),
+        shape=st.sampled_from(["point", "sphere", "segment"]),
+        g0=st.floats(0.2, 3.0),
+        beyond=st.floats(1.0 + 1e-6, 4.0),
+    )
+    def test_repulsion_is_zero_farther_than_g0_beyond_the_keep_out(
+        self, kind: PlannerKind, radius: float, shape: str, g0: float, beyond: float
+    ) -> None:
+        """rho > g0: no repulsive force and no repulsive energy, whatever the robot radius."""
+        world, position, normal = keep_out_world(shape, radius + beyond * g0)
+        goal = position + 3.0 * normal + np.array([-normal[1], normal[0]])
+        params = PlannerParams(kind=kind, g0=g0, step=0.1, robot_radius_m=radius)
+        result = plan_step(position, goal, world, params, PlannerState.initial())
+        assert not result.f_rep.any()
+        assert result.u_rep == 0.0
+        fld = field_at(position, goal, world, params)
+        assert not fld.f_rep.any() and fld.u_rep == 0.0
+
+    @settings(max_examples=150, deadline=None)
+    @given(
+        kind=st.sampled_from(["apf", "modified"]),
+        radius=st.sampled_from(ROBOT_RADII_M),
+        m=st.sampled_from([0.5, 1.0, 2.0, 3.0]),
+        g0=st.floats(0.2, 3.0),
+        x=st.tuples(coordinate, coordinate),
+        goal=st.tuples(coordinate, coordinate),
+        fractions=st.lists(st.floats(0.1, 0.9), min_size=1, max_size=4),
+        angles=st.lists(st.floats(0.0, 2 * np.pi), min_size=4, max_size=4),
+    )
+    def test_force_is_minus_gradient_of_the_potential_on_the_shifted_rho(
+        self,
+        kind: PlannerKind,
+        radius: float,
+        m: float,
+        g0: float,
+        x: tuple[float, float],
+        goal: tuple[float, float],
+        fractions: list[float],
+        angles: list[float],
+    ) -> None:
+        """F_att + F_rep from evaluate_field equals minus the central finite-difference gradient
+        of U = 1/2 k_s rho_g^2 + sum 1/2 z (1/rho - 1/g0)^2 rho_g^m (m = 0 classic), computed
+        here with rho = |x - p| - robot radius for point obstacles p."""
+        position, target = np.array(x), np.array(goal)
+        if np.linalg.norm(target - position) < 0.3:
+            target = position + np.array([0.3, 0.4])
+        points = np.array(
+            [
+                position - (radius + f * g0) * np.array([np.cos(a), np.sin(a)])
+                for f, a in zip(fractions, angles, strict=False)
+            ]
+        )
+        k_s, z = 1.1, 0.7
+        exponent = m if kind == "modified" else 0.0
+
+        def potential(p: np.ndarray) -> float:
+            rho = np.linalg.norm(p - points, axis=1) - radius
+            excess = np.where(rho < g0, 1.0 / rho - 1.0 / g0, 0.0)
+            rho_g = float(np.linalg.norm(target - p))
+            return 0.5 * k_s * rho_g**2 + 0.5 * z * float(excess @ excess) * rho_g**exponent
+
+        params = PlannerParams(kind=kind, k_s=k_s, z=z, g0=g0, m=m, robot_radius_m=radius)
+        force, _ = point_field(position, target, points, params)
+        h = 1e-6 * g0
+        gradient = np.zeros(2)
+        for axis in range(2):
+            shift = np.zeros(2)
+            shift[axis] = h
+            gradient[axis] = (potential(position + shift) - potential(position - shift)) / (2 * h)
+        scale = max(1.0, float(np.linalg.norm(force)))
+        assert np.linalg.norm(force + gradient) <= 1e-5 * scale
 
 
 def disc_or_segment_distance(
