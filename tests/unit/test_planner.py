@@ -255,6 +255,10 @@ class TestFieldBeyondTheKeepOut:
         assert result.u_rep == 0.0
         fld = field_at(position, goal, world, params)
         assert not fld.f_rep.any() and fld.u_rep == 0.0
+        # The field itself, not only the query radius that keeps such a primitive out of it.
+        distance = np.array([radius + beyond * g0])
+        fld = evaluate_field(position, goal, distance, normal[None, :], params)
+        assert not fld.f_rep.any() and fld.u_rep == 0.0
 
     @settings(max_examples=150, deadline=None)
     @given(
