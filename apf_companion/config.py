@@ -558,6 +558,44 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     )
 
 
+# The keys of the stopping-distance rule, and the rounding below which g0 still meets it.
+_STOPPING_KEYS = ("planner.g0", "control.max_speed_m_s", "control.max_accel_m_s2")
+_STOPPING_RTOL = 1e-9
+
+
+def _given(data: Mapping[str, Any], path: str) -> bool:
+    section, key = path.split(".")
+    body = data.get(section)
+    return isinstance(body, Mapping) and key in body
+
+
+def _check_stopping_distance(
+    r: _Reader, data: Mapping[str, Any], planner: PlannerParams, control: ControlConfig
+) -> None:
+    """g0 >= max_speed^2 / (2 max_accel) (the paper's section-2 rule, corrected in ALGORITHM.md:
+    it prints G0 >= V_max / 2A_max, not a length). The field acts within g0 beyond the keep-out;
+    a vehicle entering it at full speed must be able to brake to rest before the keep-out, or
+    the repulsion starts too late to turn it and only the service's braking keeps it out.
+
+    The error's path is the first of the three keys the document gives (a default stands for the
+    others; the defaults alone meet the rule). Not judged when one of them is itself wrong."""
+    if any(e.path in _STOPPING_KEYS for e in r.errors):
+        return
+    speed, accel = control.max_speed_m_s, control.max_accel_m_s2
+    stopping_m = speed * speed / (2.0 * accel)
+    if planner.g0 >= stopping_m * (1.0 - _STOPPING_RTOL):
+        return
+    given = [path for path in _STOPPING_KEYS if _given(data, path)] or ["planner.g0"]
+    g0_m = f"{planner.g0:g} m"
+    what = g0_m if given[0] == "planner.g0" else f"the default planner.g0 ({g0_m})"
+    r.fail(
+        given[0],
+        f"{what} is below the stopping distance control.max_speed_m_s^2 / "
+        f"(2 control.max_accel_m_s2) = {speed:g}^2 / (2 x {accel:g}) = {stopping_m:g} m: "
+        "raise planner.g0, lower control.max_speed_m_s or raise control.max_accel_m_s2",
+    )
+
+
 def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
     """A decoded YAML document -> Config. Relative file names in it (``zenoh.config_file``,
     ``vehicle.signing.key_file``) are taken relative to ``base_dir`` when given. Raises
@@ -593,6 +631,7 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
         planner = PlannerParams.from_mapping(
             good, "planner", ConfigError, robot_radius_m=planner.robot_radius_m
         )
+    _check_stopping_distance(r, data, planner, control)
     config = Config(
         vehicle=vehicle,
         zenoh=_zenoh(r, data.get("zenoh"), base),

@@ -31,6 +31,21 @@ class TestCheckConfig:
         assert "vehicle.colour: unknown key" in err
         assert "control.rate_hz: must be > 0" in err
 
+    def test_g0_below_the_stopping_distance_is_exit_2_with_the_keys(
+        self, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    ) -> None:
+        """g0 shorter than the distance to stop from full speed: exit 2, the key paths named."""
+        bad = tmp_path / "short-g0.yaml"
+        bad.write_text(
+            "planner:\n  g0: 1.0\ncontrol:\n  max_speed_m_s: 4.0\n  max_accel_m_s2: 2.0\n",
+            encoding="utf-8",
+        )
+        assert main(["check-config", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert f"{bad}: planner.g0: 1 m is below the stopping distance" in err
+        assert "control.max_speed_m_s" in err and "control.max_accel_m_s2" in err
+        assert "= 4 m" in err
+
     def test_yaml_syntax_error_names_the_line(
         self, tmp_path: Path, capsys: pytest.CaptureFixture[str]
     ) -> None:

@@ -50,7 +50,7 @@ VALID: dict[str, Any] = {
     "control": {
         "rate_hz": 50,
         "max_speed_m_s": 3.0,
-        "max_accel_m_s2": 1.5,
+        "max_accel_m_s2": 3.0,  # stopping distance 9 / 6 = 1.5 m: planner.g0 just meets it
         "position_timeout_s": 0.3,
         "safety_margin_m": 0.6,
         "yaw": "travel",
@@ -227,6 +227,64 @@ class TestErrors:
     def test_non_mapping_top_level_is_an_error(self) -> None:
         """A list at the top level is refused."""
         assert errors_of([1, 2]) == ["the top level must be a mapping, got list"]
+
+
+class TestStoppingDistance:
+    """planner.g0 >= control.max_speed_m_s^2 / (2 control.max_accel_m_s2) (ALGORITHM.md)."""
+
+    def test_g0_below_the_stopping_distance_names_the_three_keys(self) -> None:
+        """g0 0.5 m at the default 2 m/s and 2 m/s^2 (1 m to stop): one error at planner.g0
+        naming the speed and braking keys and the distance."""
+        found = errors_of({"planner": {"g0": 0.5}})
+        assert len(found) == 1
+        assert found[0].startswith("planner.g0: 0.5 m is below the stopping distance")
+        assert "control.max_speed_m_s" in found[0] and "control.max_accel_m_s2" in found[0]
+        assert "= 1 m" in found[0]
+
+    def test_a_faster_vehicle_needs_a_longer_g0(self) -> None:
+        """The default g0 (1 m) with 3 m/s and the default braking (2.25 m to stop) is refused,
+        at the key the file gives; softer braking with the default speed too."""
+        assert errors_of({"control": {"max_speed_m_s": 3.0}}) == [
+            "control.max_speed_m_s: the default planner.g0 (1 m) is below the stopping distance "
+            "control.max_speed_m_s^2 / (2 control.max_accel_m_s2) = 3^2 / (2 x 2) = 2.25 m: "
+            "raise planner.g0, lower control.max_speed_m_s or raise control.max_accel_m_s2"
+        ]
+        found = errors_of({"control": {"max_accel_m_s2": 1.0}})
+        assert found[0].startswith("control.max_accel_m_s2: the default planner.g0 (1 m)")
+        config = parse_config({"control": {"max_speed_m_s": 3.0}, "planner": {"g0": 2.25}})
+        assert config.planner.g0 == 2.25
+
+    def test_a_wrong_speed_is_reported_alone(self) -> None:
+        """A refused speed or braking value is not also judged against g0 by its default."""
+        assert errors_of({"planner": {"g0": 0.2}, "control": {"max_speed_m_s": -1}}) == [
+            "control.max_speed_m_s: must be > 0, got -1"
+        ]
+        assert [e.split(":")[0] for e in errors_of({"planner": {"g0": -1}})] == ["planner.g0"]
+
+    def test_the_shipped_config_meets_it(self) -> None:
+        """config/companion.yaml: g0 at least the stopping distance of its speed and braking."""
+        config = load_config(EXAMPLE)
+        control = config.control
+        stopping_m = control.max_speed_m_s**2 / (2.0 * control.max_accel_m_s2)
+        assert config.planner.g0 >= stopping_m
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        speed=st.floats(0.1, 20.0),
+        accel=st.floats(0.1, 20.0),
+        g0=st.floats(0.05, 50.0),
+    )
+    def test_refused_exactly_below_the_stopping_distance(
+        self, speed: float, accel: float, g0: float
+    ) -> None:
+        """Any speed, braking and g0: refused (at planner.g0) when g0 is below v^2 / 2a by more
+        than rounding, accepted when it is at or above it."""
+        data = {"planner": {"g0": g0}, "control": {"max_speed_m_s": speed, "max_accel_m_s2": accel}}
+        stopping_m = speed * speed / (2.0 * accel)
+        if g0 >= stopping_m:
+            assert parse_config(data).planner.g0 == g0
+        elif g0 < stopping_m * (1.0 - 1e-6):
+            assert [e.split(":")[0] for e in errors_of(data)] == ["planner.g0"]
 
 
 class TestLoad:

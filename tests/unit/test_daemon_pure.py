@@ -46,6 +46,7 @@ class TestSettingsFromConfig:
         s = settings_from_config(
             config(
                 vehicle={"radius_m": 0.7, "link_timeout_s": 2.5},
+                planner={"g0": 3.0},  # at least the stopping distance 3^2 / (2 x 1.5) = 3 m
                 control={
                     "max_speed_m_s": 3.0,
                     "max_accel_m_s2": 1.5,
