@@ -33,7 +33,12 @@ planner:                              # as in scenario files; every key optional
   kind: modified                      # apf (classic) | modified (the paper's); default modified
   k_s: 1.1                            # attraction gain; default 1.1
   z: null                             # repulsion gain; default (null) k_s * g0^(4 - m)
-  g0: 1.0                             # influence distance, m: no repulsion beyond it; default 1.0
+  # g0: influence distance beyond the keep-out, m: the repulsion acts where the clearance beyond
+  # radius_m + 1.5 x safety_margin_m (the planner's robot radius) is below g0. It must be at least
+  # the stopping distance max_speed_m_s^2 / (2 max_accel_m_s2), so that a vehicle entering the
+  # field at full speed can stop before the keep-out; check-config refuses less. The defaults
+  # meet it exactly: 2^2 / (2 x 2) = 1.0 m. Raise g0 with the speed.
+  g0: 1.0                             # m; default 1.0
   m: 2.0                              # regulative exponent (modified only); default 2.0
   step: 0.1                           # step length, m; default 0.1
   goal_tolerance: null                # planner's reached distance, m; default (null) step
@@ -42,8 +47,8 @@ planner:                              # as in scenario files; every key optional
 
 control:
   rate_hz: 20                         # SET_POSITION_TARGET_LOCAL_NED rate, Hz; default 20
-  max_speed_m_s: 2.0                  # speed limit and velocity feed-forward bound, m/s; default 2.0
-  max_accel_m_s2: 2.0                 # braking used for stopping distances (v^2 / 2a), m/s^2; default 2.0
+  max_speed_m_s: 2.0                  # speed limit and velocity feed-forward bound, m/s (see planner.g0); default 2.0
+  max_accel_m_s2: 2.0                 # braking used for stopping distances (v^2 / 2a; see planner.g0), m/s^2; default 2.0
   position_timeout_s: 0.5             # LOCAL_POSITION_NED older than this -> holding, s; default 0.5
   safety_margin_m: 0.5                # clearance beyond vehicle.radius_m, m; default 0.5
   yaw: hold                           # hold (keep heading) | travel (face the direction of travel); default hold
