@@ -13,6 +13,8 @@ import pytest
 import yaml
 
 from apf_companion.cli import build_parser, main
+from apf_companion.config import parse_config
+from apf_companion.daemon import settings_from_config
 from apf_companion.scenario import load_scenario, resolve_scenario
 from apf_companion.simulate import build_obstacles, run
 
@@ -121,6 +123,32 @@ class TestCli:
         assert list(rows[0])[:7] == ["step", "x", "y", "f_att", "f_rep", "u_att", "u_rep"]
         assert len(rows) == summary["steps"] + 1
         assert [float(rows[-1]["x"]), float(rows[-1]["y"])] == [3.0, 0.2]
+
+    @pytest.mark.parametrize("radius", [None, 1.0, 2.0])
+    def test_trace_past_a_wall_shows_the_field_acting_at_default_gains(
+        self, tmp_path: Path, radius: float | None, capsys: pytest.CaptureFixture[str]
+    ) -> None:
+        """Default planner keys, a robot radius at or above g0 (None: the daemon's own at the
+        default config, 0.5 + 1.5 x 0.5 = 1.25 m): the trace past a wall shows f_rep and u_rep
+        non-zero on some steps, and the goal is reached without touching the keep-out."""
+        if radius is None:
+            radius = settings_from_config(parse_config({"vehicle": {}})).planner.robot_radius_m
+        path = small_scenario(
+            tmp_path,
+            goal=[10.0, 0.0],
+            robot_radius=radius,
+            planner={},
+            obstacles=[{"type": "segment", "a": [5.0, -2.0], "b": [5.0, 4.5]}],
+        )
+        trace = tmp_path / "wall.csv"
+        assert main(["simulate", str(path), "--json", "--trace", str(trace)]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        with trace.open(encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+        acting = [row for row in rows if float(row["f_rep"]) > 0.0 and float(row["u_rep"]) > 0.0]
+        assert len(acting) >= 10, f"{len(acting)} of {len(rows)} steps felt the wall"
+        assert summary["reached"] and not summary["collided"]
+        assert summary["min_clearance"] > radius
 
     def test_trace_of_a_3d_scenario_has_z(self, tmp_path: Path) -> None:
         """In 3-D the trace carries a z column after y."""
