@@ -22,8 +22,8 @@ OFFLINE_WORLDS = 50
 # boundary until it runs out of steps when another obstacle lies across the way out).
 SEED = 1
 # The target is a median of 1.25 over 1000 worlds (seed 1: 1.209, see the README); these
-# first 50 give 1.29 today. The bound catches a regression of the escape or the goal-line step
-# (before them this subset gave 1.51).
+# first 50 give 1.260 today (1.254 before the field was taken beyond the keep-out). The bound
+# catches a regression of the escape or the goal-line step (before them this subset gave 1.51).
 MEDIAN_RATIO_BOUND = 1.35
 
 
