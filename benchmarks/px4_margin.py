@@ -1,15 +1,13 @@
-"""PX4 fidelity: the same three missions flown by the daemon on the PX4-flavour stub and on the
-real PX4 SITL, with the figures of docs/fidelity.md (time to goal, path length, min clearance,
-peak speed, largest keep-out intrusion), each judged by what the vehicle reports (the stub's
-truth, PX4's LOCAL_POSITION_NED on its GCS link).
+"""PX4's margin: missions flown by the daemon on the PX4-flavour stub and on the real PX4 SITL with
+the config file's planner (g0 1 m, step 0.1 m: the path closest to the obstacles, where PX4's lag
+is felt most) and a range-limited feed (the world within 10 m of the reported position), with the
+figures of the fidelity table, each judged by what the vehicle reports (the stub's truth, PX4's
+LOCAL_POSITION_NED on its GCS link). ``--reaction-time`` overrides the daemon's PX4 reaction time
+(0 is the daemon before issue 12's fix): docs/stub-fidelity.md's reaction-time table comes from
+this script; benchmarks/fidelity.py is the fidelity table of every backend.
 
-Both backends fly the same daemon config (tests/sitl_real/px4_flight.py: daemon_config) and get
-the same obstacle feed (the world within 10 m of the reported position, on Zenoh), so that the
-only difference is the vehicle. ``--reaction-time`` overrides the daemon's PX4 reaction time
-(0 is the daemon before issue 12's fix: the stub then shows the margin problem real PX4 has).
-
-    APF_PX4_SITL=../shared/peers/px4 .venv/bin/python benchmarks/px4_fidelity.py
-    .venv/bin/python benchmarks/px4_fidelity.py --backend stub --reaction-time 0
+    APF_PX4_SITL=../shared/peers/px4 .venv/bin/python benchmarks/px4_margin.py --missions wall
+    .venv/bin/python benchmarks/px4_margin.py --backend stub --reaction-time 0
 """
 
 from __future__ import annotations
@@ -138,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     results = []
-    with tempfile.TemporaryDirectory(prefix="px4-fidelity-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="px4-margin-") as tmp:
         for mission in args.missions:
             for backend in backends:
                 fly = fly_stub if backend == "stub" else fly_px4
