@@ -10,8 +10,8 @@ OFFBOARD from a position setpoint above it (its land detector lets go once the t
 Speed: PX4_SIM_SPEED_FACTOR 1. The daemon runs on the wall clock (20 Hz, position timeout 0.5 s)
 and PX4 on its simulated one: at factor 2 COM_OF_LOSS_T is 0.5 s of wall time and PX4's lag
 counts double against the daemon's loop, so what is measured here would no longer be PX4's
-behaviour under a real companion (docs/stub-fidelity.md, section PX4).
-"""
+behaviour under a real companion: the wall mission that keeps 1.0 m at factor 1 came to 0.70 m
+at factor 2 (docs/stub-fidelity.md, section PX4)."""
 
 from __future__ import annotations
 
