@@ -152,6 +152,10 @@ MIS_TAKEOFF_ALT_M = 2.5  # PX4 default takeoff altitude
 DISARM_DELAY_S = 10.0  # ArduCopter DISARM_DELAY / PX4 COM_DISARM_PRFLT
 LAND_SPEED_M_S = 0.7  # close to ArduCopter LAND_SPEED 50 cm/s and PX4 MPC_LAND_SPEED 0.7
 TAKEOFF_REACHED_M = 0.2  # takeoff done within this of the target altitude
+# ArduCopter's take-off keeps the copter landed while its motors spool up (_AutoTakeoff::run:
+# "aircraft stays in landed state until rotor speed run up has finished", MOT_SPOOL_TIME 0.5 s
+# by default, AP_MotorsMulticopter), then until its throttle ramp lifts it.
+MOT_SPOOL_TIME_S = 0.5
 
 
 def px4_custom_mode(main_mode: int, sub_mode: int) -> int:
@@ -224,6 +228,7 @@ class Autopilot:
         self._target_yaw_rate: float | None = None
         self._target_time = 0.0
         self._takeoff_alt_z: float | None = None  # NED z of a takeoff in progress
+        self._takeoff_at = 0.0
         self._stream_start: float | None = None
         self._last_setpoint: float | None = None
         self._landing = False
@@ -379,6 +384,7 @@ class Autopilot:
                 return MAV_RESULT_DENIED
             self._set_mode(now, "AUTO.TAKEOFF", state, "command")
         self._takeoff_alt_z = -altitude_m
+        self._takeoff_at = now
         self._target_position = None
         self._target_velocity = None
         self._event(now, "takeoff", altitude_m=altitude_m)
@@ -567,6 +573,13 @@ class Autopilot:
         return Command(position=self._hold_position)
 
     def _command(self, now: float, state: VehicleState) -> Command:
+        if (
+            self.flavor == "ardupilot"
+            and self._takeoff_alt_z is not None
+            and state.on_ground
+            and now - self._takeoff_at < MOT_SPOOL_TIME_S
+        ):
+            return Command()  # spooling up: still landed (ArduCopter's land_complete)
         if self._takeoff_alt_z is not None:
             x, y, _ = self._hold_position or state.position
             target = (x, y, self._takeoff_alt_z)

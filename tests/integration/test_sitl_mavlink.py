@@ -199,8 +199,12 @@ class TestArduPilot:
         assert client.command(CMD_DO_SET_MODE, 1, 4) == MAV_RESULT_ACCEPTED
         assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
         armed_at = sitl.truth().t
-        assert client.command(CMD_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == MAV_RESULT_ACCEPTED
+        # The target follows the take-off at once, as a companion streaming at 20 Hz sends it:
+        # within the copter's spool-up, before it has left the ground.
+        client.conn.mav.command_long_send(1, 1, CMD_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
         client.setpoint(TYPE_MASK_POSITION_ONLY, (0.0, 0.0, -3.0))
+        ack = client.recv("COMMAND_ACK", 5.0, lambda m: m.command == CMD_TAKEOFF)
+        assert ack is not None and ack.result == MAV_RESULT_ACCEPTED
         disarmed = client.recv(
             "HEARTBEAT", 10.0, lambda m: m.autopilot == 3 and not m.base_mode & 128
         )

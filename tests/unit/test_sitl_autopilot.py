@@ -27,6 +27,7 @@ from sitl.autopilot import (
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_TYPE_QUADROTOR,
+    MOT_SPOOL_TIME_S,
     PX4_MODES,
     TYPE_MASK_POSITION_ONLY,
     TYPE_MASK_POSITION_VELOCITY,
@@ -387,6 +388,14 @@ class TestArduCopterTakeoffRules:
         ap.setpoint(1.0, sp(TYPE_MASK_POSITION_ONLY, position=(0.0, 0.0, -1.5)), state)
         assert ap.landed_state(state) == MAV_LANDED_STATE_IN_AIR
         assert abs(fly(ap, state, 1.0, 6.0).position[2] + 1.5) < 0.1
+
+    def test_landed_while_the_motors_spool_up(self) -> None:
+        """After NAV_TAKEOFF the copter stays landed for MOT_SPOOL_TIME (0.5 s), then climbs."""
+        ap = armed_guided_on_ground()
+        ap.takeoff(1.0, 3.0, GROUND)
+        spooling = fly(ap, GROUND, 1.0, 1.0 + MOT_SPOOL_TIME_S - 2 * DT)
+        assert spooling.on_ground and ap.landed_state(spooling) == MAV_LANDED_STATE_ON_GROUND
+        assert not fly(ap, spooling, 1.0 + MOT_SPOOL_TIME_S - 2 * DT, 2.0).on_ground
 
     def test_auto_disarm_counts_from_touch_down(self) -> None:
         """Landed again in GUIDED (a target on the ground), the copter disarms DISARM_DELAY after
