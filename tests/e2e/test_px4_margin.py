@@ -1,15 +1,14 @@
-"""PX4's lag on the stub (sitl/px4_control.py) and what the daemon does about it: the PX4-flavour
-stub now eats the margin as real PX4 did (issue 12), and the daemon's reaction time for PX4
-keeps the keep-out. Judged by the stub's log (its truth), not by the daemon."""
+"""PX4's lag on the stub (sitl/px4_control.py) and what the daemon does about it, end to end: the
+daemon's reaction time for PX4 keeps the keep-out on the lagging PX4-flavour stub. Judged by the
+stub's log (its truth), not by the daemon. (Without the reaction time the margin is eaten by an
+amount that depends on the loop's latency on a loaded machine, 0.04-0.23 m here: the
+deterministic closed-loop test is tests/unit/test_px4_closed_loop.py.)"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import pytest
-
-from apf_companion import daemon as daemon_module
 from sitl.world import load_world
 from tests.e2e.rig import rig
 
@@ -39,12 +38,3 @@ def test_the_daemon_keeps_the_keep_out_on_the_lagging_px4_stub(tmp_path: Path) -
     """Round the wall on the PX4 stub: no tick of the stub's log comes more than 0.1 m inside
     radius + margin."""
     assert _closest(tmp_path) >= KEEP_OUT_M - 0.1
-
-
-def test_without_the_reaction_time_the_px4_stub_eats_the_margin(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The daemon as it was (speed limits with no reaction time) on the lagging stub: more
-    than 0.1 m into the keep-out, as on real PX4 (0.54 m from the wall there)."""
-    monkeypatch.setattr(daemon_module, "PX4_REACTION_TIME_S", 0.0)
-    assert _closest(tmp_path) < KEEP_OUT_M - 0.1
