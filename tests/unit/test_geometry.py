@@ -13,15 +13,9 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.errors import InputError
-from apf_companion.geometry import (
-    ObstacleSet,
-    Primitive,
-    _cluster_cells,
-    _Grid,
-    _join_clusters,
-    _neighbours,
-    cluster_points,
-)
+from apf_companion.geometry import ObstacleSet, Primitive, cluster_points
+from apf_companion.geometry.clusters import _cluster_cells, _join_clusters, _neighbours
+from apf_companion.geometry.grid import _Grid
 
 # Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
 pytestmark = pytest.mark.filterwarnings("error")

@@ -1,0 +1,234 @@
+"""The direction of imports that DESIGN.md draws ("Layers and the direction of imports"), checked
+on the source: every import statement of every module of apf_companion and sitl, parsed with
+`ast` (function-level and TYPE_CHECKING imports included, since they are dependencies too).
+
+Each module belongs to the unit of its longest listed prefix (so a module split into a package
+keeps its unit); a unit may import itself and the units `ALLOWED` lists for it, nothing else of
+ours. The pure units import no I/O, clock or thread library, and the wire libraries are imported
+only at the edges. Inside geometry, each module may import only those before it in
+`GEOMETRY_ORDER`.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("apf_companion", "sitl")
+
+# Module prefix -> unit. "apf_companion" alone is the package's __init__ (its version string).
+UNITS = {
+    "apf_companion": "package",
+    "apf_companion.__main__": "main",
+    "apf_companion.cli": "cli",
+    "apf_companion.errors": "errors",
+    "apf_companion.geo": "geo",
+    "apf_companion.geometry": "geometry",
+    "apf_companion.planner": "planner",
+    "apf_companion.config": "config",
+    "apf_companion.codec": "codec",
+    "apf_companion.fusion": "fusion",
+    "apf_companion.scenario": "scenario",
+    "apf_companion.simulate": "simulate",
+    "apf_companion.plots": "plots",
+    "apf_companion.service": "service",
+    "apf_companion.links": "links",
+    "apf_companion.daemon": "daemon",
+    "apf_companion.demo": "demo",
+    "sitl": "sitl",
+}
+
+# Unit -> the other units it may import (DESIGN.md's drawing, bottom to top).
+ALLOWED: dict[str, frozenset[str]] = {
+    "package": frozenset(),
+    "errors": frozenset(),
+    "geo": frozenset(),
+    "geometry": frozenset({"errors"}),
+    "planner": frozenset({"errors", "geometry"}),
+    "config": frozenset({"errors", "geometry", "planner"}),
+    "codec": frozenset({"errors", "geometry", "config"}),
+    "fusion": frozenset({"errors", "geometry", "config", "codec"}),
+    "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
+    "simulate": frozenset({"errors", "geometry", "planner", "scenario"}),
+    "plots": frozenset({"errors", "geometry", "planner", "scenario", "simulate"}),
+    "service": frozenset({"errors", "geo", "geometry", "planner", "config", "codec", "fusion"}),
+    "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
+    "daemon": frozenset(
+        {"errors", "geo", "geometry", "planner", "config", "codec", "fusion", "service", "links"}
+    ),
+    # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
+    "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario"}),
+    "demo": frozenset({"errors", "config", "scenario", "plots", "daemon", "sitl"}),
+    "cli": frozenset(
+        {"package", "errors", "config", "scenario", "simulate", "plots", "daemon", "demo"}
+    ),
+    "main": frozenset({"cli"}),
+}
+
+PURE = ("geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service")
+# No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
+IMPURE_LIBRARIES = frozenset(
+    {
+        "asyncio",
+        "logging",
+        "matplotlib",
+        "multiprocessing",
+        "pymavlink",
+        "select",
+        "signal",
+        "socket",
+        "subprocess",
+        "threading",
+        "time",
+        "zenoh",
+    }
+)
+# Third-party libraries with a side of the house: module prefixes that may import each.
+EDGE_LIBRARIES = {
+    "pymavlink": ("apf_companion.links.mavlink", "sitl"),
+    "zenoh": ("apf_companion.links.zenoh", "sitl"),
+    "matplotlib": ("apf_companion.plots",),
+}
+
+GEOMETRY_ORDER = (
+    "primitives",
+    "grid",
+    "clusters",
+    "kernels",
+    "blocks",
+    "prepared",
+    "obstacles",
+)
+
+
+def _within(name: str, prefix: str) -> bool:
+    return name == prefix or name.startswith(prefix + ".")
+
+
+def unit_of(module: str) -> str | None:
+    """The unit of one of our modules (longest prefix), None if it is not ours or not listed."""
+    best = None
+    for prefix in UNITS:
+        if _within(module, prefix) and (best is None or len(prefix) > len(best)):
+            best = prefix
+    return None if best is None else UNITS[best]
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imports_of(path: Path, module: str) -> list[tuple[int, str]]:
+    """(line, imported module) of every import in the file; ``from a import b`` counts as
+    ``a.b`` when a is one of our packages (b may be a module), relative imports resolved."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: list[tuple[int, str]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.extend((node.lineno, alias.name) for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - (node.level - 1)]
+                base = ".".join([*anchor, base] if base else anchor)
+            ours = base.split(".")[0] in PACKAGES
+            for alias in node.names:
+                found.append((node.lineno, f"{base}.{alias.name}" if ours else base))
+    return found
+
+
+def all_modules() -> list[tuple[Path, str]]:
+    files = sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+    return [(p, module_name(p)) for p in files]
+
+
+def _violations() -> list[str]:
+    bad: list[str] = []
+    for path, module in all_modules():
+        unit = unit_of(module)
+        where = path.relative_to(ROOT)
+        if unit is None:
+            bad.append(f"{where}: module {module} has no unit in the layer table")
+            continue
+        for line, name in imports_of(path, module):
+            top = name.split(".")[0]
+            if top in PACKAGES:
+                target = unit_of(name)
+                if target is None:
+                    bad.append(f"{where}:{line}: imports {name}, which has no unit")
+                elif target != unit and target not in ALLOWED[unit]:
+                    bad.append(f"{where}:{line}: {unit} must not import {target} ({name})")
+                elif unit == target == "geometry":
+                    bad.extend(_geometry_order(where, line, module, name))
+                continue
+            if unit in PURE and top in IMPURE_LIBRARIES:
+                bad.append(f"{where}:{line}: pure unit {unit} imports {top}")
+            edges = EDGE_LIBRARIES.get(top)
+            if edges is not None and not any(_within(module, e) for e in edges):
+                bad.append(f"{where}:{line}: {top} may be imported only in {', '.join(edges)}")
+    return bad
+
+
+def _geometry_order(where: Path, line: int, module: str, name: str) -> list[str]:
+    """Inside the geometry package a module imports only those before it; the package's
+    __init__, which re-exports the public names, may import any of them."""
+    inner = module.split(".")[2:]  # [] for the package's __init__
+    target = name.split(".")[2:]
+    if not inner:
+        return []
+    if not target or target[0] not in GEOMETRY_ORDER or inner[0] not in GEOMETRY_ORDER:
+        return [
+            f"{where}:{line}: {module} imports {name}: not a module before it in GEOMETRY_ORDER"
+        ]
+    if GEOMETRY_ORDER.index(target[0]) >= GEOMETRY_ORDER.index(inner[0]):
+        return [f"{where}:{line}: geometry.{inner[0]} must not import geometry.{target[0]}"]
+    return []
+
+
+class TestLayers:
+    def test_table_is_a_hierarchy(self) -> None:
+        """The allowed directions have no cycle and name only known units."""
+        known = set(ALLOWED)
+        assert set(UNITS.values()) == known
+        for unit, allowed in ALLOWED.items():
+            assert allowed <= known, (unit, allowed - known)
+        done: set[str] = set()
+        order: list[str] = []
+        while len(done) < len(known):
+            ready = [u for u in sorted(known - done) if ALLOWED[u] <= done]
+            assert ready, f"cycle among {sorted(known - done)}"
+            done.update(ready)
+            order.extend(ready)
+        assert order
+
+    def test_every_import_follows_the_design(self) -> None:
+        """No module imports against the drawn direction (or an I/O library where it is pure)."""
+        assert _violations() == []
+
+    def test_the_check_sees_imports(self) -> None:
+        """The parser finds the imports the check relies on (so an empty result means clean)."""
+        found = {name for path, m in all_modules() for _, name in imports_of(path, m)}
+        assert "apf_companion.geometry.ObstacleSet" in found
+        assert "apf_companion.daemon.Daemon" in found
+        assert "pymavlink" in found or "pymavlink.mavutil" in found
+
+    @pytest.mark.parametrize(
+        ("module", "unit"),
+        [
+            ("apf_companion.geometry.kernels", "geometry"),
+            ("apf_companion.geo", "geo"),
+            ("apf_companion.links.mavlink", "links"),
+            ("apf_companion", "package"),
+            ("sitl.world", "sitl"),
+        ],
+    )
+    def test_units_by_longest_prefix(self, module: str, unit: str) -> None:
+        assert unit_of(module) == unit
