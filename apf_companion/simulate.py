@@ -20,6 +20,10 @@ from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerKind, PlannerState, plan_step
 from apf_companion.scenario import Scenario
 
+# Subtracted from the carried lower bound on clearance at each step (see `run`): far more than the
+# rounding of a distance or of the bound, far less than anything a clearance figure resolves.
+_LIPSCHITZ_SLACK_M = 1e-9
+
 
 @dataclass(frozen=True, eq=False)
 class SimResult:
@@ -85,24 +89,35 @@ def run(
     statuses: list[str] = []
     path_length = 0.0
     min_clearance = world.distance(position)
+    # A lower bound on the signed distance at `position`. The distance is 1-Lipschitz, so every
+    # point of a step of length l keeps at least floor - l: while that is no less than the
+    # smallest clearance so far, the step cannot lower it and is not measured (the minimum is
+    # the same float it would be; most steps of a walk pass farther than its closest pass).
+    floor = min_clearance
     status = "moving"
     steps = 0
     while True:
         result = plan_step(position, goal, world, params, state)
-        f_att.append(float(np.linalg.norm(result.f_att)))
-        f_rep.append(float(np.linalg.norm(result.f_rep)))
+        # What np.linalg.norm computes for a float vector (the root of x.dot(x)), to the bit,
+        # without its dispatch (which costs more than the product here).
+        f_att.append(math.sqrt(result.f_att.dot(result.f_att)))
+        f_rep.append(math.sqrt(result.f_rep.dot(result.f_rep)))
         u_att.append(result.u_att)
         u_rep.append(result.u_rep)
         statuses.append(result.status)
         status = result.status
         moved = result.setpoint - position
-        length = float(np.sqrt(moved @ moved))
+        length = math.sqrt(moved @ moved)
         at_goal = status == "reached" and length == 0.0
         if at_goal or status in ("stalled", "blocked") or steps >= params.max_steps:
             break
         if length > 0.0:
-            # Judged on the obstacles themselves, not on what the planner reported.
-            min_clearance = min(min_clearance, world.segment_clearance(position, result.setpoint))
+            floor -= length + _LIPSCHITZ_SLACK_M
+            if floor < min_clearance:
+                # Judged on the obstacles themselves, not on what the planner reported.
+                clearance = world.segment_clearance(position, result.setpoint)
+                min_clearance = min(min_clearance, clearance)
+                floor = clearance
         path_length += length
         position = result.setpoint
         state = result.state

@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from apf_companion.cli import build_parser, main
-from apf_companion.scenario import load_scenario, resolve_scenario
+from apf_companion.planner import PlannerKind
+from apf_companion.scenario import SCENARIO_DIR, load_scenario, resolve_scenario
 from apf_companion.simulate import build_obstacles, run
 
 JSON_KEYS = {
@@ -69,6 +70,21 @@ class TestRun:
         assert result.min_clearance <= min(samples) + 1e-9
         assert result.min_clearance > scenario.robot_radius
         assert not result.collided
+
+    @pytest.mark.parametrize("kind", ["apf", "modified"])
+    @pytest.mark.parametrize("name", sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+    def test_min_clearance_is_the_least_over_every_step(self, name: str, kind: PlannerKind) -> None:
+        """min_clearance is exactly the least segment_clearance over every step taken (and the
+        start's distance), although run does not measure the steps that cannot lower it."""
+        scenario = load_scenario(resolve_scenario(name))
+        result = run(scenario, kind)
+        world = build_obstacles(scenario)
+        legs = zip(result.positions[:-1], result.positions[1:], strict=True)
+        least = min(
+            [world.distance(result.positions[0])]
+            + [world.segment_clearance(a, b) for a, b in legs if not np.array_equal(a, b)]
+        )
+        assert result.min_clearance == least
 
     def test_collided_when_the_start_is_within_robot_radius(self, tmp_path: Path) -> None:
         """A start closer than robot_radius to a surface counts as a collision."""
