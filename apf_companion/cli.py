@@ -7,7 +7,6 @@ Owns argument parsing, logging set-up and the translation of input errors into e
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
@@ -129,6 +128,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot is not None:
         plots.plot_run(scenario, result, args.plot)
     if args.json:
+        import json  # only here: most runs print a line of text
+
         print(json.dumps(result.summary()))
     else:
         outcome = "reached" if result.reached else f"not reached ({result.status})"

@@ -8,7 +8,6 @@ clock; `write_trace` is the one function that writes (the CSV of CONTRACT sectio
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -147,6 +146,8 @@ def run(
 
 def write_trace(result: SimResult, path: Path) -> None:
     """The CSV trace: ``step,x,y[,z],f_att,f_rep,u_att,u_rep,status``, one row per position."""
+    import csv  # only here: a run without --trace writes nothing
+
     dim = result.positions.shape[1]
     axes = ["x", "y", "z"][:dim]
     with path.open("w", newline="", encoding="utf-8") as handle:

@@ -21,6 +21,7 @@ from apf_companion.geometry.grid import (
     _distinct,
     _GridSet,
     _outside_keys,
+    _unique,
 )
 from apf_companion.geometry.kernels import (
     _AX,
@@ -155,7 +156,7 @@ class _BlockIndex:
         cx = np.arange(ix0 + 1, ix1 + 2, 3, dtype=np.int64)
         cy = np.arange(iy0 + 1, iy1 + 2, 3, dtype=np.int64)
         keys = (cx[:, None] * _KEY_SHIFT + cy[None, :]).ravel()
-        pids = np.unique(self._pgrid.cells(keys)) if has_poly else _EMPTY_INDEX
+        pids = _unique(self._pgrid.cells(keys)) if has_poly else _EMPTY_INDEX
         return self._grid.cells(keys), pids, False
 
     def _poly_rows(self, pid: int) -> FloatArray:
@@ -237,7 +238,7 @@ class _BlockIndex:
                 ix - halo + 1, iy - halo + 1, ix + halo - 1, iy + halo - 1
             )
             idx = _distinct(idx, self._elems.shape[0])
-            pids = np.unique(pids)
+            pids = _unique(pids)
         block = _Block(self._elems[idx], pids, lo_x, lo_y, hi_x, hi_y)
         if idx.shape[0] <= _BLOCK_CACHE_MAX_ELEMENTS:
             # Big blocks (far from everything in a dense map) are rare and not worth the memory.

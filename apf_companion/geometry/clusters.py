@@ -11,7 +11,6 @@ must not import the grid index, the kernels, the prepared parts or the obstacle 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,16 +52,26 @@ def cluster_points(points: FloatArray, link_m: float) -> np.ndarray:
     return _cluster_cells(points, link_m).point_cluster
 
 
-@dataclass(frozen=True, eq=False)
+# A plain class with slots, not a frozen dataclass: making a dataclass costs some 0.5 ms of
+# start-up, and a clustering is never compared, printed or changed after construction.
 class _Clusters:
     """The clustering of one set of points: each point's cluster, the occupied cells (absolute
     integer cell coordinates (C, d), in lexicographic order), each cell's cluster, and each
     cluster's smallest cell (K, d) (which orders the clusters)."""
 
-    point_cluster: np.ndarray
-    cells: np.ndarray
-    cell_cluster: np.ndarray
-    first_cells: np.ndarray
+    __slots__ = ("cell_cluster", "cells", "first_cells", "point_cluster")
+
+    def __init__(
+        self,
+        point_cluster: np.ndarray,
+        cells: np.ndarray,
+        cell_cluster: np.ndarray,
+        first_cells: np.ndarray,
+    ) -> None:
+        self.point_cluster = point_cluster
+        self.cells = cells
+        self.cell_cluster = cell_cluster
+        self.first_cells = first_cells
 
     @property
     def count(self) -> int:

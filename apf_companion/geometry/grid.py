@@ -102,12 +102,24 @@ class _GridSet:
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
+def _unique(values: np.ndarray) -> np.ndarray:
+    """The distinct values of a 1-D array, ascending (what np.unique returns), by one sort: the
+    first call of np.unique imports numpy.ma, some 10 ms that a short command would pay."""
+    ordered = np.sort(values)
+    if ordered.shape[0] < 2:
+        return ordered
+    head = np.empty(ordered.shape[0], dtype=bool)
+    head[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=head[1:])
+    return ordered[head]
+
+
 def _distinct(idx: np.ndarray, n: int) -> np.ndarray:
     """The distinct values of ``idx`` (indices below ``n``), ascending: by a mask over the n
     elements when the list is long enough for that to be cheaper than a sort (a block of many
-    cells lists a dense cloud's points several times over), else by np.unique."""
+    cells lists a dense cloud's points several times over), else by a sort (`_unique`)."""
     if idx.shape[0] * 16 < n:
-        return np.unique(idx)
+        return _unique(idx)
     mask = np.zeros(n, dtype=bool)
     mask[idx] = True
     return np.flatnonzero(mask)

@@ -12,8 +12,8 @@ sign needs all their edges, so they are kept apart, evaluated whole.
 Owns the layouts of the packed element table and of the polygon edge table, the polygon
 kernels (edges, signed distance, the exact minimum along a segment), the segment-segment closest
 distance (Ericson), and `_Table`, the columns of one block on which point and segment queries
-run. Knows arrays only: it must not import the grid index, the clustering, the prepared
-parts or the obstacle set.
+run. Knows arrays only: of the geometry package it imports primitives and grid's array helper
+`_unique`; it must not import the clustering, the blocks, the prepared parts or the obstacle set.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from apf_companion.geometry.grid import _unique
 from apf_companion.geometry.primitives import FloatArray
 
 # Columns of the packed element table: one fancy index fetches everything a query needs.
@@ -232,7 +233,7 @@ class _Table:
         """Whether every element is a field primitive of its own (computed on first use: a
         sort of the groups, which a block used only for distances never needs)."""
         if self._unique_groups is None:
-            self._unique_groups = int(np.unique(self.group).shape[0]) == self.n
+            self._unique_groups = int(_unique(self.group).shape[0]) == self.n
         return self._unique_groups
 
     def at_point(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -10,8 +10,6 @@ obstacle set (which imports it) or anything above geometry.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from apf_companion.geometry.clusters import (
@@ -55,15 +53,19 @@ def _segment_rows(prim: Primitive) -> tuple[FloatArray, FloatArray]:
     return pts[:-1], pts[1:] - pts[:-1]
 
 
-@dataclass(frozen=True, eq=False)
+# The records below are plain classes with slots, not frozen dataclasses: making a dataclass costs
+# some 0.5 ms of start-up, and these are never compared, printed or changed after construction.
 class _Section:
     """Packed elements (group and src columns local to their part), their grid lists and the
     horizontal bounds of their surfaces."""
 
-    elems: FloatArray
-    grid: _Grid
-    lo: FloatArray
-    hi: FloatArray
+    __slots__ = ("elems", "grid", "hi", "lo")
+
+    def __init__(self, elems: FloatArray, grid: _Grid, lo: FloatArray, hi: FloatArray) -> None:
+        self.elems = elems
+        self.grid = grid
+        self.lo = lo
+        self.hi = hi
 
 
 def _section(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: float) -> _Section:
@@ -89,25 +91,38 @@ def _point_section(points: FloatArray, group: np.ndarray, src: np.ndarray, cs: f
     return _Section(elems, _Grid(xy, xy, cs), _column_min(xy), _column_max(xy))
 
 
-@dataclass(frozen=True, eq=False)
 class _CloudPart:
     """A part's cloud points of one dimension: their section and their clustering."""
 
-    section: _Section
-    clusters: _Clusters
+    __slots__ = ("clusters", "section")
+
+    def __init__(self, section: _Section, clusters: _Clusters) -> None:
+        self.section = section
+        self.clusters = clusters
 
 
-@dataclass(frozen=True, eq=False)
 class _PolygonPart:
     """A part's polygons: edge tables, where each starts, local group and src ids, grid lists."""
 
-    edges: FloatArray
-    start: np.ndarray
-    group: np.ndarray
-    src: np.ndarray
-    grid: _Grid
-    lo: FloatArray
-    hi: FloatArray
+    __slots__ = ("edges", "grid", "group", "hi", "lo", "src", "start")
+
+    def __init__(
+        self,
+        edges: FloatArray,
+        start: np.ndarray,
+        group: np.ndarray,
+        src: np.ndarray,
+        grid: _Grid,
+        lo: FloatArray,
+        hi: FloatArray,
+    ) -> None:
+        self.edges = edges
+        self.start = start
+        self.group = group
+        self.src = src
+        self.grid = grid
+        self.lo = lo
+        self.hi = hi
 
 
 class PreparedObstacles:
@@ -231,17 +246,26 @@ def _pack_elements(starts: FloatArray, dirs: FloatArray, meta: FloatArray, cs: f
     return elems
 
 
-@dataclass(frozen=True, eq=False)
 class _Merged:
     """What `_merge_parts` joins: the field primitive count, the packed elements and their grid
     (None: no capsule and no cloud point), the polygons (edge table, where each starts, group and
     src ids, their grid; None: no polygon), and the horizontal bounds of every surface."""
 
-    field_count: int
-    elems: FloatArray | None
-    grid: _GridSet | None
-    polygons: tuple[FloatArray, np.ndarray, np.ndarray, np.ndarray, _GridSet] | None
-    bounds: tuple[FloatArray, FloatArray]
+    __slots__ = ("bounds", "elems", "field_count", "grid", "polygons")
+
+    def __init__(
+        self,
+        field_count: int,
+        elems: FloatArray | None,
+        grid: _GridSet | None,
+        polygons: tuple[FloatArray, np.ndarray, np.ndarray, np.ndarray, _GridSet] | None,
+        bounds: tuple[FloatArray, FloatArray],
+    ) -> None:
+        self.field_count = field_count
+        self.elems = elems
+        self.grid = grid
+        self.polygons = polygons
+        self.bounds = bounds
 
 
 def _merge_parts(parts: tuple[PreparedObstacles, ...]) -> _Merged:
