@@ -1,11 +1,10 @@
 """Start-up of `apf-companion simulate` on a tiny scene beside `python -c "import numpy, yaml"`.
 
 Both are fresh processes of this interpreter, started alternately (so that both see the same load
-on the machine). Each run is timed twice: its CPU time (user + system, from the kernel's account
-of the child: what the process costs, and what stays put when other work shares the machine) and
-its wall time from spawn to exit (what a user waits for, on an idle machine about the CPU time).
-The best of N runs of each is kept, and the ratio of the two bests is printed for both. The
+on the machine) and timed from spawn to exit (what a user waits for); the best of N runs of each
+is kept (the run least disturbed by other work), and the ratio of the two bests is printed. The
 scene is four points and 30 steps: what is measured is what the process loads, not the planning.
+(CPU time would not do: numpy's BLAS threads add to it whatever the process does.)
 Target (issue 11): ratio <= 1.25.
 
 Two settings of Python's byte-code cache, as the process would meet them:
@@ -53,20 +52,17 @@ def _command(scene: Path) -> list[str]:
     return [sys.executable, "-m", "apf_companion", "simulate", str(scene)]
 
 
-def _run_s(argv: list[str], env: dict[str, str]) -> tuple[float, float]:
-    """(CPU s, wall s) of one run of ``argv``."""
+def _wall_s(argv: list[str], env: dict[str, str]) -> float:
     began = time.perf_counter()
-    child = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - began
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode != 0:
-        raise SystemExit(f"{' '.join(argv)} exited {child.returncode}")
-    return usage.ru_utime + usage.ru_stime, wall
+    done = subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, check=False)
+    took = time.perf_counter() - began
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} exited {done.returncode}")
+    return took
 
 
-def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[list[float], list[float]]:
-    """Best (CPU, wall) times (s) of the bare import and of simulate, in ``mode``."""
+def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, float]:
+    """Best wall times (s) of the bare import and of simulate, in ``mode``."""
     env = dict(os.environ)
     if mode == "cached":
         env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -77,37 +73,28 @@ def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[list[float]
     bare = [sys.executable, "-c", "import numpy, yaml"]
     simulate = _command(scene)
     if mode == "cached":  # warm the cache
-        _run_s(bare, env)
-        _run_s(simulate, env)
-    best_bare = [math.inf, math.inf]
-    best_sim = [math.inf, math.inf]
+        _wall_s(bare, env)
+        _wall_s(simulate, env)
+    best_bare = best_sim = math.inf
     for _ in range(runs):
-        for best, argv in ((best_bare, bare), (best_sim, simulate)):
-            for k, took in enumerate(_run_s(argv, env)):
-                best[k] = min(best[k], took)
+        best_bare = min(best_bare, _wall_s(bare, env))
+        best_sim = min(best_sim, _wall_s(simulate, env))
     return best_bare, best_sim
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", type=int, default=7, help="runs of each, best kept (default 7)")
+    parser.add_argument("--runs", type=int, default=15, help="runs of each, best kept (default 15)")
     parser.add_argument("--mode", choices=("cached", "source", "both"), default="both")
     args = parser.parse_args()
     modes = ("cached", "source") if args.mode == "both" else (args.mode,)
-    print(
-        f"{'bytecode':8} {'time':4} {'import numpy, yaml ms':>22} {'simulate ms':>12} {'ratio':>6}"
-    )
+    print(f"{'bytecode':8} {'import numpy, yaml ms':>22} {'simulate ms':>12} {'ratio':>6}")
     with tempfile.TemporaryDirectory(prefix="apf-startup-") as tmp:
         scene = Path(tmp) / "startup.yaml"
         scene.write_text(SCENE, encoding="utf-8")
         for mode in modes:
             bare, sim = measure(mode, args.runs, scene, Path(tmp) / "pycache")
-            for k, what in enumerate(("cpu", "wall")):
-                print(
-                    f"{mode:8} {what:4} {bare[k] * 1e3:>22.1f} {sim[k] * 1e3:>12.1f} "
-                    f"{sim[k] / bare[k]:>6.2f}",
-                    flush=True,
-                )
+            print(f"{mode:8} {bare * 1e3:>22.1f} {sim * 1e3:>12.1f} {sim / bare:>6.2f}", flush=True)
     print(f"best of {args.runs}; target ratio <= {TARGET_RATIO}")
     return 0
 

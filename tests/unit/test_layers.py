@@ -12,6 +12,8 @@ only at the edges. Inside geometry, each module may import only those before it 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -232,3 +234,32 @@ class TestLayers:
     )
     def test_units_by_longest_prefix(self, module: str, unit: str) -> None:
         assert unit_of(module) == unit
+
+
+# What each command may load at all: the wire and plotting libraries only where they are used.
+HEAVY = ("pymavlink", "zenoh", "matplotlib", "numpy.ma")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", str(ROOT / "config" / "scenarios" / "s1-ring.yaml")],
+        ["simulate", str(ROOT / "config" / "scenarios" / "s1-ring.yaml"), "--json"],
+        ["check-config", str(ROOT / "config" / "companion.yaml")],
+    ],
+)
+def test_commands_load_only_what_they_use(argv: list[str]) -> None:
+    """simulate and check-config run without loading pymavlink, zenoh, matplotlib or numpy.ma
+    (the first two belong to run and demo, matplotlib to --plot)."""
+    code = (
+        "import contextlib, io, sys\n"
+        "from apf_companion.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    main({argv!r})\n"
+        f"heavy = {HEAVY!r}\n"
+        "print(sorted(m for m in sys.modules for h in heavy if m == h or m.startswith(h + '.')))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert done.stdout.strip() == "[]", done.stdout
