@@ -27,6 +27,22 @@ from apf_companion.planner import PlannerKind, PlannerParams, PlannerState, plan
 DENSITY_PER_M2 = 0.5  # obstacle points per square metre of map
 ROUTE_M = 30.0  # length of the route across the middle of the map
 PARAMS = PlannerParams(g0=1.0, step=0.1, robot_radius_m=0.05, escape=True)
+SIZES = (10, 100, 1_000, 10_000, 100_000, 1_000_000)  # obstacle points, the maps in turn
+
+
+def draw_map(rng: np.random.Generator, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The map of ``n`` points drawn from ``rng``: the points (those near the start or the goal
+    removed), the start and the goal."""
+    side = max(math.sqrt(n / DENSITY_PER_M2), ROUTE_M + 4.0)
+    centre = side / 2.0
+    start = np.array([centre - ROUTE_M / 2, centre])
+    goal = np.array([centre + ROUTE_M / 2, centre])
+    points = rng.uniform(0.0, side, size=(n, 2))
+    # Keep the start and the goal free, so every walk begins and ends where it can.
+    free = (np.linalg.norm(points - start, axis=1) > 1.0) & (
+        np.linalg.norm(points - goal, axis=1) > 1.0
+    )
+    return points[free], start, goal
 
 
 def planner_step_us(
@@ -75,7 +91,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer sizes and steps")
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
-    sizes = [10, 1_000, 100_000] if args.quick else [10, 100, 1_000, 10_000, 100_000, 1_000_000]
+    sizes = [10, 1_000, 100_000] if args.quick else list(SIZES)
     steps = 150 if args.quick else 300
     rng = np.random.default_rng(args.seed)
     print(
@@ -83,16 +99,7 @@ def main() -> None:
         f"{'steps':>6} {'python_us':>11} {'ratio':>7}"
     )
     for n in sizes:
-        side = max(math.sqrt(n / DENSITY_PER_M2), ROUTE_M + 4.0)
-        centre = side / 2.0
-        start = np.array([centre - ROUTE_M / 2, centre])
-        goal = np.array([centre + ROUTE_M / 2, centre])
-        points = rng.uniform(0.0, side, size=(n, 2))
-        # Keep the start and the goal free, so every walk begins and ends where it can.
-        free = (np.linalg.norm(points - start, axis=1) > 1.0) & (
-            np.linalg.norm(points - goal, axis=1) > 1.0
-        )
-        points = points[free]
+        points, start, goal = draw_map(rng, n)
         began = time.perf_counter()
         world = ObstacleSet.build([Primitive("cloud", points)], cell_size_m=PARAMS.g0)
         build_s = time.perf_counter() - began

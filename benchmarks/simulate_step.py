@@ -1,6 +1,7 @@
 """Time per step of `simulate.run` beside the bare `plan_step` walk it makes, on the map of
-`benchmarks/planner_step.py` (uniform points at 0.5 per square metre, one cloud, a 30 m route
-across the middle, g0 = 1 m, step 0.1 m, robot radius 0.05 m, escape on).
+`benchmarks/planner_step.py`, the same draw as its row of that size (uniform points at 0.5 per
+square metre, one cloud, a 30 m route across the middle, g0 = 1 m, step 0.1 m, robot radius
+0.05 m, escape on).
 
 `simulate.run` does per step what `plan_step` does plus its bookkeeping: the trace columns
 (force magnitudes, energies, status), the path length, and its own clearance check of every
@@ -25,32 +26,28 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from apf_companion.geometry import ObstacleSet, Primitive
+from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
 from apf_companion.planner import PlannerKind, PlannerParams, PlannerState, plan_step
 from apf_companion.scenario import Scenario
 from apf_companion.simulate import run
-from benchmarks.planner_step import DENSITY_PER_M2, PARAMS, ROUTE_M
+from benchmarks.planner_step import PARAMS, SIZES, draw_map
 
 TARGET_RATIO = 1.5
 
 
-def the_map(n: int, seed: int) -> tuple[ObstacleSet, np.ndarray, np.ndarray]:
-    """planner_step.py's map of ``n`` points (its first size drawn with ``seed``)."""
+def the_map(n: int, seed: int) -> tuple[ObstacleSet, FloatArray, FloatArray]:
+    """planner_step.py's map of ``n`` points, the same draw: its maps drawn in turn from one
+    generator seeded with ``seed`` up to this size."""
+    if n not in SIZES:
+        raise SystemExit(f"--points must be one of planner_step.py's sizes {SIZES}")
     rng = np.random.default_rng(seed)
-    side = max(math.sqrt(n / DENSITY_PER_M2), ROUTE_M + 4.0)
-    centre = side / 2.0
-    start = np.array([centre - ROUTE_M / 2, centre])
-    goal = np.array([centre + ROUTE_M / 2, centre])
-    points = rng.uniform(0.0, side, size=(n, 2))
-    free = (np.linalg.norm(points - start, axis=1) > 1.0) & (
-        np.linalg.norm(points - goal, axis=1) > 1.0
-    )
-    world = ObstacleSet.build([Primitive("cloud", points[free])], cell_size_m=PARAMS.g0)
-    return world, start, goal
+    for size in SIZES[: SIZES.index(n) + 1]:
+        points, start, goal = draw_map(rng, size)
+    return ObstacleSet.build([Primitive("cloud", points)], cell_size_m=PARAMS.g0), start, goal
 
 
 def bare_walk_s(
-    world: ObstacleSet, start: np.ndarray, goal: np.ndarray, params: PlannerParams
+    world: ObstacleSet, start: FloatArray, goal: FloatArray, params: PlannerParams
 ) -> tuple[float, int]:
     """CPU time and number of the plan_step calls along the walk simulate.run makes."""
     position, state = start, PlannerState.initial()

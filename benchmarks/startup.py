@@ -1,8 +1,9 @@
 """Start-up of `apf-companion simulate` on a tiny scene beside `python -c "import numpy, yaml"`.
 
 Both are fresh processes of this interpreter, started alternately (so that both see the same load
-on the machine) and timed from spawn to exit (what a user waits for); the best of N runs of each
-is kept (the run least disturbed by other work), and the ratio of the two bests is printed. The
+on the machine) and timed from spawn to exit (what a user waits for). Printed: the best of N runs
+of each (the runs least disturbed by other work) and the ratio of the two bests, and the median
+over the N pairs of the ratio within a pair (steadier when the load on the machine drifts). The
 scene is four points and 30 steps: what is measured is what the process loads, not the planning.
 (CPU time would not do: numpy's BLAS threads add to it whatever the process does.)
 Target (issue 11): ratio <= 1.25.
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -61,8 +63,9 @@ def _wall_s(argv: list[str], env: dict[str, str]) -> float:
     return took
 
 
-def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, float]:
-    """Best wall times (s) of the bare import and of simulate, in ``mode``."""
+def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, float, float]:
+    """Best wall times (s) of the bare import and of simulate in ``mode``, and the median ratio
+    of simulate's time to the bare import's within a pair of runs."""
     env = dict(os.environ)
     if mode == "cached":
         env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -76,10 +79,14 @@ def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, floa
         _wall_s(bare, env)
         _wall_s(simulate, env)
     best_bare = best_sim = math.inf
+    ratios: list[float] = []
     for _ in range(runs):
-        best_bare = min(best_bare, _wall_s(bare, env))
-        best_sim = min(best_sim, _wall_s(simulate, env))
-    return best_bare, best_sim
+        took_bare = _wall_s(bare, env)
+        took_sim = _wall_s(simulate, env)
+        best_bare = min(best_bare, took_bare)
+        best_sim = min(best_sim, took_sim)
+        ratios.append(took_sim / took_bare)
+    return best_bare, best_sim, statistics.median(ratios)
 
 
 def main() -> int:
@@ -88,13 +95,20 @@ def main() -> int:
     parser.add_argument("--mode", choices=("cached", "source", "both"), default="both")
     args = parser.parse_args()
     modes = ("cached", "source") if args.mode == "both" else (args.mode,)
-    print(f"{'bytecode':8} {'import numpy, yaml ms':>22} {'simulate ms':>12} {'ratio':>6}")
+    print(
+        f"{'bytecode':8} {'import numpy, yaml ms':>22} {'simulate ms':>12} {'ratio':>6} "
+        f"{'median pair ratio':>18}"
+    )
     with tempfile.TemporaryDirectory(prefix="apf-startup-") as tmp:
         scene = Path(tmp) / "startup.yaml"
         scene.write_text(SCENE, encoding="utf-8")
         for mode in modes:
-            bare, sim = measure(mode, args.runs, scene, Path(tmp) / "pycache")
-            print(f"{mode:8} {bare * 1e3:>22.1f} {sim * 1e3:>12.1f} {sim / bare:>6.2f}", flush=True)
+            bare, sim, paired = measure(mode, args.runs, scene, Path(tmp) / "pycache")
+            print(
+                f"{mode:8} {bare * 1e3:>22.1f} {sim * 1e3:>12.1f} {sim / bare:>6.2f} "
+                f"{paired:>18.2f}",
+                flush=True,
+            )
     print(f"best of {args.runs}; target ratio <= {TARGET_RATIO}")
     return 0
 
