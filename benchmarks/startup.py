@@ -1,12 +1,16 @@
 """Start-up of `apf-companion simulate` on a tiny scene beside `python -c "import numpy, yaml"`.
 
 Both are fresh processes of this interpreter, started alternately (so that both see the same load
-on the machine) and timed from spawn to exit (what a user waits for). Printed: the best of N runs
-of each (the runs least disturbed by other work) and the ratio of the two bests, and the median
-over the N pairs of the ratio within a pair (steadier when the load on the machine drifts). The
-scene is four points and 30 steps: what is measured is what the process loads, not the planning.
-(CPU time would not do: numpy's BLAS threads add to it whatever the process does.)
-Target (issue 11): ratio <= 1.25.
+on the machine), each timed two ways:
+
+- ``wall``: from spawn to exit, what a user waits for;
+- ``cpu``: user + system time of the child (the kernel's account, `os.wait4`), with numpy's BLAS
+  held to one thread (``OPENBLAS_NUM_THREADS=1``, in both) so that idle BLAS threads do not add to
+  it: the process's own work, which moves far less than wall time when others share the machine.
+
+Printed for each: the best of N runs of each command and the ratio of the two bests, and the
+median over the N pairs of the ratio within a pair. The scene is four points and 30 steps: what
+is measured is what the process loads, not the planning. Target (issue 11): ratio <= 1.25.
 
 Two settings of Python's byte-code cache, as the process would meet them:
 
@@ -22,7 +26,6 @@ Two settings of Python's byte-code cache, as the process would meet them:
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import statistics
 import subprocess
@@ -44,6 +47,7 @@ obstacles:
   - {type: point, p: [2.0, 0.8]}
   - {type: point, p: [2.5, -0.9]}
 """
+CLOCKS = ("wall", "cpu")
 
 
 def _command(scene: Path) -> list[str]:
@@ -54,18 +58,23 @@ def _command(scene: Path) -> list[str]:
     return [sys.executable, "-m", "apf_companion", "simulate", str(scene)]
 
 
-def _wall_s(argv: list[str], env: dict[str, str]) -> float:
+def _times_s(argv: list[str], env: dict[str, str]) -> dict[str, float]:
+    """Wall and CPU seconds of one run of ``argv``."""
+    cpu_env = {**env, "OPENBLAS_NUM_THREADS": "1"}
     began = time.perf_counter()
     done = subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, check=False)
-    took = time.perf_counter() - began
-    if done.returncode != 0:
-        raise SystemExit(f"{' '.join(argv)} exited {done.returncode}")
-    return took
+    wall = time.perf_counter() - began
+    child = subprocess.Popen(argv, env=cpu_env, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
+    if done.returncode != 0 or os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"{' '.join(argv)} failed")
+    return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime}
 
 
-def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, float, float]:
-    """Best wall times (s) of the bare import and of simulate in ``mode``, and the median ratio
-    of simulate's time to the bare import's within a pair of runs."""
+def measure(
+    mode: str, runs: int, scene: Path, cache: Path
+) -> dict[str, tuple[float, float, float]]:
+    """Per clock: best time (s) of the bare import, best of simulate, median ratio in a pair."""
     env = dict(os.environ)
     if mode == "cached":
         env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -76,17 +85,17 @@ def measure(mode: str, runs: int, scene: Path, cache: Path) -> tuple[float, floa
     bare = [sys.executable, "-c", "import numpy, yaml"]
     simulate = _command(scene)
     if mode == "cached":  # warm the cache
-        _wall_s(bare, env)
-        _wall_s(simulate, env)
-    best_bare = best_sim = math.inf
-    ratios: list[float] = []
-    for _ in range(runs):
-        took_bare = _wall_s(bare, env)
-        took_sim = _wall_s(simulate, env)
-        best_bare = min(best_bare, took_bare)
-        best_sim = min(best_sim, took_sim)
-        ratios.append(took_sim / took_bare)
-    return best_bare, best_sim, statistics.median(ratios)
+        _times_s(bare, env)
+        _times_s(simulate, env)
+    pairs = [(_times_s(bare, env), _times_s(simulate, env)) for _ in range(runs)]
+    return {
+        clock: (
+            min(b[clock] for b, _ in pairs),
+            min(s[clock] for _, s in pairs),
+            statistics.median(s[clock] / b[clock] for b, s in pairs),
+        )
+        for clock in CLOCKS
+    }
 
 
 def main() -> int:
@@ -96,20 +105,22 @@ def main() -> int:
     args = parser.parse_args()
     modes = ("cached", "source") if args.mode == "both" else (args.mode,)
     print(
-        f"{'bytecode':8} {'import numpy, yaml ms':>22} {'simulate ms':>12} {'ratio':>6} "
-        f"{'median pair ratio':>18}"
+        f"{'bytecode':8} {'clock':5} {'import numpy, yaml ms':>22} {'simulate ms':>12} "
+        f"{'ratio':>6} {'median pair ratio':>18}"
     )
     with tempfile.TemporaryDirectory(prefix="apf-startup-") as tmp:
         scene = Path(tmp) / "startup.yaml"
         scene.write_text(SCENE, encoding="utf-8")
         for mode in modes:
-            bare, sim, paired = measure(mode, args.runs, scene, Path(tmp) / "pycache")
-            print(
-                f"{mode:8} {bare * 1e3:>22.1f} {sim * 1e3:>12.1f} {sim / bare:>6.2f} "
-                f"{paired:>18.2f}",
-                flush=True,
-            )
-    print(f"best of {args.runs}; target ratio <= {TARGET_RATIO}")
+            for clock, (bare, sim, paired) in measure(
+                mode, args.runs, scene, Path(tmp) / "pycache"
+            ).items():
+                print(
+                    f"{mode:8} {clock:5} {bare * 1e3:>22.1f} {sim * 1e3:>12.1f} "
+                    f"{sim / bare:>6.2f} {paired:>18.2f}",
+                    flush=True,
+                )
+    print(f"best of {args.runs} (ratio: of the bests); target ratio <= {TARGET_RATIO}")
     return 0
 
 
