@@ -629,16 +629,7 @@ def _direct_step(
     normal = near_follow.normals[int(np.argmin(near_follow.distances))]
     tangent = np.zeros_like(x)
     tangent[0], tangent[1] = -normal[1], normal[0]
-    new = state._replace(
-        mode="follow",
-        hit_point=tuple(x.tolist()),
-        hit_distance_m=rho_g,
-        hit_clearance_m=float(near_follow.distances.min()),
-        loops=0,
-        follow_steps=0,
-        left_hit=False,
-        follow_standoff_m=_standoff(params),
-    )
+    new = _hit(state, x, rho_g, near_follow, params)
     # Follow the side whose way round is shorter, by a look-ahead of the follower itself (see
     # _look_ahead_side); when that ties (a symmetric wall), the side whose probe ray opens nearer
     # the goal (see _probe_side); when neither ray opens within the follow radius, the side that
@@ -650,6 +641,52 @@ def _direct_step(
         side = 1 if float(tangent @ heading) >= 0.0 else -1
     new = new._replace(follow_side=side)
     return _follow_step(x, g, obstacles, params, new, near_follow, result, leave=False)
+
+
+def _hit(
+    state: PlannerState, x: FloatArray, rho_g: float, near_follow: Any, params: PlannerParams
+) -> PlannerState:
+    """Boundary following starts at ``x`` (Bug2's hit point), ``rho_g`` from the goal."""
+    return state._replace(
+        mode="follow",
+        hit_point=tuple(x.tolist()),
+        hit_distance_m=rho_g,
+        hit_clearance_m=float(near_follow.distances.min()),
+        loops=0,
+        follow_steps=0,
+        left_hit=False,
+        follow_standoff_m=_standoff(params),
+    )
+
+
+def follow_from(
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: Obstacles,
+    params: PlannerParams,
+    side: int,
+) -> PlannerState | None:
+    """A fresh escape that follows the nearest boundary from ``position`` on ``side`` (1 or -1,
+    as ``follow_side``), whatever side the look-ahead would choose: the way round the other end
+    for a caller whose first way failed. None when no boundary is within the follow radius."""
+    x = np.asarray(position, dtype=np.float64)
+    offset = np.asarray(goal, dtype=np.float64) - x
+    near_follow = obstacles.query(x, _follow_radius(params))
+    if not len(near_follow.distances):
+        return None
+    rho_g = math.sqrt(float(offset @ offset))
+    start = PlannerState.initial()._replace(stuck_events=1, escape_from_m=rho_g)
+    return _hit(start, x, rho_g, near_follow, params)._replace(follow_side=side)
+
+
+def restarted(state: PlannerState) -> PlannerState:
+    """``state`` for a walker moved to a new point by its caller (a carrot restarted at the
+    vehicle): a boundary follower's loop detection starts afresh, so that the jump, which may
+    land next to the hit point, is not read as a loop round the obstacle (each such loop halves
+    the standoff, and the second ends the escape as blocked)."""
+    if state.mode != "follow" or not state.left_hit:
+        return state
+    return state._replace(left_hit=False)
 
 
 def _look_ahead_side(

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from apf_companion.geometry import FloatArray, Nearest, ObstacleSet
-from apf_companion.planner import PlannerParams, PlannerState, plan_step
+from apf_companion.planner import PlannerParams, PlannerState, follow_from, plan_step, restarted
 
 State = Literal[
     "waiting_for_vehicle",
@@ -41,6 +41,10 @@ YawMode = Literal["hold", "travel"]
 # Planner steps looked ahead per tick at the most; with the default 0.1 m step that is 4 m, more
 # than the stopping distance at any speed a multicopter companion should command.
 _MAX_LOOKAHEAD_STEPS = 40
+# The ways tried, in this order, when the planner finds no safe step in free space (_replan):
+# its verdict may come from a state that no longer fits the vehicle (a follower that took the
+# carrot's restarts for loops, a pinch it cannot pass), so it is not taken as the last word.
+REPLAN_WAYS = ("a fresh plan", "a back-off", "the other side")
 
 
 @dataclass(frozen=True)
@@ -145,6 +149,13 @@ class ServiceState:
     planner: PlannerState = field(default_factory=PlannerState.initial)
     carrot: FloatArray | None = None  # the planner's own point, walked ahead of the vehicle
     stuck_events: int = 0
+    # Re-planning after "no safe step" (see _replan): the ways tried since the vehicle last made
+    # progress, the distance to the goal that progress is measured from, the side the planner
+    # was following when the first way was taken, and the clearance a back-off climbs to.
+    replans: int = 0
+    replan_from_m: float = math.inf
+    replan_side: int = 1
+    backoff_to_m: float | None = None
     state: State = "waiting_for_vehicle"
     reason: str | None = None
     last_planner_status: str | None = None
@@ -179,6 +190,9 @@ def set_waypoints(
         active_goal=None,
         planner=PlannerState.initial(),
         carrot=None,
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
     )
     return new, None
 
@@ -191,7 +205,15 @@ def cancel(state: ServiceState) -> ServiceState:
 def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:
     """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
     point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
-    return replace(state, takeoff_point=point, planner=PlannerState.initial(), carrot=None)
+    return replace(
+        state,
+        takeoff_point=point,
+        planner=PlannerState.initial(),
+        carrot=None,
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
+    )
 
 
 def stop_point(
@@ -297,7 +319,89 @@ def tick(
             return _hold(held, "reached", "goal reached", nearest_m, goal, settings, None)
         goal = next_goal
 
+    if state.backoff_to_m is not None:
+        if nearest_m < state.backoff_to_m:
+            backing = _back_away(
+                state, position, obstacles, nearest_m, goal, settings, clear_to_m=state.backoff_to_m
+            )
+            if backing[0].velocity is not None:
+                reason = f"re-planning after no safe step: {backing[0].reason}"
+                decision = replace(backing[0], reason=reason)
+                return decision, replace(backing[1], reason=reason)
+        # Out at the clearance (or no farther to go): plan afresh from here.
+        state = replace(state, backoff_to_m=None, planner=PlannerState.initial(), carrot=None)
     return _navigate(state, position, vehicle, obstacles, nearest_m, goal, settings)
+
+
+def _replan(
+    state: ServiceState,
+    position: FloatArray,
+    vehicle: VehicleInput,
+    obstacles: ObstacleSet,
+    nearest_m: float,
+    goal: FloatArray,
+    settings: ServiceSettings,
+) -> tuple[Decision, ServiceState]:
+    """The planner found no safe step: try the next of REPLAN_WAYS, or hold for good once every
+    one has failed since the vehicle last made progress (see _navigate).
+
+    - a fresh plan: a new planner state from the vehicle's position (the old one's verdict may
+      rest on a path the vehicle never flew);
+    - a back-off: straight away from the nearest surfaces to the planner's clearance plus g0,
+      at the back-away speed, then a fresh plan from there (its view of the way round is wider);
+    - the other side: boundary following from here on the side the planner was not following.
+
+    The count only goes back to zero when the vehicle has come g0 closer to the goal than where
+    this series began, and that distance only shrinks, so a re-plan loop that never gets there
+    ends in the hold, after at most len(REPLAN_WAYS) tries per g0 of progress.
+    """
+    latch = (position, vehicle.velocity, vehicle.yaw_rad)
+    params = settings.planner
+    tried = state.replans
+    if tried >= len(REPLAN_WAYS):
+        reason = f"no safe step: every way tried ({', '.join(REPLAN_WAYS)})"
+        return _hold(
+            replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
+        )
+    to_goal_m = float(np.linalg.norm(goal - position))
+    side = state.replan_side
+    if tried == 0:
+        side = state.planner.follow_side if state.planner.mode == "follow" else 1
+    way = REPLAN_WAYS[tried]
+    fresh = replace(
+        state,
+        replans=tried + 1,
+        replan_from_m=min(state.replan_from_m, to_goal_m) if tried == 0 else state.replan_from_m,
+        replan_side=side,
+        planner=PlannerState.initial(),
+        carrot=None,
+    )
+    if way == "a back-off":
+        clear_to_m = params.robot_radius_m + params.g0
+        backed = replace(fresh, backoff_to_m=clear_to_m)
+        if nearest_m < clear_to_m:
+            backing = _back_away(
+                backed, position, obstacles, nearest_m, goal, settings, clear_to_m=clear_to_m
+            )
+            if backing[0].velocity is not None:
+                reason = f"re-planning after no safe step: {backing[0].reason}"
+                return replace(backing[0], reason=reason), replace(backing[1], reason=reason)
+        # Nowhere to back off to: that way has failed, take the next.
+        return _replan(
+            replace(fresh, backoff_to_m=None),
+            position,
+            vehicle,
+            obstacles,
+            nearest_m,
+            goal,
+            settings,
+        )
+    if way == "the other side":
+        follow = follow_from(position, goal, obstacles, params, -side)
+        if follow is None:
+            return _replan(fresh, position, vehicle, obstacles, nearest_m, goal, settings)
+        fresh = replace(fresh, planner=follow)
+    return _navigate(fresh, position, vehicle, obstacles, nearest_m, goal, settings, way)
 
 
 def _navigate(
@@ -308,6 +412,7 @@ def _navigate(
     nearest_m: float,
     goal: FloatArray,
     settings: ServiceSettings,
+    replanning: str | None = None,
 ) -> tuple[Decision, ServiceState]:
     """Walk the planner's carrot ahead of the vehicle and command it.
 
@@ -318,9 +423,15 @@ def _navigate(
     never where the straight line from the vehicle to it would pass too close to an obstacle. A
     vehicle that falls far behind, or a carrot cut off by a new obstacle, restarts it from the
     vehicle's position.
+
+    "No safe step" is re-planned (`_replan`) rather than held; ``replanning`` names the way
+    this call tries, for the status.
     """
     latch = (position, vehicle.velocity, vehicle.yaw_rad)
     params = settings.planner
+    if state.replans and float(np.linalg.norm(goal - position)) < state.replan_from_m - params.g0:
+        # Progress since the last "no safe step": every way may be tried again at the next one.
+        state = replace(state, replans=0)
     reach_m = max(params.step, settings.max_speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
     carrot = state.carrot
     if (
@@ -329,7 +440,10 @@ def _navigate(
         or obstacles.segment_clearance(position, carrot) < settings.keep_out_m
     ):
         carrot = position.copy()
-    planner = state.planner
+        # The walker jumps to the vehicle: not a path its boundary follower walked.
+        planner = restarted(state.planner)
+    else:
+        planner = state.planner
     status = "moving"
     for _ in range(_MAX_LOOKAHEAD_STEPS):
         if float(np.linalg.norm(carrot - position)) >= reach_m or status == "reached":
@@ -366,9 +480,16 @@ def _navigate(
             )
             if backing[0].velocity is not None:
                 return backing
-        reason = "no safe step" if status == "blocked" else "planner stalled in a local minimum"
+        if status == "blocked":
+            return _replan(state, position, vehicle, obstacles, nearest_m, goal, settings)
         return _hold(
-            replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
+            replace(state, carrot=None),
+            "holding",
+            "planner stalled in a local minimum",
+            nearest_m,
+            goal,
+            settings,
+            latch,
         )
     if obstacles.segment_clearance(position, carrot) < settings.robot_radius_m:
         return _hold(
@@ -417,6 +538,8 @@ def _navigate(
         yaw = _yaw_hold(state, latch)
     state = replace(state, hold_point=None, hold_yaw_rad=yaw, state="navigating")
     note = "escaping a local minimum" if status == "escaping" else None
+    if replanning is not None:
+        note = f"re-planning after no safe step: {replanning}"
     decision = Decision("navigating", note, carrot, velocity, yaw, status, nearest_m, goal)
     return decision, replace(state, reason=note)
 
@@ -524,9 +647,24 @@ def _resolved(waypoint: FloatArray, position: FloatArray, settings: ServiceSetti
 
 def _advance(state: ServiceState) -> ServiceState:
     if state.takeoff_point is not None:
-        return replace(state, takeoff_point=None, planner=PlannerState.initial(), carrot=None)
+        return replace(
+            state,
+            takeoff_point=None,
+            planner=PlannerState.initial(),
+            carrot=None,
+            replans=0,
+            replan_from_m=math.inf,
+            backoff_to_m=None,
+        )
     return replace(
-        state, index=state.index + 1, active_goal=None, planner=PlannerState.initial(), carrot=None
+        state,
+        index=state.index + 1,
+        active_goal=None,
+        planner=PlannerState.initial(),
+        carrot=None,
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
     )
 
 
