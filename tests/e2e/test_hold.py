@@ -31,15 +31,17 @@ CAMPAIGN_SPEEDUP = 3.0
 
 @pytest.mark.slow
 def test_issue_world_px4_reaches_the_goal(tmp_path: Path) -> None:
-    """The issue's mission on the PX4-flavour stub, in real time: reached, no collision."""
+    """The issue's mission on the PX4-flavour stub, in real time: reached, no collision. (On
+    this machine this world was reached before the fix too; the seeded layouts below were not.)"""
     outcome = fly(ISSUE_LAYOUT, "px4", 1.0, tmp_path)
     assert outcome.reached, outcome.detail
     assert not outcome.collided
 
 
-# Layouts whose pure-service flight held for good before the fix (tests/unit/test_replan.py).
+# Layouts 3 and 8 held for good on the PX4-flavour stub before the fix (3 of the campaign's first
+# 10 layouts did, at this speed-up); 6 is flown by the ArduPilot flavour.
 @pytest.mark.slow
-@pytest.mark.parametrize(("seed", "flavor"), [(2, "px4"), (5, "ardupilot")])
+@pytest.mark.parametrize(("seed", "flavor"), [(3, "px4"), (8, "px4"), (6, "ardupilot")])
 def test_campaign_layout_reaches_the_goal(tmp_path: Path, seed: int, flavor: str) -> None:
     """A seeded hold-campaign layout on the stub: reached, no collision."""
     layout = draw_layout(seed)
