@@ -403,12 +403,14 @@ class TestHolds:
         assert d.state == "navigating" and d.velocity is not None
 
     def test_planner_blocked_holds(self) -> None:
-        """Boxed in with no safe step (every step would cross the keep-out): holding, no motion."""
+        """Boxed in with no safe step (every step would cross the keep-out): every re-planning
+        way fails at once, so it holds, no motion, saying so."""
         half = SETTINGS.keep_out_m + 0.01
         box = [[-half, -half], [half, -half], [half, half], [-half, half], [-half, -half]]
         world = obstacles(Primitive("polyline", np.array(box, dtype=np.float64)))
         d, _ = run(vehicle(velocity=None), with_goal((10.0, 0.0, ALT)), world)
-        assert (d.state, d.reason) == ("holding", "no safe step")
+        ways = "a fresh plan, a back-off, the other side"
+        assert (d.state, d.reason) == ("holding", f"no safe step: every way tried ({ways})")
         assert_hold_at(d, vec(0.0, 0.0, ALT))
 
     def test_geofence_polygon_holds(self) -> None:
