@@ -156,6 +156,7 @@ class ServiceState:
     replan_from_m: float = math.inf
     replan_side: int = 1
     backoff_to_m: float | None = None
+    backoff_from: FloatArray | None = None  # where the back-off began
     state: State = "waiting_for_vehicle"
     reason: str | None = None
     last_planner_status: str | None = None
@@ -320,7 +321,14 @@ def tick(
         goal = next_goal
 
     if state.backoff_to_m is not None:
-        if nearest_m < state.backoff_to_m:
+        # The back-off goes no farther than from the keep-out to its clearance: between two
+        # surfaces closer than that it would otherwise wander along them for ever.
+        moved_m = (
+            0.0
+            if state.backoff_from is None
+            else float(np.linalg.norm(position - state.backoff_from))
+        )
+        if nearest_m < state.backoff_to_m and moved_m < state.backoff_to_m - settings.keep_out_m:
             backing = _back_away(
                 state, position, obstacles, nearest_m, goal, settings, clear_to_m=state.backoff_to_m
             )
@@ -378,7 +386,7 @@ def _replan(
     )
     if way == "a back-off":
         clear_to_m = params.robot_radius_m + params.g0
-        backed = replace(fresh, backoff_to_m=clear_to_m)
+        backed = replace(fresh, backoff_to_m=clear_to_m, backoff_from=position.copy())
         if nearest_m < clear_to_m:
             backing = _back_away(
                 backed, position, obstacles, nearest_m, goal, settings, clear_to_m=clear_to_m

@@ -207,3 +207,27 @@ def test_boxed_in_every_way_fails_in_one_tick() -> None:
     assert error is None
     decision, _ = service.tick(_at(np.array([0.0, 0.0, ALT])), world, None, state, SETTINGS)
     assert decision.state == "holding" and "every way tried" in str(decision.reason)
+
+
+def test_the_back_off_moves_away_then_plans_afresh() -> None:
+    """When a fresh plan has not helped, the next way backs straight off the wall to the
+    planner's clearance plus g0, then plans afresh from there."""
+    world = ObstacleSet.build([ISSUE_WORLD[0]], cell_size_m=1.0)
+    x = np.array([4.64, 1.51, ALT])
+    goal = np.array([18.0, 1.0, ALT])
+    to_goal_m = float(np.linalg.norm(goal - x))
+    state = service.replace(_blocked_state(x, goal, world), replans=1, replan_from_m=to_goal_m)
+    clear_to_m = SETTINGS.planner.robot_radius_m + SETTINGS.planner.g0
+    backed = 0
+    for _ in range(200):
+        decision, state = service.tick(_at(x), world, None, state, SETTINGS)
+        if "backing away" not in str(decision.reason):
+            break
+        assert decision.velocity is not None and decision.velocity[0] < 0.0
+        x = x + decision.velocity * DT_S
+        backed += 1
+    else:
+        pytest.fail("the back-off never ended")
+    assert backed > 0 and world.distance(x) >= clear_to_m - 0.05
+    assert decision.state == "navigating" and decision.velocity is not None
+    assert state.backoff_to_m is None and state.replans == 2
