@@ -540,6 +540,8 @@ velocities = st.tuples(speeds, speeds, st.floats(-1.0, 1.0))
 PROPERTY_SETTINGS = settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
+# Of PROPERTY_SETTINGS' 150 examples, at least this many must reach the branch under test.
+NAVIGATED_FLOOR = 100
 
 
 def _prepared(
@@ -601,69 +603,84 @@ class TestProperties:
             if not math.isinf(heartbeat_age):
                 assert after.hold_point is None
 
-    @PROPERTY_SETTINGS
-    @given(world=worlds, goal=positions, position=positions, velocity=velocities)
-    def test_navigating_setpoint_is_safe_and_near(
-        self,
-        world: ObstacleSet,
-        goal: tuple[float, float, float],
-        position: tuple[float, float, float],
-        velocity: tuple[float, float, float],
-    ) -> None:
+    def test_navigating_setpoint_is_safe_and_near(self) -> None:
         """From fresh data, a navigating setpoint's straight segment from the position keeps the
         robot radius from every surface and lies within the stopping distance from full speed
         plus one planner step; its feed-forward closes on no obstacle faster than it can stop
-        before the keep-out; a back-away setpoint gains clearance and loses none elsewhere."""
-        state, error = set_waypoints(ServiceState(), (vec(*goal),), world, SETTINGS.keep_out_m)
-        assume(error is None)
-        p = vec(*position)
-        d, _ = run(vehicle(position=position, velocity=velocity), state, world)
-        nearest = world.distance(p)
-        if d.planner_status == "backing_away":
-            assert d.setpoint is not None and world.distance(d.setpoint) > nearest
-            assert world.segment_clearance(p, d.setpoint) >= nearest - 1e-9
-            return
-        if d.state != "navigating":
-            return
-        assert d.setpoint is not None and d.velocity is not None
-        assert world.segment_clearance(p, d.setpoint) >= SETTINGS.robot_radius_m
-        accel = SETTINGS.max_accel_m_s2
-        stopping = SETTINGS.max_speed_m_s**2 / (2 * accel)
-        ahead = float(np.linalg.norm(d.setpoint - p))
-        assert ahead <= max(stopping, SETTINGS.planner.step) + SETTINGS.planner.step + 1e-9
-        assert float(np.linalg.norm(d.velocity)) <= SETTINGS.max_speed_m_s + 1e-9
-        near = world.query(p, SETTINGS.keep_out_m + stopping)
-        closing = -(near.normals @ d.velocity)
-        room = np.maximum(near.distances - SETTINGS.keep_out_m, 0.0)
-        assert np.all(closing <= np.sqrt(2 * accel * room) + 1e-9)
+        before the keep-out; a back-away setpoint gains clearance and loses none elsewhere.
+        Most examples navigate (a service that always holds would prove nothing here)."""
+        outcomes: list[str] = []
 
-    @PROPERTY_SETTINGS
-    @given(
-        world=worlds,
-        goal=positions,
-        position=positions,
-        jump=st.tuples(*[st.floats(-1.5, 1.5)] * 3),
-    )
-    def test_setpoint_stays_near_a_vehicle_that_lags_or_jumps(
-        self,
-        world: ObstacleSet,
-        goal: tuple[float, float, float],
-        position: tuple[float, float, float],
-        jump: tuple[float, float, float],
-    ) -> None:
+        @PROPERTY_SETTINGS
+        @given(world=worlds, goal=positions, position=positions, velocity=velocities)
+        def navigating_setpoint(
+            world: ObstacleSet,
+            goal: tuple[float, float, float],
+            position: tuple[float, float, float],
+            velocity: tuple[float, float, float],
+        ) -> None:
+            state, error = set_waypoints(ServiceState(), (vec(*goal),), world, SETTINGS.keep_out_m)
+            assume(error is None)
+            p = vec(*position)
+            d, _ = run(vehicle(position=position, velocity=velocity), state, world)
+            nearest = world.distance(p)
+            if d.planner_status == "backing_away":
+                assert d.setpoint is not None and world.distance(d.setpoint) > nearest
+                assert world.segment_clearance(p, d.setpoint) >= nearest - 1e-9
+                outcomes.append("backing_away")
+                return
+            assume(d.state == "navigating")
+            outcomes.append("navigating")
+            assert d.setpoint is not None and d.velocity is not None
+            assert world.segment_clearance(p, d.setpoint) >= SETTINGS.robot_radius_m
+            accel = SETTINGS.max_accel_m_s2
+            stopping = SETTINGS.max_speed_m_s**2 / (2 * accel)
+            ahead = float(np.linalg.norm(d.setpoint - p))
+            assert ahead <= max(stopping, SETTINGS.planner.step) + SETTINGS.planner.step + 1e-9
+            assert float(np.linalg.norm(d.velocity)) <= SETTINGS.max_speed_m_s + 1e-9
+            near = world.query(p, SETTINGS.keep_out_m + stopping)
+            closing = -(near.normals @ d.velocity)
+            room = np.maximum(near.distances - SETTINGS.keep_out_m, 0.0)
+            assert np.all(closing <= np.sqrt(2 * accel * room) + 1e-9)
+
+        navigating_setpoint()
+        # assume() lets Hypothesis give up on a property that filters almost everything; the
+        # floor makes a mostly-holding service fail too.
+        assert outcomes.count("navigating") >= NAVIGATED_FLOOR, outcomes
+
+    def test_setpoint_stays_near_a_vehicle_that_lags_or_jumps(self) -> None:
         """A tick after navigating, with the vehicle somewhere else (it lagged, or the estimate
         jumped), the setpoint is again within the stopping distance plus one step of where the
-        vehicle is now, on a straight segment that keeps the robot radius."""
-        state, error = set_waypoints(ServiceState(), (vec(*goal),), world, SETTINGS.keep_out_m)
-        assume(error is None)
-        first, state = run(vehicle(position=position), state, world)
-        assume(first.state == "navigating")
-        now = vec(*position) + vec(*jump)
-        d, _ = run(vehicle(position=tuple(now.tolist())), state, world)
-        if d.state != "navigating" or d.planner_status == "backing_away":
-            return
-        assert d.setpoint is not None
-        stopping = SETTINGS.max_speed_m_s**2 / (2 * SETTINGS.max_accel_m_s2)
-        ahead = float(np.linalg.norm(d.setpoint - now))
-        assert ahead <= max(stopping, SETTINGS.planner.step) + SETTINGS.planner.step + 1e-9
-        assert world.segment_clearance(now, d.setpoint) >= SETTINGS.robot_radius_m
+        vehicle is now, on a straight segment that keeps the robot radius. Most examples
+        navigate on both ticks."""
+        navigated: list[bool] = []
+
+        @PROPERTY_SETTINGS
+        @given(
+            world=worlds,
+            goal=positions,
+            position=positions,
+            jump=st.tuples(*[st.floats(-1.5, 1.5)] * 3),
+        )
+        def lag_or_jump(
+            world: ObstacleSet,
+            goal: tuple[float, float, float],
+            position: tuple[float, float, float],
+            jump: tuple[float, float, float],
+        ) -> None:
+            state, error = set_waypoints(ServiceState(), (vec(*goal),), world, SETTINGS.keep_out_m)
+            assume(error is None)
+            first, state = run(vehicle(position=position), state, world)
+            assume(first.state == "navigating")
+            now = vec(*position) + vec(*jump)
+            d, _ = run(vehicle(position=tuple(now.tolist())), state, world)
+            assume(d.state == "navigating" and d.planner_status != "backing_away")
+            navigated.append(True)
+            assert d.setpoint is not None
+            stopping = SETTINGS.max_speed_m_s**2 / (2 * SETTINGS.max_accel_m_s2)
+            ahead = float(np.linalg.norm(d.setpoint - now))
+            assert ahead <= max(stopping, SETTINGS.planner.step) + SETTINGS.planner.step + 1e-9
+            assert world.segment_clearance(now, d.setpoint) >= SETTINGS.robot_radius_m
+
+        lag_or_jump()
+        assert len(navigated) >= NAVIGATED_FLOOR, len(navigated)
