@@ -382,6 +382,9 @@ class MavlinkEndpoint:
         self.interval_s = dict(self._default_interval_s)
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self.interval_s}
         self.setpoint_outcomes: dict[str, int] = {}
+        # SET_POSITION_TARGET_LOCAL_NED handled since the last drain, for the log: a flight is
+        # judged by what the vehicle was told and when, not by the sender's word.
+        self.handled_setpoints: list[tuple[float, Setpoint, str]] = []
         self._after_ack: list[Any] = []
         # The parameters whose behaviour the stub implements, by the autopilot's names.
         if autopilot.flavor == "ardupilot":
@@ -453,6 +456,7 @@ class MavlinkEndpoint:
             )
             outcome = self.autopilot.setpoint(now, sp, state)
             self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
+            self.handled_setpoints.append((now, sp, outcome))
 
     def _send_param(self, index: int, addr: tuple[str, int]) -> None:
         name, value = list(self.params.items())[index]

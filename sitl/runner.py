@@ -361,6 +361,19 @@ class Sitl:
             for ev in events:
                 self._write({"t": round(ev.t, 6), "event": ev.kind, **ev.details})
                 log.info("t=%.2f %s %s", ev.t, ev.kind, ev.details)
+            handled, endpoint.handled_setpoints = endpoint.handled_setpoints, []
+            for at, sp, outcome in handled:
+                self._write(
+                    {
+                        "t": round(at, 6),
+                        "event": "setpoint",
+                        "type_mask": sp.type_mask,
+                        "frame": sp.frame,
+                        "target": list(sp.position),
+                        "target_velocity": list(sp.velocity),
+                        "outcome": outcome,
+                    }
+                )
             if entered:
                 log.warning(
                     "t=%.2f collision at %s (clearance %.3f m)", t, state.position, clearance
