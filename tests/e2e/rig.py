@@ -252,6 +252,11 @@ class Rig:
         lines = self.sitl_options.log_path.read_text(encoding="utf-8").splitlines()
         return [json.loads(line) for line in lines if line.strip()]
 
+    def setpoint_events(self) -> list[dict[str, Any]]:
+        """Every SET_POSITION_TARGET_LOCAL_NED the stub handled, in order, as its log has them:
+        simulated ``t``, ``type_mask``, ``target``, ``target_velocity``, ``outcome``."""
+        return [line for line in self.sitl_log() if line.get("event") == "setpoint"]
+
     # --- Zenoh, as the operator and as a feed --------------------------------------------------
 
     def put(self, key: str, payload: bytes, encoding: str = "application/json") -> None:
@@ -277,6 +282,24 @@ class Rig:
 
     def wait_state(self, state: str, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
         return self.wait_status(lambda s: s["state"] == state, f"state {state}", timeout_s)
+
+
+# POSITION_TARGET_TYPEMASK bits (common.xml): a set bit means "ignore this field".
+MASK_IGNORE_POSITION = 0x0007
+MASK_IGNORE_VELOCITY = 0x0038
+
+
+def is_hold(setpoint_event: dict[str, Any]) -> bool:
+    """A logged setpoint that carries a position and no velocity (a hold, whatever its yaw)."""
+    mask = int(setpoint_event["type_mask"])
+    return not mask & MASK_IGNORE_POSITION and mask & MASK_IGNORE_VELOCITY == MASK_IGNORE_VELOCITY
+
+
+def is_motion(setpoint_event: dict[str, Any]) -> bool:
+    """A logged setpoint with a velocity the vehicle followed (motion, not a hold)."""
+    mask = int(setpoint_event["type_mask"])
+    followed = setpoint_event["outcome"] == "followed"
+    return followed and mask & MASK_IGNORE_VELOCITY != MASK_IGNORE_VELOCITY
 
 
 @dataclass(frozen=True)

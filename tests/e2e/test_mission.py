@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sitl.runner import Truth
-from tests.e2e.rig import NotifySocket, rig
+from tests.e2e.rig import NotifySocket, is_hold, rig
 
 WAYPOINTS = ([2.0, 0.0], [2.0, 2.0])
 ALTITUDE_M = 2.0  # the rig's takeoff altitude: 2-D waypoints are flown there
@@ -30,6 +30,8 @@ SECOND_GOAL = [3.0, 7.0, -ALTITUDE_M]  # cancelled before the vehicle gets there
 LAST_GOAL = [3.0, 0.0, -ALTITUDE_M]  # SIGTERM on the way
 WATCHDOG_USEC = 1_000_000  # WATCHDOG=1 expected every 0.25 s
 GUIDED_TIMEOUT_S = 3.0  # ArduPilot's GUID_TIMEOUT: a velocity target older than this is dropped
+MAX_ACCEL_M_S2 = 3.0  # control.max_accel_m_s2 of the rig's config: the stop point's braking
+STOP_S = 2.0  # from at most 3 m/s at 3 m/s^2 to rest, and settled
 
 
 @dataclass
@@ -45,9 +47,8 @@ class Flight:
     first_goal_seen: dict[str, Any]  # the status on the way to FIRST_GOAL, just before replacing
     after_cancel: Truth  # the stub's truth a while after the cancel
     at_sigterm: Truth
-    after_sigterm: Truth  # GUIDED_TIMEOUT_S and more after SIGTERM
-    setpoints_at_exit: int
-    setpoints_later: int
+    at_exit: Truth  # the stub's truth once the process had exited
+    after_sigterm: Truth  # STOP_S + GUIDED_TIMEOUT_S and more of simulated time after the exit
 
 
 def _near(a: Any, b: Any, tol: float) -> bool:
@@ -102,10 +103,13 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
             assert r.process is not None
             r.process.send_signal(signal.SIGTERM)
             exit_code = r.wait_process()
-            setpoints_at_exit = r.setpoints_received()
-            time.sleep(GUIDED_TIMEOUT_S + 1.0)
+            at_exit = r.sitl.truth()
+            # Judged in simulated time: the stub's clock, whatever this machine's load.
+            deadline = time.monotonic() + 30.0
+            while r.sitl.truth().t < at_exit.t + STOP_S + GUIDED_TIMEOUT_S + 0.5:
+                assert time.monotonic() < deadline, "the stub's clock stalled"
+                time.sleep(0.1)
             after_sigterm = r.sitl.truth()
-            setpoints_later = r.setpoints_received()
             time.sleep(0.3)  # the notify socket's reader takes the last datagram
             yield Flight(
                 statuses=r.status.all(),
@@ -117,9 +121,8 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
                 first_goal_seen=first_goal_seen,
                 after_cancel=after_cancel,
                 at_sigterm=at_sigterm,
+                at_exit=at_exit,
                 after_sigterm=after_sigterm,
-                setpoints_at_exit=setpoints_at_exit,
-                setpoints_later=setpoints_later,
             )
         finally:
             notify.close()
@@ -171,23 +174,60 @@ def test_cancel_holds_short_of_the_goal(flight: Flight) -> None:
     assert truth.position[1] > 4.0
 
 
+def _setpoints(flight: Flight) -> list[dict[str, Any]]:
+    return [e for e in flight.sitl_log if e.get("event") == "setpoint"]
+
+
+def _final_hold(flight: Flight) -> dict[str, Any]:
+    """The stub's record of the last setpoint it was sent."""
+    setpoints = _setpoints(flight)
+    assert setpoints, "the stub logged no setpoints"
+    return setpoints[-1]
+
+
+def _stop_point(ticks: list[dict[str, Any]], t: float) -> tuple[Any, float]:
+    """Where the vehicle (by the stub's log at simulated time ``t``) comes to rest braking at the
+    rig's deceleration, p + v|v| / 2a, and its speed then."""
+    then = min(ticks, key=lambda tick: abs(tick["t"] - t))
+    speed = float(np.linalg.norm(then["velocity"]))
+    factor = speed / (2 * MAX_ACCEL_M_S2)
+    return np.add(then["position"], np.multiply(then["velocity"], factor)), speed
+
+
 def test_sigterm_exits_0_after_stopping_the_stream(flight: Flight) -> None:
-    """SIGTERM ends `apf-companion run` with exit code 0, and no setpoint reaches the vehicle
-    after it has exited."""
+    """SIGTERM ends `apf-companion run` with exit code 0; the last setpoint the vehicle gets is
+    one position-only hold at its stop point as it was then (its own truth, p + v|v| / 2a), the
+    only setpoint there since the signal (the others are the planner's carrots, ahead of it);
+    nothing reaches it after the process has exited."""
     assert flight.exit_code == 0, "\n".join(flight.output[-20:])
-    assert flight.setpoints_later == flight.setpoints_at_exit
+    ticks = _ticks(flight)
+    after_signal = [e for e in _setpoints(flight) if e["t"] >= flight.at_sigterm.t]
+    at_stop = [e for e in after_signal if _near(e["target"], _stop_point(ticks, e["t"])[0], 0.3)]
+    assert len(at_stop) == 1, (at_stop, after_signal)
+    last = _final_hold(flight)
+    assert last is at_stop[0] and is_hold(last) and last["outcome"] == "followed"
+    assert _stop_point(ticks, last["t"])[1] > 1.0  # it was still flying when the hold arrived
+    # The process had exited by at_exit; a datagram in flight is handled within a tick or two.
+    assert last["t"] <= flight.at_exit.t + 0.1, (last, flight.at_exit.t)
     assert any("final hold" in line for line in flight.output)
 
 
 def test_sigterm_leaves_the_vehicle_holding_where_it_was(flight: Flight) -> None:
-    """The last setpoint is a position-only hold near the vehicle: it stops within its braking
-    distance and stays, and ArduPilot's velocity-target timeout never fires (no velocity target
-    was left behind)."""
+    """The last setpoint is a position-only hold ahead of the vehicle by its braking distance:
+    the vehicle stops there and stays, by its own log, for more than ArduPilot's velocity-target
+    timeout of simulated time, in GUIDED and armed."""
     before, after = flight.at_sigterm, flight.after_sigterm
     assert float(np.linalg.norm(before.velocity)) > 1.0  # it was flying when told to stop
     assert float(np.linalg.norm(after.velocity)) < 0.1
-    assert _near(after.position, before.position, 2.5)
-    assert not _near(after.position[:2], LAST_GOAL[:2], 1.0)
+    last = _final_hold(flight)
+    assert is_hold(last)
+    # where it was: its stop point when the hold arrived (not a carrot ahead, not the goal)
+    assert _near(last["target"], _stop_point(_ticks(flight), last["t"])[0], 0.3), last
+    assert not _near(last["target"][:2], LAST_GOAL[:2], 1.0)
+    stopped_by = last["t"] + 2.0  # from at most 3 m/s at 3 m/s^2, and settled
+    assert after.t - stopped_by > GUIDED_TIMEOUT_S
+    still = [t for t in _ticks(flight) if t["t"] >= stopped_by]
+    assert still and all(_near(t["position"], last["target"], 0.15) for t in still), still[-1]
     timeouts = [e for e in flight.sitl_log if e.get("event") == "guided_timeout"]
     assert timeouts == []
     assert after.mode == "GUIDED" and after.armed
