@@ -76,7 +76,7 @@ class StatusLog:
 
 class NotifySocket:
     """A unix datagram socket bound to a path, listening as systemd does on ``NOTIFY_SOCKET``;
-    every datagram's ``KEY=VALUE`` lines are kept in order of arrival."""
+    every datagram's ``KEY=VALUE`` lines are kept in order of arrival, with when they came."""
 
     def __init__(self, directory: Path) -> None:
         # A short path: unix socket addresses are limited to 107 bytes.
@@ -85,6 +85,7 @@ class NotifySocket:
         self._sock.bind(self.path)
         self._sock.settimeout(0.2)
         self._lines: list[str] = []
+        self._arrivals: list[tuple[float, str]] = []  # (monotonic s, line)
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._receive, name="notify", daemon=True)
@@ -98,12 +99,20 @@ class NotifySocket:
                 continue
             except OSError:
                 return
+            at = time.monotonic()
             with self._lock:
-                self._lines.extend(data.decode("utf-8").split("\n"))
+                lines = data.decode("utf-8").split("\n")
+                self._lines.extend(lines)
+                self._arrivals.extend((at, line) for line in lines)
 
     def lines(self) -> list[str]:
         with self._lock:
             return list(self._lines)
+
+    def arrivals(self) -> list[tuple[float, str]]:
+        """Every line with the monotonic time its datagram arrived."""
+        with self._lock:
+            return list(self._arrivals)
 
     def wait_line(self, line: str, timeout_s: float = TIMEOUT_S) -> None:
         """Until ``line`` has arrived (exactly, as one line of a datagram)."""

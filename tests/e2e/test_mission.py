@@ -41,6 +41,7 @@ class Flight:
     statuses: list[dict[str, Any]]
     sitl_log: list[dict[str, Any]]
     notify_lines: list[str]
+    notify_arrivals: list[tuple[float, str]]
     output: list[str]
     exit_code: int
     at_wp2: dict[str, Any]  # the status that said the last waypoint was reached
@@ -115,6 +116,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
                 statuses=r.status.all(),
                 sitl_log=r.sitl_log(),
                 notify_lines=notify.lines(),
+                notify_arrivals=notify.arrivals(),
                 output=list(r.process_output),
                 exit_code=exit_code,
                 at_wp2=at_wp2,
@@ -235,15 +237,17 @@ def test_sigterm_leaves_the_vehicle_holding_where_it_was(flight: Flight) -> None
 
 def test_notify_socket_protocol(flight: Flight) -> None:
     """The daemon speaks sd_notify: READY=1 first, STATUS= with each state, WATCHDOG=1 from the
-    loop throughout the flight (WATCHDOG_PID is its own pid), STOPPING=1 last."""
+    loop throughout the flight, never a watchdog interval apart (WATCHDOG_PID is its own pid),
+    STOPPING=1 last."""
     lines = flight.notify_lines
     assert lines[0] == "READY=1"
     statuses = [line for line in lines if line.startswith("STATUS=")]
     assert "STATUS=holding: cancelled by the operator" in statuses
     assert any(line.startswith("STATUS=navigating") for line in statuses)
     assert any(line.startswith("STATUS=reached") for line in statuses)
-    uptime_s = flight.statuses[-1]["uptime"]
-    watchdogs = lines.count("WATCHDOG=1")
-    # Every quarter of the 1 s interval: the whole flight, not only its start.
-    assert watchdogs >= 2.0 * uptime_s
+    # systemd's own test: never WATCHDOG_USEC without a WATCHDOG=1, from READY=1 to STOPPING=1
+    # (the daemon sends every quarter of it, so a loaded machine has room).
+    stamps = [at for at, line in flight.notify_arrivals if line in ("READY=1", "WATCHDOG=1")]
+    stamps.append(next(at for at, line in flight.notify_arrivals if line == "STOPPING=1"))
+    assert len(stamps) > 10 and max(np.diff(stamps)) < WATCHDOG_USEC / 1e6, np.diff(stamps)
     assert lines[-1] == "STOPPING=1"
