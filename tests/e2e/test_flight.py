@@ -22,8 +22,14 @@ def test_flies_around_an_obstacle_known_only_from_the_feed(tmp_path: Path, flavo
         # Mode, arming and take-off were each asked once the autopilot could accept them.
         assert daemon.last_error is None, daemon.last_error
         assert np.linalg.norm(np.array(truth.position[:2]) - [8.0, 0.0]) < 0.6
-        assert reached["sources"]["sitl"]["count"] >= 0
+        statuses = r.status.all()
         log = r.sitl_log()
+    # Known only from the feed: the stub's sensor is the daemon's one source, and it reported the
+    # post (obstacles counted, a nearest obstacle within the sensor's range) on the way.
+    assert all(set(s["sources"]) <= {"sitl"} for s in statuses)
+    seen = [s for s in statuses if s["sources"].get("sitl", {}).get("count", 0) >= 1]
+    assert seen and min(s["nearest_obstacle"] or np.inf for s in seen) < 8.0
+    assert reached["state"] == "reached"
     ticks = [line for line in log if "collision" in line]
     assert ticks, "the stub logged no ticks"
     assert not any(line["collision"] for line in ticks)
