@@ -7,12 +7,18 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[2]
 WORLD = Path(__file__).parent / "worlds" / "post.yaml"
+GOAL_XY = (8.0, 0.0)  # post.yaml's goal, flown at the demo's take-off altitude
+ALTITUDE_M = 3.0  # apf_companion.demo.TAKEOFF_ALTITUDE_M
 
 
 def test_demo_flies_to_the_goal_and_writes_its_outputs(tmp_path: Path) -> None:
-    """Exit 0, a summary with no collision, and the plot, summary and stub log in --out."""
+    """Exit 0, the plot, summary and stub log in --out; by the stub's log the vehicle ended at the
+    goal at the take-off altitude, flew at least the straight line to it round the post, and
+    touched nothing; the summary agrees."""
     out = tmp_path / "out"
     done = subprocess.run(
         [
@@ -35,8 +41,22 @@ def test_demo_flies_to_the_goal_and_writes_its_outputs(tmp_path: Path) -> None:
     assert "summary: reached the goal" in done.stdout
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["reached"] is True and summary["collisions"] == 0
-    assert summary["path_length_m"] >= 8.0  # at least the straight line to the goal
     assert (out / "flight.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    ticks = [json.loads(line) for line in (out / "sitl.jsonl").read_text().splitlines()]
-    assert any("collision" in t for t in ticks)
-    assert not any(t.get("collision") for t in ticks)
+    # The vehicle's own record: where it ended, how far it flew, and that it touched nothing.
+    log = [json.loads(line) for line in (out / "sitl.jsonl").read_text().splitlines()]
+    ticks = [t for t in log if "collision" in t and "event" not in t]
+    assert ticks and not any(t["collision"] for t in ticks)
+    assert not any(t.get("event") == "collision" for t in log)
+    track = np.array([t["position"] for t in ticks])
+    last = track[-1]
+    assert np.hypot(last[0] - GOAL_XY[0], last[1] - GOAL_XY[1]) < 0.6, last
+    assert abs(-last[2] - ALTITUDE_M) < 0.4, last
+    assert ticks[-1]["armed"]
+    horizontal_m = float(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1).sum())
+    assert horizontal_m >= float(np.hypot(*GOAL_XY))  # at least the straight line
+    assert np.max(np.abs(track[:, 1])) > 0.5  # round the post, not through it
+    # The summary's path is the stub's track, sampled: the same length within sampling.
+    assert (
+        abs(summary["path_length_m"] - float(np.linalg.norm(np.diff(track, axis=0), axis=1).sum()))
+        < 1.0
+    )
