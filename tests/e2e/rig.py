@@ -243,14 +243,20 @@ class Rig:
 
     # --- the stub -----------------------------------------------------------------------------
 
-    def restart_sitl(self, down_s: float, **changes: Any) -> None:
+    def restart_sitl(self, down_s: float, **changes: Any) -> list[tuple[float, Any]]:
         """Kill the stub, keep it down for ``down_s``, start a new one (the autopilot reboots),
-        with ``changes`` to its options (e.g. ``sensor_range_m=None``: no sensor feed)."""
+        with ``changes`` to its options (e.g. ``sensor_range_m=None``: no sensor feed).
+
+        While it is down, a socket on the dead stub's port keeps what the daemon still sends
+        there; returns those MAVLink messages with the seconds since the kill at which each
+        arrived (the vehicle's side of the outage)."""
         assert self.sitl_options is not None
+        port = self.sitl.local_port
         self.sitl.stop()
-        time.sleep(down_s)
+        heard = listen_udp(port, down_s)
         self.sitl_options = replace(self.sitl_options, **changes)
         self.sitl = Sitl(self.sitl_options).start()
+        return heard
 
     def setpoints_received(self) -> int:
         """SET_POSITION_TARGET_LOCAL_NED messages the stub has handled, whatever their outcome."""
@@ -354,6 +360,30 @@ class TickLog:
 
     def since(self, at_s: float) -> list[TickRecord]:
         return [t for t in self.all() if t.at_s >= at_s]
+
+
+def listen_udp(port: int, seconds: float) -> list[tuple[float, Any]]:
+    """The MAVLink messages that arrive on 127.0.0.1:``port`` within ``seconds``, each with the
+    seconds from the start at which it came."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    messages: list[tuple[float, Any]] = []
+    start = time.monotonic()
+    deadline = start + seconds
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        while (remaining := deadline - time.monotonic()) > 0:
+            sock.settimeout(remaining)
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                break
+            at = time.monotonic() - start
+            decoded = parser.parse_buffer(data) or []
+            messages += [(at, m) for m in decoded if m.get_type() != "BAD_DATA"]
+    return messages
 
 
 def send_udp(port: int, datagrams: list[bytes]) -> None:

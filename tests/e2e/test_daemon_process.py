@@ -24,12 +24,15 @@ import numpy as np
 import pytest
 
 from sitl.runner import Truth
-from tests.e2e.rig import REPO, NotifySocket, rig
+from tests.e2e.rig import MASK_IGNORE_VELOCITY, REPO, NotifySocket, rig
 
 WORLDS = Path(__file__).parent / "worlds"
 GOAL = [4.0, 0.0]
-KILLED_AT_X_M = 1.0  # the stub is killed once the vehicle is this far north
-DOWN_S = 2.5  # the stub stays down longer than the rig's link timeout (1.5 s)
+KILLED_AT_X_M = 2.5  # killed this far north: farther from the start than a setpoint leads
+LINK_TIMEOUT_S = 1.5  # vehicle.link_timeout_s of the rig's config
+POSITION_TIMEOUT_S = 0.5  # control.position_timeout_s of the rig's config
+MAX_LEAD_M = 1.5 + 0.2  # a setpoint's lead: the stopping distance at 3 m/s, 3 m/s^2, and a step
+DOWN_S = 3.5  # the stub stays down well past the link timeout
 REQUIRED = {"feeds": {"sources": {"sitl": {"policy": "required"}}}}
 
 
@@ -74,6 +77,7 @@ class Outage:
 
     before_kill: list[dict[str, Any]]  # statuses up to the kill
     during: list[dict[str, Any]]  # statuses from the kill to the reach after the restart
+    heard_while_down: list[tuple[float, Any]]  # (s since the kill, MAVLink sent to the dead port)
     after_resume: Truth  # the restarted stub's truth once the goal was reached again
     resumed_log: list[dict[str, Any]]  # the restarted stub's log
     feed_hold: dict[str, Any]  # the status that reported the hold for the lost feed
@@ -92,7 +96,7 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
             "on the way to the goal",
         )
         before_kill = r.status.all()
-        r.restart_sitl(DOWN_S)
+        heard_while_down = r.restart_sitl(DOWN_S)
         r.wait_status(
             lambda s: s["state"] == "reached" and s["position"][2] < -1.0,
             "the goal reached again after the restart",
@@ -115,6 +119,7 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
         yield Outage(
             before_kill=before_kill,
             during=during,
+            heard_while_down=heard_while_down,
             after_resume=after_resume,
             resumed_log=resumed_log,
             feed_hold=feed_hold,
@@ -131,12 +136,23 @@ def test_stub_killed_means_failsafe_without_setpoints(outage: Outage) -> None:
     assert failsafe, [s["state"] for s in outage.during]
     assert all(s["setpoint"] is None for s in failsafe)
     assert all("link lost" in (s["reason"] or "") for s in failsafe)
+    # The vehicle's side: on the dead stub's port, the daemon still speaks (its heartbeat) but,
+    # once the link timeout has passed, sends no setpoint; before it, only holds.
+    heard = outage.heard_while_down
+    assert any(m.get_type() == "HEARTBEAT" for _, m in heard), heard
+    setpoints = [(at, m) for at, m in heard if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert all(at < LINK_TIMEOUT_S + 0.5 for at, _ in setpoints), setpoints
+    assert all(m.type_mask & MASK_IGNORE_VELOCITY == MASK_IGNORE_VELOCITY for _, m in setpoints)
+    # once the position is stale, one latched hold (the same point every time), no new carrot
+    latched = {(m.x, m.y, m.z) for at, m in setpoints if at > POSITION_TIMEOUT_S + 0.2}
+    assert len(latched) <= 1, latched
 
 
 def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
     """After the failsafe, the first setpoint is computed from the restarted vehicle's position
-    (on the ground at its start), not from the last position before the kill; the mission then
-    goes on to the goal."""
+    (on the ground at its start), not from the last position before the kill, and by the
+    restarted stub's log every setpoint it got was near it; the mission then goes on to the
+    goal."""
     killed_at = outage.before_kill[-1]["position"]
     assert killed_at[0] > KILLED_AT_X_M and killed_at[2] < -1.0
     states = [s["state"] for s in outage.during]
@@ -144,6 +160,16 @@ def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
     first = next(s for s in after_failsafe if s["setpoint"] is not None)
     assert np.hypot(first["position"][0], first["position"][1]) < 0.3
     assert first["position"][2] > -0.3
+    # The restarted vehicle's side: every setpoint it got is within a setpoint's lead of where
+    # it was (horizontally: the first ones also ask the take-off climb), the first from the start.
+    ticks = [t for t in outage.resumed_log if "position" in t and "event" not in t]
+    setpoints = [e for e in outage.resumed_log if e.get("event") == "setpoint"]
+    assert setpoints and ticks
+    for sp in setpoints:
+        then = min(ticks, key=lambda t: abs(t["t"] - sp["t"]))
+        lead = np.subtract(sp["target"][:2], then["position"][:2])
+        assert np.hypot(*lead) <= MAX_LEAD_M + 0.2, (sp, then)
+    assert np.hypot(*setpoints[0]["target"][:2]) < MAX_LEAD_M + 0.2
     truth = outage.after_resume
     assert np.hypot(truth.position[0] - GOAL[0], truth.position[1] - GOAL[1]) < 0.6
     assert truth.collisions == 0
