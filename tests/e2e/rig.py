@@ -28,8 +28,10 @@ from typing import Any
 import yaml
 import zenoh
 
+from apf_companion.codec.obstacles import primitive_to_dict
 from apf_companion.config import parse_config
 from apf_companion.daemon import Daemon
+from apf_companion.geometry import Primitive
 from apf_companion.service import Decision
 from sitl.runner import Sitl, SitlOptions
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
@@ -384,6 +386,26 @@ def listen_udp(port: int, seconds: float) -> list[tuple[float, Any]]:
             decoded = parser.parse_buffer(data) or []
             messages += [(at, m) for m in decoded if m.get_type() != "BAD_DATA"]
     return messages
+
+
+def world_file(
+    directory: Path,
+    name: str,
+    obstacles: list[Primitive],
+    goal: tuple[float, float] = (8.0, 0.0),
+) -> Path:
+    """A scenario file for the stub's world with ``obstacles`` (start at the origin, the rig's
+    robot radius), so a test can give the vehicle the same obstacle it reports on Zenoh."""
+    path = directory / f"{name}.yaml"
+    scenario = {
+        "name": name,
+        "start": [0.0, 0.0],
+        "goal": list(goal),
+        "robot_radius": 0.3,
+        "obstacles": [primitive_to_dict(p) for p in obstacles],
+    }
+    path.write_text(yaml.safe_dump(scenario), encoding="utf-8")
+    return path
 
 
 def send_udp(port: int, datagrams: list[bytes]) -> None:

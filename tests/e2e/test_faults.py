@@ -18,7 +18,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from apf_companion.codec.reports import encode_cloud, encode_report
 from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
-from tests.e2e.rig import VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
+from tests.e2e.rig import (
+    VID,
+    Rig,
+    TickLog,
+    TickRecord,
+    rig,
+    send_udp,
+    start_flood,
+    world_file,
+)
 from tests.helpers import zenoh_config
 
 WORLDS = Path(__file__).parent / "worlds"
@@ -46,6 +55,27 @@ def collisions(r: Rig) -> list[dict[str, Any]]:
     log = r.sitl_log()
     assert any("collision" in line for line in log), "the stub logged no ticks"
     return [line for line in log if line.get("collision") or line.get("event") == "collision"]
+
+
+def tick_at(ticks: list[dict[str, Any]], t: float) -> dict[str, Any]:
+    """The stub's logged tick nearest simulated time ``t``."""
+    return min(ticks, key=lambda tick: abs(tick["t"] - t))
+
+
+def stub_ticks(log: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [line for line in log if "collision" in line and "event" not in line]
+
+
+def assert_setpoints_lead_the_vehicle(log: list[dict[str, Any]], since_t: float = 0.0) -> None:
+    """By the stub's log: every setpoint it got from ``since_t`` on was, horizontally, within a
+    setpoint's lead of where the vehicle then was (so none came from an old position)."""
+    ticks = stub_ticks(log)
+    setpoints = [e for e in log if e.get("event") == "setpoint" and e["t"] >= since_t]
+    assert setpoints and ticks
+    for sp in setpoints:
+        then = tick_at(ticks, sp["t"])
+        lead = np.subtract(sp["target"][:2], then["position"][:2])
+        assert np.hypot(*lead) <= MAX_LEAD_M + 0.2, (sp, then)
 
 
 def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
@@ -253,7 +283,11 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
     vehicle holds at its goal."""
     ticks = TickLog()
     goal = [5.0, 0.0, -2.0]
-    with rig(tmp_path) as r:
+    wall = [Primitive("sphere", np.array([[5.0, 4.0, -2.0]]), radius=1.0)]
+    # The stub's world holds the same obstacle as the map report below (its sensor is off, so
+    # the daemon knows it only from the report): a goal flown into it would be a collision.
+    world = world_file(tmp_path, "wall", wall)
+    with rig(tmp_path, world, sitl_extra={"sensor_range_m": None}) as r:
         r.start_daemon_thread({"mission": {"goal": goal[:2]}}, on_tick=ticks.record)
         wait_truth(r, lambda t: t.position[0] > 1.5 and t.mode == "GUIDED", "under way", 60.0)
         jumped_m = time.monotonic()
@@ -269,7 +303,6 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         )
         r.wait_status(lambda s: "brief" in s["sources"], "the short-lived report")
         r.wait_status(lambda s: "brief" not in s["sources"], "its expiry", 5.0)
-        wall = [Primitive("sphere", np.array([[5.0, 4.0, -2.0]]), radius=1.0)]
         r.put(f"apf/{VID}/obstacles/map", report(wall, time.time(), 30.0))
         r.wait_status(lambda s: "map" in s["sources"], "the map")
         r.publish_goal({"position": [5.0, 4.0, -2.0]})
@@ -278,6 +311,7 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         time.sleep(1.0)
         held = r.wait_status(lambda s: True, "a status")
         near = wait_truth(r, lambda t: np.linalg.norm(np.subtract(t.position, goal)) < 0.3, "hold")
+        hit = collisions(r)
         log = r.sitl_log()
     assert any(line.get("event") == "position_jump" for line in log)
     after_jump = ticks.since(jumped_m)
@@ -295,7 +329,7 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         assert status["state"] == "reached" and status["goal"] == goal
     since = [t.setpoint for t in ticks.since(refused_m)]
     assert since and all(sp is not None and np.allclose(sp, goal) for sp in since)  # held there
-    assert near.collision is False
+    assert hit == [] and near.collisions == 0 and near.clearance_m < 5.0  # the wall is there
 
 
 class Feed:
@@ -343,12 +377,23 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
             held_after_s = time.monotonic() - killed_m
             feed = Feed(r.router_endpoint, "guard")
             r.wait_state("navigating")
-            r.restart_sitl(down_s=LINK_TIMEOUT_S + 0.5)
+            heard = r.restart_sitl(down_s=LINK_TIMEOUT_S + 1.5)
             restarted_m = time.monotonic()
             r.wait_state("reached")
             truth = r.sitl.truth()
+            log = r.sitl_log()  # the restarted stub's
         finally:
             feed.kill()
+    # The vehicle's side of the outage: on the dead stub's port, no setpoint after the link
+    # timeout; the restarted vehicle got only setpoints that lead it from where it was.
+    late = [
+        at
+        for at, m in heard
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and at > LINK_TIMEOUT_S + 0.5
+    ]
+    assert late == [], late
+    assert_setpoints_lead_the_vehicle(log)
+    assert truth.collisions == 0 and truth.armed and not truth.on_ground
     assert "guard" in lost["reason"] and held_after_s < 3.0
     recorded = ticks.all()
     assert_no_motion_from_missing_data(recorded)
