@@ -407,6 +407,53 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     assert np.linalg.norm(np.subtract(truth.position[:2], [5.0, 0.0])) < 0.6
 
 
+def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> None:
+    """Mid-flight the MAVLink link goes dark both ways for longer than the link timeout, the
+    vehicle in the air: it holds there (ArduPilot keeps its last position target), armed and in
+    GUIDED; the daemon fails safe and streams nothing (the stub drops only heartbeats while it
+    is in failsafe); when the link returns the daemon flies on from the vehicle's fresh position,
+    with no new arming or take-off, to the goal. Judged by the stub; the ticks second it."""
+    ticks = TickLog()
+    goal = [8.0, 0.0]
+    with rig(tmp_path) as r:
+        r.start_daemon_thread({"mission": {"goal": goal}}, on_tick=ticks.record)
+        wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(1.0, 0.0)
+        dark = r.sitl.truth()
+        r.wait_state("failsafe", timeout_s=10.0)
+        seen = r.sitl.truth()
+        # Then, by the stub's clock, one second to settle and two more in failsafe: the stub's
+        # dropped datagrams in those two are the daemon's side of that time.
+        failsafe = wait_truth(r, lambda t: t.t > seen.t + 1.0, "a second in failsafe")
+        silent = wait_truth(r, lambda t: t.t > failsafe.t + 2.0, "two more seconds")
+        r.sitl.set_link_faults(0.0, 0.0)
+        back = r.sitl.truth()
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        log = r.sitl_log()
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    assert back.t - dark.t > LINK_TIMEOUT_S + 1.5 and in_blackout
+    assert all(
+        t["position"][2] < -1.0 and t["armed"] and t["mode"] == "GUIDED" for t in in_blackout
+    )
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert max(travelled) <= MAX_LEAD_M + 0.5  # it held by its last target, no further
+    assert float(np.linalg.norm(back.velocity)) < 0.1
+    # ~2 heartbeats at 1 Hz in 2 s; a daemon still streaming at 20 Hz would lose 40 setpoints.
+    dropped = silent.counters["dropped_in"] - failsafe.counters["dropped_in"]
+    assert dropped <= 4, dropped
+    after = [e for e in log if "event" in e and e["t"] >= dark.t]
+    assert not [e for e in after if e["event"] in ("armed", "disarmed", "takeoff", "mode")], after
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t)
+    assert any(e["event"] == "setpoint" and e["outcome"] == "followed" for e in after)
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
+    assert truth.collisions == 0 and truth.armed and truth.mode == "GUIDED"
+    recorded = ticks.all()
+    assert_no_motion_from_missing_data(recorded)
+    failsafe_ticks = [t for t in recorded if t.state == "failsafe"]
+    assert failsafe_ticks and all(t.setpoint is None for t in failsafe_ticks)
+
+
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
     """SIGKILL mid-flight: ArduPilot holds the last position target, never further than the
