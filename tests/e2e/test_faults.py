@@ -456,13 +456,15 @@ def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> 
 
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
-    """SIGKILL mid-flight: ArduPilot holds the last position target, never further than the
-    setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s COM_OF_LOSS_T
-    and stops. Started again, the daemon takes the mission from its config and flies to the
-    goal."""
+    """SIGKILL mid-flight, a post ahead: ArduPilot holds the last position target, never further
+    than the setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s
+    COM_OF_LOSS_T and stops. Started again, the daemon takes the mission from its config and
+    flies round the post to the goal; the stub records no collision."""
     goal = [8.0, 0.0]
     control_mode = "GUIDED" if flavor == "ardupilot" else "OFFBOARD"
-    with rig(tmp_path, flavor=flavor) as r:
+    # The post on the way (in the stub's world, and known to the daemon from its sensor): the
+    # vehicle left by a killed daemon, and the second flight, must both miss it.
+    with rig(tmp_path, WORLDS / "post.yaml", flavor=flavor) as r:
         r.start_daemon_process({"mission": {"goal": goal}})
         at_kill = wait_truth(
             r, lambda t: t.position[0] > 2.0 and t.mode == control_mode, "under way", 60.0
@@ -489,4 +491,4 @@ def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
         assert stopped.mode != "OFFBOARD"
     assert reached["state"] == "reached" and reached["mode"] == control_mode
     assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
-    assert hit == []
+    assert hit == [] and truth.collisions == 0
