@@ -179,6 +179,9 @@ class UdpLink:
     ) -> None:
         self.address = parse_mavlink_url(url)
         self.packet_loss = packet_loss
+        # Loss of what the stub receives, when it differs from packet_loss (None: the same): a
+        # telemetry-only blackout leaves the companion's setpoints arriving.
+        self.inbound_loss: float | None = None
         self.latency_s = latency_ms / 1000.0
         self._rng = np.random.default_rng(seed)
         self._clock = clock
@@ -217,8 +220,9 @@ class UdpLink:
             peers.append(self._fixed_peer)
         return peers
 
-    def _lost(self) -> bool:
-        return self.packet_loss > 0 and bool(self._rng.random() < self.packet_loss)
+    def _lost(self, loss: float | None = None) -> bool:
+        loss = self.packet_loss if loss is None else loss
+        return loss > 0 and bool(self._rng.random() < loss)
 
     def send(self, msg: Any, addr: tuple[str, int] | None = None) -> None:
         """Send to ``addr``, or to every peer (the fixed destination and whoever talked to us)."""
@@ -286,7 +290,7 @@ class UdpLink:
                 log.debug("recv: %s", exc)
                 return
             self.counters.datagrams_in += 1
-            if self._lost():
+            if self._lost(self.inbound_loss):
                 self.counters.dropped_in += 1
                 continue
             self._seq += 1

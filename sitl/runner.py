@@ -250,13 +250,21 @@ class Sitl:
         with self._lock:
             self._jump = offset_m
 
-    def set_link_faults(self, packet_loss: float, latency_ms: float) -> None:
-        """Change the MAVLink link's fault injection while running (1.0 loses everything)."""
-        if not (0.0 <= packet_loss <= 1.0 and math.isfinite(latency_ms) and latency_ms >= 0):
-            raise ValueError("packet_loss in [0, 1] and latency_ms >= 0")
+    def set_link_faults(
+        self, packet_loss: float, latency_ms: float, inbound_loss: float | None = None
+    ) -> None:
+        """Change the MAVLink link's fault injection while running (1.0 loses everything);
+        ``inbound_loss``, if given, is the loss of what the stub receives instead (e.g. 0.0 with
+        a packet_loss of 1.0: the telemetry goes dark, the companion's commands still arrive)."""
+        losses = [packet_loss] if inbound_loss is None else [packet_loss, inbound_loss]
+        if not (
+            all(0.0 <= x <= 1.0 for x in losses) and math.isfinite(latency_ms) and latency_ms >= 0
+        ):
+            raise ValueError("packet_loss, inbound_loss in [0, 1] and latency_ms >= 0")
         link = self._link
         if link is not None:
             link.packet_loss, link.latency_s = packet_loss, latency_ms / 1000.0
+            link.inbound_loss = inbound_loss
 
     def truth(self) -> Truth:
         """The latest simulated state (thread-safe copy)."""
