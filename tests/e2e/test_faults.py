@@ -104,13 +104,23 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
         r.sitl.set_link_faults(0.0, 100.0)
         time.sleep(1.5)
         r.sitl.set_link_faults(1.0, 100.0)
+        dark = r.sitl.truth()
         time.sleep(1.0)
         r.sitl.set_link_faults(0.0, 100.0)
+        back = r.sitl.truth()
         time.sleep(1.5)
         r.sitl.set_link_faults(0.2, 100.0)
         r.wait_state("reached")
         truth = r.sitl.truth()
         hit = collisions(r)
+        log = r.sitl_log()
+    # The vehicle's side: in the blackout it went no further than its last target leads, and
+    # every setpoint it got after it led it from where it was (a fresh position, not an old one).
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    assert in_blackout
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert max(travelled) <= MAX_LEAD_M + 0.5
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t)
     assert np.linalg.norm(np.subtract(truth.position[:2], [8.0, 0.0])) < 0.6
     assert hit == [] and truth.collisions == 0
     recorded = ticks.all()
@@ -118,6 +128,37 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
     stale = [t for t in recorded if t.reason is not None and t.reason.startswith("stale position")]
     assert stale and all(t.state == "holding" and not t.motion for t in stale)
     assert any(t.motion for t in recorded if t.at_s > stale[-1].at_s)
+
+
+def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> None:
+    """Mid-flight the vehicle's telemetry goes dark for 1.5 s while the companion's messages
+    still reach it (inside the link timeout): once the position is older than its timeout the
+    vehicle gets no setpoint at all (nothing is latched from stale data), so it holds by its
+    last target; when telemetry returns the daemon flies on from the fresh position to the goal.
+    Judged by the stub's log of what it was sent."""
+    goal = [8.0, 0.0]
+    config = {"mission": {"goal": goal}, "vehicle": {"link_timeout_s": 3.0}}
+    with rig(tmp_path) as r:
+        r.start_daemon_thread(config)
+        wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(1.0, 0.0, inbound_loss=0.0)
+        dark = r.sitl.truth()
+        back = wait_truth(r, lambda t: t.t > dark.t + 1.5, "the blackout's end")
+        r.sitl.set_link_faults(0.0, 0.0)
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        log = r.sitl_log()
+    setpoints = [e for e in log if e.get("event") == "setpoint"]
+    # The daemon's position goes stale POSITION_TIMEOUT_S after the last telemetry; a tick and
+    # a datagram's trip later, nothing more arrives until telemetry is back.
+    stale = [e for e in setpoints if dark.t + POSITION_TIMEOUT_S + 0.3 < e["t"] <= back.t]
+    assert stale == [], stale
+    assert any(e["t"] < dark.t for e in setpoints) and any(e["t"] > back.t for e in setpoints)
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert in_blackout and max(travelled) <= MAX_LEAD_M + 0.5
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t + 0.2)
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6 and truth.collisions == 0
 
 
 def garbage_datagrams(rng: np.random.Generator) -> tuple[list[bytes], int, int]:
