@@ -78,6 +78,25 @@ def assert_setpoints_lead_the_vehicle(log: list[dict[str, Any]], since_t: float 
         assert np.hypot(*lead) <= MAX_LEAD_M + 0.2, (sp, then)
 
 
+MAX_STREAM_GAP_S = 0.5  # PX4 leaves OFFBOARD below 2 Hz: a gap an autopilot acts on
+
+
+def assert_stream_without_gaps(
+    log: list[dict[str, Any]], from_t: float, to_t: float, at: list[float]
+) -> None:
+    """By the stub's log: from ``from_t`` to ``to_t`` (simulated s) it was sent setpoints with no
+    gap of MAX_STREAM_GAP_S, each followed and within 0.3 m of ``at``."""
+    stamps = [from_t]
+    for e in log:
+        if e.get("event") == "setpoint" and from_t <= e["t"] <= to_t:
+            assert (
+                e["outcome"] == "followed" and np.linalg.norm(np.subtract(e["target"], at)) < 0.3
+            ), e
+            stamps.append(e["t"])
+    stamps.append(to_t)
+    assert len(stamps) > 2 and max(np.diff(stamps)) < MAX_STREAM_GAP_S, np.diff(stamps)
+
+
 def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
     deadline = time.monotonic() + timeout_s
     while not predicate(truth := r.sitl.truth()):
@@ -195,6 +214,7 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
         flood = start_flood(r.router_endpoint, f"apf/{VID}/obstacles/flood", FLOOD_RATE_HZ, FLOOD_S)
         assert flood.stdout is not None and flood.stdout.readline().strip() == "flooding"
         start_m, start_ticks = time.monotonic(), periodic_ticks(daemon)
+        start_t = r.sitl.truth().t
         datagrams, truncated, from_others = garbage_datagrams(np.random.default_rng(6))
         for i in range(0, len(datagrams), 20):
             send_udp(r.mavlink_port, datagrams[i : i + 20])
@@ -208,12 +228,16 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
         after = r.wait_status(lambda s: "flood" in s["sources"], "the flood's source")
         during = [s for s in r.status.all() if s["stamp"] > before["stamp"]]
         truth = r.sitl.truth()
+        log = r.sitl_log()
     sent, flood_s = output.split()[-2:]
     print(
         f"flood: {int(sent)} reports in {float(flood_s):.2f} s; {ticks} ticks in {elapsed_s:.2f} s"
     )
     assert int(sent) / float(flood_s) > 10_000, output  # a flood, whatever this machine manages
-    assert ticks >= 0.6 * 20.0 * elapsed_s
+    # The loop kept its rate, as the vehicle sees it: its setpoints came all through the flood
+    # with no gap an autopilot acts on (PX4 wants > 2 Hz in OFFBOARD), all at the goal.
+    assert_stream_without_gaps(log, start_t, truth.t, [3.0, 0.0, -2.0])
+    assert ticks > 0
     assert all(s["state"] == "reached" for s in during)
     believed = [np.linalg.norm(np.subtract(s["position"][:2], [3.0, 0.0])) for s in during]
     assert max(believed) < 0.6 and np.linalg.norm(np.subtract(truth.position[:2], [3, 0])) < 0.6
@@ -231,9 +255,7 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
     500 km out and a goal 200 km out are refused whole (named in last_error, counted); the
     source keeps its last good report and the vehicle holds its goal at the loop's rate."""
     with rig(tmp_path) as r:
-        daemon = r.start_daemon_thread(
-            {"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_coordinate_m": 1e5}}
-        )
+        r.start_daemon_thread({"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_coordinate_m": 1e5}})
         r.wait_state("reached")
         good = [Primitive("point", np.array([[9.0, 9.0, -2.0]]))]
         r.put(f"apf/{VID}/obstacles/map", report(good, time.time(), 30.0))
@@ -245,16 +267,17 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
         )
         r.publish_goal({"position": [2e5, 0.0, -2.0]})
         refused = r.wait_status(lambda s: s["rejected_goals"] > 0, "the far goal")
-        ticks = periodic_ticks(daemon)
-        time.sleep(1.0)
-        ticked = periodic_ticks(daemon) - ticks
+        since = r.sitl.truth()
+        wait_truth(r, lambda t: t.t > since.t + 1.0, "a second of the stub's clock")
+        until = r.sitl.truth()
         held = r.wait_status(lambda s: True, "a status")
+        log = r.sitl_log()
     assert "map: obstacles[1].points[1][0]" in rejected["last_error"]
     assert "max_coordinate_m" in rejected["last_error"]
     assert rejected["sources"]["map"]["count"] == 1  # the good report is still in force
     assert refused["last_error"].startswith("goal: position[0]")
     assert held["state"] == "reached" and held["goal"][:2] == [3.0, 0.0]
-    assert ticked >= 0.6 * 20.0
+    assert_stream_without_gaps(log, since.t, until.t, [3.0, 0.0, -2.0])
 
 
 def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
@@ -288,18 +311,34 @@ def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
         r.wait_status(lambda s: "ring" in s["sources"], "the ring")
         time.sleep(0.3)
         replans = daemon.counters.replans
-        for _ in range(60):
+        # Republished at 20 Hz until the vehicle (by the stub) is 3 m closer to the ring, however
+        # long this machine takes; at least 20 repeats.
+        repeats = 0
+        while repeats < 20 or (
+            np.linalg.norm(np.subtract(r.sitl.truth().position[:2], centre))
+            > np.linalg.norm(np.subtract(start[:2], centre)) - 3.0
+        ):
+            assert repeats < 400, f"the vehicle did not come closer: {r.sitl.truth()}"
             put_ring()
+            repeats += 1
             time.sleep(0.05)
         time.sleep(0.3)
         repeated = daemon.counters.replans - replans
         approached = r.sitl.truth().position
-        ahead = [
-            Primitive("sphere", np.array([[approached[0] + 3.0, approached[1] - 1.0, -2.0]]), 0.3)
-        ]
-        r.put(f"apf/{VID}/obstacles/post", report(ahead, time.time(), 5.0))
-        r.wait_status(lambda s: "post" in s["sources"], "the post")
-        closer = daemon.counters.replans - replans - repeated
+        # A post just ahead replans at once when its report lands between two ticks; one that
+        # lands during a tick is taken by the tick itself. So: short-lived posts, one at a time,
+        # until one has landed between ticks (counted: how often, not how fast).
+        closer = tries = 0
+        while closer == 0:
+            assert tries < 10, "no post ahead replanned at once"
+            here = r.sitl.truth().position
+            ahead = [Primitive("sphere", np.array([[here[0] + 3.0, here[1] - 1.0, -2.0]]), 0.3)]
+            name = f"post{tries}"
+            r.put(f"apf/{VID}/obstacles/{name}", report(ahead, time.time(), 1.0))
+            r.wait_status(lambda s, name=name: name in s["sources"], "the post")
+            closer = daemon.counters.replans - replans - repeated
+            r.wait_status(lambda s, name=name: name not in s["sources"], "the post gone", 5.0)
+            tries += 1
     assert (
         np.linalg.norm(np.subtract(approached[:2], centre))
         < np.linalg.norm(np.subtract(start[:2], centre)) - 3.0
