@@ -6,9 +6,11 @@ heartbeat), as a companion or MAVProxy does, and the stub answers it and streams
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -130,10 +132,21 @@ def ardupilot() -> Iterator[tuple[Sitl, Client]]:
 
 @pytest.fixture
 def px4() -> Iterator[tuple[Sitl, Client]]:
-    sitl, client = start_stub("px4")
+    # Real time: at SPEEDUP, COM_OF_LOSS_T (1 s) would be a quarter second of this machine's
+    # time, and a test process that is not scheduled for that long would lose OFFBOARD.
+    sitl, client = start_stub("px4", speedup=1.0)
     yield sitl, client
     client.close()
     sitl.stop()
+
+
+def stream_for_simulated_s(sitl: Sitl, send: Callable[[], None], seconds: float) -> None:
+    """``send`` every 20 ms of wall time until the stub's clock has advanced ``seconds``: PX4's
+    "setpoints streamed for a while" judged by the simulated clock, not by this machine's."""
+    start = sitl.truth().t
+    while sitl.truth().t < start + seconds:
+        send()
+        time.sleep(0.02)
 
 
 def ready(client: Client) -> None:
@@ -194,16 +207,33 @@ class TestArduPilot:
         client.setpoint(TYPE_MASK_POSITION_ONLY, (6.0, -2.0, -4.0))
         client.wait_position(lambda p: abs(p[0] - 6) < 0.2 and abs(p[1] + 2) < 0.2, 10.0)
 
-    def test_velocity_setpoint_followed_then_guid_timeout(self, ardupilot) -> None:
-        """A velocity setpoint (0x0DC7) moves the vehicle; 3 s without updates it stops."""
-        sitl, client = ardupilot
-        airborne_guided(client)
-        client.setpoint(TYPE_MASK_VELOCITY_ONLY, velocity=(2.0, 0.0, 0.0))
-        msg = client.recv("LOCAL_POSITION_NED", cond=lambda m: m.vx > 1.9)
-        assert msg is not None
-        t_sent = sitl.truth().t
-        stopped = client.recv("LOCAL_POSITION_NED", 6.0, cond=lambda m: abs(m.vx) < 0.01)
-        assert stopped is not None and sitl.truth().t - t_sent >= 3.0
+    def test_velocity_setpoint_followed_then_guid_timeout(self, tmp_path: Path) -> None:
+        """A velocity setpoint (0x0DC7) moves the vehicle; GUID_TIMEOUT (3 s) after it, no
+        sooner and no later than a tick, the target is dropped and the vehicle brakes to a stop
+        (by the stub's log, in simulated time)."""
+        log_path = tmp_path / "sitl.jsonl"
+        sitl, client = start_stub("ardupilot", log_path=log_path)
+        try:
+            airborne_guided(client)
+            client.setpoint(TYPE_MASK_VELOCITY_ONLY, velocity=(2.0, 0.0, 0.0))
+            assert client.recv("LOCAL_POSITION_NED", cond=lambda m: m.vx > 1.9) is not None
+            stopped = client.recv("LOCAL_POSITION_NED", 6.0, cond=lambda m: abs(m.vx) < 0.01)
+            assert stopped is not None
+        finally:
+            client.close()
+            sitl.stop()
+        log = [json.loads(line) for line in log_path.read_text().splitlines()]
+        sent = [e["t"] for e in log if e.get("event") == "setpoint"]
+        timeouts = [e["t"] for e in log if e.get("event") == "guided_timeout"]
+        assert len(sent) == 1 and len(timeouts) == 1, (sent, timeouts)
+        tick_s = 1.0 / SitlOptions().rate_hz
+        assert 3.0 < timeouts[0] - sent[0] <= 3.0 + 1.5 * tick_s
+        # until the timeout it flew at the commanded 2 m/s; from it on, it only slows
+        ticks = [e for e in log if "event" not in e and sent[0] + 1.0 <= e["t"]]
+        assert all(abs(e["velocity"][0] - 2.0) < 0.01 for e in ticks if e["t"] < timeouts[0])
+        after = [e["velocity"][0] for e in ticks if e["t"] > timeouts[0]]
+        assert after and after[0] < 2.0 and all(v < 2.0 for v in after)
+        assert stopped.time_boot_ms / 1000.0 > timeouts[0]
 
     def test_setpoint_outside_guided_ignored(self, ardupilot) -> None:
         """In LOITER a setpoint is ignored: the vehicle holds where it is."""
@@ -238,12 +268,18 @@ class TestArduPilot:
         ok = client.command(CMD_SET_MESSAGE_INTERVAL, MSG_LOCAL_POSITION_NED, 50_000)
         assert ok == MAV_RESULT_ACCEPTED
         client.drain()
-        count, deadline = 0, time.monotonic() + 1.0
-        while time.monotonic() < deadline:
-            if client.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05):
-                count += 1
-        # 20 Hz simulated at speedup 4 is 80 per wall second; the default 4 Hz would give 16.
-        assert count > 40
+        # Counted in the stub's own clock (each message's time_boot_ms), whatever the load: a
+        # simulated second holds 20 of them at 20 Hz, 4 at the default rate.
+        first = client.recv("LOCAL_POSITION_NED")
+        assert first is not None
+        start_ms = first.time_boot_ms + 100  # past any sent before the change took
+        stamps: list[int] = []
+        while not stamps or stamps[-1] < start_ms + 1000:
+            msg = client.recv("LOCAL_POSITION_NED", 2.0)
+            assert msg is not None
+            stamps.append(msg.time_boot_ms)
+        count = sum(start_ms <= ms < start_ms + 1000 for ms in stamps)
+        assert 18 <= count <= 21, stamps
         assert client.command(CMD_SET_MESSAGE_INTERVAL, MSG_LOCAL_POSITION_NED, -1) == 0
         client.drain()
         assert client.recv("LOCAL_POSITION_NED", 0.6) is None
@@ -284,17 +320,14 @@ class TestPx4:
         def keep_alive() -> None:
             client.setpoint(TYPE_MASK_POSITION_ONLY, target)
 
-        deadline = time.monotonic() + 1.0 / SPEEDUP * 1.5  # 1.5 s simulated of setpoints
-        while time.monotonic() < deadline:
-            keep_alive()
-            time.sleep(0.02)
+        stream_for_simulated_s(sitl, keep_alive, 1.5)
         keep_alive()
         assert client.command(CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
         keep_alive()
         assert client.command(CMD_ARM, 1) == MAV_RESULT_ACCEPTED
         client.wait_position(
             lambda p: sum((a - b) ** 2 for a, b in zip(p, target, strict=True)) < 0.04,
-            10.0,
+            30.0,
             keep_alive,
         )
         hb = client.recv("HEARTBEAT", cond=lambda m: m.custom_mode == PX4_AUTO_LOITER)
@@ -333,20 +366,25 @@ class TestGroundStationView:
             ("ardupilot", (1, 4), "GUIDED"),
             ("px4", (1, 6, 0), "OFFBOARD"),
         ):
-            sitl, client = start_stub(flavor)
+            # PX4 in real time: see the px4 fixture.
+            sitl, client = start_stub(flavor, speedup=SPEEDUP if flavor == "ardupilot" else 1.0)
             try:
                 ready(client)
                 if flavor == "px4":
-                    for _ in range(int(1.5 / 0.02 / SPEEDUP) + 2):
-                        client.setpoint(TYPE_MASK_POSITION_ONLY)
-                        time.sleep(0.02)
+                    stream_for_simulated_s(
+                        sitl, lambda c=client: c.setpoint(TYPE_MASK_POSITION_ONLY), 1.5
+                    )
                 assert client.command(CMD_DO_SET_MODE, *mode_cmd) == MAV_RESULT_ACCEPTED
-                names = set()
-                for _ in range(4):
-                    hb = client.recv("HEARTBEAT")
-                    assert hb is not None
-                    names.add(mavutil.mode_string_v10(hb))
-                assert expected in names
+                names: list[str] = []
+                deadline = time.monotonic() + 10.0
+                while len(names) < 3:
+                    assert time.monotonic() < deadline, names
+                    if flavor == "px4":  # the stream goes on, a setpoint every tenth of a second
+                        client.setpoint(TYPE_MASK_POSITION_ONLY)
+                    hb = client.recv("HEARTBEAT", 0.1)
+                    if hb is not None:
+                        names.append(mavutil.mode_string_v10(hb))
+                assert expected in names, names
             finally:
                 client.close()
                 sitl.stop()
