@@ -134,11 +134,19 @@ class TestReports:
     def test_other_vehicles_reports_are_not_ours(
         self, service: Service, feed: zenoh.Session
     ) -> None:
-        """A report for another vehicle never reaches our fusion; ours published after it does."""
-        put_report(feed.declare_publisher("apf/vehicle2/obstacles/lidar"), point(9, 9))
-        put_report(publisher(feed, f"apf/{VID}/obstacles/lidar"), point(1, 0))
-        service.wait_for(lambda: service.snapshot().obstacle_count >= 1, "our report")
-        assert centres(service.snapshot()) == [[1, 0, -2]]
+        """A report for another vehicle never reaches our fusion, although it is put once our
+        own reports flow from the same session, and ours put after it arrives."""
+        ours = publisher(feed, f"apf/{VID}/obstacles/lidar")
+        theirs = feed.declare_publisher("apf/vehicle2/obstacles/radar")  # a name we lack
+        put_report(ours, point(1, 0))
+        service.wait_for(lambda: centres(service.snapshot()) == [[1, 0, -2]], "the route")
+        # The session is connected and the link subscribed: what is not received now was not
+        # subscribed to. The same session's next put, ours, comes after it on the same link.
+        put_report(theirs, point(9, 9))
+        put_report(ours, point(2, 0))
+        service.wait_for(lambda: [2, 0, -2] in centres(service.snapshot()), "our next report")
+        assert centres(service.snapshot()) == [[2, 0, -2]]
+        assert set(service.snapshot().sources) == {"lidar"}
 
     def test_replacement_and_clearing(self, service: Service, feed: zenoh.Session) -> None:
         """A new report replaces the source's previous one; [] clears it."""
