@@ -443,11 +443,24 @@ def stub_options(port: int) -> Any:
 
 
 class TestAgainstSitl:
-    def test_ardupilot_guided_arm_takeoff_fly(self, port: int, stub_options: Any) -> None:
-        """Against apf-sitl as ArduCopter: GUIDED, arm, take off, fly a position target."""
+    def test_ardupilot_guided_arm_takeoff_fly(
+        self, port: int, stub_options: Any, tmp_path: Path
+    ) -> None:
+        """Against apf-sitl as ArduCopter: GUIDED, arm, take off, fly a position target: along
+        the straight line, past a post 0.5 m beside it that the stub's world holds (a target
+        in another frame, or a wrong axis, would take it into the post or elsewhere)."""
+        from dataclasses import replace as with_
+
         from sitl.runner import Sitl
 
-        with Sitl(stub_options) as sitl, make_link(port, FakeClock.real()) as link:
+        world = tmp_path / "beside.yaml"
+        world.write_text(
+            "name: beside\nstart: [0.0, 0.0]\ngoal: [2.0, 0.0]\nrobot_radius: 0.3\n"
+            "obstacles:\n  - {type: sphere, c: [1.0, 0.8, -2.0], r: 0.3}\n",
+            encoding="utf-8",
+        )
+        options = with_(stub_options, world=world)
+        with Sitl(options) as sitl, make_link(port, FakeClock.real()) as link:
             assert link.wait_heartbeat(5.0)
             assert link.state().flavor == "ardupilot"
             accepted(link.request_intervals({32: 20.0})[0])
@@ -457,7 +470,7 @@ class TestAgainstSitl:
             accepted(link.takeoff(2.0))
             wait_for(lambda: (link.state().position_ned or (0, 0, 0))[2] < -1.7, timeout_s=10.0)
             truth = fly_to(link, sitl, (2.0, 0.0, -2.0), timeout_s=15.0)
-            assert not truth.collision
+            assert truth.collisions == 0 and math.isfinite(truth.clearance_m)
             wait_for(
                 lambda: math.dist(link.state().position_ned or (9, 9, 9), truth.position) < 0.5
             )
