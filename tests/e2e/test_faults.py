@@ -85,7 +85,9 @@ def assert_stream_without_gaps(
     log: list[dict[str, Any]], from_t: float, to_t: float, at: list[float]
 ) -> None:
     """By the stub's log: from ``from_t`` to ``to_t`` (simulated s) it was sent setpoints with no
-    gap of MAX_STREAM_GAP_S, each followed and within 0.3 m of ``at``."""
+    gap of MAX_STREAM_GAP_S, each followed and within 0.3 m of ``at``. A running stub's log
+    may not be flushed to its end: the window ends at its last logged tick at the latest."""
+    to_t = min(to_t, max(e["t"] for e in stub_ticks(log)))
     stamps = [from_t]
     for e in log:
         if e.get("event") == "setpoint" and from_t <= e["t"] <= to_t:
