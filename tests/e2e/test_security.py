@@ -273,7 +273,8 @@ def watch_status(r: Rig, session: zenoh.Session) -> None:
 def test_rogue_zenoh_peers_inject_nothing(tmp_path: Path) -> None:
     """Daemon on mTLS + ACL: a peer with a certificate from another CA cannot connect, a peer
     with a valid certificate that the ACL does not name is denied; neither's obstacles nor goals
-    show in the status (no goal, idle, no rogue source) while the trusted feed's obstacles do."""
+    show in the status (no goal, idle, no rogue source) while the trusted feed's obstacles do,
+    and the stub was sent no rogue goal's setpoint and stayed on the ground."""
     ca = Authority(tmp_path, "fleet CA")
     rogue_ca = Authority(tmp_path, "rogue CA")
     endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
@@ -307,9 +308,15 @@ def test_rogue_zenoh_peers_inject_nothing(tmp_path: Path) -> None:
                 keep_injecting([outsider, camera], 0.1)
             last = r.wait_status(lambda s: "lidar" in s["sources"], "the trusted source")
             seen = r.status.all()
+            log = r.sitl_log()
         finally:
             for session in (lidar, outsider, camera):
                 session.close()
+    # The vehicle's side: no rogue goal reached it, it never left the ground.
+    ticks = [t for t in log if "position" in t and "event" not in t]
+    assert ticks and all(t["position"][2] > -0.05 for t in ticks)
+    targets = [e["target"] for e in log if e.get("event") == "setpoint"]
+    assert not any(np.linalg.norm(np.subtract(t[:2], [3.0, 3.0])) < 1.0 for t in targets)
     assert set(last["sources"]) == {"lidar"}
     assert last["obstacle_count"] == 1
     assert all(
