@@ -440,7 +440,8 @@ class Feed:
 
 def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     """A required feed dies mid-flight: holding as soon as its liveliness token goes (its last
-    report had 10 s to live), navigating again when it is back. The stub dies: failsafe, with
+    report had 10 s to live), and by the stub the vehicle stops short of the goal; navigating
+    again when it is back. The stub dies: failsafe, with
     nothing streamed; it restarts on the ground: the daemon flies on from the fresh position to
     the goal. No motion setpoint ever came from missing data."""
     ticks = TickLog()
@@ -457,6 +458,10 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
             killed_m = time.monotonic()
             lost = r.wait_state("holding", timeout_s=3.0)
             held_after_s = time.monotonic() - killed_m
+            # The vehicle's side of the hold: 1.5 s of its clock later it has stopped, short of
+            # the goal (from at most 3 m/s at 3 m/s^2 it stops within a second).
+            seen = r.sitl.truth()
+            stopped = wait_truth(r, lambda t: t.t > seen.t + 1.5, "the stop")
             feed = Feed(r.router_endpoint, "guard")
             r.wait_state("navigating")
             heard = r.restart_sitl(down_s=LINK_TIMEOUT_S + 1.5)
@@ -477,6 +482,8 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     assert_setpoints_lead_the_vehicle(log)
     assert truth.collisions == 0 and truth.armed and not truth.on_ground
     assert "guard" in lost["reason"] and held_after_s < 3.0
+    assert float(np.linalg.norm(stopped.velocity)) < 0.1, stopped
+    assert np.linalg.norm(np.subtract(stopped.position[:2], [5.0, 0.0])) > 1.0, stopped
     recorded = ticks.all()
     assert_no_motion_from_missing_data(recorded)
     failsafe = [t for t in recorded if t.state == "failsafe"]
