@@ -28,8 +28,10 @@ from typing import Any
 import yaml
 import zenoh
 
+from apf_companion.codec.obstacles import primitive_to_dict
 from apf_companion.config import parse_config
 from apf_companion.daemon import Daemon
+from apf_companion.geometry import Primitive
 from apf_companion.service import Decision
 from sitl.runner import Sitl, SitlOptions
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
@@ -76,7 +78,7 @@ class StatusLog:
 
 class NotifySocket:
     """A unix datagram socket bound to a path, listening as systemd does on ``NOTIFY_SOCKET``;
-    every datagram's ``KEY=VALUE`` lines are kept in order of arrival."""
+    every datagram's ``KEY=VALUE`` lines are kept in order of arrival, with when they came."""
 
     def __init__(self, directory: Path) -> None:
         # A short path: unix socket addresses are limited to 107 bytes.
@@ -85,6 +87,7 @@ class NotifySocket:
         self._sock.bind(self.path)
         self._sock.settimeout(0.2)
         self._lines: list[str] = []
+        self._arrivals: list[tuple[float, str]] = []  # (monotonic s, line)
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._receive, name="notify", daemon=True)
@@ -98,12 +101,20 @@ class NotifySocket:
                 continue
             except OSError:
                 return
+            at = time.monotonic()
             with self._lock:
-                self._lines.extend(data.decode("utf-8").split("\n"))
+                lines = data.decode("utf-8").split("\n")
+                self._lines.extend(lines)
+                self._arrivals.extend((at, line) for line in lines)
 
     def lines(self) -> list[str]:
         with self._lock:
             return list(self._lines)
+
+    def arrivals(self) -> list[tuple[float, str]]:
+        """Every line with the monotonic time its datagram arrived."""
+        with self._lock:
+            return list(self._arrivals)
 
     def wait_line(self, line: str, timeout_s: float = TIMEOUT_S) -> None:
         """Until ``line`` has arrived (exactly, as one line of a datagram)."""
@@ -234,14 +245,20 @@ class Rig:
 
     # --- the stub -----------------------------------------------------------------------------
 
-    def restart_sitl(self, down_s: float, **changes: Any) -> None:
+    def restart_sitl(self, down_s: float, **changes: Any) -> list[tuple[float, Any]]:
         """Kill the stub, keep it down for ``down_s``, start a new one (the autopilot reboots),
-        with ``changes`` to its options (e.g. ``sensor_range_m=None``: no sensor feed)."""
+        with ``changes`` to its options (e.g. ``sensor_range_m=None``: no sensor feed).
+
+        While it is down, a socket on the dead stub's port keeps what the daemon still sends
+        there; returns those MAVLink messages with the seconds since the kill at which each
+        arrived (the vehicle's side of the outage)."""
         assert self.sitl_options is not None
+        port = self.sitl.local_port
         self.sitl.stop()
-        time.sleep(down_s)
+        heard = listen_udp(port, down_s)
         self.sitl_options = replace(self.sitl_options, **changes)
         self.sitl = Sitl(self.sitl_options).start()
+        return heard
 
     def setpoints_received(self) -> int:
         """SET_POSITION_TARGET_LOCAL_NED messages the stub has handled, whatever their outcome."""
@@ -251,6 +268,11 @@ class Rig:
         assert self.sitl_options is not None and self.sitl_options.log_path is not None
         lines = self.sitl_options.log_path.read_text(encoding="utf-8").splitlines()
         return [json.loads(line) for line in lines if line.strip()]
+
+    def setpoint_events(self) -> list[dict[str, Any]]:
+        """Every SET_POSITION_TARGET_LOCAL_NED the stub handled, in order, as its log has them:
+        simulated ``t``, ``type_mask``, ``target``, ``target_velocity``, ``outcome``."""
+        return [line for line in self.sitl_log() if line.get("event") == "setpoint"]
 
     # --- Zenoh, as the operator and as a feed --------------------------------------------------
 
@@ -277,6 +299,24 @@ class Rig:
 
     def wait_state(self, state: str, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
         return self.wait_status(lambda s: s["state"] == state, f"state {state}", timeout_s)
+
+
+# POSITION_TARGET_TYPEMASK bits (common.xml): a set bit means "ignore this field".
+MASK_IGNORE_POSITION = 0x0007
+MASK_IGNORE_VELOCITY = 0x0038
+
+
+def is_hold(setpoint_event: dict[str, Any]) -> bool:
+    """A logged setpoint that carries a position and no velocity (a hold, whatever its yaw)."""
+    mask = int(setpoint_event["type_mask"])
+    return not mask & MASK_IGNORE_POSITION and mask & MASK_IGNORE_VELOCITY == MASK_IGNORE_VELOCITY
+
+
+def is_motion(setpoint_event: dict[str, Any]) -> bool:
+    """A logged setpoint with a velocity the vehicle followed (motion, not a hold)."""
+    mask = int(setpoint_event["type_mask"])
+    followed = setpoint_event["outcome"] == "followed"
+    return followed and mask & MASK_IGNORE_VELOCITY != MASK_IGNORE_VELOCITY
 
 
 @dataclass(frozen=True)
@@ -322,6 +362,50 @@ class TickLog:
 
     def since(self, at_s: float) -> list[TickRecord]:
         return [t for t in self.all() if t.at_s >= at_s]
+
+
+def listen_udp(port: int, seconds: float) -> list[tuple[float, Any]]:
+    """The MAVLink messages that arrive on 127.0.0.1:``port`` within ``seconds``, each with the
+    seconds from the start at which it came."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    messages: list[tuple[float, Any]] = []
+    start = time.monotonic()
+    deadline = start + seconds
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        while (remaining := deadline - time.monotonic()) > 0:
+            sock.settimeout(remaining)
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                break
+            at = time.monotonic() - start
+            decoded = parser.parse_buffer(data) or []
+            messages += [(at, m) for m in decoded if m.get_type() != "BAD_DATA"]
+    return messages
+
+
+def world_file(
+    directory: Path,
+    name: str,
+    obstacles: list[Primitive],
+    goal: tuple[float, float] = (8.0, 0.0),
+) -> Path:
+    """A scenario file for the stub's world with ``obstacles`` (start at the origin, the rig's
+    robot radius), so a test can give the vehicle the same obstacle it reports on Zenoh."""
+    path = directory / f"{name}.yaml"
+    scenario = {
+        "name": name,
+        "start": [0.0, 0.0],
+        "goal": list(goal),
+        "robot_radius": 0.3,
+        "obstacles": [primitive_to_dict(p) for p in obstacles],
+    }
+    path.write_text(yaml.safe_dump(scenario), encoding="utf-8")
+    return path
 
 
 def send_udp(port: int, datagrams: list[bytes]) -> None:

@@ -18,7 +18,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from apf_companion.codec.reports import encode_cloud, encode_report
 from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
-from tests.e2e.rig import VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
+from tests.e2e.rig import (
+    VID,
+    Rig,
+    TickLog,
+    TickRecord,
+    rig,
+    send_udp,
+    start_flood,
+    world_file,
+)
 from tests.helpers import zenoh_config
 
 WORLDS = Path(__file__).parent / "worlds"
@@ -48,6 +57,48 @@ def collisions(r: Rig) -> list[dict[str, Any]]:
     return [line for line in log if line.get("collision") or line.get("event") == "collision"]
 
 
+def tick_at(ticks: list[dict[str, Any]], t: float) -> dict[str, Any]:
+    """The stub's logged tick nearest simulated time ``t``."""
+    return min(ticks, key=lambda tick: abs(tick["t"] - t))
+
+
+def stub_ticks(log: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [line for line in log if "collision" in line and "event" not in line]
+
+
+def assert_setpoints_lead_the_vehicle(log: list[dict[str, Any]], since_t: float = 0.0) -> None:
+    """By the stub's log: every setpoint it got from ``since_t`` on was, horizontally, within a
+    setpoint's lead of where the vehicle then was (so none came from an old position)."""
+    ticks = stub_ticks(log)
+    setpoints = [e for e in log if e.get("event") == "setpoint" and e["t"] >= since_t]
+    assert setpoints and ticks
+    for sp in setpoints:
+        then = tick_at(ticks, sp["t"])
+        lead = np.subtract(sp["target"][:2], then["position"][:2])
+        assert np.hypot(*lead) <= MAX_LEAD_M + 0.2, (sp, then)
+
+
+MAX_STREAM_GAP_S = 0.5  # PX4 leaves OFFBOARD below 2 Hz: a gap an autopilot acts on
+
+
+def assert_stream_without_gaps(
+    log: list[dict[str, Any]], from_t: float, to_t: float, at: list[float]
+) -> None:
+    """By the stub's log: from ``from_t`` to ``to_t`` (simulated s) it was sent setpoints with no
+    gap of MAX_STREAM_GAP_S, each followed and within 0.3 m of ``at``. A running stub's log
+    may not be flushed to its end: the window ends at its last logged tick at the latest."""
+    to_t = min(to_t, max(e["t"] for e in stub_ticks(log)))
+    stamps = [from_t]
+    for e in log:
+        if e.get("event") == "setpoint" and from_t <= e["t"] <= to_t:
+            assert (
+                e["outcome"] == "followed" and np.linalg.norm(np.subtract(e["target"], at)) < 0.3
+            ), e
+            stamps.append(e["t"])
+    stamps.append(to_t)
+    assert len(stamps) > 2 and max(np.diff(stamps)) < MAX_STREAM_GAP_S, np.diff(stamps)
+
+
 def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
     deadline = time.monotonic() + timeout_s
     while not predicate(truth := r.sitl.truth()):
@@ -74,13 +125,23 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
         r.sitl.set_link_faults(0.0, 100.0)
         time.sleep(1.5)
         r.sitl.set_link_faults(1.0, 100.0)
+        dark = r.sitl.truth()
         time.sleep(1.0)
         r.sitl.set_link_faults(0.0, 100.0)
+        back = r.sitl.truth()
         time.sleep(1.5)
         r.sitl.set_link_faults(0.2, 100.0)
         r.wait_state("reached")
         truth = r.sitl.truth()
         hit = collisions(r)
+        log = r.sitl_log()
+    # The vehicle's side: in the blackout it went no further than its last target leads, and
+    # every setpoint it got after it led it from where it was (a fresh position, not an old one).
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    assert in_blackout
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert max(travelled) <= MAX_LEAD_M + 0.5
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t)
     assert np.linalg.norm(np.subtract(truth.position[:2], [8.0, 0.0])) < 0.6
     assert hit == [] and truth.collisions == 0
     recorded = ticks.all()
@@ -88,6 +149,37 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
     stale = [t for t in recorded if t.reason is not None and t.reason.startswith("stale position")]
     assert stale and all(t.state == "holding" and not t.motion for t in stale)
     assert any(t.motion for t in recorded if t.at_s > stale[-1].at_s)
+
+
+def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> None:
+    """Mid-flight the vehicle's telemetry goes dark for 1.5 s while the companion's messages
+    still reach it (inside the link timeout): once the position is older than its timeout the
+    vehicle gets no setpoint at all (nothing is latched from stale data), so it holds by its
+    last target; when telemetry returns the daemon flies on from the fresh position to the goal.
+    Judged by the stub's log of what it was sent."""
+    goal = [8.0, 0.0]
+    config = {"mission": {"goal": goal}, "vehicle": {"link_timeout_s": 3.0}}
+    with rig(tmp_path) as r:
+        r.start_daemon_thread(config)
+        wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(1.0, 0.0, inbound_loss=0.0)
+        dark = r.sitl.truth()
+        back = wait_truth(r, lambda t: t.t > dark.t + 1.5, "the blackout's end")
+        r.sitl.set_link_faults(0.0, 0.0)
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        log = r.sitl_log()
+    setpoints = [e for e in log if e.get("event") == "setpoint"]
+    # The daemon's position goes stale POSITION_TIMEOUT_S after the last telemetry; a tick and
+    # a datagram's trip later, nothing more arrives until telemetry is back.
+    stale = [e for e in setpoints if dark.t + POSITION_TIMEOUT_S + 0.3 < e["t"] <= back.t]
+    assert stale == [], stale
+    assert any(e["t"] < dark.t for e in setpoints) and any(e["t"] > back.t for e in setpoints)
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert in_blackout and max(travelled) <= MAX_LEAD_M + 0.5
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t + 0.2)
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6 and truth.collisions == 0
 
 
 def garbage_datagrams(rng: np.random.Generator) -> tuple[list[bytes], int, int]:
@@ -124,6 +216,7 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
         flood = start_flood(r.router_endpoint, f"apf/{VID}/obstacles/flood", FLOOD_RATE_HZ, FLOOD_S)
         assert flood.stdout is not None and flood.stdout.readline().strip() == "flooding"
         start_m, start_ticks = time.monotonic(), periodic_ticks(daemon)
+        start_t = r.sitl.truth().t
         datagrams, truncated, from_others = garbage_datagrams(np.random.default_rng(6))
         for i in range(0, len(datagrams), 20):
             send_udp(r.mavlink_port, datagrams[i : i + 20])
@@ -137,12 +230,16 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(tmp_path: Path) -> None:
         after = r.wait_status(lambda s: "flood" in s["sources"], "the flood's source")
         during = [s for s in r.status.all() if s["stamp"] > before["stamp"]]
         truth = r.sitl.truth()
+        log = r.sitl_log()
     sent, flood_s = output.split()[-2:]
     print(
         f"flood: {int(sent)} reports in {float(flood_s):.2f} s; {ticks} ticks in {elapsed_s:.2f} s"
     )
     assert int(sent) / float(flood_s) > 10_000, output  # a flood, whatever this machine manages
-    assert ticks >= 0.6 * 20.0 * elapsed_s
+    # The loop kept its rate, as the vehicle sees it: its setpoints came all through the flood
+    # with no gap an autopilot acts on (PX4 wants > 2 Hz in OFFBOARD), all at the goal.
+    assert_stream_without_gaps(log, start_t, truth.t, [3.0, 0.0, -2.0])
+    assert ticks > 0
     assert all(s["state"] == "reached" for s in during)
     believed = [np.linalg.norm(np.subtract(s["position"][:2], [3.0, 0.0])) for s in during]
     assert max(believed) < 0.6 and np.linalg.norm(np.subtract(truth.position[:2], [3, 0])) < 0.6
@@ -160,9 +257,7 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
     500 km out and a goal 200 km out are refused whole (named in last_error, counted); the
     source keeps its last good report and the vehicle holds its goal at the loop's rate."""
     with rig(tmp_path) as r:
-        daemon = r.start_daemon_thread(
-            {"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_coordinate_m": 1e5}}
-        )
+        r.start_daemon_thread({"mission": {"goal": [3.0, 0.0]}, "feeds": {"max_coordinate_m": 1e5}})
         r.wait_state("reached")
         good = [Primitive("point", np.array([[9.0, 9.0, -2.0]]))]
         r.put(f"apf/{VID}/obstacles/map", report(good, time.time(), 30.0))
@@ -174,16 +269,17 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
         )
         r.publish_goal({"position": [2e5, 0.0, -2.0]})
         refused = r.wait_status(lambda s: s["rejected_goals"] > 0, "the far goal")
-        ticks = periodic_ticks(daemon)
-        time.sleep(1.0)
-        ticked = periodic_ticks(daemon) - ticks
+        since = r.sitl.truth()
+        wait_truth(r, lambda t: t.t > since.t + 1.0, "a second of the stub's clock")
+        until = r.sitl.truth()
         held = r.wait_status(lambda s: True, "a status")
+        log = r.sitl_log()
     assert "map: obstacles[1].points[1][0]" in rejected["last_error"]
     assert "max_coordinate_m" in rejected["last_error"]
     assert rejected["sources"]["map"]["count"] == 1  # the good report is still in force
     assert refused["last_error"].startswith("goal: position[0]")
     assert held["state"] == "reached" and held["goal"][:2] == [3.0, 0.0]
-    assert ticked >= 0.6 * 20.0
+    assert_stream_without_gaps(log, since.t, until.t, [3.0, 0.0, -2.0])
 
 
 def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
@@ -217,18 +313,34 @@ def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
         r.wait_status(lambda s: "ring" in s["sources"], "the ring")
         time.sleep(0.3)
         replans = daemon.counters.replans
-        for _ in range(60):
+        # Republished at 20 Hz until the vehicle (by the stub) is 3 m closer to the ring, however
+        # long this machine takes; at least 20 repeats.
+        repeats = 0
+        while repeats < 20 or (
+            np.linalg.norm(np.subtract(r.sitl.truth().position[:2], centre))
+            > np.linalg.norm(np.subtract(start[:2], centre)) - 3.0
+        ):
+            assert repeats < 400, f"the vehicle did not come closer: {r.sitl.truth()}"
             put_ring()
+            repeats += 1
             time.sleep(0.05)
         time.sleep(0.3)
         repeated = daemon.counters.replans - replans
         approached = r.sitl.truth().position
-        ahead = [
-            Primitive("sphere", np.array([[approached[0] + 3.0, approached[1] - 1.0, -2.0]]), 0.3)
-        ]
-        r.put(f"apf/{VID}/obstacles/post", report(ahead, time.time(), 5.0))
-        r.wait_status(lambda s: "post" in s["sources"], "the post")
-        closer = daemon.counters.replans - replans - repeated
+        # A post just ahead replans at once when its report lands between two ticks; one that
+        # lands during a tick is taken by the tick itself. So: short-lived posts, one at a time,
+        # until one has landed between ticks (counted: how often, not how fast).
+        closer = tries = 0
+        while closer == 0:
+            assert tries < 10, "no post ahead replanned at once"
+            here = r.sitl.truth().position
+            ahead = [Primitive("sphere", np.array([[here[0] + 3.0, here[1] - 1.0, -2.0]]), 0.3)]
+            name = f"post{tries}"
+            r.put(f"apf/{VID}/obstacles/{name}", report(ahead, time.time(), 1.0))
+            r.wait_status(lambda s, name=name: name in s["sources"], "the post")
+            closer = daemon.counters.replans - replans - repeated
+            r.wait_status(lambda s, name=name: name not in s["sources"], "the post gone", 5.0)
+            tries += 1
     assert (
         np.linalg.norm(np.subtract(approached[:2], centre))
         < np.linalg.norm(np.subtract(start[:2], centre)) - 3.0
@@ -253,7 +365,11 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
     vehicle holds at its goal."""
     ticks = TickLog()
     goal = [5.0, 0.0, -2.0]
-    with rig(tmp_path) as r:
+    wall = [Primitive("sphere", np.array([[5.0, 4.0, -2.0]]), radius=1.0)]
+    # The stub's world holds the same obstacle as the map report below (its sensor is off, so
+    # the daemon knows it only from the report): a goal flown into it would be a collision.
+    world = world_file(tmp_path, "wall", wall)
+    with rig(tmp_path, world, sitl_extra={"sensor_range_m": None}) as r:
         r.start_daemon_thread({"mission": {"goal": goal[:2]}}, on_tick=ticks.record)
         wait_truth(r, lambda t: t.position[0] > 1.5 and t.mode == "GUIDED", "under way", 60.0)
         jumped_m = time.monotonic()
@@ -269,7 +385,6 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         )
         r.wait_status(lambda s: "brief" in s["sources"], "the short-lived report")
         r.wait_status(lambda s: "brief" not in s["sources"], "its expiry", 5.0)
-        wall = [Primitive("sphere", np.array([[5.0, 4.0, -2.0]]), radius=1.0)]
         r.put(f"apf/{VID}/obstacles/map", report(wall, time.time(), 30.0))
         r.wait_status(lambda s: "map" in s["sources"], "the map")
         r.publish_goal({"position": [5.0, 4.0, -2.0]})
@@ -278,6 +393,7 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         time.sleep(1.0)
         held = r.wait_status(lambda s: True, "a status")
         near = wait_truth(r, lambda t: np.linalg.norm(np.subtract(t.position, goal)) < 0.3, "hold")
+        hit = collisions(r)
         log = r.sitl_log()
     assert any(line.get("event") == "position_jump" for line in log)
     after_jump = ticks.since(jumped_m)
@@ -295,7 +411,7 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         assert status["state"] == "reached" and status["goal"] == goal
     since = [t.setpoint for t in ticks.since(refused_m)]
     assert since and all(sp is not None and np.allclose(sp, goal) for sp in since)  # held there
-    assert near.collision is False
+    assert hit == [] and near.collisions == 0 and near.clearance_m < 5.0  # the wall is there
 
 
 class Feed:
@@ -324,7 +440,8 @@ class Feed:
 
 def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     """A required feed dies mid-flight: holding as soon as its liveliness token goes (its last
-    report had 10 s to live), navigating again when it is back. The stub dies: failsafe, with
+    report had 10 s to live), and by the stub the vehicle stops short of the goal; navigating
+    again when it is back. The stub dies: failsafe, with
     nothing streamed; it restarts on the ground: the daemon flies on from the fresh position to
     the goal. No motion setpoint ever came from missing data."""
     ticks = TickLog()
@@ -341,15 +458,32 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
             killed_m = time.monotonic()
             lost = r.wait_state("holding", timeout_s=3.0)
             held_after_s = time.monotonic() - killed_m
+            # The vehicle's side of the hold: 1.5 s of its clock later it has stopped, short of
+            # the goal (from at most 3 m/s at 3 m/s^2 it stops within a second).
+            seen = r.sitl.truth()
+            stopped = wait_truth(r, lambda t: t.t > seen.t + 1.5, "the stop")
             feed = Feed(r.router_endpoint, "guard")
             r.wait_state("navigating")
-            r.restart_sitl(down_s=LINK_TIMEOUT_S + 0.5)
+            heard = r.restart_sitl(down_s=LINK_TIMEOUT_S + 1.5)
             restarted_m = time.monotonic()
             r.wait_state("reached")
             truth = r.sitl.truth()
+            log = r.sitl_log()  # the restarted stub's
         finally:
             feed.kill()
+    # The vehicle's side of the outage: on the dead stub's port, no setpoint after the link
+    # timeout; the restarted vehicle got only setpoints that lead it from where it was.
+    late = [
+        at
+        for at, m in heard
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and at > LINK_TIMEOUT_S + 0.5
+    ]
+    assert late == [], late
+    assert_setpoints_lead_the_vehicle(log)
+    assert truth.collisions == 0 and truth.armed and not truth.on_ground
     assert "guard" in lost["reason"] and held_after_s < 3.0
+    assert float(np.linalg.norm(stopped.velocity)) < 0.1, stopped
+    assert np.linalg.norm(np.subtract(stopped.position[:2], [5.0, 0.0])) > 1.0, stopped
     recorded = ticks.all()
     assert_no_motion_from_missing_data(recorded)
     failsafe = [t for t in recorded if t.state == "failsafe"]
@@ -362,15 +496,64 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     assert np.linalg.norm(np.subtract(truth.position[:2], [5.0, 0.0])) < 0.6
 
 
+def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> None:
+    """Mid-flight the MAVLink link goes dark both ways for longer than the link timeout, the
+    vehicle in the air: it holds there (ArduPilot keeps its last position target), armed and in
+    GUIDED; the daemon fails safe and streams nothing (the stub drops only heartbeats while it
+    is in failsafe); when the link returns the daemon flies on from the vehicle's fresh position,
+    with no new arming or take-off, to the goal. Judged by the stub; the ticks second it."""
+    ticks = TickLog()
+    goal = [8.0, 0.0]
+    with rig(tmp_path) as r:
+        r.start_daemon_thread({"mission": {"goal": goal}}, on_tick=ticks.record)
+        wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
+        r.sitl.set_link_faults(1.0, 0.0)
+        dark = r.sitl.truth()
+        r.wait_state("failsafe", timeout_s=10.0)
+        seen = r.sitl.truth()
+        # Then, by the stub's clock, one second to settle and two more in failsafe: the stub's
+        # dropped datagrams in those two are the daemon's side of that time.
+        failsafe = wait_truth(r, lambda t: t.t > seen.t + 1.0, "a second in failsafe")
+        silent = wait_truth(r, lambda t: t.t > failsafe.t + 2.0, "two more seconds")
+        r.sitl.set_link_faults(0.0, 0.0)
+        back = r.sitl.truth()
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        log = r.sitl_log()
+    in_blackout = [t for t in stub_ticks(log) if dark.t <= t["t"] <= back.t]
+    assert back.t - dark.t > LINK_TIMEOUT_S + 1.5 and in_blackout
+    assert all(
+        t["position"][2] < -1.0 and t["armed"] and t["mode"] == "GUIDED" for t in in_blackout
+    )
+    travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
+    assert max(travelled) <= MAX_LEAD_M + 0.5  # it held by its last target, no further
+    assert float(np.linalg.norm(back.velocity)) < 0.1
+    # ~2 heartbeats at 1 Hz in 2 s; a daemon still streaming at 20 Hz would lose 40 setpoints.
+    dropped = silent.counters["dropped_in"] - failsafe.counters["dropped_in"]
+    assert dropped <= 4, dropped
+    after = [e for e in log if "event" in e and e["t"] >= dark.t]
+    assert not [e for e in after if e["event"] in ("armed", "disarmed", "takeoff", "mode")], after
+    assert_setpoints_lead_the_vehicle(log, since_t=back.t)
+    assert any(e["event"] == "setpoint" and e["outcome"] == "followed" for e in after)
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
+    assert truth.collisions == 0 and truth.armed and truth.mode == "GUIDED"
+    recorded = ticks.all()
+    assert_no_motion_from_missing_data(recorded)
+    failsafe_ticks = [t for t in recorded if t.state == "failsafe"]
+    assert failsafe_ticks and all(t.setpoint is None for t in failsafe_ticks)
+
+
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
-    """SIGKILL mid-flight: ArduPilot holds the last position target, never further than the
-    setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s COM_OF_LOSS_T
-    and stops. Started again, the daemon takes the mission from its config and flies to the
-    goal."""
+    """SIGKILL mid-flight, a post ahead: ArduPilot holds the last position target, never further
+    than the setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s
+    COM_OF_LOSS_T and stops. Started again, the daemon takes the mission from its config and
+    flies round the post to the goal; the stub records no collision."""
     goal = [8.0, 0.0]
     control_mode = "GUIDED" if flavor == "ardupilot" else "OFFBOARD"
-    with rig(tmp_path, flavor=flavor) as r:
+    # The post on the way (in the stub's world, and known to the daemon from its sensor): the
+    # vehicle left by a killed daemon, and the second flight, must both miss it.
+    with rig(tmp_path, WORLDS / "post.yaml", flavor=flavor) as r:
         r.start_daemon_process({"mission": {"goal": goal}})
         at_kill = wait_truth(
             r, lambda t: t.position[0] > 2.0 and t.mode == control_mode, "under way", 60.0
@@ -397,4 +580,4 @@ def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
         assert stopped.mode != "OFFBOARD"
     assert reached["state"] == "reached" and reached["mode"] == control_mode
     assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
-    assert hit == []
+    assert hit == [] and truth.collisions == 0
