@@ -19,6 +19,7 @@ observer, and returns a `Flown` (see `ArduCopterBackend`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -239,7 +240,9 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = {}
         for backend in backends:
             started = time.monotonic()
-            results[name][backend] = measure(backend, mission)
+            # pymavlink's TCP reconnects print on stdout: keep them out of the table.
+            with contextlib.redirect_stdout(sys.stderr):
+                results[name][backend] = measure(backend, mission)
             print(f"{name} on {backend}: {time.monotonic() - started:.0f} s", file=sys.stderr)
     print(table(results, args.reference))
     if args.json:
