@@ -25,7 +25,7 @@ from apf_companion.config import Config
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
 from apf_companion.geo import global_to_ned, ned_to_global
-from apf_companion.geometry import FloatArray
+from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.links.mavlink import CommandHandle, MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
@@ -133,7 +133,7 @@ class Counters:
     """What the loop did, for the status and the benchmarks."""
 
     ticks: int = 0
-    replans: int = 0  # extra ticks for a report that brought an obstacle closer
+    replans: int = 0  # extra ticks for a report that brought an obstacle closer (<= 1 a period)
     dropped_ticks: int = 0  # periods missed because a tick overran
     setpoints_sent: int = 0
     rejected_goals: int = 0
@@ -180,7 +180,9 @@ class Daemon:
         self._takeoff_requested = False  # the climb is planned (the service flies it first)
         self._takeoff_sent = False  # MAV_CMD_NAV_TAKEOFF sent (ArduPilot)
         self._was_armed = False
-        self._snapshot: Snapshot | None = None
+        self._snapshot: Snapshot | None = None  # the picture the last tick planned on
+        # (obstacles, position) -> their nearest there: reports come faster than positions
+        self._nearest_cache: tuple[ObstacleSet, tuple[float, ...], float] | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
 
     @property
@@ -228,11 +230,17 @@ class Daemon:
         return 0
 
     def _loop(self) -> None:
+        """Ticks at the control rate; between two, what Zenoh delivers is fused as it comes
+        (decoded, no snapshot: the next tick builds one, once however many reports came), and
+        the first report of the period that brings an obstacle closer is answered at once by
+        an extra tick. So a period costs at most two snapshot builds and two planner runs
+        whatever the report rate; later closer reports of the period wait for its tick."""
         assert self._zenoh is not None
         period_s = 1.0 / self.config.control.rate_hz
         deadline = self.clock.monotonic()
         while not self.stop_event.is_set():
             self._tick()
+            replanned = False
             deadline += period_s
             now = self.clock.monotonic()
             if now - deadline > period_s:
@@ -243,8 +251,9 @@ class Daemon:
                 remaining = deadline - self.clock.monotonic()
                 if remaining <= 0:
                     break
-                if self._zenoh.wakeup.wait(remaining) and self._ingest():
+                if self._zenoh.wakeup.wait(remaining) and self._ingest(judge=not replanned):
                     # A report brought an obstacle closer: answer it now, not at the next tick.
+                    replanned = True
                     self.counters.replans += 1
                     self._tick(ingest=False)
 
@@ -330,20 +339,21 @@ class Daemon:
         if self._on_tick is not None:
             self._on_tick(self, decision)
 
-    def _ingest(self) -> bool:
-        """Hand what Zenoh delivered to the fusion and the mission; True when a report brought an
-        obstacle closer to the vehicle (worth an immediate replan)."""
+    def _ingest(self, judge: bool = False) -> bool:
+        """Hand what Zenoh delivered to the fusion and the mission. With ``judge``: True when a
+        report (or another vehicle) brought an obstacle closer to the vehicle than the nearest
+        of the picture the last tick planned on (worth an immediate replan).
+
+        Builds no snapshot: each new report is measured from its own primitives, at the vehicle's
+        position, against that picture's nearest at the same position (the vehicle moving on is
+        not an obstacle coming closer). A report that only moves or removes obstacles waits for
+        the next tick, which builds the snapshot once for every report of the period."""
         assert self._zenoh is not None and self._mav is not None
         inbound: Inbound = self._zenoh.drain()
         now_w = self.clock.wall()
         for reason, count in inbound.dropped.items():
             dropped = self.counters.inbound_dropped
             dropped[reason] = dropped.get(reason, 0) + count
-        obstacles_changed = bool(inbound.reports or inbound.liveliness)
-        # Before and after at one position: the vehicle moving on while the reports are fused
-        # is not an obstacle coming closer (a new position can arrive meanwhile).
-        here = self._mav.state().position_ned if obstacles_changed else None
-        before = self._nearest_at(here)
         for change in inbound.liveliness:
             name = ("shared/" if change.shared else "") + change.source
             self.fusion.source_alive(name, change.alive, change.at)
@@ -353,28 +363,44 @@ class Daemon:
                 name,
                 "alive" if change.alive else "lost its liveliness token",
             )
+        accepted: list[str] = []
         for raw in inbound.reports:
             rejected_before = self.fusion.rejected_reports
-            self.fusion.ingest(
+            if self.fusion.ingest(
                 raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
-            )
+            ):
+                accepted.append(("shared/" if raw.shared else "") + raw.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if here is None:
+        if not judge or not (accepted or inbound.states):
             return False
-        after = self._nearest_at(here)
-        return after < before - 0.01
-
-    def _nearest_at(self, position: tuple[float, float, float] | None) -> float:
-        """The nearest obstacle surface to ``position`` in the fused picture now (inf if none,
-        or no position)."""
+        position = self._mav.state().position_ned
         if position is None:
+            return False
+        here = np.asarray(position, dtype=np.float64)
+        new = min(
+            [self.fusion.nearest_report(name, here) for name in accepted]
+            + [self.fusion.nearest_vehicle(s.vehicle_id, here) for s in inbound.states]
+        )
+        return new < self._nearest_at(here) - 0.01
+
+    def _nearest_at(self, position: np.ndarray) -> float:
+        """The nearest obstacle surface to ``position`` in the picture the last tick planned on
+        (inf if none yet), remembered while neither changes."""
+        if self._snapshot is None:
             return math.inf
-        return self.fusion.snapshot(self.clock.wall()).nearest(np.asarray(position))
+        obstacles = self._snapshot.obstacles
+        key = tuple(position.tolist())
+        cached = self._nearest_cache
+        if cached is not None and cached[0] is obstacles and cached[1] == key:
+            return cached[2]
+        nearest = float(obstacles.distance(position))
+        self._nearest_cache = (obstacles, key, nearest)
+        return nearest
 
     def _record_pose(self, vs: VehicleState, now_m: float, now_w: float) -> None:
         """Feed the fusion's pose history (for body-frame reports) with each new position."""

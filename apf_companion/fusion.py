@@ -24,7 +24,7 @@ import numpy as np
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
 from apf_companion.config import FeedsConfig, SourcePolicy
 from apf_companion.errors import ReportError
-from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
+from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive, distance_to
 
 PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
 POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
@@ -112,9 +112,10 @@ class Fusion:
         self._snapshot: Snapshot | None = None
         self._obstacles: ObstacleSet | None = None
         self._obstacles_version = -1
+        self._builds = 0
         # The reports grouped for the index (clouds clustered), by the first source of each
-        # part, with the reports they were prepared from (see _parts).
-        self._prepared: dict[str, tuple[tuple[_Entry, ...], PreparedObstacles]] = {}
+        # part, with the primitives they were prepared from (see _parts).
+        self._prepared: dict[str, tuple[tuple[tuple[Primitive, ...], ...], PreparedObstacles]] = {}
         self._vehicles_prepared: tuple[tuple[_Vehicle, ...], PreparedObstacles] | None = None
 
     # --- inputs -------------------------------------------------------------------------------
@@ -167,9 +168,17 @@ class Fusion:
         except ReportError as exc:
             self.reject(name, exc, now)
             return False
-        self._entries[name] = _Entry(primitives, report.stamp, expires_at, report.count)
         if self.policy(name) == "required":
             self._last_heard[name] = report.stamp
+        if previous is not None and _same_primitives(previous.primitives, primitives):
+            # The source repeats what it holds (a static scene republished): its stamp and
+            # expiry move on, its obstacles and their index stay; no rebuild.
+            self._entries[name] = _Entry(
+                previous.primitives, report.stamp, expires_at, report.count
+            )
+            self._counters_changed = True
+            return True
+        self._entries[name] = _Entry(primitives, report.stamp, expires_at, report.count)
         self._changed()
         return True
 
@@ -261,7 +270,29 @@ class Fusion:
         self._dead_since.pop(source, None)
         self._counters_changed = True
 
+    def nearest_report(self, source: str, position: np.ndarray) -> float:
+        """Signed surface distance from ``position`` (local NED) to the report in force of
+        ``source`` (its full name, ``shared/`` included; inf if it holds none), from the report's
+        own primitives: no snapshot is built. A snapshot holding the report is at least this
+        close, and as close when nothing else is nearer."""
+        entry = self._entries.get(source)
+        return math.inf if entry is None else distance_to(entry.primitives, position)
+
+    def nearest_vehicle(self, vid: str, position: np.ndarray) -> float:
+        """The same for the other vehicle ``vid`` (its sphere; inf if it is not known)."""
+        vehicle = self._vehicles.get(vid)
+        if vehicle is None:
+            return math.inf
+        radius = self._feeds.other_vehicle_radius_m
+        return distance_to([Primitive("sphere", vehicle.position[np.newaxis, :], radius)], position)
+
     # --- the snapshot -------------------------------------------------------------------------
+
+    @property
+    def builds(self) -> int:
+        """Obstacle index builds (merges of the prepared parts) since start: one per snapshot
+        taken after the obstacles changed, however many changes came in between."""
+        return self._builds
 
     def snapshot(self, now: float) -> Snapshot:
         """The fused picture at ``now``; the cached object unless something changed or expired."""
@@ -286,6 +317,7 @@ class Fusion:
         if self._obstacles is None or self._obstacles_version != self._version:
             self._obstacles = ObstacleSet.merge(self._parts())
             self._obstacles_version = self._version
+            self._builds += 1
         sources: dict[str, SourceStatus] = {}
         for name, entry in self._entries.items():
             sources[name] = SourceStatus(
@@ -327,16 +359,17 @@ class Fusion:
         would cost more than the vectorised whole: a hundred small sources), again only when
         one of them changed."""
         parts: list[PreparedObstacles] = []
-        kept: dict[str, tuple[tuple[_Entry, ...], PreparedObstacles]] = {}
+        kept: dict[str, tuple[tuple[tuple[Primitive, ...], ...], PreparedObstacles]] = {}
         run: list[tuple[str, _Entry]] = []
 
         def add(group: list[tuple[str, _Entry]]) -> None:
             name = group[0][0]
-            entries = tuple(entry for _, entry in group)
+            # a repeated report keeps its primitives (accept): those compare by identity
+            held = tuple(entry.primitives for _, entry in group)
             cached = self._prepared.get(name)
-            if cached is None or cached[0] != entries:  # entries compare by identity
-                primitives = [p for entry in entries for p in entry.primitives]
-                cached = (entries, ObstacleSet.prepare(primitives, self._cell_size_m))
+            if cached is None or cached[0] != held:
+                primitives = [p for prims in held for p in prims]
+                cached = (held, ObstacleSet.prepare(primitives, self._cell_size_m))
             kept[name] = cached
             parts.append(cached[1])
 
@@ -447,6 +480,17 @@ class Fusion:
                 moved[:, 2] = position[2] + pts[:, 2]
             out.append(Primitive(p.kind, moved, p.radius))
         return tuple(out)
+
+
+def _same_primitives(a: tuple[Primitive, ...], b: tuple[Primitive, ...]) -> bool:
+    """Whether two reports hold the same obstacles, bit for bit (kinds, radii, vertices)."""
+    return len(a) == len(b) and all(
+        x.kind == y.kind
+        and x.radius == y.radius
+        and x.points.shape == y.points.shape
+        and x.points.tobytes() == y.points.tobytes()
+        for x, y in zip(a, b, strict=True)
+    )
 
 
 def _extent_m(points: np.ndarray, radius: float) -> float:

@@ -1,28 +1,39 @@
 """The control loop of the `apf-companion run` process: setpoint period jitter, report-to-setpoint
-latency, CPU and resident memory, at 20 and 50 Hz.
+latency, CPU and resident memory at 20 and 50 Hz, and the daemon's CPU under obstacle feeds of
+several shapes (sources x rate).
 
 Everything on loopback, as in the end-to-end tests: a Zenoh router (this process), the SITL stub
-(a thread of this process, empty world), and three other processes:
+(a thread of this process), and three other processes:
 
 - the daemon, `apf-companion run`, auto mode and arming on;
 - a sniffer between the stub and the daemon that relays MAVLink both ways and stamps every
   SET_POSITION_TARGET_LOCAL_NED on arrival (CLOCK_MONOTONIC, shared by all processes), so that
   jitter is what the autopilot would see, not what the daemon believes it sent;
-- a feed that publishes 1,000 small reports/s (one sphere 50 m away: work, no replans).
+- a feed that publishes small reports (3 primitives each, 50 m or more off the route: work, no
+  replans) in one of the shapes of FEED_SHAPES: sources x reports/s over all of them, paced
+  evenly and taken in turn; a fresh stamp in every report, except the one-source shape, which
+  sends the same bytes every time.
 
-Per rate, two daemon runs. First (status at 10 Hz): the daemon idles with no goal (CPU, RSS),
-then flies north towards a goal 200 m away with the feed on (jitter, CPU, RSS). Second (status at
-every tick, so that each setpoint has its status): flying the same way with the feed on, probe
-reports put an obstacle 1.6 m ahead of the vehicle, 0.8 m to the side; the first setpoint that
-reflects a probe is the setpoint of the first tick whose status lists it (the status carries
-``setpoints_sent``, and the sniffer numbers the setpoints it relays), and the latency is that
-setpoint's arrival minus the probe's publication. Between probes an empty report clears it.
-Jitter is |interval between arrivals - 1/rate|; CPU is the daemon's utime + stime over wall time
-(100 % = one core); RSS is VmRSS. The machine's own floor is measured in the same window: a bare
-process that only sleeps to a deadline at the same rate, whose |interval - 1/rate| says how late
-the kernel (or the hypervisor) wakes anything at all.
+Per rate, two daemon runs in an empty world. First (status at 10 Hz): the daemon idles with no
+goal (CPU, RSS), then flies north towards a goal 200 m away with the feed on at 1,000 reports/s
+from 10 sources (jitter, CPU, RSS). Second (status at every tick, so that each setpoint has its
+status): flying the same way with the same feed on, probe reports put an obstacle 1.6 m ahead of
+the vehicle, 0.8 m to the side; the first setpoint that reflects a probe is the setpoint of the
+first tick whose status lists it (the status carries ``setpoints_sent``, and the sniffer numbers
+the setpoints it relays), and the latency is that setpoint's arrival minus the probe's
+publication. Between probes an empty report clears it. Jitter is |interval between arrivals -
+1/rate|; CPU is the daemon's utime + stime over wall time from /proc/<pid>/stat (100 % = one core;
+only the daemon's own CPU, whatever else loads the machine); RSS is VmRSS. The machine's own
+floor is measured in the same window: a bare process that only sleeps to a deadline at the same
+rate, whose |interval - 1/rate| says how late the kernel (or the hypervisor) wakes anything at all.
 
-    .venv/bin/python benchmarks/loop.py [--quick]
+The feed table (``--repeats`` daemon runs at 20 Hz, status at 10 Hz): the stub's world has posts
+4 m either side of the route every 10 m and its range sensor reports them at 10 Hz (8 m range);
+each run measures the daemon idle on the ground with no goal, then flies north and runs every
+feed shape in turn (a settling second, then the measured window); the table gives the median of
+the runs and their spread (least-most).
+
+    .venv/bin/python benchmarks/loop.py [--quick] [--repeats N] [--feeds-only]
 """
 
 from __future__ import annotations
@@ -63,8 +74,46 @@ MOVING_M_S = 1.0  # flying: at altitude and at least this fast (the rig's limit 
 PROBE_AHEAD_M = 1.6  # probe centre ahead of the vehicle, m
 PROBE_SIDE_M = 0.8  # and to its side (east), m
 PROBE_RADIUS_M = 0.3
-FEED_RATE_HZ = 1000.0
-TARGETS = {"jitter_p99_ms": 5.0, "latency_p99_ms": 20.0, "idle_cpu_pct": 3.0, "rss_mb": 100.0}
+TARGETS = {
+    "jitter_p99_ms": 5.0,
+    "latency_p99_ms": 20.0,
+    "idle_cpu_pct": 3.0,
+    "rss_mb": 100.0,
+    "feed_cpu_pct": 10.0,  # flying with 1,000 small reports/s from 10 sources
+}
+FEED_OFF_ROUTE_M = 50.0  # the feed's obstacles lie this far east of the route, and beyond
+SENSOR_RANGE_M = 8.0  # the stub's range sensor in the feed table's world
+POST_SPACING_M = 10.0  # posts beside the route, every this far north
+POST_OFFSET_M = 4.0  # ... this far either side of it
+GOAL_NORTH_M = 200.0
+
+
+@dataclass(frozen=True)
+class FeedShape:
+    """A feed: ``sources`` report keys taking turns, ``rate_hz`` reports/s over all of them;
+    ``same_payload``: identical bytes every time (no stamp), else a fresh stamp in each."""
+
+    sources: int
+    rate_hz: float
+    same_payload: bool = False
+
+    @property
+    def label(self) -> str:
+        if self.sources == 0:
+            return "none (the stub's sensor only)"
+        same = " (same payload)" if self.same_payload else ""
+        return f"{self.rate_hz:,.0f}/s from {self.sources}{same}"
+
+
+NO_FEED = FeedShape(0, 0.0)
+TARGET_FEED = FeedShape(10, 1000.0)  # the shape of the flying-CPU target, and of the runs above
+FEED_SHAPES = (
+    NO_FEED,
+    FeedShape(10, 100.0),
+    FeedShape(1, 1000.0, same_payload=True),
+    TARGET_FEED,
+    FeedShape(100, 1000.0),
+)
 
 
 # --- the sniffer process ---------------------------------------------------------------------
@@ -127,35 +176,54 @@ def sniff(daemon_port: int, conn: Connection, stop: EventType) -> None:
 # --- the feed process -------------------------------------------------------------------------
 
 
-def feed(endpoint: str, rate_hz: float, run: EventType, stop: EventType, conn: Connection) -> None:
-    """Publish small reports at ``rate_hz`` while ``run`` is set; report (sent, seconds) at stop."""
+def feed_payload(source: int, stamp: float | None) -> bytes:
+    """A report of a sphere, a point and a segment 50 m and more east of the route (each source
+    another metre east), with ``stamp`` (left out when None) and a 5 s ttl."""
+    east = FEED_OFF_ROUTE_M + source
+    body: dict[str, Any] = {
+        "ttl": 5.0,
+        "obstacles": [
+            {"type": "sphere", "c": [0.0, east], "r": 0.5},
+            {"type": "point", "p": [20.0, east, -2.0], "r": 0.2},
+            {"type": "segment", "a": [40.0, east], "b": [45.0, east + 1.0]},
+        ],
+    }
+    if stamp is not None:
+        body["stamp"] = stamp
+    return json.dumps(body).encode()
+
+
+def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> None:
+    """On each `FeedShape` received, publish in that shape while ``run`` is set, then send back
+    (reports sent, seconds spent publishing)."""
     import zenoh
 
-    payload = json.dumps(
-        {"ttl": 5.0, "obstacles": [{"type": "sphere", "c": [0.0, 50.0], "r": 0.5}]}
-    ).encode()
-    sent, active_s = 0, 0.0
+    publishers: list[Any] = []
     with zenoh.open(zenoh_config(connect=[endpoint])) as session:
-        pub = session.declare_publisher(
-            f"apf/{VID}/obstacles/feed",
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            congestion_control=zenoh.CongestionControl.DROP,
-        )
         conn.send("ready")
         while not stop.is_set():
-            if not run.wait(0.1):
+            if not conn.poll(0.1):
                 continue
+            shape: FeedShape = conn.recv()
+            while len(publishers) < shape.sources:
+                publishers.append(
+                    session.declare_publisher(
+                        f"apf/{VID}/obstacles/feed{len(publishers)}",
+                        encoding=zenoh.Encoding.APPLICATION_JSON,
+                        congestion_control=zenoh.CongestionControl.DROP,
+                    )
+                )
+            fixed = [feed_payload(i, None) for i in range(shape.sources)]
             start, count = time.monotonic(), 0
-            while run.is_set() and not stop.is_set():
-                for _ in range(10):
-                    pub.put(payload)
-                count += 10
-                ahead_s = count / rate_hz - (time.monotonic() - start)
+            period_s = 1.0 / shape.rate_hz if shape.sources else 0.0
+            while shape.sources and run.is_set() and not stop.is_set():
+                i = count % shape.sources
+                publishers[i].put(fixed[i] if shape.same_payload else feed_payload(i, time.time()))
+                count += 1
+                ahead_s = count * period_s - (time.monotonic() - start)
                 if ahead_s > 0:
                     time.sleep(ahead_s)
-            sent += count
-            active_s += time.monotonic() - start
-    conn.send((sent, active_s))
+            conn.send((count, time.monotonic() - start))
 
 
 # --- the floor: a bare loop at the same rate ---------------------------------------------------
@@ -220,10 +288,31 @@ class Row:
     dropped_ticks: int
 
 
-class Bench:
-    """The router, the stub, the sniffer, the feed and the daemon, for one run."""
+def leg_world(path: Path) -> Path:
+    """A world with posts beside the route north, for the stub's sensor to report."""
+    posts = [
+        {"type": "sphere", "c": [float(x), side * POST_OFFSET_M], "r": 0.5}
+        for x in np.arange(POST_SPACING_M, GOAL_NORTH_M, POST_SPACING_M)
+        for side in (-1.0, 1.0)
+    ]
+    world = {
+        "name": "leg",
+        "start": [0.0, 0.0],
+        "goal": [GOAL_NORTH_M, 0.0],
+        "robot_radius": 0.3,
+        "obstacles": posts,
+    }
+    path.write_text(yaml.safe_dump(world), encoding="utf-8")
+    return path
 
-    def __init__(self, rate_hz: float, status_hz: float, tmp: Path) -> None:
+
+class Bench:
+    """The router, the stub, the sniffer, the feed and the daemon, for one run; ``world``: the
+    stub's world and its range sensor (empty and none without)."""
+
+    def __init__(
+        self, rate_hz: float, status_hz: float, tmp: Path, world: Path | None = None
+    ) -> None:
         import zenoh
 
         self.rate_hz = rate_hz
@@ -248,12 +337,18 @@ class Bench:
         self.feed_run = ctx.Event()
         self.feed_conn, feed_child = ctx.Pipe()
         self.feeder = ctx.Process(
-            target=feed, args=(self.endpoint, FEED_RATE_HZ, self.feed_run, self.stop, feed_child)
+            target=feed, args=(self.endpoint, self.feed_run, self.stop, feed_child)
         )
         self.feeder.start()
         self.sitl = Sitl(
             SitlOptions(
-                mavlink_url=f"udpout:127.0.0.1:{relay_port}", ekf_delay_s=0.5, max_speed_m_s=5.0
+                mavlink_url=f"udpout:127.0.0.1:{relay_port}",
+                world=world,
+                sensor_range_m=SENSOR_RANGE_M if world is not None else None,
+                zenoh_connect=(self.endpoint,) if world is not None else (),
+                zenoh_listen=("tcp/127.0.0.1:0",) if world is not None else (),
+                ekf_delay_s=0.5,
+                max_speed_m_s=5.0,
             )
         ).start()
         config = deep_merge(
@@ -294,9 +389,19 @@ class Bench:
         rows = self.sniffer_conn.recv()
         return np.array(rows, dtype=np.float64).reshape(-1, 8)
 
+    def start_feed(self, shape: FeedShape) -> None:
+        self.feed_run.set()
+        self.feed_conn.send(shape)
+
+    def stop_feed(self) -> float:
+        """Stop the feed; the reports/s it sent."""
+        self.feed_run.clear()
+        sent, seconds = self.feed_conn.recv()
+        return float(sent / seconds) if seconds > 0 else 0.0
+
     def fly(self) -> None:
-        """Give the goal, wait until the vehicle flies at altitude, start the feed."""
-        goal = json.dumps({"position": [200.0, 0.0, -2.0]}).encode()
+        """Give the goal, wait until the vehicle flies at altitude."""
+        goal = json.dumps({"position": [GOAL_NORTH_M, 0.0, -2.0]}).encode()
         self.session.put(f"apf/{VID}/goal", goal)
         self.wait(
             lambda s: (
@@ -306,8 +411,6 @@ class Bench:
             ),
             "flying north at altitude",
         )
-        self.feed_run.set()
-        time.sleep(0.5)
 
     def timing(self, idle_s: float, flying_s: float) -> Row:
         """Idle CPU and RSS; then jitter, CPU and RSS flying with the feed on."""
@@ -315,6 +418,8 @@ class Bench:
         time.sleep(1.0)
         idle_cpu, idle_rss = self.proc.measure(idle_s)
         self.fly()
+        self.start_feed(TARGET_FEED)
+        time.sleep(0.5)
         measured: list[tuple[float, float]] = []
         meter = threading.Thread(target=lambda: measured.append(self.proc.measure(flying_s)))
         floor_conn, floor_child = self.ctx.Pipe()
@@ -328,7 +433,7 @@ class Bench:
         meter.join()
         floor_ms = np.array(floor_conn.recv()) * 1e3
         floor.join(10.0)
-        self.feed_run.clear()
+        feed_hz = self.stop_feed()
         deviations_ms = np.abs(np.diff(arrivals) - 1.0 / self.rate_hz) * 1e3
         flying_cpu, flying_rss = measured[0]
         return Row(
@@ -345,7 +450,7 @@ class Bench:
             idle_rss_mb=idle_rss,
             flying_cpu_pct=flying_cpu,
             flying_rss_mb=flying_rss,
-            feed_hz=0.0,
+            feed_hz=feed_hz,
             dropped_ticks=int(self.latest().get("dropped_ticks", -1)),
         )
 
@@ -379,6 +484,8 @@ class Bench:
         how many probes went unmatched."""
         self.wait(lambda s: s["state"] == "idle", "idle")
         self.fly()
+        self.start_feed(TARGET_FEED)
+        time.sleep(0.5)
         rng = np.random.default_rng(0)
         latencies: list[float] = []
         misses = 0
@@ -390,50 +497,74 @@ class Bench:
                 misses += 1
             else:
                 latencies.append(latency)
-        self.feed_run.clear()
+        self.stop_feed()
         return latencies, misses
 
-    def close(self) -> tuple[int, float]:
-        """Stop everything; (reports the feed sent, seconds it was publishing)."""
+    def feed_cpu(
+        self, idle_s: float, settle_s: float, window_s: float
+    ) -> tuple[float, list[tuple[float, float, int]]]:
+        """CPU idle on the ground with no goal; then flying, per shape of FEED_SHAPES: (CPU %,
+        reports/s the feed sent, ticks dropped)."""
+        self.wait(lambda s: s["state"] == "idle", "idle")
+        time.sleep(1.0)
+        idle_cpu, _ = self.proc.measure(idle_s)
+        self.fly()
+        out: list[tuple[float, float, int]] = []
+        for shape in FEED_SHAPES:
+            dropped = int(self.latest()["dropped_ticks"])
+            self.start_feed(shape)
+            time.sleep(settle_s)
+            cpu, _ = self.proc.measure(window_s)
+            sent_hz = self.stop_feed()
+            status = self.latest()
+            if status["state"] != "navigating":
+                raise RuntimeError(f"no longer flying the leg after {shape.label}: {status}")
+            out.append((cpu, sent_hz, int(status["dropped_ticks"]) - dropped))
+        return idle_cpu, out
+
+    def close(self) -> None:
+        """Stop everything."""
         self.daemon.terminate()
         self.daemon.wait(15.0)
         self.stop.set()
-        sent: tuple[int, float] = self.feed_conn.recv()
         self.feeder.join(10.0)
         self.sniffer.join(10.0)
         self.sitl.stop()
         self.session.close()
-        return sent
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="short windows, few probes")
-    args = parser.parse_args(argv)
-    idle_s, flying_s, probes = (2.0, 3.0, 15) if args.quick else (15.0, 10.0, 60)
+def spread(values: list[float]) -> str:
+    """Median and least-most of ``values``, e.g. ``4.1 (3.9-4.6)``."""
+    return f"{float(np.median(values)):.1f} ({min(values):.1f}-{max(values):.1f})"
+
+
+def loop_rows(tmp: Path, idle_s: float, flying_s: float, probes: int) -> list[Row]:
+    """Per rate: idle and flying timing, then report-to-setpoint latency (two daemon runs)."""
     rows: list[Row] = []
-    with tempfile.TemporaryDirectory(prefix="apf-loop-") as tmp:
-        for rate in (20.0, 50.0):
-            bench = Bench(rate, 10.0, Path(tmp))
-            try:
-                row = bench.timing(idle_s, flying_s)
-            finally:
-                sent, active_s = bench.close()
-            row.feed_hz = sent / active_s if active_s else 0.0
-            bench = Bench(rate, 1000.0, Path(tmp))
-            try:
-                latencies, misses = bench.latency(probes)
-            finally:
-                bench.close()
-            if misses:
-                print(f"{rate:g} Hz: {misses} of {probes} probes matched no setpoint")
-            lat_ms = np.array(latencies) * 1e3
-            row.latency_ms = (float(np.percentile(lat_ms, 50)), float(np.percentile(lat_ms, 99)))
-            row.probes = len(latencies)
-            rows.append(row)
+    for rate in (20.0, 50.0):
+        bench = Bench(rate, 10.0, tmp)
+        try:
+            row = bench.timing(idle_s, flying_s)
+        finally:
+            bench.close()
+        bench = Bench(rate, 1000.0, tmp)
+        try:
+            latencies, misses = bench.latency(probes)
+        finally:
+            bench.close()
+        if misses:
+            print(f"{rate:g} Hz: {misses} of {probes} probes matched no setpoint")
+        lat_ms = np.array(latencies) * 1e3
+        row.latency_ms = (float(np.percentile(lat_ms, 50)), float(np.percentile(lat_ms, 99)))
+        row.probes = len(latencies)
+        rows.append(row)
+    return rows
+
+
+def print_loop(rows: list[Row], idle_s: float, flying_s: float, probes: int, quick: bool) -> None:
     print(
-        f"control loop of `apf-companion run` ({'quick' if args.quick else 'full'}: idle "
-        f"{idle_s:g} s, flying {flying_s:g} s, {probes} probes per rate)"
+        f"control loop of `apf-companion run` ({'quick' if quick else 'full'}: idle "
+        f"{idle_s:g} s, flying {flying_s:g} s with {TARGET_FEED.label}, {probes} probes per rate)"
     )
     header = (
         "rate Hz | jitter p50/p99/max ms | floor p99/max ms | latency p50/p99 ms (n) "
@@ -455,6 +586,65 @@ def main(argv: list[str] | None = None) -> int:
         f"{TARGETS['latency_p99_ms']:g} ms, idle CPU < {TARGETS['idle_cpu_pct']:g} %, "
         f"RSS < {TARGETS['rss_mb']:g} MB"
     )
+
+
+def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s: float) -> None:
+    """The daemon's CPU per feed shape over ``repeats`` runs: median and spread."""
+    world = leg_world(tmp / "leg.yaml")
+    idle: list[float] = []
+    cpu: list[list[float]] = [[] for _ in FEED_SHAPES]
+    sent: list[list[float]] = [[] for _ in FEED_SHAPES]
+    dropped = [0 for _ in FEED_SHAPES]
+    for _ in range(repeats):
+        bench = Bench(20.0, 10.0, tmp, world=world)
+        try:
+            idle_cpu, rows = bench.feed_cpu(idle_s, settle_s, window_s)
+        finally:
+            bench.close()
+        idle.append(idle_cpu)
+        for k, (c, hz, d) in enumerate(rows):
+            cpu[k].append(c)
+            sent[k].append(hz)
+            dropped[k] += d
+    print(
+        f"daemon CPU under obstacle feeds (20 Hz, the stub's sensor at {SENSOR_RANGE_M:g} m; "
+        f"{repeats} runs, each idle {idle_s:g} s, then flying {window_s:g} s per shape; "
+        "median (least-most), 100 % = one core)"
+    )
+    header = "feed while flying | daemon CPU % | feed sent /s | dropped ticks"
+    print(header)
+    print("-" * len(header))
+    for shape, c, hz, d in zip(FEED_SHAPES, cpu, sent, dropped, strict=True):
+        print(f"{shape.label:31} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
+    print(f"{'idle on the ground, no feed':31} | {spread(idle):>15} |         |")
+    print(
+        f"targets: {TARGET_FEED.label} < {TARGETS['feed_cpu_pct']:g} %, idle < "
+        f"{TARGETS['idle_cpu_pct']:g} %"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="short windows, few probes")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="daemon runs of the feed table (default 3)"
+    )
+    parser.add_argument(
+        "--only",
+        choices=("loop", "feeds"),
+        help="only the per-rate jitter/latency table, or only the feed table",
+    )
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    idle_s, flying_s, probes = (2.0, 3.0, 15) if args.quick else (15.0, 10.0, 60)
+    feed_idle_s, settle_s, window_s = (3.0, 1.0, 3.0) if args.quick else (10.0, 1.0, 8.0)
+    with tempfile.TemporaryDirectory(prefix="apf-loop-") as tmp:
+        if args.only != "feeds":
+            rows = loop_rows(Path(tmp), idle_s, flying_s, probes)
+            print_loop(rows, idle_s, flying_s, probes, args.quick)
+        if args.only != "loop":
+            feed_table(Path(tmp), args.repeats, feed_idle_s, settle_s, window_s)
     return 0
 
 

@@ -5,6 +5,8 @@ deaths (the stub, a required feed, the daemon itself). Each flight is a few metr
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -18,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from apf_companion.codec.reports import encode_cloud, encode_report
 from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
-from tests.e2e.rig import VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
+from tests.e2e.rig import REPO, VID, Rig, TickLog, TickRecord, rig, send_udp, start_flood
 from tests.helpers import zenoh_config
 
 WORLDS = Path(__file__).parent / "worlds"
@@ -235,6 +237,93 @@ def test_only_an_obstacle_coming_closer_replans_at_once(tmp_path: Path) -> None:
     )  # the vehicle did come closer to the ring while it was republished
     assert repeated == 0
     assert closer >= 1
+
+
+# Reports from another process (its loop must not take the daemon thread's GIL): ``far``, from 10
+# sources, a sphere 50 m east that moves a millimetre with every report (each one a change); or
+# ``closer``, from one source, a sphere coming from 9 m to 3 m east of (x, y) in ``seconds``.
+FEED_SCRIPT = """
+import json, sys, time, zenoh
+from tests.helpers import zenoh_config
+endpoint, vid, mode = sys.argv[1], sys.argv[2], sys.argv[3]
+rate_hz, seconds, x, y = (float(v) for v in sys.argv[4:8])
+sources = 10 if mode == "far" else 1
+with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+    pubs = [
+        session.declare_publisher(f"apf/{vid}/obstacles/{mode}{i}") for i in range(sources)
+    ]
+    time.sleep(0.5)  # routes settle
+    print("feeding", flush=True)
+    sent, start = 0, time.monotonic()
+    while (elapsed := time.monotonic() - start) < seconds:
+        if mode == "far":
+            centre = [x + 0.001 * sent, y + 50.0 + sent % sources, -2.0]
+        else:
+            centre = [x, y + 9.0 - 6.0 * elapsed / seconds, -2.0]
+        body = {"ttl": 5.0, "obstacles": [{"type": "sphere", "c": centre, "r": 0.3}]}
+        pubs[sent % sources].put(json.dumps(body).encode())
+        sent += 1
+        ahead = sent / rate_hz - (time.monotonic() - start)
+        if ahead > 0:
+            time.sleep(ahead)
+    print(sent, time.monotonic() - start, flush=True)
+"""
+
+
+def feed_reports(r: Rig, mode: str, rate_hz: float, seconds: float, at: list[float]) -> int:
+    """Run FEED_SCRIPT to its end; the number of reports it sent."""
+    feeder = subprocess.Popen(
+        [sys.executable, "-c", FEED_SCRIPT, r.router_endpoint, VID, mode]
+        + [str(v) for v in (rate_hz, seconds, at[0], at[1])],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    output, _ = feeder.communicate(timeout=60.0)
+    assert feeder.returncode == 0 and output.startswith("feeding"), output
+    return int(output.split()[-2])
+
+
+def test_a_flood_of_reports_costs_one_snapshot_and_one_replan_per_period(tmp_path: Path) -> None:
+    """Hovering at the goal: a flood of reports from 10 sources far away, each one a change,
+    builds the obstacle snapshot at most once per tick and replans nothing; a flood of one
+    source whose obstacle comes closer with every report is answered by immediate replans, at
+    most one per control period, each with its one snapshot build. Counted by the daemon's and
+    the fusion's counters, not by timing."""
+    with rig(tmp_path) as r:
+        daemon = r.start_daemon_thread({"mission": {"goal": [3.0, 0.0]}})
+        r.wait_state("reached")
+        # An obstacle 20 m off first: the far feed's, 50 m off, are then never the nearest.
+        post = [Primitive("sphere", np.array([[3.0, 20.0, -2.0]]), 0.3)]
+        r.put(f"apf/{VID}/obstacles/post", report(post, time.time(), 60.0))
+        r.wait_status(lambda s: "post" in s["sources"], "the post")
+
+        def counts() -> tuple[int, int, int]:
+            return daemon.counters.ticks, daemon.counters.replans, daemon.fusion.builds
+
+        ticks0, replans0, builds0 = counts()
+        far_sent = feed_reports(r, "far", 1000.0, 2.0, [3.0, 0.0])
+        r.wait_status(lambda s: "far9" in s["sources"], "the far feed")
+        ticks1, replans1, builds1 = counts()
+        # 250 reports/s over 6 m in 2 s: each report 12 mm closer than the one before
+        closer_sent = feed_reports(r, "closer", 250.0, 2.0, [3.0, 0.0])
+        r.wait_status(lambda s: "closer0" in s["sources"], "the closer feed")
+        ticks2, replans2, builds2 = counts()
+    print(
+        f"far: {far_sent} reports, {ticks1 - ticks0} ticks, {replans1 - replans0} replans, "
+        f"{builds1 - builds0} builds; closer: {closer_sent} reports, {ticks2 - ticks1} ticks, "
+        f"{replans2 - replans1} replans, {builds2 - builds1} builds"
+    )
+    far_ticks = ticks1 - ticks0
+    assert far_sent > 10 * far_ticks  # a flood: many reports per period
+    assert replans1 == replans0
+    assert builds1 - builds0 <= far_ticks + 1  # + 1: a tick may be between its build and count
+    closer_ticks, closer_replans = ticks2 - ticks1, replans2 - replans1
+    periods = closer_ticks - closer_replans
+    assert closer_sent > 5 * periods
+    assert 1 <= closer_replans <= periods + 1
+    assert builds2 - builds1 <= closer_ticks + 1
 
 
 def periodic_ticks(daemon: Daemon) -> int:

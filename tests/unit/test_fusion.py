@@ -14,7 +14,7 @@ from apf_companion.config import FeedsConfig, SourceConfig
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
 from apf_companion.geometry import ObstacleSet, Primitive
-from tests.unit.test_geometry import assert_same_answers
+from tests.unit.test_geometry import assert_same_answers, point_of, primitives
 
 T = 1_765_500_000.0
 
@@ -145,6 +145,65 @@ class TestSnapshot:
         f.accept("a", report(point(1, 0), stamp=T - 0.2), T)
         status = f.snapshot(T).sources["a"]
         assert status.age_s == pytest.approx(0.2) and status.age_at(T + 0.3) == pytest.approx(0.5)
+
+
+class TestRepeatsAndBuilds:
+    def test_repeated_report_keeps_the_index(self) -> None:
+        """A source republishing the same obstacles with a newer stamp builds nothing: the
+        snapshot keeps its obstacle index and version; the source's stamp and expiry move on."""
+        f = Fusion(FeedsConfig(), 1.0)
+        prims = (point(1, 0), Primitive("segment", np.array([[0.0, 2.0], [3.0, 2.0]]), 0.2))
+        f.accept("a", report(*prims, ttl=0.5), T)
+        first = f.snapshot(T)
+        builds = f.builds
+        again = tuple(Primitive(p.kind, p.points.copy(), p.radius) for p in prims)  # new objects
+        f.accept("a", report(*again, stamp=T + 0.4, ttl=0.5), T + 0.4)
+        later = f.snapshot(T + 0.6)  # past the first report's expiry, within the repeat's
+        assert f.builds == builds
+        assert later.obstacles is first.obstacles and later.version == first.version
+        assert later.sources["a"].stamp == T + 0.4 and later.obstacle_count == 2
+
+    def test_changed_report_rebuilds_once(self) -> None:
+        """Any change of a source's obstacles (here 1 mm) is a new index, built once for
+        however many reports came before the snapshot is taken."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(point(1, 0)), T)
+        first = f.snapshot(T)
+        builds = f.builds
+        for k in range(1, 50):
+            f.accept(f"s{k % 5}", report(point(5, k * 0.001), stamp=T + k * 1e-3), T + 0.05)
+        f.accept("a", report(point(1, 0.001), stamp=T + 0.1), T + 0.1)
+        later = f.snapshot(T + 0.1)
+        assert f.builds == builds + 1 and later.version > first.version
+        assert later.nearest(np.array([1.0, 0.001, -2.0])) == pytest.approx(0.0)
+
+    @settings(max_examples=60, deadline=None)
+    @given(
+        prims=st.lists(primitives(), min_size=0, max_size=4),
+        others=st.lists(primitives(), min_size=0, max_size=4),
+        probe=st.one_of(point_of(2), point_of(3)),
+    )
+    def test_nearest_of_one_report_without_a_snapshot(
+        self, prims: list[Primitive], others: list[Primitive], probe: list[float]
+    ) -> None:
+        """nearest_report is what a snapshot of that report alone answers (inf for none); the
+        fused snapshot is at least as close."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.accept("a", report(*prims), T)
+        f.accept("b", report(*others), T)
+        here = np.array(probe)
+        alone = ObstacleSet.build(prims, 1.0).distance(here) if prims else math.inf
+        got = f.nearest_report("a", here)
+        assert got == pytest.approx(alone, abs=1e-9) or got == alone == math.inf
+        assert f.snapshot(T).nearest(here) <= got + 1e-9
+        assert f.nearest_report("nobody", here) == math.inf
+
+    def test_nearest_vehicle(self) -> None:
+        """nearest_vehicle: the other vehicle's sphere seen from a position, inf if unknown."""
+        f = Fusion(FeedsConfig(other_vehicle_radius_m=0.5), 1.0)
+        f.other_vehicle("v2", np.array([3.0, 4.0, -2.0]), T)
+        assert f.nearest_vehicle("v2", np.array([0.0, 0.0, -2.0])) == pytest.approx(4.5)
+        assert f.nearest_vehicle("v3", np.array([0.0, 0.0, -2.0])) == math.inf
 
 
 class TestPolicies:
@@ -364,6 +423,7 @@ update = st.one_of(
         st.lists(small_primitive, max_size=3),
         st.sampled_from((0.05, 5.0)),
     ),
+    st.tuples(st.just("repeat"), st.sampled_from("abc"), st.sampled_from((0.05, 5.0))),
     st.tuples(st.just("dead"), st.sampled_from("abc")),
     st.tuples(st.just("vehicle"), st.sampled_from("xy"), near_point),
     st.tuples(st.just("wait"), st.sampled_from((0.02, 0.3))),
@@ -379,7 +439,7 @@ class TestIncrementalSnapshot:
     def test_snapshot_answers_as_a_full_rebuild(
         self, updates: list[tuple], probes: list[list[float]]
     ) -> None:
-        """After any sequence of reports, clears, deaths, other vehicles and expiries, the
+        """After any sequence of reports, repeats, clears, deaths, other vehicles and expiries, the
         snapshot (which re-groups only the sources that changed) answers every distance,
         nearest point, clearance and within exactly as a build of every primitive in force."""
         feeds = FeedsConfig(default_ttl_s=1.0)
@@ -393,6 +453,13 @@ class TestIncrementalSnapshot:
                 _, src, prims, ttl = u
                 assert f.accept(src, report(*prims, stamp=now, ttl=ttl), now)
                 entries[src] = (prims, now + ttl)
+            elif u[0] == "repeat":
+                # the same obstacles again (new objects, newer stamp): only the expiry moves
+                _, src, ttl = u
+                if src in entries:
+                    prims = [Primitive(p.kind, p.points.copy(), p.radius) for p in entries[src][0]]
+                    assert f.accept(src, report(*prims, stamp=now, ttl=ttl), now)
+                    entries[src] = (entries[src][0], now + ttl)
             elif u[0] == "dead":
                 f.source_alive(u[1], False, now)
                 entries.pop(u[1], None)

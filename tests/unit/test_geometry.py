@@ -21,6 +21,7 @@ from apf_companion.geometry import (
     _join_clusters,
     _neighbours,
     cluster_points,
+    distance_to,
 )
 
 # Overflow or invalid-value warnings from numpy mean a wrong number somewhere: fail on them.
@@ -218,6 +219,34 @@ class TestDistance:
         clearance = obstacles.segment_clearance(near, far)
         assert clearance <= obstacles.distance(near) + 1e-9
         assert obstacles.segment_clear(far, far + 1.0, 1.0)
+
+    @SETTINGS
+    @given(
+        prims=st.lists(primitives(), min_size=0, max_size=6),
+        long_lines=st.lists(
+            st.tuples(st.lists(point_of(3), min_size=17, max_size=40), radius), max_size=2
+        ),
+        p=st.one_of(point_of(2), point_of(3)),
+        far=st.floats(0.0, 30.0),
+    )
+    def test_distance_to_without_an_index(
+        self,
+        prims: list[Primitive],
+        long_lines: list[tuple[list[list[float]], float]],
+        p: list[float],
+        far: float,
+    ) -> None:
+        """distance_to(primitives, p) answers as the index built of them and as the reference,
+        for every kind, 2-D and 3-D, small primitives and long polylines (vectorised) alike."""
+        prims = prims + [Primitive("polyline", np.array(pts), r) for pts, r in long_lines]
+        q = [p[0] + far, *p[1:]]
+        want = ref_set_distance(prims, q)
+        got = distance_to(prims, np.array(q))
+        if not prims:
+            assert got == math.inf
+            return
+        assert got == pytest.approx(want, abs=1e-9)
+        assert got == pytest.approx(ObstacleSet.build(prims).distance(np.array(q)), abs=1e-9)
 
     def test_polygon_inside_is_negative(self) -> None:
         """A point inside a polygon has minus its distance to the boundary."""
