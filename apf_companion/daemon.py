@@ -345,9 +345,10 @@ class Daemon:
         of the picture the last tick planned on (worth an immediate replan).
 
         Builds no snapshot: each new report is measured from its own primitives, at the vehicle's
-        position, against that picture's nearest at the same position (the vehicle moving on is
-        not an obstacle coming closer). A report that only moves or removes obstacles waits for
-        the next tick, which builds the snapshot once for every report of the period."""
+        position of the last tick, against that picture's nearest at the same position (the
+        vehicle moving on is not an obstacle coming closer). A report that only moves or removes
+        obstacles waits for the next tick, which builds the snapshot once for every report of
+        the period."""
         assert self._zenoh is not None and self._mav is not None
         inbound: Inbound = self._zenoh.drain()
         now_w = self.clock.wall()
@@ -363,27 +364,31 @@ class Daemon:
                 name,
                 "alive" if change.alive else "lost its liveliness token",
             )
-        accepted: list[str] = []
+        changed: list[str] = []  # sources whose obstacles changed (a repeat changes none)
         for raw in inbound.reports:
             rejected_before = self.fusion.rejected_reports
-            if self.fusion.ingest(
+            version = self.fusion.version
+            self.fusion.ingest(
                 raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
-            ):
-                accepted.append(("shared/" if raw.shared else "") + raw.source)
+            )
+            if self.fusion.version != version:
+                changed.append(("shared/" if raw.shared else "") + raw.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if not judge or not (accepted or inbound.states):
+        if not judge or not (changed or inbound.states) or self.last_input is None:
             return False
-        position = self._mav.state().position_ned
-        if position is None:
+        # Where the vehicle was at the last tick, the position that picture was planned from:
+        # both sides are measured there, and it stays put for the period, so the picture's
+        # nearest is computed once a period rather than once a report.
+        here = self.last_input.position
+        if here is None:
             return False
-        here = np.asarray(position, dtype=np.float64)
         new = min(
-            [self.fusion.nearest_report(name, here) for name in accepted]
+            [self.fusion.nearest_report(name, here) for name in changed]
             + [self.fusion.nearest_vehicle(s.vehicle_id, here) for s in inbound.states]
         )
         return new < self._nearest_at(here) - 0.01

@@ -289,6 +289,12 @@ class Fusion:
     # --- the snapshot -------------------------------------------------------------------------
 
     @property
+    def version(self) -> int:
+        """Bumped on every change of the obstacles (a repeated report changes none); the
+        `Snapshot.version` of the next snapshot."""
+        return self._version
+
+    @property
     def builds(self) -> int:
         """Obstacle index builds (merges of the prepared parts) since start: one per snapshot
         taken after the obstacles changed, however many changes came in between."""

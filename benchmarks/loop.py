@@ -12,7 +12,8 @@ Everything on loopback, as in the end-to-end tests: a Zenoh router (this process
 - a feed that publishes small reports (3 primitives each, 50 m or more off the route: work, no
   replans) in one of the shapes of FEED_SHAPES: sources x reports/s over all of them, paced
   evenly and taken in turn; a fresh stamp in every report, except the one-source shape, which
-  sends the same bytes every time.
+  sends the same bytes every time; each source repeats its obstacles, except in the last shape
+  (not in issue 15's table), where every report moves them 1 mm, so every report is a change.
 
 Per rate, two daemon runs in an empty world. First (status at 10 Hz): the daemon idles with no
 goal (CPU, RSS), then flies north towards a goal 200 m away with the feed on at 1,000 reports/s
@@ -91,18 +92,22 @@ GOAL_NORTH_M = 200.0
 @dataclass(frozen=True)
 class FeedShape:
     """A feed: ``sources`` report keys taking turns, ``rate_hz`` reports/s over all of them;
-    ``same_payload``: identical bytes every time (no stamp), else a fresh stamp in each."""
+    ``same_payload``: identical bytes every time (no stamp), else a fresh stamp in each;
+    ``moving``: every report's obstacles 1 mm on from the last (each report a change), else
+    each source repeats its obstacles."""
 
     sources: int
     rate_hz: float
     same_payload: bool = False
+    moving: bool = False
 
     @property
     def label(self) -> str:
         if self.sources == 0:
             return "none (the stub's sensor only)"
         same = " (same payload)" if self.same_payload else ""
-        return f"{self.rate_hz:,.0f}/s from {self.sources}{same}"
+        moving = ", each one moved" if self.moving else ""
+        return f"{self.rate_hz:,.0f}/s from {self.sources}{same}{moving}"
 
 
 NO_FEED = FeedShape(0, 0.0)
@@ -113,6 +118,7 @@ FEED_SHAPES = (
     FeedShape(1, 1000.0, same_payload=True),
     TARGET_FEED,
     FeedShape(100, 1000.0),
+    FeedShape(10, 1000.0, moving=True),  # not in the issue's table: the cost of real changes
 )
 
 
@@ -176,16 +182,17 @@ def sniff(daemon_port: int, conn: Connection, stop: EventType) -> None:
 # --- the feed process -------------------------------------------------------------------------
 
 
-def feed_payload(source: int, stamp: float | None) -> bytes:
+def feed_payload(source: int, stamp: float | None, north_m: float = 0.0) -> bytes:
     """A report of a sphere, a point and a segment 50 m and more east of the route (each source
-    another metre east), with ``stamp`` (left out when None) and a 5 s ttl."""
+    another metre east, all ``north_m`` further north), with ``stamp`` (left out when None) and
+    a 5 s ttl."""
     east = FEED_OFF_ROUTE_M + source
     body: dict[str, Any] = {
         "ttl": 5.0,
         "obstacles": [
-            {"type": "sphere", "c": [0.0, east], "r": 0.5},
-            {"type": "point", "p": [20.0, east, -2.0], "r": 0.2},
-            {"type": "segment", "a": [40.0, east], "b": [45.0, east + 1.0]},
+            {"type": "sphere", "c": [north_m, east], "r": 0.5},
+            {"type": "point", "p": [20.0 + north_m, east, -2.0], "r": 0.2},
+            {"type": "segment", "a": [40.0 + north_m, east], "b": [45.0 + north_m, east + 1.0]},
         ],
     }
     if stamp is not None:
@@ -218,7 +225,12 @@ def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> No
             period_s = 1.0 / shape.rate_hz if shape.sources else 0.0
             while shape.sources and run.is_set() and not stop.is_set():
                 i = count % shape.sources
-                publishers[i].put(fixed[i] if shape.same_payload else feed_payload(i, time.time()))
+                if shape.same_payload:
+                    payload = fixed[i]
+                else:
+                    north_m = 0.001 * count if shape.moving else 0.0
+                    payload = feed_payload(i, time.time(), north_m)
+                publishers[i].put(payload)
                 count += 1
                 ahead_s = count * period_s - (time.monotonic() - start)
                 if ahead_s > 0:
