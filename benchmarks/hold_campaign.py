@@ -44,6 +44,8 @@ from apf_companion.simulate import run
 SENSOR_RANGE_M = 8.0
 TAKEOFF_ALTITUDE_M = 3.0
 REACHED_SLACK_M = 0.3  # the vehicle may settle this far past the daemon's tolerance
+SETTLE_S = 8.0  # simulated seconds a vehicle gets to stop after the daemon said reached
+SETTLED_M_S = 0.1  # slower than this, the vehicle has stopped
 SIM_BUDGET_S = 150.0  # simulated seconds a run may take (a straight flight takes about 12)
 FLAVORS = ("px4", "ardupilot")
 # The daemon's defaults, spelled out over the rig's own test settings.
@@ -176,7 +178,16 @@ def fly(layout: Layout, flavor: str, speedup: float, tmp: Path) -> Outcome:
                 f"not there in {SIM_BUDGET_S:.0f} s: {latest.get('state')}: {latest.get('reason')}"
             )
         if said_reached:
-            time.sleep(1.0 / speedup)  # the vehicle settles; the stub logs where it stopped
+            # The vehicle settles: PX4's position controller (and the PX4-flavour stub that
+            # models its lag) overshoots a goal it meets at speed, then comes back. Judged once
+            # the stub's own vehicle has stopped, within SETTLE_S simulated seconds.
+            settle_until = time.monotonic() + SETTLE_S / speedup
+            time.sleep(1.0 / speedup)
+            while time.monotonic() < settle_until:
+                if float(np.linalg.norm(r.sitl.truth().velocity)) < SETTLED_M_S:
+                    break
+                time.sleep(0.1 / speedup)
+            time.sleep(0.5 / speedup)  # the stub logs where it stopped
         statuses = r.status.all()
     log = r.sitl_log()  # once the stub has stopped: complete and flushed
     ticks = [line for line in log if "position" in line and "event" not in line]

@@ -7,7 +7,8 @@ The package, bottom to top (each module may import only those listed before it):
 - `clusters`: cloud points grouped into field primitives (cell components), and their join;
 - `kernels`: the element and polygon tables and the distance kernels that run on a block;
 - `prepared`: `PreparedObstacles` (a batch grouped and listed) and the merge of parts;
-- `obstacles`: `ObstacleSet`, the immutable indexed snapshot, with its point and segment queries.
+- `obstacles`: `ObstacleSet`, the immutable indexed snapshot, with its point and segment queries;
+- `distance`: `distance_to`, the same distance for a few primitives, without an index.
 
 The public names are importable from here (``from apf_companion.geometry import ObstacleSet``).
 The package must not import anything of apf_companion above it (planner, fusion, service,
@@ -15,6 +16,7 @@ config, links) nor any I/O library (pymavlink, zenoh).
 """
 
 from apf_companion.geometry.clusters import cluster_points
+from apf_companion.geometry.distance import distance_to
 from apf_companion.geometry.obstacles import ObstacleSet
 from apf_companion.geometry.prepared import PreparedObstacles
 from apf_companion.geometry.primitives import KINDS, FloatArray, Kind, Nearest, Primitive
@@ -28,4 +30,5 @@ __all__ = [
     "PreparedObstacles",
     "Primitive",
     "cluster_points",
+    "distance_to",
 ]

@@ -103,6 +103,7 @@ GEOMETRY_ORDER = (
     "blocks",
     "prepared",
     "obstacles",
+    "distance",
 )
 
 
