@@ -152,6 +152,7 @@ def fly(layout: Layout, flavor: str, speedup: float, tmp: Path) -> Outcome:
     extra = {"speedup": speedup, "seed": layout.seed, "sensor_range_m": SENSOR_RANGE_M}
     detail = ""
     said_reached = False
+    tolerance = settings_from_config(parse_config({})).goal_tolerance_m
     with rig(tmp, path, flavor=flavor, sitl_extra=extra) as r:
         r.start_daemon_thread(
             {
@@ -180,11 +181,15 @@ def fly(layout: Layout, flavor: str, speedup: float, tmp: Path) -> Outcome:
         if said_reached:
             # The vehicle settles: PX4's position controller (and the PX4-flavour stub that
             # models its lag) overshoots a goal it meets at speed, then comes back. Judged once
-            # the stub's own vehicle has stopped, within SETTLE_S simulated seconds.
+            # the stub's own vehicle has stopped at the goal, or after SETTLE_S simulated seconds
+            # (its velocity is zero at the far end of the overshoot too: stopped alone is not it).
             settle_until = time.monotonic() + SETTLE_S / speedup
             time.sleep(1.0 / speedup)
             while time.monotonic() < settle_until:
-                if float(np.linalg.norm(r.sitl.truth().velocity)) < SETTLED_M_S:
+                truth = r.sitl.truth()
+                off = float(np.linalg.norm(np.array(truth.position[:2]) - layout.goal))
+                stopped = float(np.linalg.norm(truth.velocity)) < SETTLED_M_S
+                if stopped and off <= tolerance + REACHED_SLACK_M:
                     break
                 time.sleep(0.1 / speedup)
             time.sleep(0.5 / speedup)  # the stub logs where it stopped
@@ -195,7 +200,6 @@ def fly(layout: Layout, flavor: str, speedup: float, tmp: Path) -> Outcome:
         line.get("collision") for line in ticks
     )
     last = np.array(ticks[-1]["position"][:2]) if ticks else np.full(2, np.inf)
-    tolerance = settings_from_config(parse_config({})).goal_tolerance_m
     off_m = float(np.linalg.norm(last - layout.goal))
     reached = said_reached and off_m <= tolerance + REACHED_SLACK_M
     if said_reached and not reached:
