@@ -53,10 +53,11 @@ PX4_STREAM_BEFORE_OFFBOARD_S = 0.3
 TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
 # The time PX4 flies on at its speed before a slower setpoint brakes it, as the speed limits near
 # obstacles count it (v t + v^2 / 2a): found on the real PX4 SITL, where 0, 0.4 and 0.8 s let
-# the daemon into the keep-out by 0.46, 0.25 and 0.12 m and 1.0 s kept it (docs/stub-fidelity.md,
-# section PX4: PX4's 0.3 s setpoint-to-response delay, its velocity loop and the integrator
-# that held the drag).
-PX4_REACTION_TIME_S = 1.0
+# the daemon into the keep-out by 0.46, 0.25 and 0.12 m, and 1.0 s by 0 m in one flight and by
+# 0.10 m in another on a loaded machine (docs/stub-fidelity.md, section PX4: PX4's 0.3 s
+# setpoint-to-response delay, its velocity loop and the integrator that held the drag). 1.3 s
+# leaves room for that spread.
+PX4_REACTION_TIME_S = 1.3
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
 # MAVLink STATUSTEXT severities (MAV_SEVERITY)
 SEVERITY_WARNING = 4

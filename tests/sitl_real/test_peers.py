@@ -32,15 +32,20 @@ def px4(tmp_path: Path) -> Iterator[peers.RunningSitl]:
 def test_the_observer_hears_the_autopilots_own_position(
     name: str, request: pytest.FixtureRequest
 ) -> None:
-    """On the observer's own link the autopilot streams LOCAL_POSITION_NED once its estimator is
-    ready, still on the ground (z within a metre of its start) and not moving."""
+    """On the observer's own link the autopilot streams LOCAL_POSITION_NED, and once its
+    estimator has settled (PX4's first estimates after start can carry a speed of metres per
+    second) it says the vehicle is on the ground (z within a metre of its start) and still."""
     sitl: peers.RunningSitl = request.getfixturevalue(name)
     observer = Observer(sitl.observer_url, target_system=sitl.system_id)
     try:
-        sample = observer.wait_for(lambda s: True, STARTUP_S, "LOCAL_POSITION_NED")
+        observer.wait_for(lambda s: True, STARTUP_S, "LOCAL_POSITION_NED")
+        sample = observer.wait_for(
+            lambda s: abs(s.position[2]) < 1.0 and s.speed_m_s < 0.5,
+            STARTUP_S,
+            "the vehicle still on the ground",
+        )
         assert sitl.alive(), sitl.output()[-2000:]
         assert abs(sample.position[2]) < 1.0
-        assert sample.speed_m_s < 0.5
         assert not observer.wait_heartbeat().armed
     finally:
         observer.close()
