@@ -149,6 +149,17 @@ class StatusConfig:
 
 
 @dataclass(frozen=True)
+class ProximityConfig:
+    """MAVLink proximity both ways (``proximity.*``): OBSTACLE_DISTANCE to the autopilot and the
+    autopilot's own DISTANCE_SENSOR / OBSTACLE_DISTANCE fused as the source ``mavlink``."""
+
+    to_autopilot_hz: float = 10.0  # OBSTACLE_DISTANCE rate, Hz; 0 = not sent
+    min_distance_m: float = 0.2  # the message's min_distance; closer surfaces read this, m
+    max_distance_m: float = 30.0  # the message's max_distance; farther reads "no obstacle", m
+    from_autopilot: bool = True  # fuse DISTANCE_SENSOR / OBSTACLE_DISTANCE from the link
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole daemon config. ``planner.robot_radius_m`` is ``vehicle.radius_m`` plus
     ``control.safety_margin_m``: the clearance every planner step keeps from obstacle surfaces."""
@@ -161,9 +172,10 @@ class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
     feeds: FeedsConfig = field(default_factory=FeedsConfig)
+    proximity: ProximityConfig = field(default_factory=ProximityConfig)
 
 
-_SECTIONS = ("vehicle", "zenoh", "planner", "control", "mission", "status", "feeds")
+_SECTIONS = ("vehicle", "zenoh", "planner", "control", "mission", "status", "feeds", "proximity")
 # Characters with a meaning in Zenoh key expressions: not allowed in one chunk of ours.
 _KEYEXPR_SPECIAL = frozenset("/*$?#")
 
@@ -558,6 +570,34 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     )
 
 
+# OBSTACLE_DISTANCE carries distances as uint16 cm, UINT16_MAX meaning "unknown"; max_distance + 1
+# must stay below it (MAVLink common.xml, OBSTACLE_DISTANCE).
+_PROXIMITY_MAX_M = 655.0
+
+
+def _proximity(r: _Reader, data: Any) -> ProximityConfig:
+    path = "proximity"
+    keys = ("to_autopilot_hz", "min_distance_m", "max_distance_m", "from_autopilot")
+    d = r.section(data, path, keys)
+    base = ProximityConfig()
+    low = r.number(
+        d, "min_distance_m", path, base.min_distance_m, minimum=0.01, maximum=_PROXIMITY_MAX_M
+    )
+    high = r.number(
+        d, "max_distance_m", path, base.max_distance_m, minimum=0.01, maximum=_PROXIMITY_MAX_M
+    )
+    if high <= low:
+        r.fail(f"{path}.max_distance_m", f"must be > min_distance_m ({low:g}), got {high:g}")
+    return ProximityConfig(
+        to_autopilot_hz=r.number(
+            d, "to_autopilot_hz", path, base.to_autopilot_hz, minimum=0.0, maximum=100.0
+        ),
+        min_distance_m=low,
+        max_distance_m=high,
+        from_autopilot=r.boolean(d, "from_autopilot", path, base.from_autopilot),
+    )
+
+
 # The keys of the stopping-distance rule, and the rounding below which g0 still meets it.
 _STOPPING_KEYS = ("planner.g0", "control.max_speed_m_s", "control.max_accel_m_s2")
 _STOPPING_RTOL = 1e-9
@@ -640,6 +680,7 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
         mission=_mission(r, data.get("mission")),
         status=_status(r, data.get("status")),
         feeds=_feeds(r, data.get("feeds")),
+        proximity=_proximity(r, data.get("proximity")),
     )
     if r.errors:
         raise ConfigErrors(r.errors)

@@ -29,6 +29,7 @@ from apf_companion.geometry import FloatArray
 from apf_companion.links.mavlink import CommandHandle, MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
+from apf_companion.proximity import MAVLINK_SOURCE, obstacle_distance
 from apf_companion.service import Decision, Geofence, ServiceSettings, ServiceState, VehicleInput
 
 log = logging.getLogger("apf_companion.daemon")
@@ -155,6 +156,7 @@ class Counters:
     replans: int = 0  # extra ticks for a report that brought an obstacle closer
     dropped_ticks: int = 0  # periods missed because a tick overran
     setpoints_sent: int = 0
+    obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
     rejected_goals: int = 0
     # samples the Zenoh link's latest-wins buffers overwrote or refused before the loop saw them
     inbound_dropped: dict[str, int] = field(default_factory=dict)
@@ -191,6 +193,7 @@ class Daemon:
         self._last_heartbeat_m = -math.inf
         self._last_status_m = -math.inf
         self._last_watchdog_m = -math.inf
+        self._last_proximity_m = -math.inf
         self._last_pose_time: float | None = None
         self._streaming_since_m: float | None = None
         self._pending: CommandHandle | None = None
@@ -361,10 +364,36 @@ class Daemon:
         if now_m - self._last_heartbeat_m >= HEARTBEAT_PERIOD_S:
             mav.send_heartbeat()
             self._last_heartbeat_m = now_m
+        self._send_proximity(vs, now_m)
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
         if self._on_tick is not None:
             self._on_tick(self, decision)
+
+    def _send_proximity(self, vs: VehicleState, now_m: float) -> None:
+        """OBSTACLE_DISTANCE at proximity.to_autopilot_hz from the fused picture without what the
+        autopilot itself sent (no echo), around the vehicle's fresh pose; none on a stale pose, so
+        the autopilot's MAVLink proximity times out (500 ms, AP_Proximity_MAV.cpp) rather than
+        trusting distances from the wrong place."""
+        rate = self.config.proximity.to_autopilot_hz
+        if rate <= 0 or now_m - self._last_proximity_m < 1.0 / rate or self._mav is None:
+            return
+        age = vs.position_age_s
+        if vs.position_ned is None or vs.yaw_rad is None or age is None:
+            return
+        if age > self.settings.position_timeout_s:
+            return
+        msg = obstacle_distance(
+            self.fusion.primitives_except(frozenset({MAVLINK_SOURCE})),
+            np.asarray(vs.position_ned),
+            vs.yaw_rad,
+            self.config.planner.robot_radius_m,
+            self.config.proximity.min_distance_m,
+            self.config.proximity.max_distance_m,
+        )
+        self._mav.send_obstacle_distance(msg.distances_cm, msg.min_distance_cm, msg.max_distance_cm)
+        self._last_proximity_m = now_m
+        self.counters.obstacle_distance_sent += 1
 
     def _ingest(self) -> bool:
         """Hand what Zenoh delivered to the fusion and the mission; True when a report brought an

@@ -315,6 +315,17 @@ class Fusion:
         self._counters_changed = False
         return snap
 
+    def primitives_except(self, excluded: frozenset[str]) -> tuple[Primitive, ...]:
+        """The primitives in force (local NED) of every source but ``excluded``, then the other
+        vehicles as spheres, as of the last `snapshot` (which drops what expired): what the
+        companion passes on to the autopilot (`apf_companion.proximity`)."""
+        out = [p for name, e in self._entries.items() if name not in excluded for p in e.primitives]
+        radius = self._feeds.other_vehicle_radius_m
+        out.extend(
+            Primitive("sphere", v.position[np.newaxis, :], radius) for v in self._vehicles.values()
+        )
+        return tuple(out)
+
     # --- internals ----------------------------------------------------------------------------
 
     def _parts(self) -> list[PreparedObstacles]:

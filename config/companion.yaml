@@ -77,3 +77,9 @@ feeds:
   max_payload_bytes: 8388608          # larger payloads are rejected before decoding, bytes; default 8 MiB
   max_future_s: 2.0                   # stamps further ahead of our clock are rejected, s; default 2.0
   max_coordinate_m: 1000000.0         # reports and goals with a coordinate (or radius) beyond +-this are rejected, m; default 1e6
+
+proximity:                            # MAVLink proximity both ways (README "Proximity")
+  to_autopilot_hz: 10                 # OBSTACLE_DISTANCE (72 x 5 deg, body FRD) from the Zenoh/ROS picture, Hz; 0 = off; default 10
+  min_distance_m: 0.2                 # the message's min_distance; closer surfaces read this, m; default 0.2
+  max_distance_m: 30                  # the message's max_distance; beyond it a sector reads "none", m; default 30
+  from_autopilot: true                # fuse the link's DISTANCE_SENSOR / OBSTACLE_DISTANCE as source "mavlink"; default true

@@ -69,6 +69,12 @@ VALID: dict[str, Any] = {
         "max_points": 1000,
         "max_coordinate_m": 5000.0,
     },
+    "proximity": {
+        "to_autopilot_hz": 5,
+        "min_distance_m": 0.3,
+        "max_distance_m": 20,
+        "from_autopilot": False,
+    },
 }
 
 

@@ -37,6 +37,7 @@ UNITS = {
     "apf_companion.simulate": "simulate",
     "apf_companion.plots": "plots",
     "apf_companion.service": "service",
+    "apf_companion.proximity": "proximity",
     "apf_companion.links": "links",
     "apf_companion.daemon": "daemon",
     "apf_companion.demo": "demo",
@@ -57,9 +58,22 @@ ALLOWED: dict[str, frozenset[str]] = {
     "simulate": frozenset({"errors", "geometry", "planner", "scenario"}),
     "plots": frozenset({"errors", "geometry", "planner", "scenario", "simulate"}),
     "service": frozenset({"errors", "geo", "geometry", "planner", "config", "codec", "fusion"}),
+    # OBSTACLE_DISTANCE from the fused primitives: geometry only.
+    "proximity": frozenset({"errors", "geometry"}),
     "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
     "daemon": frozenset(
-        {"errors", "geo", "geometry", "planner", "config", "codec", "fusion", "service", "links"}
+        {
+            "errors",
+            "geo",
+            "geometry",
+            "planner",
+            "config",
+            "codec",
+            "fusion",
+            "service",
+            "links",
+            "proximity",
+        }
     ),
     # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
     "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario"}),
@@ -70,7 +84,10 @@ ALLOWED: dict[str, frozenset[str]] = {
     "main": frozenset({"cli"}),
 }
 
-PURE = ("geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service")
+PURE = (
+    "geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service",
+    "proximity",
+)  # fmt: skip
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
 IMPURE_LIBRARIES = frozenset(
     {

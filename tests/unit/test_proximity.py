@@ -1,0 +1,170 @@
+"""OBSTACLE_DISTANCE from the fused picture (apf_companion.proximity) and the proximity config."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apf_companion.config import ConfigErrors, ProximityConfig, parse_config
+from apf_companion.geometry import Primitive
+from apf_companion.proximity import INCREMENT_DEG, SECTORS, obstacle_distance
+
+HERE = np.array([0.0, 0.0, -5.0])
+
+
+def cm_of(primitives: list[Primitive], yaw: float = 0.0, position: np.ndarray = HERE) -> list[int]:
+    return list(obstacle_distance(primitives, position, yaw, 1.0, 0.2, 30.0).distances_cm)
+
+
+def reference(a: np.ndarray, b: np.ndarray, r: float, samples: int = 4000) -> np.ndarray:
+    """Per sector, the nearest of a dense sampling of a 2-D capsule's boundary (metres; inf)."""
+    ts = np.linspace(0.0, 1.0, samples)
+    centre = a[None, :] + ts[:, None] * (b - a)[None, :]
+    angles = np.linspace(0.0, 2.0 * math.pi, 720, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1) * r
+    pts = (centre[:, None, :] + ring[None, :, :]).reshape(-1, 2) if r > 0 else centre
+    bearing = np.degrees(np.arctan2(pts[:, 1], pts[:, 0])) % 360.0
+    sector = np.floor((bearing + INCREMENT_DEG / 2) / INCREMENT_DEG).astype(int) % SECTORS
+    dist = np.hypot(pts[:, 0], pts[:, 1])
+    out = np.full(SECTORS, np.inf)
+    np.minimum.at(out, sector, dist)
+    return out
+
+
+class TestSectors:
+    @given(
+        distance=st.floats(2.0, 25.0),
+        radius=st.floats(0.1, 1.5),
+        yaw_deg=st.floats(-180.0, 180.0),
+    )
+    def test_a_sphere_straight_ahead_reads_in_sector_0(
+        self, distance: float, radius: float, yaw_deg: float
+    ) -> None:
+        """Ahead along any heading: sector 0 reads the surface distance to the cm (floored)."""
+        yaw = math.radians(yaw_deg)
+        centre = HERE + np.array([math.cos(yaw), math.sin(yaw), 0.0]) * distance
+        cm = cm_of([Primitive("sphere", centre[None, :], radius)], yaw)
+        surface_cm = (distance - radius) * 100.0
+        assert surface_cm - 1.01 <= cm[0] <= surface_cm + 0.01
+        assert min(cm) == cm[0]
+
+    @given(distance=st.floats(2.0, 25.0), yaw_deg=st.floats(-180.0, 180.0))
+    def test_a_sphere_on_the_right_reads_in_sector_18(
+        self, distance: float, yaw_deg: float
+    ) -> None:
+        """Right is 90 degrees clockwise from the nose: element 18; left is element 54."""
+        yaw = math.radians(yaw_deg)
+        right = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        cm = cm_of([Primitive("sphere", (HERE + right * distance)[None, :], 0.5)], yaw)
+        assert cm[18] == min(cm) and cm[0] == cm[36] == cm[54] == 3001
+        assert abs(cm[18] - (distance - 0.5) * 100.0) <= 1.01
+        cm = cm_of([Primitive("sphere", (HERE - right * distance)[None, :], 0.5)], yaw)
+        assert cm[54] == min(cm) and cm[18] == 3001
+
+    @settings(max_examples=40, deadline=None)
+    @given(
+        ax=st.floats(-20, 20),
+        ay=st.floats(-20, 20),
+        bx=st.floats(-20, 20),
+        by=st.floats(-20, 20),
+        r=st.sampled_from([0.0, 0.3, 1.0]),
+    )
+    def test_every_sector_matches_a_dense_sampling(
+        self, ax: float, ay: float, bx: float, by: float, r: float
+    ) -> None:
+        """A capsule anywhere: each element is the nearest of its surface within +-2.5 degrees,
+        as a dense sampling of that surface finds it (to the sampling's spacing and the cm)."""
+        a, b = np.array([ax, ay]), np.array([bx, by])
+        seg = b - a
+        t = np.clip(-(a @ seg) / max(seg @ seg, 1e-12), 0.0, 1.0)
+        if np.hypot(*(a + t * seg)) - r < 0.3:
+            return  # the vehicle inside (or on) it: covered by test_inside_reads_min
+        prim = Primitive("segment", np.array([[ax, ay], [bx, by]]), r)
+        cm = np.array(cm_of([prim], 0.0, np.zeros(3)))
+        ref = reference(a, b, r) * 100.0
+        spacing_cm = 100.0 * (np.hypot(*seg) / 4000 + 2 * math.pi * r / 720) + 2.0
+        for i in range(SECTORS):
+            if ref[i] > 3000.0 + spacing_cm:
+                assert cm[i] == 3001, i
+            elif ref[i] < 2990.0:
+                assert ref[i] - spacing_cm <= cm[i] <= ref[i] + 0.01, (i, cm[i], ref[i])
+
+    def test_nothing_reads_max_plus_one_never_unknown(self) -> None:
+        """Free space is max_distance + 1 (MAVLink), not UINT16_MAX (PX4: unknown = blocked)."""
+        msg = obstacle_distance([], HERE, 0.0, 1.0, 0.2, 30.0)
+        assert msg.distances_cm == (3001,) * SECTORS
+        assert (msg.min_distance_cm, msg.max_distance_cm, msg.free_cm) == (20, 3000, 3001)
+        far = Primitive("sphere", np.array([[40.0, 0.0, -5.0]]), 1.0)
+        assert cm_of([far]) == [3001] * SECTORS
+
+    def test_closer_than_min_reads_min(self) -> None:
+        """A surface 5 cm away reads min_distance: ArduPilot ignores readings below it
+        (AP_Proximity_MAV.cpp), and the obstacle must not vanish by coming closer."""
+        cm = cm_of([Primitive("sphere", np.array([[1.05, 0.0, -5.0]]), 1.0)])
+        assert cm[0] == 20
+
+    def test_inside_reads_min(self) -> None:
+        """Inside a solid polygon or a capsule: blocked every way."""
+        square = Primitive(
+            "polygon", np.array([[-3.0, -3.0], [3.0, -3.0], [3.0, 3.0], [-3.0, 3.0]])
+        )
+        assert cm_of([square]) == [20] * SECTORS
+        wall = Primitive("segment", np.array([[-3.0, 0.0], [3.0, 0.0]]), 0.5)
+        assert cm_of([wall]) == [20] * SECTORS
+
+    def test_altitude_band(self) -> None:
+        """A 3-D obstacle counts only within band_m of the vehicle's altitude; 2-D always."""
+        high = Primitive("sphere", np.array([[5.0, 0.0, -12.0]]), 1.0)  # surface 6 m above
+        assert cm_of([high]) == [3001] * SECTORS
+        near = Primitive("sphere", np.array([[5.0, 0.0, -6.9]]), 1.0)  # 0.9 m above: in band
+        assert cm_of([near])[0] == 400
+        flat = Primitive("point", np.array([[5.0, 0.0]]), 0.5)
+        assert cm_of([flat], position=np.array([0.0, 0.0, -80.0]))[0] == 450
+        cloud = Primitive("cloud", np.array([[4.0, 0.0, -5.0], [3.0, 0.0, -20.0]]))
+        assert cm_of([cloud])[0] == 400  # the point 15 m up is ignored
+
+    def test_a_wall_to_the_right(self) -> None:
+        """A wall 5 m to the right, along the heading: element 18 is 5 m, 18 +- k reads the
+        first hit on the nearer edge ray, 5 / cos(5k - 2.5 deg); the left half is free."""
+        wall = Primitive("polyline", np.array([[-10.0, 5.0], [0.0, 5.0], [10.0, 5.0]]))
+        cm = cm_of([wall], position=np.zeros(3))
+        assert cm[18] == 500
+        for k in range(1, 6):
+            expected = 500.0 / math.cos(math.radians(5 * k - 2.5))
+            assert abs(cm[18 + k] - expected) <= 1.0 and abs(cm[18 - k] - expected) <= 1.0
+        assert all(v == 3001 for v in cm[37:72])
+
+    def test_bad_pose_is_refused(self) -> None:
+        with pytest.raises(ValueError):
+            obstacle_distance([], np.array([0.0, math.nan, 0.0]), 0.0, 1.0, 0.2, 30.0)
+        with pytest.raises(ValueError):
+            obstacle_distance([], HERE, math.inf, 1.0, 0.2, 30.0)
+
+
+class TestConfig:
+    def test_defaults(self) -> None:
+        assert parse_config({}).proximity == ProximityConfig(10.0, 0.2, 30.0, True)
+
+    def test_values(self) -> None:
+        data = {"proximity": {"to_autopilot_hz": 0, "min_distance_m": 0.5, "max_distance_m": 12}}
+        assert parse_config(data).proximity == ProximityConfig(0.0, 0.5, 12.0, True)
+
+    @pytest.mark.parametrize(
+        ("body", "message"),
+        [
+            ({"to_autopilot_hz": -1}, "proximity.to_autopilot_hz: must be >= 0, got -1"),
+            ({"to_autopilot_hz": True}, "proximity.to_autopilot_hz: expected a number"),
+            ({"min_distance_m": 2, "max_distance_m": 1}, "proximity.max_distance_m: must be >"),
+            ({"max_distance_m": 700}, "proximity.max_distance_m: must be <= 655"),
+            ({"from_autopilot": "yes"}, "proximity.from_autopilot: must be true or false"),
+            ({"rate": 3}, "proximity.rate: unknown key"),
+        ],
+    )
+    def test_errors_name_the_key(self, body: dict[str, object], message: str) -> None:
+        with pytest.raises(ConfigErrors) as caught:
+            parse_config({"proximity": body})
+        assert any(str(e).startswith(message) for e in caught.value.errors), caught.value
