@@ -364,13 +364,13 @@ class Daemon:
         if now_m - self._last_heartbeat_m >= HEARTBEAT_PERIOD_S:
             mav.send_heartbeat()
             self._last_heartbeat_m = now_m
-        self._send_proximity(vs, now_m)
+        self._send_proximity(vs, now_m, now_w)
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
         if self._on_tick is not None:
             self._on_tick(self, decision)
 
-    def _send_proximity(self, vs: VehicleState, now_m: float) -> None:
+    def _send_proximity(self, vs: VehicleState, now_m: float, now_w: float) -> None:
         """OBSTACLE_DISTANCE at proximity.to_autopilot_hz from the fused picture without what the
         autopilot itself sent (no echo), around the vehicle's fresh pose; none on a stale pose, so
         the autopilot's MAVLink proximity times out (500 ms, AP_Proximity_MAV.cpp) rather than
@@ -391,7 +391,9 @@ class Daemon:
             self.config.proximity.min_distance_m,
             self.config.proximity.max_distance_m,
         )
-        self._mav.send_obstacle_distance(msg.distances_cm, msg.min_distance_cm, msg.max_distance_cm)
+        self._mav.send_obstacle_distance(
+            int(now_w * 1e6), msg.distances_cm, msg.min_distance_cm, msg.max_distance_cm
+        )
         self._last_proximity_m = now_m
         self.counters.obstacle_distance_sent += 1
 

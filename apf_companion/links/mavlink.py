@@ -886,21 +886,24 @@ class MavlinkLink:
         return mask
 
     def send_obstacle_distance(
-        self, distances_cm: Sequence[int], min_distance_cm: int, max_distance_cm: int
+        self,
+        time_usec: int,
+        distances_cm: Sequence[int],
+        min_distance_cm: int,
+        max_distance_cm: int,
     ) -> None:
         """OBSTACLE_DISTANCE (MAVLink common.xml) in MAV_FRAME_BODY_FRD: 72 elements of 5 degrees,
-        element 0 straight ahead (angle_offset 0), cm; time_usec is this link's boot time, as
-        time_boot_ms of our setpoints.
+        element 0 straight ahead (angle_offset 0), cm, measured at ``time_usec`` (UNIX epoch us:
+        ArduPilot maps it to its boot clock through its RTC, AP_Proximity_MAV.cpp).
         Anything but 72 values in 0..65535 is refused (ValueError)."""
         values = [int(v) for v in distances_cm]
         if len(values) != 72 or not all(0 <= v <= 0xFFFF for v in values):
             raise ValueError("OBSTACLE_DISTANCE needs 72 distances in 0..65535 cm")
         if not 0 <= min_distance_cm <= max_distance_cm < 0xFFFF:
             raise ValueError(f"bad distance range {min_distance_cm}..{max_distance_cm} cm")
-        boot_us = int((self._clock() - self._boot) * 1e6) & 0xFFFFFFFFFFFFFFFF
         self._send(
             lambda mav: mav.obstacle_distance_encode(
-                boot_us,
+                int(time_usec),
                 mavlink.MAV_DISTANCE_SENSOR_UNKNOWN,
                 values,
                 5,

@@ -37,6 +37,19 @@ class PositionSample:
 
 
 @dataclass(frozen=True)
+class DistanceSample:
+    """One DISTANCE_SENSOR as the autopilot sent it (ArduPilot: rangefinders ids 0-9, its
+    proximity sectors from id 10, AP_Proximity.h PROXIMITY_SENSOR_ID_START)."""
+
+    t: float  # our monotonic clock at receipt, s
+    sensor_id: int
+    orientation: int  # MAV_SENSOR_ORIENTATION: 0 forward, 2 right (yaw 90)
+    distance_cm: int
+    min_cm: int
+    max_cm: int
+
+
+@dataclass(frozen=True)
 class Heartbeat:
     t: float
     custom_mode: int
@@ -46,11 +59,20 @@ class Heartbeat:
 class Observer:
     """Reads one autopilot on its own link in a thread; every record is stamped on receipt."""
 
-    def __init__(self, url: str, target_system: int = 1, rate_hz: float = 20.0) -> None:
+    def __init__(
+        self,
+        url: str,
+        target_system: int = 1,
+        rate_hz: float = 20.0,
+        extra_rates_hz: dict[int, float] | None = None,
+    ) -> None:
         self.url = url
         self.target_system = target_system
         self.rate_hz = rate_hz
+        # further messages (id -> Hz) asked for with the position stream, e.g. DISTANCE_SENSOR
+        self.extra_rates_hz = dict(extra_rates_hz or {})
         self.positions: list[PositionSample] = []
+        self.distances: list[DistanceSample] = []
         self.heartbeats: list[Heartbeat] = []
         self.statustexts: list[tuple[float, str]] = []
         self._lock = threading.Lock()
@@ -62,19 +84,21 @@ class Observer:
         self._thread.start()
 
     def _request_stream(self) -> None:
-        self._conn.mav.command_long_send(
-            self.target_system,
-            1,
-            mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-            0,
-            LOCAL_POSITION_NED,
-            1e6 / self.rate_hz,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
+        rates = {LOCAL_POSITION_NED: self.rate_hz, **self.extra_rates_hz}
+        for message_id, hz in rates.items():
+            self._conn.mav.command_long_send(
+                self.target_system,
+                1,
+                mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                message_id,
+                1e6 / hz,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
 
     def _run(self) -> None:
         next_beat = 0.0
@@ -101,8 +125,23 @@ class Observer:
                 elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
                     armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                     self.heartbeats.append(Heartbeat(t, int(msg.custom_mode), armed))
+                elif kind == "DISTANCE_SENSOR":
+                    self.distances.append(
+                        DistanceSample(
+                            t,
+                            int(msg.id),
+                            int(msg.orientation),
+                            int(msg.current_distance),
+                            int(msg.min_distance),
+                            int(msg.max_distance),
+                        )
+                    )
                 elif kind == "STATUSTEXT":
                     self.statustexts.append((t, str(msg.text)))
+
+    def distances_since(self, t: float) -> list[DistanceSample]:
+        with self._lock:
+            return [d for d in self.distances if d.t >= t]
 
     def latest(self) -> PositionSample | None:
         with self._lock:
