@@ -106,6 +106,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="Gaussian noise on reported obstacle coordinates, 1 sigma (default 0)",
     )
     a(
+        "--proximity",
+        action="append",
+        default=[],
+        choices=("rangefinder", "ring"),
+        help="a sensor wired to the autopilot, streamed as its flavour does (repeatable): "
+        "rangefinder (forward, DISTANCE_SENSOR id 0) or ring (360 degrees: ArduPilot "
+        "DISTANCE_SENSOR ids 10-17 per 45-degree face, PX4 OBSTACLE_DISTANCE)",
+    )
+    a(
+        "--proximity-range",
+        type=float,
+        default=d.proximity_range_m,
+        dest="proximity_range_m",
+        metavar="M",
+        help="the sensors' max distance (default %(default)s)",
+    )
+    a(
         "--zenoh-connect",
         action="append",
         default=[],
@@ -264,6 +281,8 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         signing_key_file=args.signing_key_file,
         rate_hz=args.rate_hz,
         system_id=args.system_id,
+        proximity=tuple(dict.fromkeys(args.proximity)),
+        proximity_range_m=args.proximity_range_m,
     )
 
 

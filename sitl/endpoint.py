@@ -40,6 +40,7 @@ from sitl.autopilot import (
     Setpoint,
 )
 from sitl.kinematics import VehicleState, attitude
+from sitl.proximity import ProximityModel
 
 log = logging.getLogger("sitl.endpoint")
 
@@ -374,6 +375,7 @@ class MavlinkEndpoint:
     ) -> None:
         self.link = link
         self.autopilot = autopilot
+        self.proximity: ProximityModel | None = None  # set by the runner
         self.home = home
         self.position_noise_m = position_noise_m
         self._rng = np.random.default_rng(seed + 1)
@@ -449,6 +451,10 @@ class MavlinkEndpoint:
                 ),
                 addr,
             )
+        elif kind == "OBSTACLE_DISTANCE" and self.proximity is not None:
+            # ArduPilot with PRX1_TYPE 2 (AP_Proximity_MAV.cpp), PX4 with CP_DIST > 0
+            # (CollisionPrevention.cpp): the companion's picture, see sitl/proximity.py
+            self.proximity.mav.handle_obstacle_distance(msg, now)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             sp = Setpoint(
                 frame=msg.coordinate_frame,

@@ -24,6 +24,7 @@ import numpy as np
 from sitl.autopilot import Autopilot, Flavor
 from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
 from sitl.kinematics import Limits, VehicleState, step
+from sitl.proximity import PROXIMITY_KINDS, ProximityKind, ProximityModel
 from sitl.px4_control import Px4ControlState, Px4Gains
 from sitl.px4_control import step as px4_step
 from sitl.sensor import SensorFormat, SensorFrame, SensorParams, ZenohSensor, sense, sensor_key
@@ -67,6 +68,11 @@ class SitlOptions:
     # ArduPilot flavour the kinematic model; kinematic: the kinematic model for both
     tracking: str = "auto"
     system_id: int = 1
+    # the vehicle's own sensors wired to the autopilot (sitl/proximity.py), streamed at
+    # proximity_rate_hz; the autopilot always reads the companion's OBSTACLE_DISTANCE
+    proximity: tuple[ProximityKind, ...] = ()
+    proximity_range_m: float = 20.0
+    proximity_rate_hz: float = 10.0
 
     def validate(self) -> None:
         """Raise ValueError naming the option when a value cannot be used."""
@@ -95,6 +101,18 @@ class SitlOptions:
             ),
             (math.isfinite(self.rate_hz) and 1 <= self.rate_hz <= 1000, "--rate-hz: 1..1000"),
             (1 <= self.system_id <= 255, "--system-id: 1..255"),
+            (
+                all(k in PROXIMITY_KINDS for k in self.proximity),
+                "--proximity: rangefinder or ring",
+            ),
+            (
+                math.isfinite(self.proximity_range_m) and 0.3 < self.proximity_range_m <= 650,
+                "--proximity-range: in (0.3, 650] m",
+            ),
+            (
+                math.isfinite(self.proximity_rate_hz) and self.proximity_rate_hz > 0,
+                "--proximity-rate-hz: must be > 0",
+            ),
             (self.tracking in ("auto", "kinematic", "px4"), "--tracking: auto, kinematic or px4"),
             (
                 -90 <= self.home[0] <= 90
@@ -182,6 +200,10 @@ class Sitl:
         self._clearance = self.world.clearance(self._state.position)
         self._truth = self._snapshot(LinkCounters(), {})
         self._jump: tuple[float, float, float] | None = None  # applied at the next tick
+        self._proximity = ProximityModel(
+            options.flavor, options.proximity, options.proximity_range_m, options.system_id
+        )
+        self._believed: list[float | None] | None = None  # the faces last logged
         self.error: BaseException | None = None
 
     # -- life cycle --------------------------------------------------------------------------
@@ -217,6 +239,7 @@ class Sitl:
             opts.position_noise_m,
             opts.seed,
         )
+        self._endpoint.proximity = self._proximity
         self._write(
             {
                 "t": 0.0,
@@ -320,6 +343,22 @@ class Sitl:
             dict(outcomes),
         )
 
+    def _proximity_tick(self, t: float, state: VehicleState) -> None:
+        """Stream the autopilot's proximity messages; log its belief when it changes."""
+        link, model = self._link, self._proximity
+        assert link is not None
+        believed = [None if d is None else round(d, 2) for d in model.mav.believed(t)]
+        if believed != self._believed:
+            self._believed = believed
+            # what the autopilot believes of the companion's OBSTACLE_DISTANCE, by 45-degree
+            # face (0 ahead, 2 right), m; all null once its 500 ms timeout has passed
+            self._write({"t": round(t, 6), "event": "proximity", "faces_m": believed})
+        if not self._autopilot.position_ready(t):
+            return
+        boot_ms = int(t * 1000) & 0xFFFFFFFF
+        for msg in model.messages(link.mav, t, boot_ms, self.world.primitives, state):
+            link.send(msg)
+
     def _run(self) -> None:
         try:
             self._loop()
@@ -339,6 +378,7 @@ class Sitl:
         wall_dt_s = dt_s / opts.speedup
         sensor_period_s = 1.0 / opts.sensor_rate_hz
         next_scan_t = 0.0
+        next_proximity_t = 0.0
         rng = np.random.default_rng(opts.seed + 2)
         start_wall = time.monotonic()
         tick = 0
@@ -424,6 +464,9 @@ class Sitl:
                 }
             )
             endpoint.send_due(t, state)
+            if t >= next_proximity_t:
+                next_proximity_t = t + 1.0 / opts.proximity_rate_hz
+                self._proximity_tick(t, state)
             if self._sensor is not None and t >= next_scan_t:
                 next_scan_t = t + sensor_period_s
                 scan = sense(
