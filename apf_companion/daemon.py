@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from apf_companion import service
+from apf_companion import proximity_in, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.config import Config
 from apf_companion.errors import ReportError
@@ -35,6 +35,10 @@ from apf_companion.service import Decision, Geofence, ServiceSettings, ServiceSt
 log = logging.getLogger("apf_companion.daemon")
 
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
+# The autopilot's merged proximity may still hold our OBSTACLE_DISTANCE this long after the last
+# one: ArduPilot's MAVLink backend times out after 500 ms (AP_Proximity_MAV.cpp), PX4's
+# CollisionPrevention after RANGE_STREAM_TIMEOUT_US (500 ms); twice that, for the link's delay.
+ECHO_HOLD_S = 1.0
 COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again after this
 COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
 # A bring-up (mode, arming, take-off) that fails this many times (a refusal, a command left
@@ -194,6 +198,8 @@ class Daemon:
         self._last_status_m = -math.inf
         self._last_watchdog_m = -math.inf
         self._last_proximity_m = -math.inf
+        self._boot_clock = proximity_in.BootClock()
+        self._readings = proximity_in.Readings(self.fusion.default_ttl_s(MAVLINK_SOURCE))
         self._last_pose_time: float | None = None
         self._streaming_since_m: float | None = None
         self._pending: CommandHandle | None = None
@@ -307,6 +313,7 @@ class Daemon:
             self._ingest()
         vs = mav.state()
         self._record_pose(vs, now_m, now_w)
+        self._ingest_proximity(vs, now_m, now_w)
         snapshot = self.fusion.snapshot(now_w)
         self._snapshot = snapshot
         mode = control_mode_of(vs)
@@ -396,6 +403,59 @@ class Daemon:
         )
         self._last_proximity_m = now_m
         self.counters.obstacle_distance_sent += 1
+
+    def _ingest_proximity(self, vs: VehicleState, now_m: float, now_w: float) -> None:
+        """The vehicle's DISTANCE_SENSOR / OBSTACLE_DISTANCE -> the source ``mavlink``, each
+        placed with the pose at its own time. The echo rule: while we send OBSTACLE_DISTANCE (and
+        for ECHO_HOLD_S after), the autopilot's merged proximity (ArduPilot's DISTANCE_SENSOR
+        ids from 10, its or PX4's OBSTACLE_DISTANCE) holds our own picture too and is not fused;
+        its rangefinders (ids 0-9) and other components' messages still are."""
+        if self._mav is None:
+            return
+        received = self._mav.drain_proximity()
+        if not self.config.proximity.from_autopilot:
+            return
+        autopilot = self.config.vehicle.target_component
+        echoing = now_m - self._last_proximity_m <= ECHO_HOLD_S
+        if echoing:
+            self._readings.forget_merged(autopilot)
+        for arrival_m, msg in received:
+            arrival_w = now_w - (now_m - arrival_m)
+            sender = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+            kind = msg.get_type()
+            from_autopilot = sender[1] == autopilot
+            if echoing and from_autopilot and (kind == "OBSTACLE_DISTANCE" or msg.id >= 10):
+                self._drop_inbound("proximity_echo")
+                continue
+            try:
+                if kind == "DISTANCE_SENSOR":
+                    stamp = self._boot_clock.to_ours(sender, msg.time_boot_ms / 1e3, arrival_w)
+                    faces = from_autopilot and vs.flavor == "ardupilot"
+                    reading = proximity_in.distance_sensor(msg, sender, stamp, faces)
+                else:
+                    usec = int(msg.time_usec)
+                    if usec >= proximity_in.UNIX_US_AFTER:
+                        stamp = min(usec / 1e6, arrival_w)
+                    else:
+                        stamp = self._boot_clock.to_ours(sender, usec / 1e6, arrival_w)
+                    reading = proximity_in.obstacle_distance(msg, sender, stamp)
+                if reading is None:
+                    self._drop_inbound("proximity_downward")  # the ground, not an obstacle
+                    continue
+                position, yaw = self.fusion.pose_at(reading.stamp)
+            except ReportError as exc:
+                self.fusion.reject(MAVLINK_SOURCE, exc, now_w)
+                log.warning("rejected %s: %s", kind, exc)
+                continue
+            if not self._readings.add(reading, position, yaw):
+                self._drop_inbound("proximity_out_of_order")
+        report = self._readings.report(now_w)
+        if report is not None:
+            self.fusion.accept(MAVLINK_SOURCE, report, now_w)
+
+    def _drop_inbound(self, reason: str) -> None:
+        dropped = self.counters.inbound_dropped
+        dropped[reason] = dropped.get(reason, 0) + 1
 
     def _ingest(self) -> bool:
         """Hand what Zenoh delivered to the fusion and the mission; True when a report brought an

@@ -326,6 +326,11 @@ class Fusion:
         )
         return tuple(out)
 
+    def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
+        """The vehicle's position and yaw at ``stamp`` from the pose history (ReportError when
+        the history does not reach it): where a sensor reading of that time was taken."""
+        return self._pose_at(stamp)
+
     # --- internals ----------------------------------------------------------------------------
 
     def _parts(self) -> list[PreparedObstacles]:

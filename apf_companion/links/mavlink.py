@@ -58,6 +58,8 @@ from apf_companion.geometry import FloatArray
 DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
 mavlink: Any = mavutil.mavlink
+PROXIMITY_MESSAGES = frozenset({"DISTANCE_SENSOR", "OBSTACLE_DISTANCE"})
+PROXIMITY_BACKLOG = 512  # inbound proximity messages kept between two daemon ticks
 
 log = logging.getLogger(__name__)
 
@@ -309,6 +311,8 @@ class MavlinkLink:
         self._queued: dict[int, deque[CommandHandle]] = {}
         self._unsigned_seen = 0
         self._boot = clock()
+        # appended by the reader thread, drained by the daemon (deque ops are atomic)
+        self._proximity_in: deque[tuple[float, Any]] = deque(maxlen=PROXIMITY_BACKLOG)
         self._heartbeat_waiters = threading.Condition(self._state_lock)
         self._handlers: dict[str, Callable[[Any, float], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -400,6 +404,14 @@ class MavlinkLink:
         """An immutable snapshot of the vehicle, with the counters and our clock's now."""
         with self._state_lock:
             return replace(self._state, now=self._clock(), counters=self._counters_now())
+
+    def drain_proximity(self) -> list[tuple[float, Any]]:
+        """DISTANCE_SENSOR / OBSTACLE_DISTANCE of the vehicle's system received since the last
+        call, with our clock on arrival (the latest PROXIMITY_BACKLOG are kept)."""
+        out = []
+        while self._proximity_in:
+            out.append(self._proximity_in.popleft())
+        return out
 
     def heartbeat_age_s(self) -> float | None:
         """Seconds since the vehicle's last heartbeat (None before the first)."""
@@ -510,6 +522,16 @@ class MavlinkLink:
         if kind == "BAD_DATA":
             if "signature" not in str(getattr(msg, "reason", "")):
                 self._count(bad_data=1)  # signature refusals are counted by the signing counters
+            return
+        if kind in PROXIMITY_MESSAGES and msg.get_srcSystem() == self.cfg.target_system:
+            # the autopilot's sensors, and other components of the vehicle (a sensor board):
+            # handed to the daemon as they came, with our clock on arrival
+            now = self._clock()
+            if self._peer is None or self._from_peer(msg, kind, source, now):
+                self._count(believed=1)
+                self._proximity_in.append((now, msg))
+            else:
+                self._count(other_address=1)
             return
         if (msg.get_srcSystem(), msg.get_srcComponent()) != (
             self.cfg.target_system,

@@ -38,6 +38,7 @@ UNITS = {
     "apf_companion.plots": "plots",
     "apf_companion.service": "service",
     "apf_companion.proximity": "proximity",
+    "apf_companion.proximity_in": "proximity_in",
     "apf_companion.links": "links",
     "apf_companion.daemon": "daemon",
     "apf_companion.demo": "demo",
@@ -60,6 +61,8 @@ ALLOWED: dict[str, frozenset[str]] = {
     "service": frozenset({"errors", "geo", "geometry", "planner", "config", "codec", "fusion"}),
     # OBSTACLE_DISTANCE from the fused primitives: geometry only.
     "proximity": frozenset({"errors", "geometry"}),
+    # DISTANCE_SENSOR / OBSTACLE_DISTANCE -> the mavlink source's report
+    "proximity_in": frozenset({"errors", "geometry", "codec"}),
     "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
     "daemon": frozenset(
         {
@@ -73,6 +76,7 @@ ALLOWED: dict[str, frozenset[str]] = {
             "service",
             "links",
             "proximity",
+            "proximity_in",
         }
     ),
     # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
@@ -87,7 +91,7 @@ ALLOWED: dict[str, frozenset[str]] = {
 
 PURE = (
     "geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service",
-    "proximity",
+    "proximity", "proximity_in",
 )  # fmt: skip
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
 IMPURE_LIBRARIES = frozenset(
