@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.autopilot import Autopilot, Flavor
 from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
@@ -299,6 +300,18 @@ class Sitl:
         if link is not None:
             link.packet_loss, link.latency_s = packet_loss, latency_ms / 1000.0
             link.inbound_loss = inbound_loss
+
+    def inject(self, build: Any, component: int = 1) -> None:
+        """Send one extra message from the vehicle's address, built by ``build(mav)`` with an
+        encoder of its own (tests: hostile fields; ``component`` other than 1 for a sensor
+        board of the same system). Unsigned, outside the fault injection."""
+        link = self._link
+        if link is None:
+            raise RuntimeError("not started")
+        encoder = mavlink2.MAVLink(None, srcSystem=self.options.system_id, srcComponent=component)
+        data = bytes(build(encoder).pack(encoder))
+        for peer in link.peers():
+            link._sendto(data, peer)
 
     def truth(self) -> Truth:
         """The latest simulated state (thread-safe copy)."""
