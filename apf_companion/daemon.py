@@ -75,6 +75,12 @@ TELEMETRY_RATES_HZ = {
     242: 0.5,  # HOME_POSITION: origin for other vehicles' global positions
     49: 0.5,  # GPS_GLOBAL_ORIGIN
 }
+# The autopilot's own sensors, when proximity.from_autopilot is on: ArduPilot streams
+# DISTANCE_SENSOR to a link only when asked (it is not in the daemon's default streams).
+PROXIMITY_RATES_HZ = {
+    132: 10.0,  # DISTANCE_SENSOR
+    330: 10.0,  # OBSTACLE_DISTANCE (PX4's CollisionPrevention map)
+}
 _HOLD_STATES = ("holding", "idle", "reached")
 
 
@@ -240,7 +246,10 @@ class Daemon:
             self._mav, self._zenoh = mav, zenoh_link
             self._started_m = self.clock.monotonic()
             self._load_mission()
-            mav.request_intervals(TELEMETRY_RATES_HZ)
+            rates = dict(TELEMETRY_RATES_HZ)
+            if self.config.proximity.from_autopilot:
+                rates.update(PROXIMITY_RATES_HZ)
+            mav.request_intervals(rates)
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
             log.info(

@@ -199,3 +199,8 @@ def test_arducopter_reports_back_what_the_companion_learned_then_forgets_it(
         assert forgot - stopped < FEED_TTL_S + 2.0
         # Still sending (a fresh, empty picture), so the autopilot's belief is ours, not stale.
         assert daemon.counters.obstacle_distance_sent > 0
+        # No echo loop: ArduCopter's faces (ids from 10) came back all along and were never
+        # fused (they hold our own picture), so nothing kept the obstacles alive.
+        assert daemon.counters.inbound_dropped.get("proximity_echo", 0) > 0
+        mavlink_source = daemon.fusion.snapshot(time.time()).sources.get("mavlink")
+        assert mavlink_source is None or mavlink_source.count == 0, mavlink_source
