@@ -89,6 +89,13 @@ def obstacle_distance(
         a_all = np.concatenate(pieces.a)
         b_all = np.concatenate(pieces.b)
         r_all = np.concatenate(pieces.r)
+        # Bare points (cloud points, radius-0 points): no edge ray ever hits one, so each
+        # counts only in the sector of its bearing; O(N), which keeps a large cloud cheap.
+        bare = (r_all == 0.0) & np.all(a_all == b_all, axis=1)
+        if bare.any():
+            np.minimum(best, _point_minima(a_all[bare], max_cm), out=best)
+            keep = ~bare
+            a_all, b_all, r_all = a_all[keep], b_all[keep], r_all[keep]
         for start in range(0, a_all.shape[0], _CHUNK):
             stop = start + _CHUNK
             np.minimum(
@@ -192,6 +199,21 @@ def _sector_minima(a: FloatArray, b: FloatArray, r: FloatArray, max_cm: int) -> 
     hits = _ray_hits(a, b, r, d)  # (73, N)
     edge_min = hits.min(axis=1)
     np.minimum(out, np.minimum(edge_min[:-1], edge_min[1:]), out=out)
+    return out
+
+
+def _point_minima(xy: FloatArray, max_cm: int) -> FloatArray:
+    """Per sector, the nearest of bare points (m); 0 everywhere if one is at the vehicle."""
+    out = np.full(SECTORS, math.inf)
+    dist = np.hypot(xy[:, 0], xy[:, 1])
+    if np.any(dist <= 0.0):
+        out[:] = 0.0
+        return out
+    near = dist * 100.0 <= max_cm
+    xy, dist = xy[near], dist[near]
+    bearing = np.degrees(np.arctan2(xy[:, 1], xy[:, 0])) % 360.0
+    sector = np.floor((bearing + INCREMENT_DEG / 2.0) / INCREMENT_DEG).astype(np.intp) % SECTORS
+    np.minimum.at(out, sector, dist)
     return out
 
 

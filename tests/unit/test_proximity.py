@@ -168,3 +168,27 @@ class TestConfig:
         with pytest.raises(ConfigErrors) as caught:
             parse_config({"proximity": body})
         assert any(str(e).startswith(message) for e in caught.value.errors), caught.value
+
+
+class TestClouds:
+    @settings(max_examples=25, deadline=None)
+    @given(
+        ax=st.floats(-15, 15), ay=st.floats(-15, 15), bx=st.floats(-15, 15), by=st.floats(-15, 15)
+    )
+    def test_a_dense_cloud_along_a_wall_reads_as_the_wall(
+        self, ax: float, ay: float, bx: float, by: float
+    ) -> None:
+        """Cloud points take the fast path (each in its bearing's sector): sampled along a wall
+        every 5 mm they read as the wall's segment does, to the sampling."""
+        a, b = np.array([ax, ay]), np.array([bx, by])
+        seg = b - a
+        t = np.clip(-(a @ seg) / max(seg @ seg, 1e-12), 0.0, 1.0)
+        if np.hypot(*(a + t * seg)) < 0.5:
+            return
+        n = max(2, int(np.hypot(*seg) / 0.005))
+        pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * seg[None, :]
+        wall = cm_of([Primitive("segment", np.stack([a, b]))], 0.0, np.zeros(3))
+        cloud = cm_of([Primitive("cloud", pts)], 0.0, np.zeros(3))
+        for i in range(SECTORS):
+            if wall[i] <= 2990:
+                assert abs(cloud[i] - wall[i]) <= 2, (i, wall[i], cloud[i])
