@@ -131,3 +131,23 @@ class TestStreams:
         assert m.get_type() == "OBSTACLE_DISTANCE" and m.increment_f == 10.0 and m.frame == 12
         assert m.distances[0] == 400 and m.distances[9] == 300
         assert m.distances[18] == 2001 and list(m.distances[36:]) == [65535] * 36
+
+
+def test_command_line() -> None:
+    """--proximity is repeatable, --proximity-range bounded; a bad kind is a usage error."""
+    import pytest
+
+    from sitl.cli import build_parser, options_from_args
+
+    args = build_parser().parse_args(
+        ["--proximity", "ring", "--proximity", "rangefinder", "--proximity", "ring",
+         "--proximity-range", "12"]
+    )  # fmt: skip
+    options = options_from_args(args)
+    assert options.proximity == ("ring", "rangefinder") and options.proximity_range_m == 12.0
+    options.validate()
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--proximity", "sonar"])
+    bad = options_from_args(build_parser().parse_args(["--proximity-range", "0.1"]))
+    with pytest.raises(ValueError, match="--proximity-range"):
+        bad.validate()
