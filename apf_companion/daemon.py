@@ -397,8 +397,9 @@ class Daemon:
         age = vs.position_age_s
         if vs.position_ned is None or vs.yaw_rad is None or age is None:
             return
-        if age > self.settings.position_timeout_s:
-            return
+        heading_age = math.inf if vs.attitude_time is None else vs.now - vs.attitude_time
+        if max(age, heading_age) > self.settings.position_timeout_s:
+            return  # the sectors are body-frame: a stale heading turns them all
         msg = obstacle_distance(
             self.fusion.primitives_except(frozenset({MAVLINK_SOURCE})),
             np.asarray(vs.position_ned),
