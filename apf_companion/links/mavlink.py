@@ -58,6 +58,8 @@ from apf_companion.geometry import FloatArray
 DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
 mavlink: Any = mavutil.mavlink
+PROXIMITY_MESSAGES = frozenset({"DISTANCE_SENSOR", "OBSTACLE_DISTANCE"})
+PROXIMITY_BACKLOG = 512  # inbound proximity messages kept between two daemon ticks
 
 log = logging.getLogger(__name__)
 
@@ -309,6 +311,8 @@ class MavlinkLink:
         self._queued: dict[int, deque[CommandHandle]] = {}
         self._unsigned_seen = 0
         self._boot = clock()
+        # appended by the reader thread, drained by the daemon (deque ops are atomic)
+        self._proximity_in: deque[tuple[float, Any]] = deque(maxlen=PROXIMITY_BACKLOG)
         self._heartbeat_waiters = threading.Condition(self._state_lock)
         self._handlers: dict[str, Callable[[Any, float], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -400,6 +404,14 @@ class MavlinkLink:
         """An immutable snapshot of the vehicle, with the counters and our clock's now."""
         with self._state_lock:
             return replace(self._state, now=self._clock(), counters=self._counters_now())
+
+    def drain_proximity(self) -> list[tuple[float, Any]]:
+        """DISTANCE_SENSOR / OBSTACLE_DISTANCE of the vehicle's system received since the last
+        call, with our clock on arrival (the latest PROXIMITY_BACKLOG are kept)."""
+        out = []
+        while self._proximity_in:
+            out.append(self._proximity_in.popleft())
+        return out
 
     def heartbeat_age_s(self) -> float | None:
         """Seconds since the vehicle's last heartbeat (None before the first)."""
@@ -510,6 +522,16 @@ class MavlinkLink:
         if kind == "BAD_DATA":
             if "signature" not in str(getattr(msg, "reason", "")):
                 self._count(bad_data=1)  # signature refusals are counted by the signing counters
+            return
+        if kind in PROXIMITY_MESSAGES and msg.get_srcSystem() == self.cfg.target_system:
+            # the autopilot's sensors, and other components of the vehicle (a sensor board):
+            # handed to the daemon as they came, with our clock on arrival
+            now = self._clock()
+            if self._peer is None or self._from_peer(msg, kind, source, now):
+                self._count(believed=1)
+                self._proximity_in.append((now, msg))
+            else:
+                self._count(other_address=1)
             return
         if (msg.get_srcSystem(), msg.get_srcComponent()) != (
             self.cfg.target_system,
@@ -884,6 +906,36 @@ class MavlinkLink:
             )
         )
         return mask
+
+    def send_obstacle_distance(
+        self,
+        time_usec: int,
+        distances_cm: Sequence[int],
+        min_distance_cm: int,
+        max_distance_cm: int,
+    ) -> None:
+        """OBSTACLE_DISTANCE (MAVLink common.xml) in MAV_FRAME_BODY_FRD: 72 elements of 5 degrees,
+        element 0 straight ahead (angle_offset 0), cm, measured at ``time_usec`` (UNIX epoch us:
+        ArduPilot maps it to its boot clock through its RTC, AP_Proximity_MAV.cpp).
+        Anything but 72 values in 0..65535 is refused (ValueError)."""
+        values = [int(v) for v in distances_cm]
+        if len(values) != 72 or not all(0 <= v <= 0xFFFF for v in values):
+            raise ValueError("OBSTACLE_DISTANCE needs 72 distances in 0..65535 cm")
+        if not 0 <= min_distance_cm <= max_distance_cm < 0xFFFF:
+            raise ValueError(f"bad distance range {min_distance_cm}..{max_distance_cm} cm")
+        self._send(
+            lambda mav: mav.obstacle_distance_encode(
+                int(time_usec),
+                mavlink.MAV_DISTANCE_SENSOR_UNKNOWN,
+                values,
+                5,
+                int(min_distance_cm),
+                int(max_distance_cm),
+                5.0,
+                0.0,
+                mavlink.MAV_FRAME_BODY_FRD,
+            )
+        )
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT to the ground station (MAV_SEVERITY_*); longer than 50 bytes is cut."""
