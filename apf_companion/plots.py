@@ -122,7 +122,7 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
     for index in np.ndindex(gx.shape):
         # A 3-D scenario is cut at the start's altitude.
         point = np.array([gx[index], gy[index], *scenario.start[2:]], dtype=np.float64)
-        # The field acts within g0 of the keep-out and is undefined inside it (planner.py).
+        # The field acts within g0 of the keep-out and is undefined inside it (planner/field.py).
         keep_out_m = params.robot_radius_m
         near = world.query(point, keep_out_m + params.g0)
         fld = evaluate_field(point, goal, near.distances, near.normals, params)

@@ -5,8 +5,8 @@ on the source: every import statement of every module of apf_companion and sitl,
 Each module belongs to the unit of its longest listed prefix (so a module split into a package
 keeps its unit); a unit may import itself and the units `ALLOWED` lists for it, nothing else of
 ours. The pure units import no I/O, clock or thread library, and the wire libraries are imported
-only at the edges. Inside geometry, each module may import only those before it in
-`GEOMETRY_ORDER`.
+only at the edges. Inside geometry and inside the planner, each module may import only those
+before it in `GEOMETRY_ORDER` and `PLANNER_ORDER`.
 """
 
 from __future__ import annotations
@@ -106,6 +106,11 @@ GEOMETRY_ORDER = (
     "distance",
 )
 
+PLANNER_ORDER = ("params", "field", "state", "safe", "stall", "escape", "step")
+
+# Packages with an internal order: unit -> the order of its modules, bottom to top.
+INNER_ORDERS = {"geometry": GEOMETRY_ORDER, "planner": PLANNER_ORDER}
+
 
 def _within(name: str, prefix: str) -> bool:
     return name == prefix or name.startswith(prefix + ".")
@@ -169,8 +174,8 @@ def _violations() -> list[str]:
                     bad.append(f"{where}:{line}: imports {name}, which has no unit")
                 elif target != unit and target not in ALLOWED[unit]:
                     bad.append(f"{where}:{line}: {unit} must not import {target} ({name})")
-                elif unit == target == "geometry":
-                    bad.extend(_geometry_order(where, line, module, name))
+                elif unit == target and unit in INNER_ORDERS:
+                    bad.extend(_inner_order(where, line, module, name, unit))
                 continue
             if unit in PURE and top in IMPURE_LIBRARIES:
                 bad.append(f"{where}:{line}: pure unit {unit} imports {top}")
@@ -180,19 +185,20 @@ def _violations() -> list[str]:
     return bad
 
 
-def _geometry_order(where: Path, line: int, module: str, name: str) -> list[str]:
-    """Inside the geometry package a module imports only those before it; the package's
-    __init__, which re-exports the public names, may import any of them."""
+def _inner_order(where: Path, line: int, module: str, name: str, unit: str) -> list[str]:
+    """Inside a package with an order (geometry, planner) a module imports only those before it;
+    the package's __init__, which re-exports the public names, may import any of them."""
+    order = INNER_ORDERS[unit]
     inner = module.split(".")[2:]  # [] for the package's __init__
     target = name.split(".")[2:]
     if not inner:
         return []
-    if not target or target[0] not in GEOMETRY_ORDER or inner[0] not in GEOMETRY_ORDER:
+    if not target or target[0] not in order or inner[0] not in order:
         return [
-            f"{where}:{line}: {module} imports {name}: not a module before it in GEOMETRY_ORDER"
+            f"{where}:{line}: {module} imports {name}: not a module before it in the {unit} order"
         ]
-    if GEOMETRY_ORDER.index(target[0]) >= GEOMETRY_ORDER.index(inner[0]):
-        return [f"{where}:{line}: geometry.{inner[0]} must not import geometry.{target[0]}"]
+    if order.index(target[0]) >= order.index(inner[0]):
+        return [f"{where}:{line}: {unit}.{inner[0]} must not import {unit}.{target[0]}"]
     return []
 
 
@@ -227,6 +233,7 @@ class TestLayers:
         ("module", "unit"),
         [
             ("apf_companion.geometry.kernels", "geometry"),
+            ("apf_companion.planner.escape", "planner"),
             ("apf_companion.geo", "geo"),
             ("apf_companion.links.mavlink", "links"),
             ("apf_companion", "package"),
