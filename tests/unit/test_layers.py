@@ -5,8 +5,8 @@ on the source: every import statement of every module of apf_companion and sitl,
 Each module belongs to the unit of its longest listed prefix (so a module split into a package
 keeps its unit); a unit may import itself and the units `ALLOWED` lists for it, nothing else of
 ours. The pure units import no I/O, clock or thread library, and the wire libraries are imported
-only at the edges. Inside geometry and inside the planner, each module may import only those
-before it in `GEOMETRY_ORDER` and `PLANNER_ORDER`.
+only at the edges. Inside geometry, the planner and the service, each module may import only
+those before it in `GEOMETRY_ORDER`, `PLANNER_ORDER` and `SERVICE_ORDER`.
 """
 
 from __future__ import annotations
@@ -108,8 +108,19 @@ GEOMETRY_ORDER = (
 
 PLANNER_ORDER = ("params", "field", "state", "safe", "stall", "escape", "step")
 
+SERVICE_ORDER = (
+    "settings",
+    "records",
+    "speed",
+    "hold",
+    "mission",
+    "backoff",
+    "navigate",
+    "decide",
+)
+
 # Packages with an internal order: unit -> the order of its modules, bottom to top.
-INNER_ORDERS = {"geometry": GEOMETRY_ORDER, "planner": PLANNER_ORDER}
+INNER_ORDERS = {"geometry": GEOMETRY_ORDER, "planner": PLANNER_ORDER, "service": SERVICE_ORDER}
 
 
 def _within(name: str, prefix: str) -> bool:
@@ -186,8 +197,8 @@ def _violations() -> list[str]:
 
 
 def _inner_order(where: Path, line: int, module: str, name: str, unit: str) -> list[str]:
-    """Inside a package with an order (geometry, planner) a module imports only those before it;
-    the package's __init__, which re-exports the public names, may import any of them."""
+    """Inside a package with an order (geometry, planner, service) a module imports only those
+    before it; the package's __init__, which re-exports the public names, may import any."""
     order = INNER_ORDERS[unit]
     inner = module.split(".")[2:]  # [] for the package's __init__
     target = name.split(".")[2:]
@@ -234,6 +245,7 @@ class TestLayers:
         [
             ("apf_companion.geometry.kernels", "geometry"),
             ("apf_companion.planner.escape", "planner"),
+            ("apf_companion.service.navigate", "service"),
             ("apf_companion.geo", "geo"),
             ("apf_companion.links.mavlink", "links"),
             ("apf_companion", "package"),

@@ -1,0 +1,66 @@
+"""One control tick: vehicle state and the fused obstacle snapshot in, one decision out (pure).
+
+The only place where missing, stale or bad data becomes a safety decision (CONTRACT section 4);
+`decide` says how. The package, bottom to top (each module may import only those listed before
+it):
+
+- `settings`: `ServiceSettings` (what a tick needs of the config), `Geofence`, the yaw mode;
+- `records`: `VehicleInput`, `Decision`, `ServiceState` and the `State` names;
+- `speed`: the speeds the vehicle can stop from, and the feed-forward target;
+- `hold`: stop points and the latched hold, the tick that sends nothing;
+- `mission`: goals and waypoints, cancel, take-off, bring-up failure, the active goal;
+- `backoff`: the back-away out of the safety margin;
+- `navigate`: the carrot walked ahead of the vehicle and the re-plan after no safe step;
+- `decide`: `tick`, the decision of one tick in its order of states.
+
+The public names are importable from here (``from apf_companion.service import tick``). The
+package must not import anything of apf_companion but `errors`, `geo`, `geometry`, `planner`,
+`config`, `codec` and `fusion`, nor any I/O, clock or thread library.
+"""
+
+# ``service.replace`` is the dataclasses function, as it was when the service was one module
+# (tests build states with it).
+from dataclasses import replace as replace
+
+from apf_companion.service.decide import tick
+from apf_companion.service.hold import stop_point
+from apf_companion.service.mission import (
+    bring_up_failed,
+    cancel,
+    request_takeoff,
+    set_waypoints,
+    takeoff_done,
+)
+from apf_companion.service.navigate import REPLAN_WAYS
+from apf_companion.service.records import Decision, ServiceState, State, VehicleInput
+from apf_companion.service.settings import Geofence, ServiceSettings, YawMode
+from apf_companion.service.speed import (
+    approach_speed_limit,
+    approached,
+    feed_forward_target,
+    speed_limit,
+    stoppable_speed,
+)
+
+__all__ = [
+    "REPLAN_WAYS",
+    "Decision",
+    "Geofence",
+    "ServiceSettings",
+    "ServiceState",
+    "State",
+    "VehicleInput",
+    "YawMode",
+    "approach_speed_limit",
+    "approached",
+    "bring_up_failed",
+    "cancel",
+    "feed_forward_target",
+    "request_takeoff",
+    "set_waypoints",
+    "speed_limit",
+    "stop_point",
+    "stoppable_speed",
+    "takeoff_done",
+    "tick",
+]

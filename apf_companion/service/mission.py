@@ -1,0 +1,135 @@
+"""The mission: goals and waypoints accepted or refused, cancel, the take-off point and the
+bring-up failure, the active goal in 3-D and the advance to the next one.
+
+Imports `settings` and `records` of the service package; never the tick, navigation or holds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.planner import PlannerState
+from apf_companion.service.records import ServiceState
+from apf_companion.service.settings import ServiceSettings
+
+
+def set_waypoints(
+    state: ServiceState,
+    waypoints: tuple[FloatArray, ...],
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+) -> tuple[ServiceState, str | None]:
+    """Accept a new goal or waypoint list (replacing the old one), or refuse it with a reason.
+
+    A waypoint inside an obstacle (closer than ``keep_out_m`` to a surface) refuses the whole
+    command: the vehicle keeps what it was doing.
+    """
+    if not waypoints:
+        return state, "no waypoints given"
+    for i, wp in enumerate(waypoints):
+        clearance = obstacles.distance(wp)
+        if clearance < keep_out_m:
+            where = f"waypoint {i} {_fmt(wp)}"
+            return state, (
+                f"{where} is {clearance:.2f} m from an obstacle surface "
+                f"(< {keep_out_m:.2f} m required): refused"
+            )
+    new = replace(
+        state,
+        waypoints=tuple(np.asarray(w, dtype=np.float64) for w in waypoints),
+        index=0,
+        cancelled=False,
+        active_goal=None,
+        planner=PlannerState.initial(),
+        carrot=None,
+        bring_up_failed=None,  # a new goal is a new try
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
+    )
+    return new, None
+
+
+def cancel(state: ServiceState) -> ServiceState:
+    """Cancel the mission: hold where the vehicle can stop."""
+    return replace(state, cancelled=True, hold_point=None)
+
+
+def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:
+    """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
+    point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
+    return replace(
+        state,
+        takeoff_point=point,
+        planner=PlannerState.initial(),
+        carrot=None,
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
+    )
+
+
+def bring_up_failed(state: ServiceState, why: str) -> ServiceState:
+    """The vehicle could not be brought up (mode, arming, take-off): hold, saying why, until a
+    new goal; the planned climb is dropped (the next try plans its own)."""
+    return replace(state, bring_up_failed=why, takeoff_point=None, hold_point=None)
+
+
+def takeoff_done(state: ServiceState) -> ServiceState:
+    """The climb is over (reached, or the autopilot says so): the waypoints come next."""
+    if state.takeoff_point is None:
+        return state
+    return _advance(state)
+
+
+def _active_goal(
+    state: ServiceState, position: FloatArray, settings: ServiceSettings
+) -> tuple[ServiceState, FloatArray | None]:
+    """The point flown to now: the takeoff point first, then the active waypoint in 3-D."""
+    if state.takeoff_point is not None:
+        return state, state.takeoff_point
+    if state.index >= len(state.waypoints):
+        return state, None
+    if state.active_goal is not None:
+        return state, state.active_goal
+    wp = _resolved(state.waypoints[state.index], position, settings)
+    return replace(state, active_goal=wp), wp
+
+
+def _resolved(waypoint: FloatArray, position: FloatArray, settings: ServiceSettings) -> FloatArray:
+    """A waypoint in 3-D: a 2-D one flies at the takeoff altitude (or the current one)."""
+    if waypoint.shape[0] == 3:
+        return waypoint
+    z = -settings.takeoff_altitude_m if settings.takeoff_altitude_m else float(position[2])
+    return np.array([waypoint[0], waypoint[1], z], dtype=np.float64)
+
+
+def _advance(state: ServiceState) -> ServiceState:
+    if state.takeoff_point is not None:
+        return replace(
+            state,
+            takeoff_point=None,
+            planner=PlannerState.initial(),
+            carrot=None,
+            replans=0,
+            replan_from_m=math.inf,
+            backoff_to_m=None,
+        )
+    return replace(
+        state,
+        index=state.index + 1,
+        active_goal=None,
+        planner=PlannerState.initial(),
+        carrot=None,
+        replans=0,
+        replan_from_m=math.inf,
+        backoff_to_m=None,
+    )
+
+
+def _fmt(point: FloatArray) -> str:
+    return "[" + ", ".join(f"{float(v):.2f}" for v in point) + "]"
