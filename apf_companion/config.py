@@ -11,8 +11,9 @@ they are opened by the links that use them.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -148,6 +149,59 @@ class StatusConfig:
     rate_hz: float = 5.0  # apf/<vid>/status rate, Hz
 
 
+Ros2Frame = Literal["sensor", "map_enu"]
+Ros2Stamp = Literal["header", "receipt"]
+# ROS 2 message types read from rmw_zenoh (codec/ros2.py decodes each).
+ROS2_TYPES = (
+    "sensor_msgs/msg/LaserScan",
+    "sensor_msgs/msg/PointCloud2",
+    "sensor_msgs/msg/Range",
+)
+# A fully qualified ROS 2 topic name (rcl's rules, without namespaces' ~ and {} substitutions):
+# tokens of letters, digits and underscores, not starting with a digit, joined by single slashes.
+_ROS2_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+
+
+@dataclass(frozen=True)
+class Mount:
+    """Pose of a sensor's frame (its messages' ``header.frame_id``) in the vehicle's REP-103 body
+    frame ``base_link`` (x forward, y left, z up): what ``tf2_echo base_link <frame_id>`` prints."""
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, in base_link
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # roll, pitch, yaw about x, y, z, deg
+
+
+@dataclass(frozen=True)
+class Ros2TopicConfig:
+    """One ROS 2 topic read as an obstacle feed (``ros2.topics[i]``)."""
+
+    topic: str  # fully qualified, e.g. /scan
+    type: str  # one of ROS2_TYPES
+    source: str  # its source name: status `sources`, feeds.sources.<src> policy and ttl
+    frame: Ros2Frame = "sensor"  # sensor: mounted (see mount); map_enu: world ENU, local origin
+    mount: Mount = field(default_factory=Mount)
+    stamp: Ros2Stamp = "header"  # header: header.stamp (unix time); receipt: time of arrival
+
+    @property
+    def key_topic(self) -> str:
+        """The topic as rmw_zenoh writes it in a key: without its leading slash."""
+        return self.topic[1:]
+
+    @property
+    def dds_type(self) -> str:
+        """The DDS type name rmw_zenoh puts in the key: pkg::msg::dds_::Name_."""
+        package, kind, name = self.type.split("/")
+        return f"{package}::{kind}::dds_::{name}_"
+
+
+@dataclass(frozen=True)
+class Ros2Config:
+    """ROS 2 topics read straight off rmw_zenoh (``ros2.*``)."""
+
+    domain_id: int = 0  # ROS_DOMAIN_ID: the first chunk of every rmw_zenoh data key
+    topics: tuple[Ros2TopicConfig, ...] = ()
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole daemon config. ``planner.robot_radius_m`` is ``vehicle.radius_m`` plus
@@ -161,9 +215,10 @@ class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
     feeds: FeedsConfig = field(default_factory=FeedsConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
 
 
-_SECTIONS = ("vehicle", "zenoh", "planner", "control", "mission", "status", "feeds")
+_SECTIONS = ("vehicle", "zenoh", "planner", "control", "mission", "status", "feeds", "ros2")
 # Characters with a meaning in Zenoh key expressions: not allowed in one chunk of ours.
 _KEYEXPR_SPECIAL = frozenset("/*$?#")
 
@@ -558,6 +613,97 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     )
 
 
+_ROS2_TOPIC_KEYS = ("topic", "type", "source", "frame", "mount", "ttl_s", "stamp")
+
+
+def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsConfig]:
+    """The ``ros2`` section, and ``feeds`` with each entry's ``ttl_s`` moved to
+    ``feeds.sources.<src>.ttl_s`` (its shorthand; giving both is an error)."""
+    path = "ros2"
+    d = r.section(data, path, ("domain_id", "topics"))
+    # rmw_zenoh takes any ROS_DOMAIN_ID; DDS's port mapping (which rmw_zenoh does not use)
+    # bounds it to 232, which is the range a ROS 2 user knows.
+    domain_id = r.integer(d, "domain_id", path, 0, 0, 232)
+    raw = d.get("topics")
+    topics: list[Ros2TopicConfig] = []
+    sources = dict(feeds.sources)
+    used: dict[str, str] = {}  # source name -> where it was first given
+    if raw is not None and (isinstance(raw, (str, Mapping)) or not isinstance(raw, Sequence)):
+        r.fail(f"{path}.topics", f"expected a list of topic entries, got {_kind(raw)}")
+        raw = None
+    for index, item in enumerate(raw or ()):
+        where = f"{path}.topics[{index}]"
+        e = r.section(item, where, _ROS2_TOPIC_KEYS)
+        if item is not None and not isinstance(item, Mapping):
+            continue
+        ok = True
+        for key in ("topic", "type", "source"):
+            if key not in e:
+                r.fail(f"{where}.{key}", "required")
+                ok = False
+        topic = r.text(e["topic"], f"{where}.topic") if "topic" in e else None
+        if topic is not None and not _ROS2_TOPIC.fullmatch(topic):
+            r.fail(
+                f"{where}.topic",
+                f"expected a fully qualified ROS 2 topic name like /scan, got {topic!r}",
+            )
+            topic = None
+        kind = r.choice(e, "type", where, "", ROS2_TYPES) if "type" in e else ""
+        source = r.text(e["source"], f"{where}.source", chunk=True) if "source" in e else None
+        if source is not None and source in used:
+            r.fail(f"{where}.source", f"{source!r} is already the source of {used[source]}")
+            source = None
+        frame = r.choice(e, "frame", where, "sensor", ("sensor", "map_enu"))
+        stamp = r.choice(e, "stamp", where, "header", ("header", "receipt"))
+        mount = _mount(r, e.get("mount"), f"{where}.mount")
+        if frame == "map_enu" and "mount" in e:
+            r.fail(f"{where}.mount", "a map_enu topic is in the world frame: it has no mount")
+        ttl = r.optional_number(e, "ttl_s", where, minimum=0.0, exclusive=True)
+        if topic is None or not kind or source is None or not ok:
+            continue
+        used[source] = f"{where} ({topic})"
+        if ttl is not None:
+            conf = sources.get(source, SourceConfig())
+            if conf.ttl_s is not None:
+                r.fail(
+                    f"{where}.ttl_s",
+                    f"feeds.sources.{source}.ttl_s is given too: give the ttl in one place",
+                )
+            else:
+                sources[source] = replace(conf, ttl_s=ttl)
+        topics.append(
+            Ros2TopicConfig(
+                topic=topic,
+                type=kind,
+                source=source,
+                frame=frame,  # type: ignore[arg-type]  # checked by choice()
+                mount=mount,
+                stamp=stamp,  # type: ignore[arg-type]  # checked by choice()
+            )
+        )
+    return Ros2Config(domain_id=domain_id, topics=tuple(topics)), replace(feeds, sources=sources)
+
+
+def _mount(r: _Reader, data: Any, path: str) -> Mount:
+    d = r.section(data, path, ("xyz", "rpy_deg"))
+    values: list[tuple[float, float, float]] = []
+    for key in ("xyz", "rpy_deg"):
+        raw = d.get(key)
+        if raw is None:
+            values.append((0.0, 0.0, 0.0))
+            continue
+        where = f"{path}.{key}"
+        if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 3:
+            got = f"{len(raw)} items" if isinstance(raw, Sequence) else _kind(raw)
+            r.fail(where, f"expected 3 numbers, got {got}")
+            values.append((0.0, 0.0, 0.0))
+            continue
+        numbers = [r.real(item, f"{where}[{i}]") for i, item in enumerate(raw)]
+        x, y, z = (0.0 if n is None else n for n in numbers)
+        values.append((x, y, z))
+    return Mount(xyz=values[0], rpy_deg=values[1])
+
+
 # The keys of the stopping-distance rule, and the rounding below which g0 still meets it.
 _STOPPING_KEYS = ("planner.g0", "control.max_speed_m_s", "control.max_accel_m_s2")
 _STOPPING_RTOL = 1e-9
@@ -632,14 +778,19 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
             good, "planner", ConfigError, robot_radius_m=planner.robot_radius_m
         )
     _check_stopping_distance(r, data, planner, control)
+    zenoh = _zenoh(r, data.get("zenoh"), base)
+    mission = _mission(r, data.get("mission"))
+    status = _status(r, data.get("status"))
+    ros2, feeds = _ros2(r, data.get("ros2"), _feeds(r, data.get("feeds")))
     config = Config(
         vehicle=vehicle,
-        zenoh=_zenoh(r, data.get("zenoh"), base),
+        zenoh=zenoh,
         planner=planner,
         control=control,
-        mission=_mission(r, data.get("mission")),
-        status=_status(r, data.get("status")),
-        feeds=_feeds(r, data.get("feeds")),
+        mission=mission,
+        status=status,
+        feeds=feeds,
+        ros2=ros2,
     )
     if r.errors:
         raise ConfigErrors(r.errors)

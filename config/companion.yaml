@@ -77,3 +77,20 @@ feeds:
   max_payload_bytes: 8388608          # larger payloads are rejected before decoding, bytes; default 8 MiB
   max_future_s: 2.0                   # stamps further ahead of our clock are rejected, s; default 2.0
   max_coordinate_m: 1000000.0         # reports and goals with a coordinate (or radius) beyond +-this are rejected, m; default 1e6
+
+ros2:
+  # ROS 2 topics read straight off rmw_zenoh (no ROS on this side, no bridge). The service
+  # subscribes to <domain_id>/<topic without its leading slash>/<DDS type>/* (any type hash).
+  domain_id: 0                        # ROS_DOMAIN_ID, 0..232; default 0
+  topics: []                          # default []; each entry:
+  #  - topic: /scan                   # fully qualified topic name (required)
+  #    type: sensor_msgs/msg/LaserScan  # LaserScan | PointCloud2 | Range, as sensor_msgs/msg/<T> (required)
+  #    source: lidar                  # its source name: status sources, feeds.sources.<src> (required; unique)
+  #    frame: sensor                  # sensor: mounted on the vehicle; map_enu: x east, y north, z up
+  #                                   #   about the autopilot's local NED origin; default sensor
+  #    mount:                         # sensor only: pose of header.frame_id in base_link (REP-103:
+  #      xyz: [0.10, 0.0, -0.05]      #   x forward, y left, z up), m, as tf2_echo base_link <frame_id>
+  #      rpy_deg: [0.0, 0.0, 0.0]     #   roll, pitch, yaw, deg; default zero pose
+  #    ttl_s: 0.5                     # shorthand for feeds.sources.<src>.ttl_s (not both); optional
+  #    stamp: header                  # header: header.stamp (unix time; far-past stamps are stale);
+  #                                   #   receipt: time of arrival (a sender on simulated time); default header
