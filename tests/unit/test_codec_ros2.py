@@ -1,0 +1,289 @@
+"""ROS 2 CDR decoding (codec/ros2.py) against an independent encoder: rosbags' CDR serializer
+with its ROS 2 Jazzy typestore. REP-117 readings, any PointCloud2 layout, both byte orders, and
+every malformed message rejected whole with a named field."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apf_companion.codec import ros2
+from apf_companion.errors import ReportError
+
+rosbags_typesys = pytest.importorskip("rosbags.typesys")
+STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+T = STORE.types
+
+
+def header(stamp: float = 1765500000.25, frame_id: str = "laser") -> Any:
+    sec = math.floor(stamp)
+    time = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((stamp - sec) * 1e9))
+    return T["std_msgs/msg/Header"](stamp=time, frame_id=frame_id)
+
+
+def cdr(msg: Any, little: bool = True) -> bytes:
+    return bytes(STORE.serialize_cdr(msg, msg.__msgtype__, little_endian=little))
+
+
+def scan(ranges: list[float], a_min: float = -math.pi, inc: float = math.pi / 2, **kw: Any) -> Any:
+    values = {"range_min": 0.2, "range_max": 10.0, **kw}
+    return T["sensor_msgs/msg/LaserScan"](
+        header=header(),
+        angle_min=a_min,
+        angle_max=a_min + inc * max(len(ranges) - 1, 0),
+        angle_increment=inc,
+        time_increment=0.0,
+        scan_time=0.025,
+        ranges=np.array(ranges, dtype=np.float32),
+        intensities=np.ones(len(ranges), dtype=np.float32),
+        **values,
+    )
+
+
+def field(name: str, offset: int, datatype: int) -> Any:
+    return T["sensor_msgs/msg/PointField"](name=name, offset=offset, datatype=datatype, count=1)
+
+
+def cloud_msg(
+    points: np.ndarray,
+    offsets: tuple[int, int, int] = (0, 4, 8),
+    wide: bool = False,
+    point_step: int = 16,
+    row_pad: int = 0,
+    height: int = 1,
+    big: bool = False,
+) -> Any:
+    """A PointCloud2 laid out by hand (numpy), independent of the decoder's views."""
+    n = points.shape[0]
+    width = n // height
+    dtype = np.dtype((">" if big else "<") + ("f8" if wide else "f4"))
+    row_step = width * point_step + row_pad
+    data = np.zeros(height * row_step, dtype=np.uint8)
+    for axis, off in enumerate(offsets):
+        values = points[:, axis].astype(dtype).view(np.uint8).reshape(n, dtype.itemsize)
+        for i in range(n):
+            row, col = divmod(i, width)
+            at = row * row_step + col * point_step + off
+            data[at : at + dtype.itemsize] = values[i]
+    datatype = 8 if wide else 7
+    return T["sensor_msgs/msg/PointCloud2"](
+        header=header(frame_id="cloud"),
+        height=height,
+        width=width,
+        fields=[field("intensity", 12 if not wide else 24, 7)]
+        + [field(a, o, datatype) for a, o in zip("xyz", offsets, strict=True)],
+        is_bigendian=big,
+        point_step=point_step,
+        row_step=row_step,
+        data=data,
+        is_dense=False,
+    )
+
+
+def test_rihs01_hash_is_the_one_rmw_zenoh_keys_carry() -> None:
+    # the example key of the issue, 0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_64c1...
+    assert STORE.hash_rihs01("sensor_msgs/msg/LaserScan").startswith("RIHS01_64c1")
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_laser_scan_directions_and_stamp(little: bool) -> None:
+    # rays at -180, -90, 0 and +90 degrees: +90 is on the scanner's left (+y)
+    out = ros2.decode_laser_scan(cdr(scan([1.0, 2.0, 3.0, 4.0]), little), 100)
+    assert out.stamp == pytest.approx(1765500000.25)
+    assert out.frame_id == "laser"
+    np.testing.assert_allclose(
+        out.points, [[-1, 0, 0], [0, -2, 0], [3, 0, 0], [0, 4, 0]], atol=1e-6
+    )
+
+
+def test_laser_scan_rep117() -> None:
+    inf, nan = math.inf, math.nan
+    readings = [inf, -inf, nan, 0.1, 11.0, 5.0]
+    out = ros2.decode_laser_scan(cdr(scan(readings, a_min=0.0, inc=0.1)), 100)
+    # +inf: no return; -inf: an obstacle at range_min; NaN and out of range: dropped
+    angles = np.array([0.1, 0.5], dtype=np.float32).astype(np.float64)
+    dist = np.array([0.2, 5.0])
+    expected = np.column_stack((dist * np.cos(angles), dist * np.sin(angles), [0.0, 0.0]))
+    np.testing.assert_allclose(out.points, expected, rtol=1e-5)
+
+
+reading = st.one_of(
+    st.floats(0.0, 40.0, width=32),
+    st.sampled_from([math.inf, -math.inf, math.nan]),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(reading, max_size=400), st.booleans(), st.floats(-3.0, 3.0, width=32))
+def test_laser_scan_matches_rep117_for_any_readings(
+    readings: list[float], little: bool, a_min: float
+) -> None:
+    inc = np.float32(2 * math.pi / 360)
+    msg = scan(readings, a_min=a_min, inc=float(inc), range_min=0.5, range_max=30.0)
+    out = ros2.decode_laser_scan(cdr(msg, little), 1000)
+    expected = []
+    for i, r in enumerate(np.array(readings, dtype=np.float32).astype(np.float64)):
+        d = 0.5 if r == -math.inf else r
+        if math.isnan(d) or not 0.5 <= d <= 30.0:
+            continue
+        a = float(np.float32(a_min)) + i * float(inc)
+        expected.append((d * math.cos(a), d * math.sin(a), 0.0))
+    np.testing.assert_allclose(out.points, np.array(expected).reshape(-1, 3), atol=1e-9)
+
+
+def range_msg(value: float, fov: float = math.radians(30.0)) -> Any:
+    return T["sensor_msgs/msg/Range"](
+        header=header(frame_id="sonar"),
+        radiation_type=0,
+        field_of_view=fov,
+        min_range=0.3,
+        max_range=4.0,
+        range=value,
+        variance=0.0,
+    )
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_range_is_an_arc_across_its_field_of_view(little: bool) -> None:
+    out = ros2.decode_range(cdr(range_msg(2.0), little), 1000)
+    distances = np.linalg.norm(out.points, axis=1)
+    np.testing.assert_allclose(distances, 2.0, rtol=1e-6)
+    assert (out.points[:, 0] > 0).all()  # along the sensor's +x
+    half = math.radians(15.0)
+    np.testing.assert_allclose(out.points[:, 1].max(), 2.0 * math.sin(half), rtol=1e-6)
+    np.testing.assert_allclose(out.points[:, 2].min(), -2.0 * math.sin(half), rtol=1e-6)
+    assert out.points.shape[0] > 10
+
+
+def test_range_rep117() -> None:
+    assert ros2.decode_range(cdr(range_msg(math.inf)), 100).points.shape == (0, 3)
+    assert ros2.decode_range(cdr(range_msg(math.nan)), 100).points.shape == (0, 3)
+    assert ros2.decode_range(cdr(range_msg(9.0)), 100).points.shape == (0, 3)
+    close = ros2.decode_range(cdr(range_msg(-math.inf)), 100).points
+    assert close.shape[0] > 10
+    np.testing.assert_allclose(np.linalg.norm(close, axis=1), 0.3, rtol=1e-6)
+
+
+def test_range_without_variance_as_humble_writes_it() -> None:
+    jazzy = cdr(range_msg(2.0))
+    humble = jazzy[:-4]  # the Jazzy layout minus its trailing float32 variance
+    np.testing.assert_allclose(
+        ros2.decode_range(humble, 1000).points, ros2.decode_range(jazzy, 1000).points
+    )
+
+
+layouts = st.tuples(
+    st.booleans(),  # float64
+    st.booleans(),  # big-endian
+    st.integers(0, 8),  # row padding
+    st.sampled_from([1, 2, 3]),  # height
+    st.permutations([0, 1, 2]),  # field order in the point
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(-100.0, 100.0, width=32),
+            st.floats(-100.0, 100.0, width=32),
+            st.one_of(st.floats(-100.0, 100.0, width=32), st.just(math.nan)),
+        ),
+        max_size=30,
+    ),
+    layouts,
+    st.booleans(),
+)
+def test_point_cloud2_any_layout(
+    raw: list[tuple[float, float, float]], layout: tuple[Any, ...], little: bool
+) -> None:
+    wide, big, row_pad, height, order = layout
+    size = 8 if wide else 4
+    n = len(raw) - len(raw) % height
+    points = np.array(raw[:n], dtype=np.float64).reshape(-1, 3)
+    offsets = tuple(4 + size * k for k in order)  # x, y, z after a 4-byte leading field
+    step = 4 + 3 * size + 4 + (size if wide else 0)
+    msg = cloud_msg(points, offsets, wide, step, row_pad, height, big)  # type: ignore[arg-type]
+    out = ros2.decode_point_cloud2(cdr(msg, little), 1000)
+    expected = points[np.isfinite(points).all(axis=1)]
+    np.testing.assert_array_equal(out.points, expected)
+
+
+def test_point_cloud2_nan_points_are_dropped() -> None:
+    pts = np.array([[1, 2, 3], [np.nan, 0, 0], [4, 5, 6]], dtype=np.float64)
+    out = ros2.decode_point_cloud2(cdr(cloud_msg(pts)), 100)
+    np.testing.assert_array_equal(out.points, [[1, 2, 3], [4, 5, 6]])
+    assert out.frame_id == "cloud"
+
+
+def _bad_cloud(**changes: Any) -> bytes:
+    msg = cloud_msg(np.ones((4, 3)))
+    for key, value in changes.items():
+        setattr(msg, key, value)
+    return cdr(msg)
+
+
+@pytest.mark.parametrize(
+    ("payload", "path"),
+    [
+        (_bad_cloud(point_step=8), "fields[z].offset"),
+        (_bad_cloud(row_step=10), "row_step"),
+        (_bad_cloud(data=np.zeros(10, dtype=np.uint8)), "data"),
+        (_bad_cloud(fields=[field("x", 0, 7), field("y", 4, 7)]), "fields"),
+        (
+            _bad_cloud(fields=[field("x", 0, 7), field("y", 4, 7), field("z", 8, 5)]),
+            "fields[z].datatype",
+        ),
+        (b"\x00\x03\x00\x00" + bytes(64), "cdr"),
+        (b"\x00", "cdr"),
+    ],
+)
+def test_malformed_clouds_are_named(payload: bytes, path: str) -> None:
+    with pytest.raises(ReportError) as info:
+        ros2.decode_point_cloud2(payload, 100)
+    assert info.value.path == path
+
+
+def test_too_many_points_is_rejected() -> None:
+    with pytest.raises(ReportError, match="more than 3"):
+        ros2.decode_point_cloud2(cdr(cloud_msg(np.ones((4, 3)))), 3)
+    with pytest.raises(ReportError, match="more than 3"):
+        ros2.decode_laser_scan(cdr(scan([1.0] * 4)), 3)
+
+
+def test_bad_scan_limits_and_trailing_bytes() -> None:
+    with pytest.raises(ReportError) as info:
+        ros2.decode_laser_scan(cdr(scan([1.0], range_min=5.0, range_max=1.0)), 10)
+    assert info.value.path == "range_min"
+    with pytest.raises(ReportError) as info:
+        ros2.decode_laser_scan(cdr(scan([1.0])) + bytes(16), 10)
+    assert info.value.path == "cdr"
+
+
+@pytest.mark.parametrize(
+    "msg", [scan([1.0, 2.0, 3.0]), range_msg(2.0), cloud_msg(np.ones((3, 3)))], ids=str
+)
+def test_every_truncation_is_rejected_whole(msg: Any) -> None:
+    full = cdr(msg)
+    kind = msg.__msgtype__
+    ros2.decode(kind, full, 100)
+    # Range: the last 4 bytes are Jazzy's optional variance, so a Humble-length message is whole
+    shortest_whole = len(full) - (4 if kind == ros2.RANGE else 0)
+    for cut in range(shortest_whole):
+        with pytest.raises(ReportError):
+            ros2.decode(kind, full[:cut], 100)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200), st.sampled_from(ros2.TYPES))
+def test_garbage_raises_only_report_errors(payload: bytes, kind: str) -> None:
+    try:
+        out = ros2.decode(kind, b"\x00\x01\x00\x00" + payload, 1000)
+    except ReportError:
+        return
+    assert out.points.ndim == 2 and out.points.shape[1] == 3
