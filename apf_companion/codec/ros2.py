@@ -92,6 +92,12 @@ class _Cdr:
         start = self._take(size, size, field)
         return struct.unpack_from(self.order + code, self.buf, start)[0]
 
+    def scalars(self, code: str, count: int, field: str) -> tuple[float, ...]:
+        """``count`` consecutive values of one type, read at once."""
+        size = struct.calcsize(code)
+        start = self._take(size * count, size, field)
+        return struct.unpack_from(f"{self.order}{count}{code}", self.buf, start)
+
     def uint(self, code: str, field: str) -> int:
         return int(self.scalar(code, field))
 
@@ -162,9 +168,8 @@ def decode_laser_scan(payload: bytes, max_points: int) -> SensorPoints:
     clockwise seen from above, 0 along x), in the scanner's x-y plane."""
     c = _Cdr(payload, "LaserScan")
     stamp, frame_id = c.header()
-    names = ("angle_min", "angle_max", "angle_increment", "time_increment", "scan_time")
-    a_min, _a_max, a_inc, _t_inc, _scan = (c.scalar("f", n) for n in names)
-    low, high = c.scalar("f", "range_min"), c.scalar("f", "range_max")
+    # angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
+    a_min, _a_max, a_inc, _t_inc, _scan, low, high = c.scalars("f", 7, "angle_min")
     ranges = c.array("f4", 4, "ranges")
     c.array("f4", 4, "intensities")
     c.end()
@@ -254,8 +259,8 @@ def decode_point_cloud2(payload: bytes, max_points: int) -> SensorPoints:
         need = (height - 1) * row_step + width * point_step
         raise ReportError("data", f"{data_len} bytes, the layout needs {need}")
     order = ">" if big else "<"
-    columns = []
-    for axis in ("x", "y", "z"):
+    points = np.empty((n, 3))
+    for column, axis in enumerate(("x", "y", "z")):
         if axis not in fields:
             raise ReportError("fields", f"no {axis!r} field (has {nfields} fields)")
         offset, datatype, count = fields[axis]
@@ -272,8 +277,8 @@ def decode_point_cloud2(payload: bytes, max_points: int) -> SensorPoints:
                 f"{where}.offset", f"{offset} + {size} bytes do not fit point_step {point_step}"
             )
         if n == 0:
-            columns.append(np.empty((0,)))
             continue
+        # a strided view of the field in place (no copy), converted once into its column
         view = np.ndarray(
             (height, width),
             dtype=np.dtype(order + ("f4" if size == 4 else "f8")),
@@ -281,7 +286,11 @@ def decode_point_cloud2(payload: bytes, max_points: int) -> SensorPoints:
             offset=data_at + offset,
             strides=(row_step, point_step),
         )
-        columns.append(view.astype(np.float64).reshape(-1))
-    points = np.column_stack(columns) if n else np.empty((0, 3))
-    points = points[np.isfinite(points).all(axis=1)]
+        points[:, column] = view.reshape(-1) if height == 1 else view.ravel()
+    # one finite test for the three coordinates: a NaN or an infinity anywhere makes the sum
+    # non-finite (float32 values cannot overflow a float64 sum; float64 ones beyond 1e307
+    # would, and are dropped as though missing, far beyond any index anyway)
+    finite = np.isfinite(points.sum(axis=1))
+    if not finite.all():
+        points = points[finite]
     return SensorPoints(stamp, frame_id, points)
