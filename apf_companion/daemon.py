@@ -421,7 +421,10 @@ class Daemon:
         self._last_pose_time = vs.position_time
         measured_w = now_w - (now_m - vs.position_time)
         yaw = vs.yaw_rad if vs.yaw_rad is not None else 0.0
-        self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw)
+        # roll and pitch place a tilted sensor's ROS 2 returns (level until ATTITUDE is heard)
+        roll = vs.roll_rad if vs.roll_rad is not None else 0.0
+        pitch = vs.pitch_rad if vs.pitch_rad is not None else 0.0
+        self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw, roll, pitch)
 
     def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
         assert self._mav is not None

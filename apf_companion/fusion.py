@@ -21,8 +21,10 @@ from types import MappingProxyType
 
 import numpy as np
 
+from apf_companion import frames
+from apf_companion.codec import ros2
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
-from apf_companion.config import FeedsConfig, SourcePolicy
+from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
 
@@ -103,7 +105,11 @@ class Fusion:
         self._dead_since: dict[str, float] = {}  # sources whose liveliness token disappeared
         self._alive: dict[str, bool] = {}
         self._vehicles: dict[str, _Vehicle] = {}
-        self._poses: deque[tuple[float, np.ndarray, float]] = deque(maxlen=POSE_HISTORY_LEN)
+        # (t, position, yaw, roll, pitch): ATTITUDE's angles, rad
+        self._poses: deque[tuple[float, np.ndarray, float, float, float]] = deque(
+            maxlen=POSE_HISTORY_LEN
+        )
+        self._mounts: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # ROS 2 source -> (R, t)
         self._rejected = 0
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
@@ -190,6 +196,61 @@ class Fusion:
             return False
         return self.accept(source, report, now, shared)
 
+    def ingest_ros2(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
+        """Decode a ROS 2 message of ``entry``'s topic (CDR, as rmw_zenoh carries it), place its
+        points in local NED and make them the report in force for ``entry.source``.
+
+        A ``sensor`` topic is placed with its mount and the vehicle's full attitude and position
+        at the message's stamp; a ``map_enu`` one is turned from ENU into NED. The stamp is
+        ``header.stamp`` (unix time), held to the rules of every report: further ahead than
+        ``feeds.max_future_s`` or older than the source's ttl is rejected (a sender on simulated
+        time: ``stamp: receipt`` takes the time of arrival instead)."""
+        name = entry.source
+        try:
+            if len(payload) > self.limits.max_payload_bytes:
+                raise ReportError(
+                    "payload",
+                    f"{len(payload)} bytes, more than {self.limits.max_payload_bytes}",
+                )
+            message = ros2.decode(entry.type, payload, self.limits.max_points)
+            stamp = now if entry.stamp == "receipt" else message.stamp
+            ttl = self.default_ttl_s(name)
+            if stamp > now + self.limits.max_future_s:
+                raise ReportError(
+                    "header.stamp",
+                    f"{stamp - now:.3f} s in the future (limit {self.limits.max_future_s} s): "
+                    "clocks apart?",
+                )
+            if stamp + ttl <= now:
+                raise ReportError(
+                    "header.stamp",
+                    f"stale: {now - stamp:.3f} s old, beyond its ttl of {ttl:g} s (a sender on "
+                    "simulated time? then set stamp: receipt)",
+                )
+            points = self._place(entry, message.points, stamp)
+            if points.shape[0] and float(np.abs(points).max()) > self.limits.max_coordinate_m:
+                raise ReportError(
+                    "points",
+                    f"a point lies beyond +-{self.limits.max_coordinate_m:g} m of the origin",
+                )
+            cloud = (Primitive("cloud", points, 0.0),) if points.shape[0] else ()
+            self._check_extent(cloud)
+        except ReportError as exc:
+            self.reject(name, exc, now)
+            return False
+        return self.accept(name, ObstacleReport("local_ned", stamp, None, cloud), now)
+
+    def _place(self, entry: Ros2TopicConfig, points: np.ndarray, stamp: float) -> np.ndarray:
+        if entry.frame == "map_enu":
+            return frames.enu_to_ned(points)
+        mount = self._mounts.get(entry.source)
+        if mount is None:
+            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
+            self._mounts[entry.source] = mount
+        position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
+        body = frames.apply(points, *mount)
+        return frames.frd_to_ned(body, position, roll, pitch, yaw)
+
     @property
     def rejected_reports(self) -> int:
         """Reports rejected since start (one per report)."""
@@ -206,8 +267,16 @@ class Fusion:
         self._last_error = f"{source}: {error}"
         self._counters_changed = True
 
-    def record_pose(self, t: float, position: np.ndarray, yaw_rad: float) -> None:
-        """The vehicle's local NED position and heading at ``t`` (unix s), in time order."""
+    def record_pose(
+        self,
+        t: float,
+        position: np.ndarray,
+        yaw_rad: float,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+    ) -> None:
+        """The vehicle's local NED position and attitude (ATTITUDE's 3-2-1 Euler angles of body
+        FRD about NED) at ``t`` (unix s), in time order."""
         pos = np.asarray(position, dtype=np.float64).reshape(-1)
         if pos.shape[0] == 2:
             pos = np.append(pos, 0.0)
@@ -217,7 +286,7 @@ class Fusion:
             # the same vehicle sample seen again on the next tick: keep one entry per stamp,
             # so the bounded history covers time rather than repeats
             self._poses.pop()
-        self._poses.append((t, pos[:3].copy(), float(yaw_rad)))
+        self._poses.append((t, pos[:3].copy(), float(yaw_rad), float(roll_rad), float(pitch_rad)))
 
     def other_vehicle(self, vid: str, position: np.ndarray, stamp: float) -> None:
         """Another vehicle at ``position`` (our local NED) at ``stamp``: a sphere of
@@ -386,24 +455,27 @@ class Fusion:
             return False, None
         return True, "; ".join(reasons)
 
-    def _pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
-        """Position and yaw at ``stamp``, interpolated; nearest end within POSE_TOLERANCE_S."""
+    def _pose_at(
+        self, stamp: float, what: str = "body_frd report"
+    ) -> tuple[np.ndarray, float, float, float]:
+        """Position, yaw, roll and pitch at ``stamp``, interpolated; the nearest end within
+        POSE_TOLERANCE_S."""
         if not self._poses:
-            raise ReportError("frame", "body_frd report but no vehicle pose is known yet")
-        first_t, first_p, first_yaw = self._poses[0]
-        last_t, last_p, last_yaw = self._poses[-1]
+            raise ReportError("frame", f"{what} but no vehicle pose is known yet")
+        first_t, first_p, first_y, first_r, first_q = self._poses[0]
+        last_t, last_p, last_y, last_r, last_q = self._poses[-1]
         if stamp <= first_t:
             if first_t - stamp > POSE_TOLERANCE_S:
                 raise ReportError(
-                    "stamp", f"body_frd report {first_t - stamp:.2f} s older than the pose history"
+                    "stamp", f"{what} {first_t - stamp:.2f} s older than the pose history"
                 )
-            return first_p, first_yaw
+            return first_p, first_y, first_r, first_q
         if stamp >= last_t:
             if stamp - last_t > POSE_TOLERANCE_S:
                 raise ReportError(
-                    "stamp", f"body_frd report {stamp - last_t:.2f} s newer than the last pose"
+                    "stamp", f"{what} {stamp - last_t:.2f} s newer than the last pose"
                 )
-            return last_p, last_yaw
+            return last_p, last_y, last_r, last_q
         # the history is short and sorted: bisect on the times
         times = [p[0] for p in self._poses]
         lo, hi = 0, len(times) - 1
@@ -413,12 +485,16 @@ class Fusion:
                 lo = mid
             else:
                 hi = mid
-        t0, p0, y0 = self._poses[lo]
-        t1, p1, y1 = self._poses[hi]
+        t0, p0, y0, r0, q0 = self._poses[lo]
+        t1, p1, y1, r1, q1 = self._poses[hi]
         w = 0.0 if t1 == t0 else (stamp - t0) / (t1 - t0)
-        # yaw along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
-        dyaw = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
-        return p0 + w * (p1 - p0), y0 + w * dyaw
+        # each angle along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
+        return (
+            p0 + w * (p1 - p0),
+            y0 + w * _arc(y0, y1),
+            r0 + w * _arc(r0, r1),
+            q0 + w * _arc(q0, q1),
+        )
 
     def _check_extent(self, primitives: tuple[Primitive, ...]) -> None:
         """ReportError naming the first primitive whose surface lies beyond what the obstacle
@@ -435,7 +511,7 @@ class Fusion:
 
     def _to_local(self, primitives: tuple[Primitive, ...], stamp: float) -> tuple[Primitive, ...]:
         """body_frd (x forward, y right, z down) -> local NED with the pose at ``stamp``."""
-        position, yaw = self._pose_at(stamp)
+        position, yaw, _, _ = self._pose_at(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         out = []
         for p in primitives:
@@ -447,6 +523,11 @@ class Fusion:
                 moved[:, 2] = position[2] + pts[:, 2]
             out.append(Primitive(p.kind, moved, p.radius))
         return tuple(out)
+
+
+def _arc(a: float, b: float) -> float:
+    """b - a wrapped to (-pi, pi]: the shorter way round."""
+    return math.atan2(math.sin(b - a), math.cos(b - a))
 
 
 def _extent_m(points: np.ndarray, radius: float) -> float:

@@ -148,6 +148,8 @@ class VehicleState:
     velocity_ned: Vec3 | None = None  # LOCAL_POSITION_NED, m/s
     position_time: float | None = None
     yaw_rad: float | None = None  # ATTITUDE.yaw, rad, 0 = north
+    roll_rad: float | None = None  # ATTITUDE.roll, rad (FRD body about NED, 3-2-1 Euler angles)
+    pitch_rad: float | None = None  # ATTITUDE.pitch, rad
     attitude_time: float | None = None
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
@@ -623,6 +625,8 @@ class MavlinkLink:
                 velocity_ned=None,
                 position_time=None,
                 yaw_rad=None,
+                roll_rad=None,
+                pitch_rad=None,
                 attitude_time=None,
                 global_origin=None,
                 landed=None,
@@ -661,12 +665,18 @@ class MavlinkLink:
             )
 
     def _on_attitude(self, msg: Any, now: float) -> None:
-        if not math.isfinite(msg.yaw):
+        if not (math.isfinite(msg.yaw) and math.isfinite(msg.roll) and math.isfinite(msg.pitch)):
             self._count(bad_data=1)
             return
         self._boot_time(int(msg.time_boot_ms))
         with self._state_lock:
-            self._state = replace(self._state, yaw_rad=float(msg.yaw), attitude_time=now)
+            self._state = replace(
+                self._state,
+                yaw_rad=float(msg.yaw),
+                roll_rad=float(msg.roll),
+                pitch_rad=float(msg.pitch),
+                attitude_time=now,
+            )
 
     def _on_gps_global_origin(self, msg: Any, now: float) -> None:
         # The EKF origin is the local NED frame's origin, so it wins over HOME_POSITION.

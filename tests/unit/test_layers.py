@@ -28,6 +28,7 @@ UNITS = {
     "apf_companion.cli": "cli",
     "apf_companion.errors": "errors",
     "apf_companion.geo": "geo",
+    "apf_companion.frames": "frames",
     "apf_companion.geometry": "geometry",
     "apf_companion.planner": "planner",
     "apf_companion.config": "config",
@@ -48,11 +49,12 @@ ALLOWED: dict[str, frozenset[str]] = {
     "package": frozenset(),
     "errors": frozenset(),
     "geo": frozenset(),
+    "frames": frozenset(),
     "geometry": frozenset({"errors"}),
     "planner": frozenset({"errors", "geometry"}),
     "config": frozenset({"errors", "geometry", "planner"}),
     "codec": frozenset({"errors", "geometry", "config"}),
-    "fusion": frozenset({"errors", "geometry", "config", "codec"}),
+    "fusion": frozenset({"errors", "geometry", "config", "codec", "frames"}),
     "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
     "simulate": frozenset({"errors", "geometry", "planner", "scenario"}),
     "plots": frozenset({"errors", "geometry", "planner", "scenario", "simulate"}),
@@ -70,7 +72,17 @@ ALLOWED: dict[str, frozenset[str]] = {
     "main": frozenset({"cli"}),
 }
 
-PURE = ("geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service")
+PURE = (
+    "frames",
+    "geometry",
+    "planner",
+    "config",
+    "codec",
+    "fusion",
+    "scenario",
+    "simulate",
+    "service",
+)
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
 IMPURE_LIBRARIES = frozenset(
     {

@@ -1,0 +1,168 @@
+"""ROS 2 messages in the fusion (Fusion.ingest_ros2): placed with the mount and the vehicle's full
+attitude at the stamp, ENU turned into NED, the stamp rules, rejection of malformed messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from apf_companion.config import FeedsConfig, Mount, Ros2TopicConfig, SourceConfig
+from apf_companion.fusion import Fusion
+from tests import ros2_msgs
+
+T0 = 1765500000.0
+SCAN = Ros2TopicConfig("/scan", "sensor_msgs/msg/LaserScan", "lidar")
+CLOUD = Ros2TopicConfig("/map_cloud", "sensor_msgs/msg/PointCloud2", "map", frame="map_enu")
+
+
+def beams(**hits: float) -> np.ndarray:
+    """A 360-beam scan (beam i at -180 + i degrees) with returns at the given degrees."""
+    ranges = np.full(360, np.inf)
+    for deg, distance in hits.items():
+        ranges[int(deg.lstrip("d").replace("m", "-")) + 180] = distance
+    return ranges
+
+
+def points_of(fusion: Fusion, now: float, source: str) -> np.ndarray:
+    snap = fusion.snapshot(now)
+    assert source in snap.sources
+    (cloud,) = snap.obstacles.primitives
+    return cloud.points
+
+
+def fusion_at(yaw: float = 0.0, roll: float = 0.0, pitch: float = 0.0) -> Fusion:
+    f = Fusion(FeedsConfig(), 1.0)
+    f.record_pose(T0 - 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
+    f.record_pose(T0 + 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
+    return f
+
+
+def test_a_return_at_plus_90_degrees_is_on_the_left() -> None:
+    f = fusion_at()  # facing north: the left is west (-y)
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d90=3.0), T0), T0)
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[10, 17, -5]], atol=1e-5)
+    f = fusion_at(yaw=math.pi / 2)  # facing east: the left is north (+x)
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d90=3.0), T0), T0)
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[13, 20, -5]], atol=1e-5)
+
+
+def test_mount_offset_and_yaw() -> None:
+    # a scanner 0.5 m ahead and 0.2 m up, turned to look right (yaw -90 deg in base_link)
+    entry = Ros2TopicConfig(
+        "/scan", "sensor_msgs/msg/LaserScan", "lidar", mount=Mount((0.5, 0.0, 0.2), (0, 0, -90))
+    )
+    f = fusion_at()
+    assert f.ingest_ros2(entry, ros2_msgs.laser_scan(beams(d0=2.0), T0), T0)
+    # its forward beam: 2 m to the vehicle's right (east), from 0.5 m ahead, 0.2 m above
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[10.5, 22, -5.2]], atol=1e-5)
+
+
+def test_the_vehicles_pitch_and_roll_place_the_returns() -> None:
+    # nose up 10 deg (MAVLink pitch > 0): a return 10 m ahead is 10 sin(10 deg) m higher
+    f = fusion_at(pitch=math.radians(10.0))
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=10.0), T0), T0)
+    (p,) = points_of(f, T0, "lidar")
+    np.testing.assert_allclose(p, [10 + 10 * math.cos(0.1745329), 20, -5 - 1.7364818], atol=1e-4)
+    # rolled right 20 deg: a return on the left is lifted
+    f = fusion_at(roll=math.radians(20.0))
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d90=5.0), T0), T0)
+    (p,) = points_of(f, T0, "lidar")
+    np.testing.assert_allclose(p[2], -5 - 5 * math.sin(math.radians(20.0)), atol=1e-4)
+
+
+def test_attitude_is_interpolated_at_the_stamp() -> None:
+    f = Fusion(FeedsConfig(), 1.0)
+    f.record_pose(T0 - 1.0, np.array([0.0, 0.0, -5.0]), 0.0)
+    f.record_pose(T0 + 1.0, np.array([2.0, 0.0, -5.0]), math.pi / 2)
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), T0), T0)
+    # half way: at x = 1, heading 45 deg
+    h = math.sqrt(0.5)
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[1 + h, h, -5]], atol=1e-5)
+
+
+def test_map_enu_cloud_is_turned_into_ned() -> None:
+    f = Fusion(FeedsConfig(), 1.0)  # needs no pose
+    payload = ros2_msgs.point_cloud2(np.array([[1.0, 2.0, 3.0], [4.0, 0.0, 0.0]]), T0)
+    assert f.ingest_ros2(CLOUD, payload, T0)
+    np.testing.assert_allclose(points_of(f, T0, "map"), [[2, 1, -3], [0, 4, 0]])
+    assert f.snapshot(T0).sources["map"].count == 2
+
+
+def test_stamps() -> None:
+    f = fusion_at()
+    sim_time = 12.5  # a sender on simulated time: stale by decades
+    assert not f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), sim_time), T0)
+    assert f.rejected_reports == 1
+    assert "stale" in (f.last_error or "") and "stamp: receipt" in (f.last_error or "")
+    assert not f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), T0 + 5.0), T0)
+    assert "future" in (f.last_error or "")
+    receipt = Ros2TopicConfig("/scan", "sensor_msgs/msg/LaserScan", "lidar", stamp="receipt")
+    assert f.ingest_ros2(receipt, ros2_msgs.laser_scan(beams(d0=1.0), sim_time), T0)
+    assert f.snapshot(T0).sources["lidar"].stamp == T0
+
+
+def test_the_sources_ttl_applies() -> None:
+    f = Fusion(FeedsConfig(sources={"lidar": SourceConfig(ttl_s=0.2)}), 1.0)
+    f.record_pose(T0, np.array([0.0, 0.0, -5.0]), 0.0)
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), T0), T0)
+    assert "lidar" in f.snapshot(T0 + 0.1).sources
+    assert "lidar" not in f.snapshot(T0 + 0.25).sources
+    assert not f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), T0), T0 + 0.3)
+    assert "stale" in (f.last_error or "")
+
+
+def test_malformed_and_unplaceable_messages_are_rejected_whole() -> None:
+    f = fusion_at()
+    good = ros2_msgs.laser_scan(beams(d0=1.0), T0)
+    assert f.ingest_ros2(SCAN, good, T0)
+    assert not f.ingest_ros2(SCAN, good[:-30], T0)
+    assert f.last_error is not None and f.last_error.startswith("lidar: intensities")
+    assert f.snapshot(T0).sources["lidar"].count == 1  # the previous report stays
+    empty = Fusion(FeedsConfig(), 1.0)
+    assert not empty.ingest_ros2(SCAN, good, T0)
+    assert "no vehicle pose" in (empty.last_error or "")
+    far = ros2_msgs.point_cloud2(np.array([[3e6, 0.0, 0.0]]), T0)
+    assert not empty.ingest_ros2(CLOUD, far, T0)
+    assert "beyond" in (empty.last_error or "")
+
+
+def test_all_no_return_clears_the_source() -> None:
+    f = fusion_at()
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d0=1.0), T0), T0)
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(), T0 + 0.05), T0 + 0.05)
+    snap = f.snapshot(T0 + 0.05)
+    assert snap.sources["lidar"].count == 0 and math.isinf(snap.nearest(np.zeros(3)))
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_either_byte_order(little: bool) -> None:
+    f = fusion_at()
+    msg = ros2_msgs.T["sensor_msgs/msg/Range"](
+        header=ros2_msgs.header(T0, "sonar"),
+        radiation_type=0,
+        field_of_view=0.5,
+        min_range=0.2,
+        max_range=4.0,
+        range=2.0,
+        variance=0.0,
+    )
+    entry = Ros2TopicConfig("/sonar", "sensor_msgs/msg/Range", "sonar")
+    assert f.ingest_ros2(entry, ros2_msgs.cdr(msg, little), T0)
+    pts = points_of(f, T0, "sonar")
+    np.testing.assert_allclose(np.linalg.norm(pts - [10, 20, -5], axis=1), 2.0, rtol=1e-5)
+    assert (pts[:, 0] > 10).all()  # ahead (north)
+
+
+def test_roll_and_pitch_are_interpolated_at_the_stamp() -> None:
+    f = Fusion(FeedsConfig(), 1.0)
+    f.record_pose(T0 - 1.0, np.array([0.0, 0.0, -5.0]), 0.0, 0.0, 0.0)
+    f.record_pose(T0 + 1.0, np.array([0.0, 0.0, -5.0]), 0.0, math.radians(40), math.radians(20))
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d90=5.0, d0=5.0), T0), T0)
+    ahead, left = sorted(points_of(f, T0, "lidar").tolist(), key=lambda p: -p[0])
+    # at the stamp: roll 20 deg lifts the left return (then pitched 10 deg), pitch lifts the one
+    # ahead
+    lift = 5 * math.sin(math.radians(20)) * math.cos(math.radians(10))
+    assert math.isclose(left[2], -5 - lift, abs_tol=1e-4)
+    assert math.isclose(ahead[2], -5 - 5 * math.sin(math.radians(10)), abs_tol=1e-4)
