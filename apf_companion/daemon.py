@@ -178,6 +178,7 @@ class Daemon:
         self.stop_event = stop or threading.Event()
         self.settings = settings_from_config(config)
         self.fusion = Fusion(config.feeds, cell_size_m=config.planner.g0)
+        self._ros2_topics = {entry.source: entry.topic for entry in config.ros2.topics}
         self.state = ServiceState()
         self.counters = Counters()
         self.last_decision: Decision | None = None
@@ -226,6 +227,7 @@ class Daemon:
                 self.config.vehicle.id,
                 max_sources=self.config.feeds.max_sources,
                 clock=self.clock.wall,
+                ros2=self.config.ros2,
             ) as zenoh_link,
         ):
             self._mav, self._zenoh = mav, zenoh_link
@@ -375,7 +377,7 @@ class Daemon:
         for reason, count in inbound.dropped.items():
             dropped = self.counters.inbound_dropped
             dropped[reason] = dropped.get(reason, 0) + count
-        obstacles_changed = bool(inbound.reports or inbound.liveliness)
+        obstacles_changed = bool(inbound.reports or inbound.liveliness or inbound.ros2)
         # Before and after at one position: the vehicle moving on while the reports are fused
         # is not an obstacle coming closer (a new position can arrive meanwhile).
         here = self._mav.state().position_ned if obstacles_changed else None
@@ -391,11 +393,25 @@ class Daemon:
             )
         for raw in inbound.reports:
             rejected_before = self.fusion.rejected_reports
-            self.fusion.ingest(
-                raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
-            )
+            topic = None if raw.shared else self._ros2_topics.get(raw.source)
+            if topic is not None:
+                # one source, one feed: a report under a ROS 2 source's name would replace
+                # the topic's returns (and its would replace the report's)
+                why = f"is fed by the ROS 2 topic {topic}, not by reports"
+                self.fusion.reject(raw.source, ReportError("source", why), now_w)
+            else:
+                self.fusion.ingest(
+                    raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
+                )
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
+        for raw_ros2 in inbound.ros2:
+            rejected_before = self.fusion.rejected_reports
+            self.fusion.ingest_ros2(
+                self.config.ros2.topics[raw_ros2.index], raw_ros2.payload, now_w
+            )
+            if self.fusion.rejected_reports != rejected_before:
+                log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:

@@ -4,6 +4,13 @@
 callbacks copy each sample's bytes into bounded buffers and set `wakeup`; the control loop calls
 `drain()` and hands the raw reports to `codec.reports` and `fusion` on its own thread.
 
+ROS 2 topics (``ros2.topics``) are read as rmw_zenoh puts them on Zenoh: the data key
+``<domain_id>/<topic without its leading slash>/<DDS type>/<type hash>`` (rmw_zenoh's
+docs/design.md, "Topic and Service name mapping to Zenoh key expressions"), subscribed with the
+hash as a wildcard so that every distro's hash of the type matches; the CDR payload goes to the
+fusion as it came, latest-wins per topic like any report. The attachment (sequence number,
+source timestamp, gid) is not needed to read a sample and is not copied.
+
 The traps of zenoh-python 1.x, and how this module keeps out of each:
 
 - *A slow callback, or a channel nobody drains, stalls every other subscription of the session*:
@@ -40,7 +47,7 @@ from typing import Any
 
 import zenoh
 
-from apf_companion.config import ZenohConfig
+from apf_companion.config import Ros2Config, ZenohConfig
 from apf_companion.errors import ConfigError
 
 _DEFAULT = ZenohConfig()
@@ -59,6 +66,16 @@ class RawReport:
     encoding: str
     payload: bytes
     attachment: bytes | None
+    received_at: float
+
+
+@dataclass(frozen=True)
+class RawRos2:
+    """A ROS 2 sample as received: the index of its entry in ``ros2.topics``, its CDR payload,
+    receipt time (unix s)."""
+
+    index: int
+    payload: bytes
     received_at: float
 
 
@@ -94,9 +111,15 @@ class Inbound:
     states: tuple[RawState, ...]  # the latest per other vehicle
     liveliness: tuple[LivelinessChange, ...]  # in order
     dropped: MappingProxyType[str, int]  # overwritten or refused by the buffers since last drain
+    ros2: tuple[RawRos2, ...] = ()  # the latest per ROS 2 topic
 
 
 _NOTHING = Inbound((), (), (), (), MappingProxyType({}))
+
+
+def ros2_key(domain_id: int, topic: str, dds_type: str, type_hash: str = "*") -> str:
+    """rmw_zenoh's data key of a topic: ``<domain>/<topic without leading slash>/<type>/<hash>``."""
+    return f"{domain_id}/{topic.lstrip('/')}/{dds_type}/{type_hash}"
 
 
 def session_config(config: ZenohConfig) -> zenoh.Config:
@@ -146,6 +169,7 @@ class ZenohLink:
         *,
         max_sources: int = 64,
         clock: Callable[[], float] = time.time,
+        ros2: Ros2Config | None = None,
     ) -> None:
         self.prefix = config.prefix
         self.vehicle_id = vehicle_id
@@ -154,6 +178,8 @@ class ZenohLink:
         self._max_sources = max_sources
         self._lock = threading.Lock()
         self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float]] = {}
+        self._ros2_config = ros2 or Ros2Config()
+        self._ros2: dict[int, tuple[zenoh.Sample, float]] = {}
         self._goals: deque[RawGoal] = deque()
         self._states: dict[str, RawState] = {}
         self._liveliness: deque[LivelinessChange] = deque()
@@ -182,6 +208,10 @@ class ZenohLink:
                 f"{p}/*/state", self._on_state, allowed_origin=zenoh.Locality.REMOTE
             )
         )
+        r2 = self._ros2_config
+        for index, entry in enumerate(r2.topics):
+            key = ros2_key(r2.domain_id, entry.topic, entry.dds_type)
+            self._declared.append(s.declare_subscriber(key, self._ros2_callback(index)))
         live = s.liveliness()
         for key in (f"{p}/{vid}/obstacles/*", f"{p}/shared/obstacles/*"):
             self._declared.append(live.declare_subscriber(key, self._on_liveliness, history=True))
@@ -228,6 +258,19 @@ class ZenohLink:
                 return
             self._reports[where] = (sample, received_at)
         self._wake()
+
+    def _ros2_callback(self, index: int) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != _PUT:
+                return
+            received_at = self._clock()
+            with self._lock:
+                if index in self._ros2:
+                    self._count("ros2_superseded")
+                self._ros2[index] = (sample, received_at)
+            self._wake()
+
+        return on_sample
 
     def _on_goal(self, sample: zenoh.Sample) -> None:
         if sample.kind != _PUT:
@@ -276,11 +319,18 @@ class ZenohLink:
         with self._lock:
             self.wakeup.clear()
             if not (
-                self._reports or self._goals or self._states or self._liveliness or self._dropped
+                self._reports
+                or self._ros2
+                or self._goals
+                or self._states
+                or self._liveliness
+                or self._dropped
             ):
                 return _NOTHING  # most ticks: nothing arrived
             pending = self._reports
             self._reports = {}
+            pending_ros2 = self._ros2
+            self._ros2 = {}
             goals = tuple(self._goals)
             states = tuple(self._states.values())
             liveliness = tuple(self._liveliness)
@@ -302,7 +352,11 @@ class ZenohLink:
                     received_at,
                 )
             )
-        return Inbound(tuple(reports), goals, states, liveliness, dropped)
+        ros2 = tuple(
+            RawRos2(index, sample.payload.to_bytes(), received_at)
+            for index, (sample, received_at) in sorted(pending_ros2.items())
+        )
+        return Inbound(tuple(reports), goals, states, liveliness, dropped, ros2)
 
     def publish_status(self, payload: bytes) -> None:
         """Put ``payload`` (status JSON) on ``<prefix>/<vid>/status``; dropped if congested."""
