@@ -1,0 +1,162 @@
+"""End-to-end flights where the only obstacles come from ROS 2 topics on the rmw_zenoh wire.
+
+The stub's own sensor feed is off. The test plays the ROS 2 side: a LaserScan driver of a
+scanner mounted on the vehicle (ranges cast from the stub's true pose onto its world), or a
+mapping node's PointCloud2 of the world in ENU; each message serialized by rosbags (Jazzy) and
+put on the exact rmw_zenoh data key with its RIHS01 type hash. The flight is judged by the
+stub's truth: goal reached, no collision, and it went round the post.
+
+The simulated scanner casts its beams in the horizontal plane and ignores the stub's small tilt
+(the stub reports the roll and pitch of its acceleration); the daemon places the returns with
+that tilt, which puts them a little closer than the truth (cos of a few degrees): conservative.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apf_companion.geometry import Primitive
+from tests import ros2_msgs
+from tests.e2e.rig import Rig, rig, world_file
+
+# A post 0.8 m off the straight line to the goal: flown straight, the vehicle (radius 0.3) would
+# touch it; a return placed on the wrong side (left for right) sends it into the post.
+POST_C, POST_R = np.array([4.0, 0.8]), 0.6
+MOUNT = {"xyz": [0.10, 0.0, -0.05], "rpy_deg": [0.0, 0.0, 0.0]}
+SENSOR_RANGE_M = 8.0
+NO_SENSOR = {"sensor_range_m": None, "zenoh_connect": (), "zenoh_listen": ()}
+
+
+def scan_ranges(position: np.ndarray, yaw: float, beams: int = 360) -> np.ndarray:
+    """Ranges of a level scanner at ``position`` (NED x, y) facing ``yaw`` onto the post: beam i
+    at -180 + i * 360 / beams degrees, counter-clockwise seen from above (REP-103)."""
+    angles = -math.pi + 2.0 * math.pi * np.arange(beams) / beams
+    heading = yaw - angles  # FLU's counter-clockwise is clockwise in NED (z down)
+    d = np.column_stack((np.cos(heading), np.sin(heading)))
+    rel = position - POST_C
+    b = d @ rel
+    disc = b * b - (rel @ rel - POST_R * POST_R)
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    hit = (disc >= 0.0) & (t > 0.0) & (t <= SENSOR_RANGE_M)
+    return np.where(hit, t, np.inf)
+
+
+def post_cloud_enu() -> np.ndarray:
+    """The post's surface as a mapping node would give it: ENU points (x east, y north, z up)."""
+    a = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
+    north = POST_C[0] + POST_R * np.cos(a)
+    east = POST_C[1] + POST_R * np.sin(a)
+    layers = [np.column_stack((east, north, np.full_like(a, z))) for z in (0.5, 1.5, 2.5, 3.5)]
+    return np.vstack(layers)
+
+
+@contextmanager
+def publishing(r: Rig, key: str, make: Callable[[], bytes], rate_hz: float) -> Iterator[None]:
+    """Put ``make()`` on ``key`` at ``rate_hz`` from a thread until the block ends."""
+    publisher = r.session.declare_publisher(key)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            while not stop.wait(1.0 / rate_hz):
+                publisher.put(make())
+        except BaseException as exc:
+            errors.append(exc)
+            raise
+
+    thread = threading.Thread(target=run, name="ros2-driver", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(5.0)
+        publisher.undeclare()
+    assert not errors, errors
+
+
+def fly(r: Rig, entry: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict[str, Any]], Any]:
+    daemon = r.start_daemon_thread({"mission": {"goal": [8.0, 0.0]}, "ros2": {"topics": [entry]}})
+    reached = r.wait_state("reached")
+    assert reached["state"] == "reached"
+    assert daemon.last_error is None, daemon.last_error
+    return r.status.all(), r.sitl_log(), r.sitl.truth()
+
+
+def judge(statuses: list[dict[str, Any]], log: list[dict[str, Any]], truth: Any, src: str) -> None:
+    assert np.linalg.norm(np.array(truth.position[:2]) - [8.0, 0.0]) < 0.6
+    # the ROS 2 topic was the one source, and it showed the post on the way
+    assert all(set(s["sources"]) <= {src} for s in statuses)
+    seen = [s for s in statuses if s["sources"].get(src, {}).get("count", 0) >= 1]
+    assert seen and min(s["nearest_obstacle"] or np.inf for s in seen) < 3.0
+    # a driver publishes from boot: scans before the daemon knows a pose are rejected (counted,
+    # named); none once it flies
+    flying = [s for s in statuses if s["state"] == "navigating"]
+    assert flying[0]["rejected_reports"] == statuses[-1]["rejected_reports"], statuses[-1]
+    assert statuses[-1]["last_error"] in (
+        None,
+        f"{src}: frame: /scan message but no vehicle pose is known yet",
+    )
+    ticks = [line for line in log if "collision" in line]
+    assert ticks and not any(line["collision"] for line in ticks)
+    assert truth.collisions == 0
+    # it went round the post, on the side away from it
+    ys = np.array([line["position"][1] for line in ticks])
+    assert np.max(np.abs(ys - POST_C[1])) > POST_R + 0.3
+
+
+def post_world(tmp: Path) -> Path:
+    return world_file(tmp, "post", [Primitive("sphere", POST_C[np.newaxis, :], POST_R)])
+
+
+def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(tmp_path: Path) -> None:
+    with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
+        mount_frd = np.array([MOUNT["xyz"][0], -MOUNT["xyz"][1]])
+
+        def scan() -> bytes:
+            truth = r.sitl.truth()
+            yaw = truth.yaw_rad
+            c, s = math.cos(yaw), math.sin(yaw)
+            offset = np.array(
+                [c * mount_frd[0] - s * mount_frd[1], s * mount_frd[0] + c * mount_frd[1]]
+            )
+            at = np.array(truth.position[:2]) + offset
+            return ros2_msgs.laser_scan(scan_ranges(at, yaw), time.time(), frame_id="laser")
+
+        key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
+        with publishing(r, key, scan, rate_hz=20.0):
+            entry = {
+                "topic": "/scan",
+                "type": "sensor_msgs/msg/LaserScan",
+                "source": "lidar",
+                "frame": "sensor",
+                "mount": MOUNT,
+                "ttl_s": 0.5,
+            }
+            statuses, log, truth = fly(r, entry)
+
+    judge(statuses, log, truth, "lidar")
+
+
+def test_flies_round_a_post_from_a_ros2_point_cloud2_in_map_enu(tmp_path: Path) -> None:
+    with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
+        cloud = post_cloud_enu()
+        key = ros2_msgs.key(0, "/map/obstacles", "sensor_msgs/msg/PointCloud2")
+        with publishing(r, key, lambda: ros2_msgs.point_cloud2(cloud, time.time()), 10.0):
+            entry = {
+                "topic": "/map/obstacles",
+                "type": "sensor_msgs/msg/PointCloud2",
+                "source": "map",
+                "frame": "map_enu",
+            }
+            statuses, log, truth = fly(r, entry)
+    judge(statuses, log, truth, "map")
