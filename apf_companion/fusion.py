@@ -32,6 +32,12 @@ PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kep
 POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
 POSE_TOLERANCE_S = 0.5  # a body_frd stamp may lie this far outside the pose history, s
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
+# ROS 2 sensor returns are thinned to one a voxel of this size (local NED, m) before they are
+# indexed: a 3-D lidar's 30,000 points a scan lie centimetres apart near the vehicle, and the
+# index's clustering costs per point while the field it builds does not depend on the sampling
+# density (DESIGN.md, ObstacleSet.build). A kept point is a real return, never moved; the points
+# dropped lie within one voxel diagonal (0.17 m) of one that is kept, on the same surface.
+ROS2_VOXEL_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -227,7 +233,7 @@ class Fusion:
                     f"stale: {now - stamp:.3f} s old, beyond its ttl of {ttl:g} s (a sender on "
                     "simulated time? then set stamp: receipt)",
                 )
-            points = self._place(entry, message.points, stamp)
+            points = _thin(self._place(entry, message.points, stamp), ROS2_VOXEL_M)
             if points.shape[0] and float(np.abs(points).max()) > self.limits.max_coordinate_m:
                 raise ReportError(
                     "points",
@@ -523,6 +529,24 @@ class Fusion:
                 moved[:, 2] = position[2] + pts[:, 2]
             out.append(Primitive(p.kind, moved, p.radius))
         return tuple(out)
+
+
+def _thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The first point of ``points`` in each voxel of size ``voxel_m``, in their order."""
+    if points.shape[0] < 2:
+        return points
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    spans = cells.max(axis=0) + 1
+    if float(spans[0]) * float(spans[1]) * float(spans[2]) < 2.0**62:
+        # one integer a voxel, exact: a 1-D unique is ten times faster than rows
+        keys = (cells[:, 0] * spans[1] + cells[:, 1]) * spans[2] + cells[:, 2]
+        _, first = np.unique(keys, return_index=True)
+    else:
+        _, first = np.unique(cells, axis=0, return_index=True)
+    if first.shape[0] == points.shape[0]:
+        return points
+    return points[np.sort(first)]
 
 
 def _arc(a: float, b: float) -> float:

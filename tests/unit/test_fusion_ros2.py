@@ -7,9 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from apf_companion.config import FeedsConfig, Mount, Ros2TopicConfig, SourceConfig
-from apf_companion.fusion import Fusion
+from apf_companion.fusion import ROS2_VOXEL_M, Fusion, _thin
 from tests import ros2_msgs
 
 T0 = 1765500000.0
@@ -166,3 +169,26 @@ def test_roll_and_pitch_are_interpolated_at_the_stamp() -> None:
     lift = 5 * math.sin(math.radians(20)) * math.cos(math.radians(10))
     assert math.isclose(left[2], -5 - lift, abs_tol=1e-4)
     assert math.isclose(ahead[2], -5 - 5 * math.sin(math.radians(10)), abs_tol=1e-4)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    arrays(np.float64, st.tuples(st.integers(0, 300), st.just(3)), elements=st.floats(-5, 5)),
+    st.sampled_from([0.05, 0.1, 0.5]),
+)
+def test_thinning_keeps_real_returns_one_a_voxel(points: np.ndarray, voxel: float) -> None:
+    kept = _thin(points, voxel)
+    # every kept point is one of the returns, never moved
+    assert all((points == p).all(axis=1).any() for p in kept)
+    # one a voxel, and every voxel that had a return still has one
+    cells = {tuple(c) for c in np.floor(points / voxel).astype(int).tolist()}
+    kept_cells = [tuple(c) for c in np.floor(kept / voxel).astype(int).tolist()]
+    assert len(kept_cells) == len(set(kept_cells)) and set(kept_cells) == cells
+
+
+def test_a_dense_cloud_is_thinned_before_it_is_indexed() -> None:
+    f = Fusion(FeedsConfig(), 1.0)
+    wall = np.column_stack((np.full(2000, 5.0), np.linspace(0.0, 2.0, 2000), np.zeros(2000)))
+    assert f.ingest_ros2(CLOUD, ros2_msgs.point_cloud2(wall, T0), T0)
+    count = f.snapshot(T0).sources["map"].count
+    assert count == pytest.approx(2.0 / ROS2_VOXEL_M, abs=2)
