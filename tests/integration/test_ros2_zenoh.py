@@ -83,7 +83,7 @@ def test_laser_scan_and_cloud_on_the_rmw_zenoh_keys(endpoint: str, fusion: Fusio
         pump_until(link, fusion, "lidar", 1)
         (p,) = fusion.snapshot(time.time()).obstacles.primitives
         np.testing.assert_allclose(p.points, [[0, -4, -5]], atol=1e-5)
-        cloud_pub.put(ros2_msgs.point_cloud2(np.array([[1.0, 2.0, 3.0]] * 5), time.time()))
+        cloud_pub.put(ros2_msgs.point_cloud2(np.arange(15.0).reshape(5, 3), time.time()))
         pump_until(link, fusion, "map", 5)
 
 
@@ -99,17 +99,17 @@ def test_other_domains_topics_and_types_are_not_read(endpoint: str, fusion: Fusi
         ]
         right = ros.declare_publisher(ros2_msgs.key(3, "/robot/scan", "sensor_msgs/msg/LaserScan"))
         wait_route(right)
-        ranges = np.full(360, 5.0)
+        ranges = np.full(360, 20.0)
         ranges[:10] = np.inf
         right.put(ros2_msgs.laser_scan(ranges, time.time()))
         pump_until(link, fusion, "lidar", 350)
         # the wrong keys, then a sample on the other topic: samples of one session arrive in
         # order, so once it is in, the wrong ones were delivered (or not subscribed) too
         for key in wrong:
-            ros.put(key, ros2_msgs.laser_scan(np.full(360, 5.0), time.time()))
+            ros.put(key, ros2_msgs.laser_scan(np.full(360, 20.0), time.time()))
         cloud = ros.declare_publisher(ros2_msgs.key(3, "/map_cloud", "sensor_msgs/msg/PointCloud2"))
         wait_route(cloud)
-        cloud.put(ros2_msgs.point_cloud2(np.ones((2, 3)), time.time()))
+        cloud.put(ros2_msgs.point_cloud2(np.arange(6.0).reshape(2, 3), time.time()))
         pump_until(link, fusion, "map", 2)
         assert fusion.snapshot(time.time()).sources["lidar"].count == 350
 
@@ -126,7 +126,8 @@ def test_through_a_router_as_ros2_deployments_run_it(fusion: Fusion) -> None:
                 ros2_msgs.key(3, "/robot/scan", "sensor_msgs/msg/LaserScan")
             )
             wait_route(pub)
-            pub.put(ros2_msgs.laser_scan(np.full(360, 3.0), time.time()))
+            # 20 m out, the returns lie 0.35 m apart: none thinned away
+            pub.put(ros2_msgs.laser_scan(np.full(360, 20.0), time.time()))
             pump_until(link, fusion, "lidar", 360)
 
 
