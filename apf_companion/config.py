@@ -181,6 +181,12 @@ class Ros2TopicConfig:
     frame: Ros2Frame = "sensor"  # sensor: mounted (see mount); map_enu: world ENU, local origin
     mount: Mount = field(default_factory=Mount)
     stamp: Ros2Stamp = "header"  # header: header.stamp (unix time); receipt: time of arrival
+    # returns inside this box of base_link (x forward, y left, z up; (min xyz, max xyz), m) are
+    # the vehicle itself (legs, props, a gimbal): ignored
+    crop_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    # returns lower than this above the local origin (flat ground at its altitude) are the
+    # ground: ignored; None: all kept
+    min_height_m: float | None = None
 
     @property
     def key_topic(self) -> str:
@@ -613,7 +619,9 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     )
 
 
-_ROS2_TOPIC_KEYS = ("topic", "type", "source", "frame", "mount", "ttl_s", "stamp")
+_ROS2_TOPIC_KEYS = (
+    "topic", "type", "source", "frame", "mount", "ttl_s", "stamp", "crop_box", "min_height_m",
+)  # fmt: skip
 
 
 def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsConfig]:
@@ -659,6 +667,10 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
         if frame == "map_enu" and "mount" in e:
             r.fail(f"{where}.mount", "a map_enu topic is in the world frame: it has no mount")
         ttl = r.optional_number(e, "ttl_s", where, minimum=0.0, exclusive=True)
+        crop = _crop_box(r, e.get("crop_box"), f"{where}.crop_box")
+        if frame == "map_enu" and crop is not None:
+            r.fail(f"{where}.crop_box", "a body-frame box: only for frame: sensor")
+        min_height = r.optional_number(e, "min_height_m", where)
         if topic is None or not kind or source is None or not ok:
             continue
         used[source] = f"{where} ({topic})"
@@ -679,9 +691,37 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 frame=frame,  # type: ignore[arg-type]  # checked by choice()
                 mount=mount,
                 stamp=stamp,  # type: ignore[arg-type]  # checked by choice()
+                crop_box=crop,
+                min_height_m=min_height,
             )
         )
     return Ros2Config(domain_id=domain_id, topics=tuple(topics)), replace(feeds, sources=sources)
+
+
+def _crop_box(
+    r: _Reader, data: Any, path: str
+) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+    if data is None:
+        return None
+    d = r.section(data, path, ("min", "max"))
+    corners: list[tuple[float, float, float]] = []
+    for key in ("min", "max"):
+        raw = d.get(key)
+        where = f"{path}.{key}"
+        if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 3:
+            got = f"{len(raw)} items" if isinstance(raw, Sequence) else _kind(raw)
+            r.fail(where, f"expected 3 numbers [x, y, z] in base_link, got {got}")
+            return None
+        numbers = [r.real(item, f"{where}[{i}]") for i, item in enumerate(raw)]
+        if any(n is None for n in numbers):
+            return None
+        x, y, z = (float(n) for n in numbers if n is not None)
+        corners.append((x, y, z))
+    low, high = corners
+    if any(a >= b for a, b in zip(low, high, strict=True)):
+        r.fail(f"{path}.max", f"must exceed min on every axis, got min {low} max {high}")
+        return None
+    return low, high
 
 
 def _mount(r: _Reader, data: Any, path: str) -> Mount:

@@ -247,15 +247,25 @@ class Fusion:
         return self.accept(name, ObstacleReport("local_ned", stamp, None, cloud), now)
 
     def _place(self, entry: Ros2TopicConfig, points: np.ndarray, stamp: float) -> np.ndarray:
+        """The entry's points in local NED, without those its crop box and minimum height
+        ignore."""
         if entry.frame == "map_enu":
-            return frames.enu_to_ned(points)
-        mount = self._mounts.get(entry.source)
-        if mount is None:
-            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
-            self._mounts[entry.source] = mount
-        position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
-        body = frames.apply(points, *mount)
-        return frames.frd_to_ned(body, position, roll, pitch, yaw)
+            placed = frames.enu_to_ned(points)
+        else:
+            mount = self._mounts.get(entry.source)
+            if mount is None:
+                mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
+                self._mounts[entry.source] = mount
+            position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
+            body = frames.apply(points, *mount)
+            if entry.crop_box is not None:
+                flu = body @ frames.FLU_TO_FRD  # FRD -> FLU (the matrix is its own inverse)
+                low, high = (np.asarray(c) for c in entry.crop_box)
+                body = body[~((flu >= low) & (flu <= high)).all(axis=1)]
+            placed = frames.frd_to_ned(body, position, roll, pitch, yaw)
+        if entry.min_height_m is not None:
+            placed = placed[-placed[:, 2] >= entry.min_height_m]
+        return placed
 
     @property
     def rejected_reports(self) -> int:

@@ -94,3 +94,8 @@ ros2:
   #    ttl_s: 0.5                     # shorthand for feeds.sources.<src>.ttl_s (not both); optional
   #    stamp: header                  # header: header.stamp (unix time; far-past stamps are stale);
   #                                   #   receipt: time of arrival (a sender on simulated time); default header
+  #    crop_box:                      # sensor only: returns inside this base_link box (x forward,
+  #      min: [-0.4, -0.4, -0.3]      #   y left, z up; m) are the vehicle itself (legs, props, a
+  #      max: [0.4, 0.4, 0.2]         #   gimbal) and are ignored; default none
+  #    min_height_m: 0.3              # returns lower than this above the local origin's altitude
+  #                                   #   (flat ground) are the floor: ignored; default none

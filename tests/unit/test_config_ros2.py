@@ -119,3 +119,33 @@ def test_mount_values_round_trip(xyz: list[float], domain: int) -> None:
     assert config.ros2.topics[0].mount.xyz == tuple(xyz)
     assert config.ros2.topics[0].mount.rpy_deg == (0.0, 0.0, 0.0)
     assert config.ros2.domain_id == domain
+
+
+def test_crop_box_and_min_height() -> None:
+    entry = {**SCAN, "crop_box": {"min": [-0.3, -0.3, -0.2], "max": [0.3, 0.3, 0.1]}}
+    config = parse_config({"ros2": {"topics": [{**entry, "min_height_m": 0.3}]}})
+    (topic,) = config.ros2.topics
+    assert topic.crop_box == ((-0.3, -0.3, -0.2), (0.3, 0.3, 0.1))
+    assert topic.min_height_m == 0.3
+    assert parse_config({"ros2": {"topics": [SCAN]}}).ros2.topics[0].crop_box is None
+
+
+@pytest.mark.parametrize(
+    ("box", "path"),
+    [
+        ({"min": [0, 0, 0]}, "ros2.topics[0].crop_box.max"),
+        ({"min": [0, 0, 0], "max": [1, 0, 1]}, "ros2.topics[0].crop_box.max"),
+        ({"min": [0, 0], "max": [1, 1, 1]}, "ros2.topics[0].crop_box.min"),
+        ({"min": [0, 0, "a"], "max": [1, 1, 1]}, "ros2.topics[0].crop_box.min[2]"),
+        ({"min": [0, 0, 0], "max": [1, 1, 1], "size": 1}, "ros2.topics[0].crop_box.size"),
+    ],
+)
+def test_bad_crop_boxes_are_named(box: dict[str, Any], path: str) -> None:
+    assert path in errors_of({"ros2": {"topics": [{**SCAN, "crop_box": box}]}})
+
+
+def test_crop_box_is_for_sensor_frames_only() -> None:
+    entry = {k: v for k, v in SCAN.items() if k != "mount"}
+    box = {"min": [0, 0, 0], "max": [1, 1, 1]}
+    errors = errors_of({"ros2": {"topics": [{**entry, "frame": "map_enu", "crop_box": box}]}})
+    assert "ros2.topics[0].crop_box" in errors

@@ -192,3 +192,32 @@ def test_a_dense_cloud_is_thinned_before_it_is_indexed() -> None:
     assert f.ingest_ros2(CLOUD, ros2_msgs.point_cloud2(wall, T0), T0)
     count = f.snapshot(T0).sources["map"].count
     assert count == pytest.approx(2.0 / ROS2_VOXEL_M, abs=2)
+
+
+def test_crop_box_ignores_the_vehicles_own_parts() -> None:
+    # a scanner at base_link's origin sees a prop arm 0.3 m to its left and a post 3 m ahead
+    box = ((-0.5, -0.5, -0.2), (0.5, 0.5, 0.2))
+    entry = Ros2TopicConfig("/scan", "sensor_msgs/msg/LaserScan", "lidar", crop_box=box)
+    f = fusion_at(yaw=math.pi / 2)
+    assert f.ingest_ros2(entry, ros2_msgs.laser_scan(beams(d90=0.3, d0=3.0), T0), T0)
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[10, 23, -5]], atol=1e-5)
+    # the box is in base_link, whichever way the vehicle faces: the arm at 0.6 m is kept
+    assert f.ingest_ros2(entry, ros2_msgs.laser_scan(beams(d90=0.6), T0 + 0.01), T0)
+    np.testing.assert_allclose(points_of(f, T0, "lidar"), [[10.6, 20, -5]], atol=1e-5)
+
+
+def test_min_height_ignores_the_ground() -> None:
+    # a scanner pitched 30 deg down at 5 m altitude: its forward beam meets the ground 10 m out
+    entry = Ros2TopicConfig(
+        "/scan",
+        "sensor_msgs/msg/LaserScan",
+        "lidar",
+        mount=Mount((0.0, 0.0, 0.0), (0.0, 30.0, 0.0)),
+        min_height_m=0.3,
+    )
+    f = fusion_at()
+    assert f.ingest_ros2(entry, ros2_msgs.laser_scan(beams(d0=10.0, d90=4.0), T0), T0)
+    (p,) = points_of(f, T0, "lidar")  # only the return on the left, 2 m up the slant
+    assert p[2] == pytest.approx(-5.0, abs=1e-5) and p[1] == pytest.approx(
+        20 - 4.0 * math.cos(0), abs=1e-4
+    )
