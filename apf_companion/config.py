@@ -156,6 +156,7 @@ ROS2_TYPES = (
     "sensor_msgs/msg/LaserScan",
     "sensor_msgs/msg/PointCloud2",
     "sensor_msgs/msg/Range",
+    "sensor_msgs/msg/Image",  # depth: 16UC1 (mm) or 32FC1 (m), with its camera_info topic
 )
 # A fully qualified ROS 2 topic name (rcl's rules, without namespaces' ~ and {} substitutions):
 # tokens of letters, digits and underscores, not starting with a digit, joined by single slashes.
@@ -181,6 +182,7 @@ class Ros2TopicConfig:
     frame: Ros2Frame = "sensor"  # sensor: mounted (see mount); map_enu: world ENU, local origin
     mount: Mount = field(default_factory=Mount)
     stamp: Ros2Stamp = "header"  # header: header.stamp (unix time); receipt: time of arrival
+    camera_info: str | None = None  # Image only: its sensor_msgs/msg/CameraInfo topic (K)
     # returns inside this box of base_link (x forward, y left, z up; (min xyz, max xyz), m) are
     # the vehicle itself (legs, props, a gimbal): ignored
     crop_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
@@ -621,6 +623,7 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
 
 _ROS2_TOPIC_KEYS = (
     "topic", "type", "source", "frame", "mount", "ttl_s", "stamp", "crop_box", "min_height_m",
+    "camera_info",
 )  # fmt: skip
 
 
@@ -671,6 +674,20 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
         if frame == "map_enu" and crop is not None:
             r.fail(f"{where}.crop_box", "a body-frame box: only for frame: sensor")
         min_height = r.optional_number(e, "min_height_m", where)
+        camera_info = None
+        if kind == "sensor_msgs/msg/Image" and "camera_info" not in e:
+            r.fail(f"{where}.camera_info", "required for a depth Image (its CameraInfo topic)")
+            ok = False
+        elif "camera_info" in e and kind != "sensor_msgs/msg/Image":
+            r.fail(f"{where}.camera_info", "only a sensor_msgs/msg/Image has a camera_info")
+        elif "camera_info" in e:
+            camera_info = r.text(e["camera_info"], f"{where}.camera_info")
+            if camera_info is not None and not _ROS2_TOPIC.fullmatch(camera_info):
+                r.fail(
+                    f"{where}.camera_info",
+                    f"expected a fully qualified ROS 2 topic name, got {camera_info!r}",
+                )
+                ok = False
         if topic is None or not kind or source is None or not ok:
             continue
         used[source] = f"{where} ({topic})"
@@ -693,6 +710,7 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 stamp=stamp,  # type: ignore[arg-type]  # checked by choice()
                 crop_box=crop,
                 min_height_m=min_height,
+                camera_info=camera_info,
             )
         )
     return Ros2Config(domain_id=domain_id, topics=tuple(topics)), replace(feeds, sources=sources)

@@ -407,9 +407,11 @@ class Daemon:
                 log.warning("rejected report: %s", self.fusion.last_error)
         for raw_ros2 in inbound.ros2:
             rejected_before = self.fusion.rejected_reports
-            self.fusion.ingest_ros2(
-                self.config.ros2.topics[raw_ros2.index], raw_ros2.payload, now_w
-            )
+            entry = self.config.ros2.topics[raw_ros2.index]
+            if raw_ros2.camera_info:
+                self.fusion.ros2_camera_info(entry, raw_ros2.payload, now_w)
+            else:
+                self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
         for raw_state in inbound.states:

@@ -38,6 +38,10 @@ SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
 # density (DESIGN.md, ObstacleSet.build). A kept point is a real return, never moved; the points
 # dropped lie within one voxel diagonal (0.17 m) of one that is kept, on the same surface.
 ROS2_VOXEL_M = 0.1
+# A depth image is deprojected at one pixel in ceil(width / DEPTH_COLUMNS) each way (640 x 480:
+# one in 8, 80 x 60 points) before the voxel thinning: neighbouring pixels of a VGA camera lie
+# millimetres apart at a few metres, far below the index's resolution.
+DEPTH_COLUMNS = 80
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,7 @@ class Fusion:
             maxlen=POSE_HISTORY_LEN
         )
         self._mounts: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # ROS 2 source -> (R, t)
+        self._cameras: dict[str, ros2.CameraModel] = {}  # ROS 2 depth source -> its CameraInfo
         self._rejected = 0
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
@@ -218,7 +223,16 @@ class Fusion:
                     "payload",
                     f"{len(payload)} bytes, more than {self.limits.max_payload_bytes}",
                 )
-            message = ros2.decode(entry.type, payload, self.limits.max_points)
+            if entry.type == ros2.IMAGE:
+                camera = self._cameras.get(name)
+                if camera is None:
+                    raise ReportError(
+                        "camera_info", f"no CameraInfo on {entry.camera_info} yet: K unknown"
+                    )
+                stride = max(1, math.ceil(camera.width / DEPTH_COLUMNS))
+                message = ros2.decode_depth_image(payload, camera, stride, self.limits.max_points)
+            else:
+                message = ros2.decode(entry.type, payload, self.limits.max_points)
             stamp = now if entry.stamp == "receipt" else message.stamp
             ttl = self.default_ttl_s(name)
             if stamp > now + self.limits.max_future_s:
@@ -245,6 +259,16 @@ class Fusion:
             self.reject(name, exc, now)
             return False
         return self.accept(name, ObstacleReport("local_ned", stamp, None, cloud), now)
+
+    def ros2_camera_info(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
+        """Keep the intrinsics of ``entry``'s camera (its CameraInfo topic) for its images; a
+        malformed one is rejected and the last good one stays."""
+        try:
+            self._cameras[entry.source] = ros2.decode_camera_info(payload)
+        except ReportError as exc:
+            self.reject(entry.source, ReportError(f"camera_info.{exc.path}", exc.reason), now)
+            return False
+        return True
 
     def _place(self, entry: Ros2TopicConfig, points: np.ndarray, stamp: float) -> np.ndarray:
         """The entry's points in local NED, without those its crop box and minimum height

@@ -1,9 +1,10 @@
 """ROS 2 feeds: the cost of each message decoded (CDR), placed (mount and attitude) and fused.
 
-Each feed is played at its rate against the real `Fusion` in this process, the way the daemon
-does it: `Fusion.ingest_ros2` for every message, then a snapshot (where the obstacle index is
-rebuilt). Messages are serialized beforehand by rosbags (the dev extra), so only the service's
-side is timed. Per feed: CPU per message (process time: 100 % is one core) and that at the rate
+Each feed (a 360-beam LaserScan at 40 Hz, a 30,000-point PointCloud2 at 10 Hz, a 640 x 480
+depth image at 30 Hz) is played at its rate against the real `Fusion` in this process, the way
+the daemon does it: `Fusion.ingest_ros2` for every message, then a snapshot (where the obstacle
+index is rebuilt). Messages are serialized beforehand by rosbags (the dev extra), so only the
+service's side is timed. Per feed: CPU per message (process time: 100 % is one core) and that at the rate
 as a share of a core (target < 10 %), and the report-to-snapshot time, which is what a message
 adds before the next control tick can plan on it (its p50 and p99).
 
@@ -59,17 +60,40 @@ def clouds(count: int, rng: np.random.Generator) -> list[bytes]:
     return out
 
 
+CAMERA = (640, 480, 385.0, 385.0, 320.0, 240.0)  # a RealSense D435's depth stream at VGA
+
+
+def depths(count: int, rng: np.random.Generator) -> list[bytes]:
+    """640 x 480 16UC1 depth images of a wall 3 m ahead with a post at 1.5 m, 2 % holes (0)."""
+    out = []
+    for i in range(count):
+        mm = np.full((480, 640), 3000.0) + rng.normal(0.0, 10.0, (480, 640))
+        mm[100:400, 250:330] = 1500.0
+        mm[rng.random((480, 640)) < 0.02] = 0.0
+        out.append(ros2_msgs.depth_image(mm, T0 + i / 30.0, "16UC1"))
+    return out
+
+
 FEEDS = [
     ("LaserScan, 360 beams", "sensor_msgs/msg/LaserScan", 40.0, scans),
     ("PointCloud2, 30,000 points", "sensor_msgs/msg/PointCloud2", 10.0, clouds),
+    ("Image, 640 x 480 16UC1", "sensor_msgs/msg/Image", 30.0, depths),
 ]
 
 
 def play(typename: str, rate_hz: float, messages: list[bytes], seconds: float) -> dict[str, float]:
+    image = typename == "sensor_msgs/msg/Image"
     entry = Ros2TopicConfig(
-        "/feed", typename, "feed", mount=Mount((0.1, 0.0, 0.2), (0.0, 5.0, 0.0))
+        "/feed",
+        typename,
+        "feed",
+        # an optical frame (z forward) for the camera, a level-ish scanner otherwise
+        mount=Mount((0.1, 0.0, 0.2), (-90.0, 0.0, -90.0) if image else (0.0, 5.0, 0.0)),
+        camera_info="/feed/camera_info" if image else None,
     )
     fusion = Fusion(FeedsConfig(default_ttl_s=1.0), 2.0)
+    if image:
+        assert fusion.ros2_camera_info(entry, ros2_msgs.camera_info(*CAMERA), T0)
     period = 1.0 / rate_hz
     n = int(seconds * rate_hz)
     latencies = []

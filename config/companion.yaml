@@ -84,7 +84,8 @@ ros2:
   domain_id: 0                        # ROS_DOMAIN_ID, 0..232; default 0
   topics: []                          # default []; each entry:
   #  - topic: /scan                   # fully qualified topic name (required)
-  #    type: sensor_msgs/msg/LaserScan  # LaserScan | PointCloud2 | Range, as sensor_msgs/msg/<T> (required)
+  #    type: sensor_msgs/msg/LaserScan  # LaserScan | PointCloud2 | Range | Image (depth), as sensor_msgs/msg/<T> (required)
+  #    camera_info: null              # Image only (required there): its sensor_msgs/msg/CameraInfo topic
   #    source: lidar                  # its source name: status sources, feeds.sources.<src> (required; unique)
   #    frame: sensor                  # sensor: mounted on the vehicle; map_enu: x east, y north, z up
   #                                   #   about the autopilot's local NED origin; default sensor

@@ -77,3 +77,49 @@ def key(domain_id: int, topic: str, typename: str) -> str:
     package, kind, name = typename.split("/")
     dds = f"{package}::{kind}::dds_::{name}_"
     return f"{domain_id}/{topic.lstrip('/')}/{dds}/{STORE.hash_rihs01(typename)}"
+
+
+def camera_info(
+    width: int, height: int, fx: float, fy: float, cx: float, cy: float, stamp: float = 0.0
+) -> bytes:
+    k = np.array([fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0])
+    p = np.array([fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+    return cdr(
+        T["sensor_msgs/msg/CameraInfo"](
+            header=header(stamp, "camera_optical"),
+            height=height,
+            width=width,
+            distortion_model="plumb_bob",
+            d=np.zeros(5),
+            k=k,
+            r=np.eye(3).reshape(-1),
+            p=p,
+            binning_x=0,
+            binning_y=0,
+            roi=T["sensor_msgs/msg/RegionOfInterest"](
+                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+            ),
+        )
+    )
+
+
+def depth_image(
+    depth: np.ndarray, stamp: float, encoding: str = "32FC1", little: bool = True, pad: int = 0
+) -> bytes:
+    """A depth image: ``depth`` in metres (32FC1) or millimetres (16UC1), rows padded by
+    ``pad`` bytes."""
+    height, width = depth.shape
+    dtype = np.dtype(("<" if little else ">") + ("f4" if encoding == "32FC1" else "u2"))
+    rows = depth.astype(dtype).view(np.uint8).reshape(height, -1)
+    data = np.hstack((rows, np.zeros((height, pad), dtype=np.uint8)))
+    return cdr(
+        T["sensor_msgs/msg/Image"](
+            header=header(stamp, "camera_optical"),
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=not little,
+            step=data.shape[1],
+            data=data.reshape(-1),
+        )
+    )

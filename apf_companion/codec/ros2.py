@@ -294,3 +294,96 @@ def decode_point_cloud2(payload: bytes, max_points: int) -> SensorPoints:
     if not finite.all():
         points = points[finite]
     return SensorPoints(stamp, frame_id, points)
+
+
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+DEPTH_ENCODINGS = ("16UC1", "32FC1")  # millimetres (0: no reading), metres (REP-118)
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A camera's image size and pinhole intrinsics from CameraInfo's K (pixels)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+def decode_camera_info(payload: bytes) -> CameraModel:
+    """sensor_msgs/msg/CameraInfo: the size and K = [fx 0 cx; 0 fy cy; 0 0 1] of its camera."""
+    c = _Cdr(payload, "CameraInfo")
+    c.header()
+    height, width = c.uint("I", "height"), c.uint("I", "width")
+    c.string("distortion_model")
+    c.array("f8", 8, "d")
+    k = c.array("f8", 8, "k", count=9)
+    c.array("f8", 8, "r", count=9)
+    c.array("f8", 8, "p", count=12)
+    c.scalars("I", 2, "binning_x")
+    c.scalars("I", 4, "roi")
+    c.uint("B", "roi.do_rectify")
+    c.end()
+    fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0.0 or fy <= 0.0:
+        raise ReportError("k", f"fx and fy must be finite and > 0, got {fx:g}, {fy:g}")
+    if width == 0 or height == 0:
+        raise ReportError("width", f"an image of {width} x {height} pixels")
+    return CameraModel(width, height, fx, fy, cx, cy)
+
+
+def decode_depth_image(
+    payload: bytes, camera: CameraModel, stride: int, max_points: int
+) -> SensorPoints:
+    """sensor_msgs/msg/Image of depth (16UC1 in mm, 32FC1 in m) deprojected with ``camera``
+    into its optical frame (z forward, x right, y down), one pixel in ``stride`` each way.
+    Readings as REP-117 and REP-118 define them: 0 or NaN no reading (dropped), +Inf too far
+    (no obstacle), -Inf too close (no distance to place it at: dropped)."""
+    c = _Cdr(payload, "Image")
+    stamp, frame_id = c.header()
+    height, width = c.uint("I", "height"), c.uint("I", "width")
+    encoding = c.string("encoding")
+    big = c.uint("B", "is_bigendian")
+    step = c.uint("I", "step")
+    data_at, data_len = c.octets("data")
+    c.end()
+    if encoding not in DEPTH_ENCODINGS:
+        raise ReportError("encoding", f"{encoding!r} is not a depth encoding (16UC1, 32FC1)")
+    if (width, height) != (camera.width, camera.height):
+        raise ReportError(
+            "width",
+            f"{width} x {height} pixels, the CameraInfo says {camera.width} x {camera.height}",
+        )
+    if big > 1:
+        raise ReportError("is_bigendian", f"must be 0 or 1, got {big}")
+    size = 2 if encoding == "16UC1" else 4
+    if step < width * size:
+        raise ReportError("step", f"{step} bytes is less than width x {size} = {width * size}")
+    if (height - 1) * step + width * size > data_len:
+        raise ReportError("data", f"{data_len} bytes, the image needs {height * step}")
+    rows = np.arange(0, height, stride)
+    cols = np.arange(0, width, stride)
+    if rows.shape[0] * cols.shape[0] > max_points:
+        raise ReportError(
+            "width", f"{rows.shape[0] * cols.shape[0]} pixels, more than {max_points}"
+        )
+    dtype = np.dtype((">" if big else "<") + ("u2" if size == 2 else "f4"))
+    view = np.ndarray(
+        (rows.shape[0], cols.shape[0]),
+        dtype=dtype,
+        buffer=c.buf,
+        offset=data_at,
+        strides=(step * stride, size * stride),
+    )
+    z = view.astype(np.float64)
+    if size == 2:
+        z *= 0.001  # millimetres
+    keep = np.isfinite(z) & (z > 0.0)
+    v, u = np.nonzero(keep)
+    depth = z[keep]
+    x = (cols[u] - camera.cx) * depth / camera.fx
+    y = (rows[v] - camera.cy) * depth / camera.fy
+    return SensorPoints(stamp, frame_id, np.column_stack((x, y, depth)))

@@ -77,6 +77,7 @@ class RawRos2:
     index: int
     payload: bytes
     received_at: float
+    camera_info: bool = False  # the entry's CameraInfo topic, not its data
 
 
 @dataclass(frozen=True)
@@ -115,6 +116,7 @@ class Inbound:
 
 
 _NOTHING = Inbound((), (), (), (), MappingProxyType({}))
+CAMERA_INFO_DDS = "sensor_msgs::msg::dds_::CameraInfo_"
 
 
 def ros2_key(domain_id: int, topic: str, dds_type: str, type_hash: str = "*") -> str:
@@ -179,7 +181,7 @@ class ZenohLink:
         self._lock = threading.Lock()
         self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float]] = {}
         self._ros2_config = ros2 or Ros2Config()
-        self._ros2: dict[int, tuple[zenoh.Sample, float]] = {}
+        self._ros2: dict[tuple[int, bool], tuple[zenoh.Sample, float]] = {}
         self._goals: deque[RawGoal] = deque()
         self._states: dict[str, RawState] = {}
         self._liveliness: deque[LivelinessChange] = deque()
@@ -211,7 +213,10 @@ class ZenohLink:
         r2 = self._ros2_config
         for index, entry in enumerate(r2.topics):
             key = ros2_key(r2.domain_id, entry.topic, entry.dds_type)
-            self._declared.append(s.declare_subscriber(key, self._ros2_callback(index)))
+            self._declared.append(s.declare_subscriber(key, self._ros2_callback(index, False)))
+            if entry.camera_info is not None:
+                info = ros2_key(r2.domain_id, entry.camera_info, CAMERA_INFO_DDS)
+                self._declared.append(s.declare_subscriber(info, self._ros2_callback(index, True)))
         live = s.liveliness()
         for key in (f"{p}/{vid}/obstacles/*", f"{p}/shared/obstacles/*"):
             self._declared.append(live.declare_subscriber(key, self._on_liveliness, history=True))
@@ -259,15 +264,17 @@ class ZenohLink:
             self._reports[where] = (sample, received_at)
         self._wake()
 
-    def _ros2_callback(self, index: int) -> Callable[[zenoh.Sample], None]:
+    def _ros2_callback(self, index: int, camera_info: bool) -> Callable[[zenoh.Sample], None]:
+        where = (index, camera_info)
+
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != _PUT:
                 return
             received_at = self._clock()
             with self._lock:
-                if index in self._ros2:
+                if where in self._ros2:
                     self._count("ros2_superseded")
-                self._ros2[index] = (sample, received_at)
+                self._ros2[where] = (sample, received_at)
             self._wake()
 
         return on_sample
@@ -352,9 +359,12 @@ class ZenohLink:
                     received_at,
                 )
             )
+        # a topic's CameraInfo before its images (True sorts after False: reversed)
         ros2 = tuple(
-            RawRos2(index, sample.payload.to_bytes(), received_at)
-            for index, (sample, received_at) in sorted(pending_ros2.items())
+            RawRos2(index, sample.payload.to_bytes(), received_at, info)
+            for (index, info), (sample, received_at) in sorted(
+                pending_ros2.items(), key=lambda item: (item[0][0], not item[0][1])
+            )
         )
         return Inbound(tuple(reports), goals, states, liveliness, dropped, ros2)
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from apf_companion.config import FeedsConfig, Ros2Config, Ros2TopicConfig, ZenohConfig
+from apf_companion.config import FeedsConfig, Mount, Ros2Config, Ros2TopicConfig, ZenohConfig
 from apf_companion.fusion import Fusion
 from apf_companion.links.zenoh import ZenohLink
 from tests import ros2_msgs
@@ -21,7 +21,14 @@ VID = "vehicle1"
 TIMEOUT_S = 5.0  # generous: a route on loopback takes milliseconds
 SCAN = Ros2TopicConfig("/robot/scan", "sensor_msgs/msg/LaserScan", "lidar")
 CLOUD = Ros2TopicConfig("/map_cloud", "sensor_msgs/msg/PointCloud2", "map", frame="map_enu")
-ROS2 = Ros2Config(domain_id=3, topics=(SCAN, CLOUD))
+DEPTH = Ros2TopicConfig(
+    "/cam/depth",
+    "sensor_msgs/msg/Image",
+    "depth",
+    mount=Mount((0.0, 0.0, 0.0), (-90.0, 0.0, -90.0)),
+    camera_info="/cam/camera_info",
+)
+ROS2 = Ros2Config(domain_id=3, topics=(SCAN, CLOUD, DEPTH))
 
 
 def wait_route(pub: zenoh.Publisher) -> None:
@@ -41,7 +48,10 @@ def pump_until(link: ZenohLink, fusion: Fusion, source: str, count: int) -> None
         inbound = link.drain()
         assert not inbound.reports, "a ROS 2 sample must not arrive as a report"
         for raw in inbound.ros2:
-            fusion.ingest_ros2(ROS2.topics[raw.index], raw.payload, raw.received_at)
+            if raw.camera_info:
+                fusion.ros2_camera_info(ROS2.topics[raw.index], raw.payload, raw.received_at)
+            else:
+                fusion.ingest_ros2(ROS2.topics[raw.index], raw.payload, raw.received_at)
         status = fusion.snapshot(time.time()).sources.get(source)
         if status is not None and status.count == count:
             return
@@ -148,3 +158,33 @@ def test_a_malformed_sample_is_rejected_and_counted(endpoint: str, fusion: Fusio
             link.wakeup.wait(0.05)
         assert (fusion.last_error or "").startswith("lidar: ranges")
         assert math.isinf(fusion.snapshot(time.time()).nearest(np.zeros(3)))
+
+
+def test_depth_image_with_its_camera_info(endpoint: str, fusion: Fusion) -> None:
+    with (
+        ZenohLink(ZenohConfig(listen=(endpoint,)), VID, ros2=ROS2) as link,
+        zenoh.open(zenoh_config(connect=[endpoint])) as ros,
+    ):
+        info = ros.declare_publisher(
+            ros2_msgs.key(3, "/cam/camera_info", "sensor_msgs/msg/CameraInfo")
+        )
+        image = ros.declare_publisher(ros2_msgs.key(3, "/cam/depth", "sensor_msgs/msg/Image"))
+        wait_route(info)
+        wait_route(image)
+        depth = np.zeros((48, 64))
+        depth[24, 32] = 2.5  # the principal point, 2.5 m: straight ahead (north)
+        info.put(ros2_msgs.camera_info(64, 48, 50.0, 50.0, 32.0, 24.0, time.time()))
+        # a camera driver streams: an image that came before its CameraInfo is rejected and
+        # the next one is placed
+        deadline = time.monotonic() + TIMEOUT_S
+        while "depth" not in fusion.snapshot(time.time()).sources:
+            image.put(ros2_msgs.depth_image(depth, time.time()))
+            assert time.monotonic() < deadline, fusion.last_error
+            link.wakeup.wait(0.05)
+            for raw in link.drain().ros2:
+                if raw.camera_info:
+                    fusion.ros2_camera_info(ROS2.topics[raw.index], raw.payload, raw.received_at)
+                else:
+                    fusion.ingest_ros2(ROS2.topics[raw.index], raw.payload, raw.received_at)
+        (p,) = fusion.snapshot(time.time()).obstacles.primitives
+        np.testing.assert_allclose(p.points, [[2.5, 0, -5]], atol=1e-6)

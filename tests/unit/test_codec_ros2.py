@@ -287,3 +287,52 @@ def test_garbage_raises_only_report_errors(payload: bytes, kind: str) -> None:
     except ReportError:
         return
     assert out.points.ndim == 2 and out.points.shape[1] == 3
+
+
+CAMERA = ros2.CameraModel(width=8, height=6, fx=4.0, fy=4.0, cx=4.0, cy=3.0)
+
+
+@pytest.mark.parametrize(("encoding", "scale"), [("32FC1", 1.0), ("16UC1", 1000.0)])
+@pytest.mark.parametrize("little", [True, False])
+def test_depth_image_deprojection(encoding: str, scale: float, little: bool) -> None:
+    from tests import ros2_msgs
+
+    depth = np.zeros((6, 8))
+    depth[3, 4] = 2.0  # the principal point
+    depth[3, 6] = 2.0  # two pixels right of it
+    depth[5, 4] = 4.0  # two pixels below it
+    payload = ros2_msgs.depth_image(depth * scale, 1.0, encoding, little, pad=3)
+    out = ros2.decode_depth_image(payload, CAMERA, 1, 100)
+    # the optical frame: z forward, x right, y down
+    expected = sorted([(0.0, 0.0, 2.0), (1.0, 0.0, 2.0), (0.0, 2.0, 4.0)])
+    np.testing.assert_allclose(sorted(map(tuple, out.points)), expected, atol=1e-9)
+
+
+def test_depth_image_readings_and_stride() -> None:
+    from tests import ros2_msgs
+
+    depth = np.full((6, 8), np.nan)
+    depth[0, 0], depth[0, 2], depth[2, 0], depth[2, 2] = 1.0, np.inf, -np.inf, 3.0
+    depth[1, 1] = 5.0  # off the stride: not read
+    out = ros2.decode_depth_image(ros2_msgs.depth_image(depth, 1.0), CAMERA, 2, 100)
+    np.testing.assert_allclose(out.points[:, 2], [1.0, 3.0])
+
+
+def test_camera_info_and_bad_images() -> None:
+    from tests import ros2_msgs
+
+    camera = ros2.decode_camera_info(ros2_msgs.camera_info(8, 6, 4.0, 4.0, 4.0, 3.0))
+    assert camera == CAMERA
+    with pytest.raises(ReportError) as info:
+        ros2.decode_camera_info(ros2_msgs.camera_info(8, 6, 0.0, 4.0, 4.0, 3.0))
+    assert info.value.path == "k"
+    image = ros2_msgs.depth_image(np.ones((6, 8)), 1.0)
+    with pytest.raises(ReportError) as info:
+        ros2.decode_depth_image(image, ros2.CameraModel(640, 480, 1, 1, 1, 1), 1, 100)
+    assert info.value.path == "width"
+    rgb = ros2_msgs.depth_image(np.ones((6, 8)), 1.0).replace(b"32FC1", b"rgb8\x00")
+    with pytest.raises(ReportError):
+        ros2.decode_depth_image(rgb, CAMERA, 1, 100)
+    for cut in range(len(image) - 1):
+        with pytest.raises(ReportError):
+            ros2.decode_depth_image(image[:cut], CAMERA, 1, 100)

@@ -149,3 +149,14 @@ def test_crop_box_is_for_sensor_frames_only() -> None:
     box = {"min": [0, 0, 0], "max": [1, 1, 1]}
     errors = errors_of({"ros2": {"topics": [{**entry, "frame": "map_enu", "crop_box": box}]}})
     assert "ros2.topics[0].crop_box" in errors
+
+
+def test_depth_image_needs_its_camera_info() -> None:
+    depth = {"topic": "/camera/depth", "type": "sensor_msgs/msg/Image", "source": "depth"}
+    assert "ros2.topics[0].camera_info" in errors_of({"ros2": {"topics": [depth]}})
+    config = parse_config({"ros2": {"topics": [{**depth, "camera_info": "/camera/camera_info"}]}})
+    assert config.ros2.topics[0].camera_info == "/camera/camera_info"
+    bad = {**SCAN, "camera_info": "/camera/camera_info"}
+    assert "ros2.topics[0].camera_info" in errors_of({"ros2": {"topics": [bad]}})
+    wrong = {**depth, "camera_info": "camera_info"}
+    assert "ros2.topics[0].camera_info" in errors_of({"ros2": {"topics": [wrong]}})

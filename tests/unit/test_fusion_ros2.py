@@ -221,3 +221,27 @@ def test_min_height_ignores_the_ground() -> None:
     assert p[2] == pytest.approx(-5.0, abs=1e-5) and p[1] == pytest.approx(
         20 - 4.0 * math.cos(0), abs=1e-4
     )
+
+
+def test_a_depth_camera_on_its_optical_frame() -> None:
+    # tf2_echo base_link camera_optical for a forward camera: rpy (-90, 0, -90) degrees
+    entry = Ros2TopicConfig(
+        "/camera/depth",
+        "sensor_msgs/msg/Image",
+        "depth",
+        mount=Mount((0.2, 0.0, 0.0), (-90.0, 0.0, -90.0)),
+        camera_info="/camera/camera_info",
+    )
+    f = fusion_at()
+    image = np.zeros((6, 8), dtype=np.float64)
+    image[3, 4] = 3000.0  # mm, the principal point: straight ahead
+    image[3, 7] = 3000.0  # three pixels right: to the vehicle's right (east, facing north)
+    payload = ros2_msgs.depth_image(image, T0, "16UC1")
+    assert not f.ingest_ros2(entry, payload, T0)
+    assert "no CameraInfo" in (f.last_error or "")
+    assert f.ros2_camera_info(entry, ros2_msgs.camera_info(8, 6, 4.0, 4.0, 4.0, 3.0), T0)
+    assert f.ingest_ros2(entry, payload, T0)
+    got = sorted(points_of(f, T0, "depth").tolist())
+    np.testing.assert_allclose(got, [[13.2, 20, -5], [13.2, 22.25, -5]], atol=1e-6)
+    assert not f.ros2_camera_info(entry, b"\x00\x01\x00\x00", T0)
+    assert (f.last_error or "").startswith("depth: camera_info.")
