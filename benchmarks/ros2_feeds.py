@@ -4,9 +4,9 @@ Each feed (a 360-beam LaserScan at 40 Hz, a 30,000-point PointCloud2 at 10 Hz, a
 depth image at 30 Hz) is played at its rate against the real `Fusion` in this process, the way
 the daemon does it: `Fusion.ingest_ros2` for every message, then a snapshot (where the obstacle
 index is rebuilt). Messages are serialized beforehand by rosbags (the dev extra), so only the
-service's side is timed. Per feed: CPU per message (process time: 100 % is one core) and that at the rate
-as a share of a core (target < 10 %), and the report-to-snapshot time, which is what a message
-adds before the next control tick can plan on it (its p50 and p99).
+service's side is timed. Per feed: CPU per message (process time: 100 % is one core) and that
+at the rate as a share of a core (target < 10 %), and the report-to-snapshot time, which is
+what a message adds before the next control tick can plan on it (its p50 and p99).
 
     .venv/bin/python benchmarks/ros2_feeds.py [--seconds S]
 """
