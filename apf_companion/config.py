@@ -160,6 +160,8 @@ ROS2_TYPES = (
 )
 # A fully qualified ROS 2 topic name (rcl's rules, without namespaces' ~ and {} substitutions):
 # tokens of letters, digits and underscores, not starting with a digit, joined by single slashes.
+# The types whose messages say where the sensor saw free space (to clear a memory with).
+_MEMORY_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
 _ROS2_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 
 
@@ -183,6 +185,9 @@ class Ros2TopicConfig:
     mount: Mount = field(default_factory=Mount)
     stamp: Ros2Stamp = "header"  # header: header.stamp (unix time); receipt: time of arrival
     camera_info: str | None = None  # Image only: its sensor_msgs/msg/CameraInfo topic (K)
+    # returns kept in the world frame this long after they leave the view, s (LaserScan and
+    # Image on frame: sensor); None: each message replaces the last whole
+    memory_s: float | None = None
     # returns inside this box of base_link (x forward, y left, z up; (min xyz, max xyz), m) are
     # the vehicle itself (legs, props, a gimbal): ignored
     crop_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
@@ -623,7 +628,7 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
 
 _ROS2_TOPIC_KEYS = (
     "topic", "type", "source", "frame", "mount", "ttl_s", "stamp", "crop_box", "min_height_m",
-    "camera_info",
+    "camera_info", "memory_s",
 )  # fmt: skip
 
 
@@ -674,6 +679,9 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
         if frame == "map_enu" and crop is not None:
             r.fail(f"{where}.crop_box", "a body-frame box: only for frame: sensor")
         min_height = r.optional_number(e, "min_height_m", where)
+        memory = r.optional_number(e, "memory_s", where, minimum=0.0, exclusive=True)
+        if memory is not None and (frame != "sensor" or kind not in _MEMORY_TYPES):
+            r.fail(f"{where}.memory_s", "only for a LaserScan or an Image on frame: sensor")
         camera_info = None
         if kind == "sensor_msgs/msg/Image" and "camera_info" not in e:
             r.fail(f"{where}.camera_info", "required for a depth Image (its CameraInfo topic)")
@@ -711,6 +719,7 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 crop_box=crop,
                 min_height_m=min_height,
                 camera_info=camera_info,
+                memory_s=memory,
             )
         )
     return Ros2Config(domain_id=domain_id, topics=tuple(topics)), replace(feeds, sources=sources)

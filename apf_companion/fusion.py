@@ -27,6 +27,7 @@ from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_rep
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
+from apf_companion.memory import SensorMemory
 
 PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
 POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
@@ -121,6 +122,7 @@ class Fusion:
         )
         self._mounts: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # ROS 2 source -> (R, t)
         self._cameras: dict[str, ros2.CameraModel] = {}  # ROS 2 depth source -> its CameraInfo
+        self._memories: dict[str, SensorMemory] = {}  # ROS 2 sources with a memory_s
         self._rejected = 0
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
@@ -247,7 +249,7 @@ class Fusion:
                     f"stale: {now - stamp:.3f} s old, beyond its ttl of {ttl:g} s (a sender on "
                     "simulated time? then set stamp: receipt)",
                 )
-            points = _thin(self._place(entry, message.points, stamp), ROS2_VOXEL_M)
+            points = self._place(entry, message, stamp)
             if points.shape[0] and float(np.abs(points).max()) > self.limits.max_coordinate_m:
                 raise ReportError(
                     "points",
@@ -270,26 +272,43 @@ class Fusion:
             return False
         return True
 
-    def _place(self, entry: Ros2TopicConfig, points: np.ndarray, stamp: float) -> np.ndarray:
+    def _place(
+        self, entry: Ros2TopicConfig, message: ros2.SensorPoints, stamp: float
+    ) -> np.ndarray:
         """The entry's points in local NED, without those its crop box and minimum height
-        ignore."""
+        ignore, and with what its memory still holds."""
         if entry.frame == "map_enu":
-            placed = frames.enu_to_ned(points)
-        else:
-            mount = self._mounts.get(entry.source)
-            if mount is None:
-                mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
-                self._mounts[entry.source] = mount
-            position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
-            body = frames.apply(points, *mount)
-            if entry.crop_box is not None:
-                flu = body @ frames.FLU_TO_FRD  # FRD -> FLU (the matrix is its own inverse)
-                low, high = (np.asarray(c) for c in entry.crop_box)
-                body = body[~((flu >= low) & (flu <= high)).all(axis=1)]
-            placed = frames.frd_to_ned(body, position, roll, pitch, yaw)
-        if entry.min_height_m is not None:
-            placed = placed[-placed[:, 2] >= entry.min_height_m]
-        return placed
+            return _thin(self._above(entry, frames.enu_to_ned(message.points)), ROS2_VOXEL_M)
+        mount = self._mounts.get(entry.source)
+        if mount is None:
+            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
+            self._mounts[entry.source] = mount
+        position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
+        body = frames.apply(message.points, *mount)
+        if entry.crop_box is not None:
+            flu = body @ frames.FLU_TO_FRD  # FRD -> FLU (the matrix is its own inverse)
+            low, high = (np.asarray(c) for c in entry.crop_box)
+            body = body[~((flu >= low) & (flu <= high)).all(axis=1)]
+        placed = self._above(entry, frames.frd_to_ned(body, position, roll, pitch, yaw))
+        placed = _thin(placed, ROS2_VOXEL_M)
+        if entry.memory_s is None:
+            return placed
+        memory = self._memories.get(entry.source)
+        if memory is None:
+            memory = SensorMemory(entry.memory_s, self.limits.max_points)
+            self._memories[entry.source] = memory
+        attitude = frames.rpy_matrix(roll, pitch, yaw)
+        rotation = attitude @ mount[0]  # the sensor's frame -> local NED
+        origin = position + attitude @ mount[1]
+        remembered = memory.update(placed, stamp, message.view, rotation, origin)
+        return _thin(remembered, ROS2_VOXEL_M)
+
+    @staticmethod
+    def _above(entry: Ros2TopicConfig, points: np.ndarray) -> np.ndarray:
+        """``points`` without those below the entry's minimum height (the ground)."""
+        if entry.min_height_m is None:
+            return points
+        return points[-points[:, 2] >= entry.min_height_m]
 
     @property
     def rejected_reports(self) -> int:

@@ -55,6 +55,28 @@ class SensorPoints:
     stamp: float
     frame_id: str
     points: np.ndarray
+    # where the sensor saw free space (a scan or a depth image; None: not known), for memory
+    view: ScanView | DepthView | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ScanView:
+    """A scan's free space: beam i (at angle_min + i * angle_increment in the x-y plane) saw
+    nothing nearer than ``free[i]`` m (its return, range_max for no return, 0 if invalid)."""
+
+    angle_min: float
+    angle_increment: float
+    free: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class DepthView:
+    """A depth image's free space, on the pixels read (one in ``stride``): nothing nearer than
+    ``free[row, col]`` m of depth (its reading, inf for too far, 0 for no reading)."""
+
+    camera: CameraModel
+    stride: int
+    free: np.ndarray
 
 
 class _Cdr:
@@ -183,7 +205,9 @@ def decode_laser_scan(payload: bytes, max_points: int) -> SensorPoints:
     angles = a_min + a_inc * np.arange(ranges.shape[0], dtype=np.float64)[keep]
     d = dist[keep]
     points = np.column_stack((d * np.cos(angles), d * np.sin(angles), np.zeros_like(d)))
-    return SensorPoints(stamp, frame_id, points)
+    raw = ranges.astype(np.float64)
+    free = np.where(np.isposinf(raw), high, np.nan_to_num(dist, nan=0.0))
+    return SensorPoints(stamp, frame_id, points, ScanView(a_min, a_inc, free))
 
 
 def decode_range(payload: bytes, max_points: int) -> SensorPoints:
@@ -386,4 +410,6 @@ def decode_depth_image(
     depth = z[keep]
     x = (cols[u] - camera.cx) * depth / camera.fx
     y = (rows[v] - camera.cy) * depth / camera.fy
-    return SensorPoints(stamp, frame_id, np.column_stack((x, y, depth)))
+    free = np.where(np.isposinf(z), np.inf, np.where(keep, z, 0.0))
+    view = DepthView(camera, stride, free)
+    return SensorPoints(stamp, frame_id, np.column_stack((x, y, depth)), view)

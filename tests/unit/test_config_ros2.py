@@ -160,3 +160,13 @@ def test_depth_image_needs_its_camera_info() -> None:
     assert "ros2.topics[0].camera_info" in errors_of({"ros2": {"topics": [bad]}})
     wrong = {**depth, "camera_info": "camera_info"}
     assert "ros2.topics[0].camera_info" in errors_of({"ros2": {"topics": [wrong]}})
+
+
+def test_memory_only_for_scans_and_images_in_the_sensor_frame() -> None:
+    assert (
+        parse_config({"ros2": {"topics": [{**SCAN, "memory_s": 2.0}]}}).ros2.topics[0].memory_s
+        == 2.0
+    )
+    cloud = {**SCAN, "type": "sensor_msgs/msg/PointCloud2", "memory_s": 2.0}
+    assert "ros2.topics[0].memory_s" in errors_of({"ros2": {"topics": [cloud]}})
+    assert "ros2.topics[0].memory_s" in errors_of({"ros2": {"topics": [{**SCAN, "memory_s": 0}]}})
