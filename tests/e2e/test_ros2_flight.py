@@ -102,10 +102,8 @@ def judge(statuses: list[dict[str, Any]], log: list[dict[str, Any]], truth: Any,
     # named); none once it flies
     flying = [s for s in statuses if s["state"] == "navigating"]
     assert flying[0]["rejected_reports"] == statuses[-1]["rejected_reports"], statuses[-1]
-    assert statuses[-1]["last_error"] in (
-        None,
-        f"{src}: frame: /scan message but no vehicle pose is known yet",
-    )
+    last_error = statuses[-1]["last_error"] or ""
+    assert not last_error or "no vehicle pose" in last_error or "no CameraInfo" in last_error
     ticks = [line for line in log if "collision" in line]
     assert ticks and not any(line["collision"] for line in ticks)
     assert truth.collisions == 0
@@ -160,3 +158,66 @@ def test_flies_round_a_post_from_a_ros2_point_cloud2_in_map_enu(tmp_path: Path) 
             }
             statuses, log, truth = fly(r, entry)
     judge(statuses, log, truth, "map")
+
+
+CAM_W, CAM_H = 64, 48
+CAM_F = (CAM_W / 2) / math.tan(math.radians(30.0))  # a 60-degree horizontal field of view
+
+
+def depth_of_post(position: np.ndarray, yaw: float) -> np.ndarray:
+    """A forward depth camera's image (m; +inf: nothing) of the post, a vertical cylinder: each
+    column is one horizontal ray, every row of it meets the post at the same depth."""
+    across = (np.arange(CAM_W) - CAM_W / 2) / CAM_F  # x / z of the column (right positive)
+    heading = yaw + np.arctan(across)  # NED: right of the camera is clockwise from above
+    d = np.column_stack((np.cos(heading), np.sin(heading)))
+    rel = position - POST_C
+    b = d @ rel
+    disc = b * b - (rel @ rel - POST_R * POST_R)
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    hit = (disc >= 0.0) & (t > 0.0) & (t <= SENSOR_RANGE_M)
+    depth = np.where(hit, t / np.sqrt(1.0 + across * across), np.inf)
+    return np.repeat(depth[np.newaxis, :], CAM_H, axis=0)
+
+
+def test_flies_round_a_post_only_a_60_degree_depth_camera_sees(tmp_path: Path) -> None:
+    """The camera loses the post from view as the vehicle (heading held north) comes abreast of
+    it; its memory keeps the post while the vehicle goes round."""
+    with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
+        info_key = ros2_msgs.key(0, "/cam/camera_info", "sensor_msgs/msg/CameraInfo")
+        image_key = ros2_msgs.key(0, "/cam/depth", "sensor_msgs/msg/Image")
+        cx, cy = CAM_W / 2, CAM_H / 2
+
+        def info() -> bytes:
+            return ros2_msgs.camera_info(CAM_W, CAM_H, CAM_F, CAM_F, cx, cy, time.time())
+
+        def image() -> bytes:
+            truth = r.sitl.truth()
+            depth = depth_of_post(np.array(truth.position[:2]), truth.yaw_rad)
+            mm = np.where(np.isfinite(depth), depth * 1000.0, 0.0)  # 16UC1: 0 is no reading
+            return ros2_msgs.depth_image(mm, time.time(), "16UC1")
+
+        with publishing(r, info_key, info, 2.0), publishing(r, image_key, image, 15.0):
+            entry = {
+                "topic": "/cam/depth",
+                "type": "sensor_msgs/msg/Image",
+                "camera_info": "/cam/camera_info",
+                "source": "depth",
+                # tf2_echo base_link camera_depth_optical_frame of a forward camera
+                "mount": {"xyz": [0.0, 0.0, 0.0], "rpy_deg": [-90.0, 0.0, -90.0]},
+                "memory_s": 5.0,
+            }
+            statuses, log, truth = fly(r, entry)
+    judge(statuses, log, truth, "depth")
+    # The heading was held (north) all the way, so abreast of the post the camera could not
+    # see it: the picture kept it there all the same (memory), near enough to act on.
+    assert abs(truth.yaw_rad) < math.radians(5.0)
+    abreast = []
+    for s in statuses:
+        if s["position"] is None:
+            continue
+        rel = POST_C - np.array(s["position"][:2])
+        if np.hypot(*rel) < 2.5 and abs(math.atan2(rel[1], rel[0])) > math.radians(40.0):
+            abreast.append(s)
+    assert abreast, "the vehicle never had the post out of the camera's view"
+    assert all(s["sources"].get("depth", {}).get("count", 0) > 0 for s in abreast)
+    assert all(s["nearest_obstacle"] is not None and s["nearest_obstacle"] < 2.5 for s in abreast)
