@@ -100,3 +100,6 @@ ros2:
   #      max: [0.4, 0.4, 0.2]         #   gimbal) and are ignored; default none
   #    min_height_m: 0.3              # returns lower than this above the local origin's altitude
   #                                   #   (flat ground) are the floor: ignored; default none
+  #    memory_s: null                 # LaserScan / Image on frame: sensor: keep returns in the world
+  #                                   #   this long after they leave the view (cleared where the
+  #                                   #   sensor sees free space through them), s; default none
