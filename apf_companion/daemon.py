@@ -191,6 +191,7 @@ class Daemon:
         self.stop_event = stop or threading.Event()
         self.settings = settings_from_config(config)
         self.fusion = Fusion(config.feeds, cell_size_m=config.planner.g0)
+        self._ros2_topics = {entry.source: entry.topic for entry in config.ros2.topics}
         self.state = ServiceState()
         self.counters = Counters()
         self.last_decision: Decision | None = None
@@ -244,6 +245,7 @@ class Daemon:
                 self.config.vehicle.id,
                 max_sources=self.config.feeds.max_sources,
                 clock=self.clock.wall,
+                ros2=self.config.ros2,
             ) as zenoh_link,
         ):
             self._mav, self._zenoh = mav, zenoh_link
@@ -506,13 +508,32 @@ class Daemon:
         for raw in inbound.reports:
             rejected_before = self.fusion.rejected_reports
             version = self.fusion.version
-            self.fusion.ingest(
-                raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
-            )
+            topic = None if raw.shared else self._ros2_topics.get(raw.source)
+            if topic is not None:
+                # one source, one feed: a report under a ROS 2 source's name would replace
+                # the topic's returns (and its would replace the report's)
+                why = f"is fed by the ROS 2 topic {topic}, not by reports"
+                self.fusion.reject(raw.source, ReportError("source", why), now_w)
+            else:
+                self.fusion.ingest(
+                    raw.source, raw.payload, raw.encoding, raw.attachment, now_w, raw.shared
+                )
             if self.fusion.version != version:
                 changed.append(("shared/" if raw.shared else "") + raw.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
+        for raw_ros2 in inbound.ros2:
+            rejected_before = self.fusion.rejected_reports
+            entry = self.config.ros2.topics[raw_ros2.index]
+            if raw_ros2.camera_info:
+                self.fusion.ros2_camera_info(entry, raw_ros2.payload, now_w)
+            else:
+                version = self.fusion.version
+                self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w)
+                if self.fusion.version != version:
+                    changed.append(entry.source)
+            if self.fusion.rejected_reports != rejected_before:
+                log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
@@ -554,7 +575,10 @@ class Daemon:
         self._last_pose_time = vs.position_time
         measured_w = now_w - (now_m - vs.position_time)
         yaw = vs.yaw_rad if vs.yaw_rad is not None else 0.0
-        self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw)
+        # roll and pitch place a tilted sensor's ROS 2 returns (level until ATTITUDE is heard)
+        roll = vs.roll_rad if vs.roll_rad is not None else 0.0
+        pitch = vs.pitch_rad if vs.pitch_rad is not None else 0.0
+        self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw, roll, pitch)
 
     def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
         assert self._mav is not None

@@ -83,3 +83,29 @@ proximity:                            # MAVLink proximity both ways (README "Pro
   min_distance_m: 0.2                 # the message's min_distance; closer surfaces read this, m; default 0.2
   max_distance_m: 30                  # the message's max_distance; beyond it a sector reads "none", m; default 30
   from_autopilot: true                # fuse the link's DISTANCE_SENSOR / OBSTACLE_DISTANCE as source "mavlink"; default true
+
+ros2:
+  # ROS 2 topics read straight off rmw_zenoh (no ROS on this side, no bridge). The service
+  # subscribes to <domain_id>/<topic without its leading slash>/<DDS type>/* (any type hash).
+  domain_id: 0                        # ROS_DOMAIN_ID, 0..232; default 0
+  topics: []                          # default []; each entry:
+  #  - topic: /scan                   # fully qualified topic name (required)
+  #    type: sensor_msgs/msg/LaserScan  # LaserScan | PointCloud2 | Range | Image (depth), as sensor_msgs/msg/<T> (required)
+  #    camera_info: null              # Image only (required there): its sensor_msgs/msg/CameraInfo topic
+  #    source: lidar                  # its source name: status sources, feeds.sources.<src> (required; unique)
+  #    frame: sensor                  # sensor: mounted on the vehicle; map_enu: x east, y north, z up
+  #                                   #   about the autopilot's local NED origin; default sensor
+  #    mount:                         # sensor only: pose of header.frame_id in base_link (REP-103:
+  #      xyz: [0.10, 0.0, -0.05]      #   x forward, y left, z up), m, as tf2_echo base_link <frame_id>
+  #      rpy_deg: [0.0, 0.0, 0.0]     #   roll, pitch, yaw, deg; default zero pose
+  #    ttl_s: 0.5                     # shorthand for feeds.sources.<src>.ttl_s (not both); optional
+  #    stamp: header                  # header: header.stamp (unix time; far-past stamps are stale);
+  #                                   #   receipt: time of arrival (a sender on simulated time); default header
+  #    crop_box:                      # sensor only: returns inside this base_link box (x forward,
+  #      min: [-0.4, -0.4, -0.3]      #   y left, z up; m) are the vehicle itself (legs, props, a
+  #      max: [0.4, 0.4, 0.2]         #   gimbal) and are ignored; default none
+  #    min_height_m: 0.3              # returns lower than this above the local origin's altitude
+  #                                   #   (flat ground) are the floor: ignored; default none
+  #    memory_s: null                 # LaserScan / Image on frame: sensor: keep returns in the world
+  #                                   #   this long after they leave the view (cleared where the
+  #                                   #   sensor sees free space through them), s; default none

@@ -28,6 +28,8 @@ UNITS = {
     "apf_companion.cli": "cli",
     "apf_companion.errors": "errors",
     "apf_companion.geo": "geo",
+    "apf_companion.frames": "frames",
+    "apf_companion.memory": "memory",
     "apf_companion.geometry": "geometry",
     "apf_companion.planner": "planner",
     "apf_companion.config": "config",
@@ -50,11 +52,13 @@ ALLOWED: dict[str, frozenset[str]] = {
     "package": frozenset(),
     "errors": frozenset(),
     "geo": frozenset(),
+    "frames": frozenset(),
+    "memory": frozenset({"errors", "geometry", "config", "codec"}),
     "geometry": frozenset({"errors"}),
     "planner": frozenset({"errors", "geometry"}),
     "config": frozenset({"errors", "geometry", "planner"}),
     "codec": frozenset({"errors", "geometry", "config"}),
-    "fusion": frozenset({"errors", "geometry", "config", "codec"}),
+    "fusion": frozenset({"errors", "geometry", "config", "codec", "frames", "memory"}),
     "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
     "simulate": frozenset({"errors", "geometry", "planner", "scenario"}),
     "plots": frozenset({"errors", "geometry", "planner", "scenario", "simulate"}),
@@ -90,8 +94,8 @@ ALLOWED: dict[str, frozenset[str]] = {
 }
 
 PURE = (
-    "geometry", "planner", "config", "codec", "fusion", "scenario", "simulate", "service",
-    "proximity", "proximity_in",
+    "frames", "geometry", "planner", "config", "codec", "fusion", "scenario", "simulate",
+    "service", "proximity", "proximity_in",
 )  # fmt: skip
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
 IMPURE_LIBRARIES = frozenset(
