@@ -44,14 +44,9 @@ def set_waypoints(
         index=0,
         cancelled=False,
         active_goal=None,
-        planner=PlannerState.initial(),
-        carrot=None,
         bring_up_failed=None,  # a new goal is a new try
-        replans=0,
-        replan_from_m=math.inf,
-        backoff_to_m=None,
     )
-    return new, None
+    return _new_leg(new), None
 
 
 def cancel(state: ServiceState) -> ServiceState:
@@ -62,15 +57,7 @@ def cancel(state: ServiceState) -> ServiceState:
 def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:
     """Fly straight up to ``altitude_m`` above the local origin before the waypoints."""
     point = np.array([position[0], position[1], -altitude_m], dtype=np.float64)
-    return replace(
-        state,
-        takeoff_point=point,
-        planner=PlannerState.initial(),
-        carrot=None,
-        replans=0,
-        replan_from_m=math.inf,
-        backoff_to_m=None,
-    )
+    return _new_leg(replace(state, takeoff_point=point))
 
 
 def bring_up_failed(state: ServiceState, why: str) -> ServiceState:
@@ -110,19 +97,15 @@ def _resolved(waypoint: FloatArray, position: FloatArray, settings: ServiceSetti
 
 def _advance(state: ServiceState) -> ServiceState:
     if state.takeoff_point is not None:
-        return replace(
-            state,
-            takeoff_point=None,
-            planner=PlannerState.initial(),
-            carrot=None,
-            replans=0,
-            replan_from_m=math.inf,
-            backoff_to_m=None,
-        )
+        return _new_leg(replace(state, takeoff_point=None))
+    return _new_leg(replace(state, index=state.index + 1, active_goal=None))
+
+
+def _new_leg(state: ServiceState) -> ServiceState:
+    """A new leg (a new goal, the take-off, the next waypoint) plans afresh: a new planner
+    state, no carrot, and the re-plan bookkeeping of "no safe step" cleared."""
     return replace(
         state,
-        index=state.index + 1,
-        active_goal=None,
         planner=PlannerState.initial(),
         carrot=None,
         replans=0,
