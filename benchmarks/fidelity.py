@@ -13,7 +13,7 @@ the keep-out.
 Backends are pluggable: `BACKENDS` maps a name to a `Backend` (a `fly` method). `stub-ardupilot`
 and `stub-px4` need nothing; `arducopter` needs APF_ARDUCOPTER_SITL (tests/sitl_real/peers.py).
 `px4` needs APF_PX4_SITL. A backend is a class whose `fly` starts the vehicle, the daemon and an
-observer, and returns a `Flown`.
+observer, and returns what the vehicle reported (`PositionSample`s).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
 
-import numpy as np
 import yaml
 import zenoh
 
@@ -43,18 +42,19 @@ from sitl.world import load_world
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 from tests.sitl_real.flight import (
     REPO,
+    Autopilot,
     FlightMetrics,
     WorldFeed,
     daemon_config,
     flight_metrics,
     real_flight,
-    samples_after,
+    resolve_world,
+    stub_samples,
 )
-from tests.sitl_real.px4_flight import px4_flight
+from tests.sitl_real.observer import PositionSample
 
 WORLDS = Path(__file__).resolve().parent / "worlds"
 ALTITUDE_M = 3.0
-CLIMB_TOLERANCE_M = 0.3
 FLIGHT_TIMEOUT_S = 180.0
 GAP_FRACTION = 0.2  # stub and autopilot differ "by more than 20 %"
 
@@ -63,36 +63,24 @@ GAP_FRACTION = 0.2  # stub and autopilot differ "by more than 20 %"
 class Mission:
     name: str
     world: Path
-    goal: tuple[float, float]
+
+    @property
+    def goal(self) -> tuple[float, float]:
+        """The world file's goal (its start is the origin, where the autopilots boot)."""
+        return resolve_world(self.world)[1]
 
 
 MISSIONS = {
-    "demo-forest": Mission("demo-forest", REPO / "config/scenarios/demo-forest.yaml", (30.0, 2.0)),
-    "wall": Mission("wall", WORLDS / "wall.yaml", (12.0, 0.0)),
-    "u-pocket": Mission("u-pocket", WORLDS / "u-pocket.yaml", (12.0, 0.0)),
+    "demo-forest": Mission("demo-forest", REPO / "config/scenarios/demo-forest.yaml"),
+    "wall": Mission("wall", WORLDS / "wall.yaml"),
+    "u-pocket": Mission("u-pocket", WORLDS / "u-pocket.yaml"),
 }
 
 
-@dataclass(frozen=True)
-class Flown:
-    """What the vehicle reported of one flight: (N,) times, (N, 3) positions and velocities,
-    local NED, from the end of the climb on."""
-
-    times_s: np.ndarray
-    positions: np.ndarray
-    velocities: np.ndarray
-
-
 class Backend(Protocol):
-    """A vehicle the daemon can fly a mission on."""
+    """A vehicle the daemon can fly a mission on: ``fly`` returns what it reported."""
 
-    def fly(self, mission: Mission, tmp: Path) -> Flown: ...
-
-
-def _climb_end(times: np.ndarray, positions: np.ndarray) -> int:
-    """Index of the first sample at the take-off altitude (0 if none)."""
-    at = np.nonzero(np.abs(-positions[:, 2] - ALTITUDE_M) <= CLIMB_TOLERANCE_M)[0]
-    return int(at[0]) if at.size else 0
+    def fly(self, mission: Mission, tmp: Path) -> list[PositionSample]: ...
 
 
 class StubBackend:
@@ -101,7 +89,7 @@ class StubBackend:
     def __init__(self, flavor: str) -> None:
         self.flavor = flavor
 
-    def fly(self, mission: Mission, tmp: Path) -> Flown:
+    def fly(self, mission: Mission, tmp: Path) -> list[PositionSample]:
         router = f"tcp/127.0.0.1:{free_tcp_port()}"
         port = free_udp_port()
         log_path = tmp / "sitl.jsonl"
@@ -113,7 +101,7 @@ class StubBackend:
         )
         world = load_world(mission.world)
         session = zenoh.open(zenoh_config(listen=[router], mode="router"))
-        feed = WorldFeed(session, world)
+        feed = WorldFeed(world, router)
         sitl = Sitl(options).start()
         config_path = tmp / "companion.yaml"
         config = daemon_config(port, router, mission.goal, ALTITUDE_M)
@@ -140,85 +128,41 @@ class StubBackend:
             sitl.stop()
             feed.close()
             session.close()
-        ticks = [
-            line
-            for line in (json.loads(raw) for raw in log_path.read_text().splitlines() if raw)
-            if "position" in line and "event" not in line
-        ]
-        times = np.array([t["t"] for t in ticks], dtype=np.float64)
-        positions = np.array([t["position"] for t in ticks], dtype=np.float64)
-        velocities = np.array([t["velocity"] for t in ticks], dtype=np.float64)
-        start = _climb_end(times, positions)
-        return Flown(times[start:], positions[start:], velocities[start:])
+        return stub_samples(log_path)
 
 
-class ArduCopterBackend:
-    """The real ArduCopter SITL (APF_ARDUCOPTER_SITL) at --speedup 1, judged by its own
-    LOCAL_POSITION_NED on SERIAL1 (tests/sitl_real/flight.py)."""
+class RealBackend:
+    """A real autopilot SITL at speed 1 (ArduCopter: APF_ARDUCOPTER_SITL, judged by its own
+    LOCAL_POSITION_NED on SERIAL1; PX4: APF_PX4_SITL with its SIH quad, on its GCS link), flown
+    by `tests/sitl_real/flight.py` with this benchmark's config and whole-world feed, as on the
+    stubs: only the daemon's link and ids are the autopilot's."""
 
-    def fly(self, mission: Mission, tmp: Path) -> Flown:
-        with real_flight(tmp, mission.world, mission.goal, ALTITUDE_M) as flight:
-            flight.start_daemon(tmp / "companion.yaml")
+    def __init__(self, autopilot: Autopilot) -> None:
+        self.autopilot: Autopilot = autopilot
+
+    def fly(self, mission: Mission, tmp: Path) -> list[PositionSample]:
+        with real_flight(tmp, self.autopilot, mission.world, ALTITUDE_M) as flight:
+            flight.start_daemon_process()
             try:
-                flight.wait_reached(FLIGHT_TIMEOUT_S)
+                flight.wait_goal(FLIGHT_TIMEOUT_S)
             except AssertionError as exc:
                 print(f"  {mission.name}: {exc}", file=sys.stderr)
-            samples = flight.observer.since(flight.started_m)
-        times, positions, velocities = samples_after(samples, -math.inf)
-        start = _climb_end(times, positions)
-        return Flown(times[start:], positions[start:], velocities[start:])
-
-
-class Px4Backend:
-    """The real PX4 SITL (APF_PX4_SITL) with its SIH quad at PX4_SIM_SPEED_FACTOR 1, judged by
-    its own LOCAL_POSITION_NED on its GCS link (tests/sitl_real/px4_flight.py). The daemon gets
-    this benchmark's config and feed, as on the stubs; only its link and ids are PX4's."""
-
-    def fly(self, mission: Mission, tmp: Path) -> Flown:
-        with px4_flight(tmp, str(mission.world), ALTITUDE_M, feed=False) as flight:
-            feed = WorldFeed(flight.router, load_world(mission.world))
-            try:
-                config = daemon_config(0, flight.router_endpoint, mission.goal, ALTITUDE_M)
-                vehicle = config["vehicle"]
-                vehicle["mavlink_url"] = flight.sitl.companion_url
-                vehicle["system_id"] = vehicle["target_system"] = flight.sitl.system_id
-                flight.config = config
-                started = time.monotonic()
-                flight.start_daemon_process()
-                try:
-                    flight.wait_airborne(60.0)
-                    flight.wait_goal(FLIGHT_TIMEOUT_S)
-                except AssertionError as exc:
-                    print(f"  {mission.name}: {exc}", file=sys.stderr)
-                samples = flight.observer.since(started)
-            finally:
-                feed.close()
-        times, positions, velocities = samples_after(samples, -math.inf)
-        start = _climb_end(times, positions)
-        return Flown(times[start:], positions[start:], velocities[start:])
+            return flight.observer.since(flight.started_m)
 
 
 BACKENDS: dict[str, Callable[[], Backend]] = {
     "stub-ardupilot": lambda: StubBackend("ardupilot"),
     "stub-px4": lambda: StubBackend("px4"),
-    "arducopter": ArduCopterBackend,
-    "px4": Px4Backend,
+    "arducopter": lambda: RealBackend("arducopter"),
+    "px4": lambda: RealBackend("px4"),
 }
 
 
 def measure(backend: str, mission: Mission) -> FlightMetrics:
     world = load_world(mission.world)
     with tempfile.TemporaryDirectory(prefix=f"fidelity-{backend}-") as tmp:
-        flown = BACKENDS[backend]().fly(mission, Path(tmp))
-    return flight_metrics(
-        flown.times_s,
-        flown.positions,
-        world,
-        mission.goal,
-        keep_out_m=1.0,
-        radius_m=0.5,
-        velocities=flown.velocities,
-    )
+        samples = BACKENDS[backend]().fly(mission, Path(tmp))
+    return flight_metrics(samples, world, mission.goal, ALTITUDE_M, radius_m=0.5, keep_out_m=1.0)
 
 
 COLUMNS = (

@@ -32,15 +32,18 @@ from apf_companion import daemon as daemon_module  # noqa: E402
 from apf_companion.config import parse_config  # noqa: E402
 from apf_companion.daemon import Daemon  # noqa: E402
 from sitl.runner import Sitl, SitlOptions  # noqa: E402
+from tests.e2e.rig import deep_merge  # noqa: E402
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config  # noqa: E402
-from tests.sitl_real.observer import PositionSample  # noqa: E402
-from tests.sitl_real.px4_flight import (  # noqa: E402
-    FlightSummary,
+from tests.sitl_real.flight import (  # noqa: E402
+    CLOSE_PASS,
+    SENSOR_RANGE_M,
+    FlightMetrics,
     WorldFeed,
     daemon_config,
-    px4_flight,
+    flight_metrics,
+    real_flight,
     resolve_world,
-    summarise,
+    stub_samples,
 )
 
 MISSIONS = ("demo-forest", "wall", "u-pocket")
@@ -48,7 +51,7 @@ ALTITUDE_M = 3.0
 TIMEOUT_S = 120.0
 
 
-def fly_stub(world_name: str, tmp: Path) -> FlightSummary:
+def fly_stub(world_name: str, tmp: Path) -> FlightMetrics:
     """One mission on the PX4-flavour stub (PX4's cascade, sitl.px4_control), real time."""
     world_path, goal = resolve_world(world_name)
     port = free_udp_port()
@@ -64,8 +67,8 @@ def fly_stub(world_name: str, tmp: Path) -> FlightSummary:
         max_speed_m_s=12.0,  # MPC_XY_VEL_MAX
     )
     sitl = Sitl(options).start()
-    feed = WorldFeed(sitl.world, lambda: sitl.truth().position, router_endpoint)
-    config = daemon_config(f"udpin:127.0.0.1:{port}", 1, router_endpoint, list(goal), ALTITUDE_M)
+    feed = WorldFeed(sitl.world, router_endpoint, SENSOR_RANGE_M, lambda: sitl.truth().position)
+    config = deep_merge(daemon_config(port, router_endpoint, goal, ALTITUDE_M), CLOSE_PASS)
     daemon = Daemon(parse_config(config))
     thread = threading.Thread(target=daemon.run, name="daemon", daemon=True)
     thread.start()
@@ -86,20 +89,21 @@ def fly_stub(world_name: str, tmp: Path) -> FlightSummary:
         feed.close()
         sitl.stop()
         router.close()
-    samples = []
-    for line in log_path.read_text(encoding="utf-8").splitlines():
-        entry = json.loads(line)
-        if "position" in entry:
-            samples.append(
-                PositionSample(entry["t"], tuple(entry["position"]), tuple(entry["velocity"]))
-            )
-    keep_out = config["vehicle"]["radius_m"] + config["control"]["safety_margin_m"]
-    return summarise(samples, sitl.world, goal, ALTITUDE_M, keep_out)
+    radius = config["vehicle"]["radius_m"]
+    keep_out = radius + config["control"]["safety_margin_m"]
+    return flight_metrics(stub_samples(log_path), sitl.world, goal, ALTITUDE_M, radius, keep_out)
 
 
-def fly_px4(world_name: str, tmp: Path) -> FlightSummary:
+def fly_px4(world_name: str, tmp: Path) -> FlightMetrics:
     """One mission on the real PX4 SITL (APF_PX4_SITL), PX4_SIM_SPEED_FACTOR 1."""
-    with px4_flight(tmp / f"px4-{world_name}", world_name, altitude_m=ALTITUDE_M) as flight:
+    with real_flight(
+        tmp / f"px4-{world_name}",
+        "px4",
+        world_name,
+        ALTITUDE_M,
+        feed_range_m=SENSOR_RANGE_M,
+        config_extra=CLOSE_PASS,
+    ) as flight:
         start = time.monotonic()
         flight.start_daemon_thread()
         try:
@@ -107,11 +111,11 @@ def fly_px4(world_name: str, tmp: Path) -> FlightSummary:
             flight.wait_goal(TIMEOUT_S)
             time.sleep(1.0)
         except AssertionError as exc:
-            print(f"{world_name}: {exc}; {flight.describe()}", file=sys.stderr)
-        return flight.summary(start)
+            print(f"{world_name}: {exc}; {flight.diagnostics()}", file=sys.stderr)
+        return flight.metrics(start)
 
 
-def row(backend: str, mission: str, s: FlightSummary) -> str:
+def row(backend: str, mission: str, s: FlightMetrics) -> str:
     time_s = f"{s.time_to_goal_s:.1f}" if s.reached else "not reached"
     return (
         f"| {mission} | {backend} | {time_s} | {s.path_length_m:.1f} | {s.min_clearance_m:.2f} "

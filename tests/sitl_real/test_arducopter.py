@@ -15,12 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tests.sitl_real.flight import (
-    RealFlight,
-    flight_metrics,
-    real_flight,
-    samples_after,
-)
+from tests.sitl_real.flight import Flight, flight_metrics, real_flight
 
 WORLD = Path(__file__).parent / "worlds" / "posts.yaml"
 GOAL = (12.0, 0.0)
@@ -37,7 +32,7 @@ OVERSHOOT_M = 0.3  # ArduCopter's position controller settling on a target, meas
 BRAKE_OVERSHOOT_M = 0.6  # ... and braking hard onto one close ahead
 
 
-def mid_flight(flight: RealFlight) -> None:
+def mid_flight(flight: Flight) -> None:
     """Until the autopilot reports the vehicle at the take-off altitude, moving, 3 m out."""
     flight.observer.wait_for(
         lambda s: s.position[0] > 3.0 and s.speed_m_s > 0.5 and -s.position[2] > 2.5,
@@ -50,13 +45,13 @@ def test_takes_off_then_flies_round_the_posts(tmp_path: Path) -> None:
     """Armed once, one NAV_TAKEOFF, no position target until ArduCopter has climbed to the
     take-off altitude (it would end the climb), then to the goal round the posts learnt from
     the feed: reached, no collision, never more than 0.1 m inside the keep-out."""
-    with real_flight(tmp_path, WORLD, GOAL, ALTITUDE_M) as flight:
-        flight.start_daemon(tmp_path / "companion.yaml")
-        reached = flight.wait_reached(FLIGHT_S)
+    with real_flight(tmp_path, "arducopter", WORLD, ALTITUDE_M, relay=True) as flight:
+        flight.start_daemon_process()
+        reached = flight.wait_goal(FLIGHT_S)
         sent = flight.relay.messages()
         samples = flight.observer.since(flight.started_m)
         diagnostics = flight.diagnostics()
-        assert flight.sigterm() == 0, diagnostics
+        assert flight.sigterm_daemon() == 0, diagnostics
     commands = [m for m in sent if m.name == "COMMAND_LONG"]
     takeoffs = [m for m in commands if m.command == MAV_CMD_NAV_TAKEOFF]
     arms = [m for m in commands if m.command == MAV_CMD_COMPONENT_ARM_DISARM]
@@ -68,10 +63,11 @@ def test_takes_off_then_flies_round_the_posts(tmp_path: Path) -> None:
     before = [s for s in samples if s.t <= after[0].t]
     altitude_then = -before[-1].position[2]
     assert altitude_then >= ALTITUDE_M - CLIMB_TOLERANCE_M - 0.1, (altitude_then, diagnostics)
-    times, positions, velocities = samples_after(samples, after[0].t)
+    flown = [s for s in samples if s.t >= after[0].t]
+    positions = np.array([s.position for s in flown])
     keep_out = flight.keep_out_m
     metrics = flight_metrics(
-        times, positions, flight.world, GOAL, keep_out, flight.world.robot_radius_m, velocities
+        flown, flight.world, GOAL, ALTITUDE_M, flight.world.robot_radius_m, keep_out
     )
     assert metrics.reached and reached is not None
     assert not metrics.collided, metrics
@@ -84,12 +80,12 @@ def test_sigterm_mid_flight_holds_where_it_is(tmp_path: Path) -> None:
     """SIGTERM on the way: the daemon exits 0 after one last position-only target; ArduCopter
     holds that target (ModeGuided::pos_control_run keeps it for ever), so the vehicle stops
     within its braking distance and stays, still in GUIDED and armed: no fly-away."""
-    with real_flight(tmp_path, WORLD, GOAL, ALTITUDE_M) as flight:
-        flight.start_daemon(tmp_path / "companion.yaml")
+    with real_flight(tmp_path, "arducopter", WORLD, ALTITUDE_M, relay=True) as flight:
+        flight.start_daemon_process()
         mid_flight(flight)
         at_stop = flight.observer.latest()
         assert at_stop is not None
-        assert flight.sigterm() == 0, flight.diagnostics()
+        assert flight.sigterm_daemon() == 0, flight.diagnostics()
         time.sleep(10.0)
         after = flight.observer.since(at_stop.t)
         heartbeat = flight.observer.wait_heartbeat()
@@ -116,8 +112,8 @@ def test_link_blackout_holds_then_resumes(tmp_path: Path) -> None:
     goes to failsafe and sends nothing, ArduCopter holds the last position target (never
     further ahead than the braking distance); the link comes back, the daemon resumes from a
     fresh position and reaches the goal, no collision, keep-out kept."""
-    with real_flight(tmp_path, WORLD, GOAL, ALTITUDE_M) as flight:
-        flight.start_daemon(tmp_path / "companion.yaml")
+    with real_flight(tmp_path, "arducopter", WORLD, ALTITUDE_M, relay=True) as flight:
+        flight.start_daemon_process()
         mid_flight(flight)
         at_cut = flight.observer.latest()
         assert at_cut is not None
@@ -125,18 +121,18 @@ def test_link_blackout_holds_then_resumes(tmp_path: Path) -> None:
         time.sleep(6.0)
         during = flight.observer.since(at_cut.t)
         flight.relay.blackout.clear()
-        flight.wait_reached(FLIGHT_S)
+        flight.wait_goal(FLIGHT_S)
         samples = flight.observer.since(flight.started_m)
-        statuses = list(flight.statuses)
-        assert flight.sigterm() == 0, flight.diagnostics()
+        statuses = flight.status.all()
+        assert flight.sigterm_daemon() == 0, flight.diagnostics()
     brake_m = CARROT_REACH_M + at_cut.speed_m_s**2 / (2.0 * 2.0) + OVERSHOOT_M
     drift = max(float(np.linalg.norm(np.subtract(s.position, at_cut.position))) for s in during)
     assert drift < brake_m, (drift, brake_m)
     assert during[-1].speed_m_s < 0.3
     assert any(s["state"] == "failsafe" for s in statuses)
-    times, positions, velocities = samples_after(samples, at_cut.t - 5.0)
+    flown = [s for s in samples if s.t >= at_cut.t - 5.0]
     metrics = flight_metrics(
-        times, positions, flight.world, GOAL, 1.0, flight.world.robot_radius_m, velocities
+        flown, flight.world, GOAL, ALTITUDE_M, flight.world.robot_radius_m, 1.0
     )
     assert metrics.reached and not metrics.collided
     assert metrics.min_clearance_m >= 1.0 - 0.1, metrics

@@ -17,14 +17,18 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import AbstractContextManager
 from pathlib import Path
 
-from tests.sitl_real.px4_flight import (
+from tests.sitl_real.flight import (
+    CLOSE_PASS,
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     PX4_SUB_LOITER,
-    px4_flight,
+    SENSOR_RANGE_M,
+    Flight,
     px4_mode,
+    real_flight,
 )
 
 COM_OF_LOSS_T_S = 1.0  # PX4's default, as the real-autopilot tests leave it
@@ -35,7 +39,20 @@ INTRUSION_TOLERANCE_M = 0.1  # issue 12: no keep-out intrusion beyond this
 HOLD_DRIFT_M = 1.5
 
 
-def _mode_at(flight, since: float) -> list[tuple[float, tuple[int, int]]]:
+def _wall_flight(tmp_path: Path, relay: bool = False) -> AbstractContextManager[Flight]:
+    """The wall mission on PX4 with the config file's planner and the required, range-limited
+    feed: the closest pass, where PX4's lag is felt most (flight.CLOSE_PASS)."""
+    return real_flight(
+        tmp_path,
+        "px4",
+        "wall",
+        relay=relay,
+        feed_range_m=SENSOR_RANGE_M,
+        config_extra=CLOSE_PASS,
+    )
+
+
+def _mode_at(flight: Flight, since: float) -> list[tuple[float, tuple[int, int]]]:
     return [(h.t, px4_mode(h.custom_mode)) for h in flight.observer.heartbeats if h.t >= since]
 
 
@@ -43,13 +60,13 @@ def test_take_off_and_fly_round_a_wall(tmp_path: Path) -> None:
     """Take-off and a mission round a wall the daemon learns only from the Zenoh feed: PX4
     reports the take-off altitude, then the goal, with no collision and no keep-out intrusion
     beyond 0.1 m (radius 0.5 m + margin 0.5 m)."""
-    with px4_flight(tmp_path, "wall") as flight:
+    with _wall_flight(tmp_path) as flight:
         start = time.monotonic()
         flight.start_daemon_thread()
         flight.wait_airborne(60.0)
         flight.wait_goal(90.0)
-        summary = flight.summary(start)
-        assert summary.reached, flight.describe()
+        summary = flight.metrics(start)
+        assert summary.reached, flight.diagnostics()
         assert not summary.collided, summary
         assert summary.max_intrusion_m <= INTRUSION_TOLERANCE_M, summary
         assert flight.sitl.alive(), flight.sitl.output()[-2000:]
@@ -59,7 +76,7 @@ def test_sigterm_mid_flight_px4_holds_where_it_is(tmp_path: Path) -> None:
     """SIGTERM to `apf-companion run` in mid-flight: it exits 0, the setpoints stop, PX4 leaves
     OFFBOARD for Hold (AUTO.LOITER, COM_OBL_RC_ACT 5) within COM_OF_LOSS_T (plus a heartbeat),
     and stays where it was: no fly-away, no landing, still armed."""
-    with px4_flight(tmp_path, "wall") as flight:
+    with _wall_flight(tmp_path) as flight:
         flight.start_daemon_process()
         flight.wait_airborne(60.0)
         # mid-flight: moving towards the goal, half-way to the wall
@@ -90,7 +107,7 @@ def test_companion_link_dies_and_comes_back(tmp_path: Path) -> None:
     """The companion link (PX4 <-> daemon) cut for 5 s mid-flight: PX4 holds where it is, the
     daemon goes to failsafe; the link back, the daemon takes OFFBOARD again and PX4 reports the
     goal reached, with no collision."""
-    with px4_flight(tmp_path, "wall", relay=True) as flight:
+    with _wall_flight(tmp_path, relay=True) as flight:
         assert flight.relay is not None
         start = time.monotonic()
         flight.start_daemon_thread()
@@ -98,7 +115,7 @@ def test_companion_link_dies_and_comes_back(tmp_path: Path) -> None:
         flight.observer.wait_for(
             lambda s: s.position[0] > 2.0 and s.speed_m_s > 0.5, 30.0, "the vehicle under way"
         )
-        flight.relay.cut.set()
+        flight.relay.blackout.set()
         cut = time.monotonic()
         where = flight.observer.latest()
         assert where is not None
@@ -109,9 +126,9 @@ def test_companion_link_dies_and_comes_back(tmp_path: Path) -> None:
         assert drift <= where.speed_m_s**2 / 2.0 + where.speed_m_s * 0.5 + HOLD_DRIFT_M, drift
         modes = _mode_at(flight, cut)
         assert (PX4_MAIN_AUTO, PX4_SUB_LOITER) in [m for _, m in modes], modes
-        flight.relay.cut.clear()
+        flight.relay.blackout.clear()
         flight.wait_goal(90.0)
-        summary = flight.summary(start)
+        summary = flight.metrics(start)
         # No collision; the keep-out is not asserted here: resuming towards the wall's end from
         # where the hold left it, PX4 cut the corner to 0.79 m once (docs/stub-fidelity.md).
         assert not summary.collided, summary
