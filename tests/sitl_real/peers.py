@@ -93,17 +93,9 @@ def px4() -> Px4Sitl:
 # --- starting them -------------------------------------------------------------------------------
 
 
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        try:
-            sock.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+def _free(port: int, kind: int) -> bool:
+    """Whether ``port`` (TCP or UDP, by ``kind``) can be bound on 127.0.0.1 now."""
+    with socket.socket(socket.AF_INET, kind) as sock:
         try:
             sock.bind(("127.0.0.1", port))
         except OSError:
@@ -117,7 +109,9 @@ def _instance(ports: Callable[[int], tuple[list[int], list[int]]]) -> int:
         tcp, udp = ports(n)
         if CONVENTIONAL_PORTS & {*tcp, *udp}:
             continue
-        if all(_tcp_free(p) for p in tcp) and all(_udp_free(p) for p in udp):
+        if all(_free(p, socket.SOCK_STREAM) for p in tcp) and all(
+            _free(p, socket.SOCK_DGRAM) for p in udp
+        ):
             return n
     raise RuntimeError("no SITL instance between 1 and 59 has its ports free")
 
