@@ -128,10 +128,10 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
         r.sitl.set_link_faults(0.0, 100.0)
         time.sleep(1.5)
         r.sitl.set_link_faults(1.0, 100.0)
-        dark = r.sitl.truth()
+        dark, dark_at = r.sitl.truth(), time.monotonic()
         time.sleep(1.0)
         r.sitl.set_link_faults(0.0, 100.0)
-        back = r.sitl.truth()
+        back, back_at = r.sitl.truth(), time.monotonic()
         time.sleep(1.5)
         r.sitl.set_link_faults(0.2, 100.0)
         r.wait_state("reached")
@@ -151,7 +151,12 @@ def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:
     assert_no_motion_from_missing_data(recorded, link_timeout_s=3.0)
     stale = [t for t in recorded if t.reason is not None and t.reason.startswith("stale position")]
     assert stale and all(t.state == "holding" and not t.motion for t in stale)
-    assert any(t.motion for t in recorded if t.at_s > stale[-1].at_s)
+    # The blackout's hold ended in motion again. Judged on the blackout's own stale ticks: at
+    # 20 % loss a stale position can also come on the last approach and be followed by
+    # `reached` with no motion in between (a CI run saw it).
+    blackout = [t for t in stale if dark_at <= t.at_s <= back_at + POSITION_TIMEOUT_S]
+    assert blackout, "the blackout made no stale-position hold"
+    assert any(t.motion for t in recorded if t.at_s > blackout[-1].at_s)
 
 
 def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> None:
