@@ -5,8 +5,8 @@ on the source: every import statement of every module of apf_companion and sitl,
 Each module belongs to the unit of its longest listed prefix (so a module split into a package
 keeps its unit); a unit may import itself and the units `ALLOWED` lists for it, nothing else of
 ours. The pure units import no I/O, clock or thread library, and the wire libraries are imported
-only at the edges. Inside geometry, the planner and the service, each module may import only
-those before it in `GEOMETRY_ORDER`, `PLANNER_ORDER` and `SERVICE_ORDER`.
+only at the edges. Inside the packages of `INNER_ORDERS` (geometry, the planner, the service,
+the MAVLink link, ...), each module may import only those before it in its package's order.
 """
 
 from __future__ import annotations
@@ -116,7 +116,8 @@ IMPURE_LIBRARIES = frozenset(
 )
 # Third-party libraries with a side of the house: module prefixes that may import each.
 EDGE_LIBRARIES = {
-    "pymavlink": ("apf_companion.links.mavlink", "sitl"),
+    # inside the link, only wire: it sets the MAVLINK20 switch before pymavlink loads
+    "pymavlink": ("apf_companion.links.mavlink.wire", "sitl"),
     "zenoh": ("apf_companion.links.zenoh", "sitl"),
     "matplotlib": ("apf_companion.plots",),
 }
@@ -145,8 +146,15 @@ SERVICE_ORDER = (
     "decide",
 )
 
-# Packages with an internal order: unit -> the order of its modules, bottom to top.
-INNER_ORDERS = {"geometry": GEOMETRY_ORDER, "planner": PLANNER_ORDER, "service": SERVICE_ORDER}
+MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "outbound", "state", "link")
+
+# Packages with an internal order: package -> the order of its modules, bottom to top.
+INNER_ORDERS = {
+    "apf_companion.geometry": GEOMETRY_ORDER,
+    "apf_companion.planner": PLANNER_ORDER,
+    "apf_companion.service": SERVICE_ORDER,
+    "apf_companion.links.mavlink": MAVLINK_ORDER,
+}
 
 
 def _within(name: str, prefix: str) -> bool:
@@ -211,8 +219,8 @@ def _violations() -> list[str]:
                     bad.append(f"{where}:{line}: imports {name}, which has no unit")
                 elif target != unit and target not in ALLOWED[unit]:
                     bad.append(f"{where}:{line}: {unit} must not import {target} ({name})")
-                elif unit == target and unit in INNER_ORDERS:
-                    bad.extend(_inner_order(where, line, module, name, unit))
+                elif unit == target:
+                    bad.extend(_inner_order(where, line, module, name))
                 continue
             if unit in PURE and top in IMPURE_LIBRARIES:
                 bad.append(f"{where}:{line}: pure unit {unit} imports {top}")
@@ -222,20 +230,26 @@ def _violations() -> list[str]:
     return bad
 
 
-def _inner_order(where: Path, line: int, module: str, name: str, unit: str) -> list[str]:
-    """Inside a package with an order (geometry, planner, service) a module imports only those
-    before it; the package's __init__, which re-exports the public names, may import any."""
-    order = INNER_ORDERS[unit]
-    inner = module.split(".")[2:]  # [] for the package's __init__
-    target = name.split(".")[2:]
-    if not inner:
-        return []
-    if not target or target[0] not in order or inner[0] not in order:
-        return [
-            f"{where}:{line}: {module} imports {name}: not a module before it in the {unit} order"
-        ]
-    if order.index(target[0]) >= order.index(inner[0]):
-        return [f"{where}:{line}: {unit}.{inner[0]} must not import {unit}.{target[0]}"]
+def _inner_order(where: Path, line: int, module: str, name: str) -> list[str]:
+    """Inside a package with an order (geometry, planner, service, the MAVLink link, ...) a
+    module imports only those before it; the package's __init__, which re-exports the public
+    names, may import any."""
+    for package, order in INNER_ORDERS.items():
+        if not _within(module, package):
+            continue
+        depth = package.count(".") + 1
+        inner = module.split(".")[depth:]  # [] for the package's __init__
+        target = name.split(".")[depth:]
+        short = package.split(".")[-1]
+        if not inner or not _within(name, package):
+            return []
+        if not target or target[0] not in order or inner[0] not in order:
+            return [
+                f"{where}:{line}: {module} imports {name}: not a module before it in the "
+                f"{short} order"
+            ]
+        if order.index(target[0]) >= order.index(inner[0]):
+            return [f"{where}:{line}: {short}.{inner[0]} must not import {short}.{target[0]}"]
     return []
 
 
@@ -274,6 +288,7 @@ class TestLayers:
             ("apf_companion.service.navigate", "service"),
             ("apf_companion.geo", "geo"),
             ("apf_companion.links.mavlink", "links"),
+            ("apf_companion.links.mavlink.state", "links"),
             ("apf_companion", "package"),
             ("sitl.world", "sitl"),
         ],
