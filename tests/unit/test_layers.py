@@ -146,6 +146,8 @@ SERVICE_ORDER = (
     "decide",
 )
 
+CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "load")
+
 MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "outbound", "state", "link")
 
 # Packages with an internal order: package -> the order of its modules, bottom to top.
@@ -153,6 +155,7 @@ INNER_ORDERS = {
     "apf_companion.geometry": GEOMETRY_ORDER,
     "apf_companion.planner": PLANNER_ORDER,
     "apf_companion.service": SERVICE_ORDER,
+    "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
 }
 
@@ -289,6 +292,7 @@ class TestLayers:
             ("apf_companion.geo", "geo"),
             ("apf_companion.links.mavlink", "links"),
             ("apf_companion.links.mavlink.state", "links"),
+            ("apf_companion.config.links", "config"),
             ("apf_companion", "package"),
             ("sitl.world", "sitl"),
         ],

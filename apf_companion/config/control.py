@@ -1,0 +1,140 @@
+"""The sections of flying: ``control`` (the setpoint stream, its limits, the geofence),
+``mission`` (goals from the config) and ``status``, their records and their parsers.
+
+Imports ``reader`` of the package; no other section.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from apf_companion.config.reader import Point, _kind, _Reader
+
+YawPolicy = Literal["hold", "travel"]
+
+
+@dataclass(frozen=True)
+class GeofenceConfig:
+    """Where setpoints may go (``control.geofence.*``); each part optional. Altitudes are
+    metres up from the local origin (altitude = -z in NED)."""
+
+    polygon: tuple[tuple[float, float], ...] | None = None  # local NED x/y vertices, m (>= 3)
+    min_altitude_m: float | None = None  # lowest setpoint altitude, m up
+    max_altitude_m: float | None = None  # highest setpoint altitude, m up
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The setpoint stream and its safety limits (``control.*``)."""
+
+    rate_hz: float = 20.0  # SET_POSITION_TARGET_LOCAL_NED rate, Hz
+    max_speed_m_s: float = 2.0  # velocity feed-forward and travel speed limit, m/s
+    max_accel_m_s2: float = 2.0  # braking the stopping distance is computed with, m/s^2
+    position_timeout_s: float = 0.5  # a LOCAL_POSITION_NED older than this is stale (hold), s
+    safety_margin_m: float = 0.5  # clearance kept beyond vehicle.radius_m, m
+    yaw: YawPolicy = "hold"  # hold the current heading, or face the direction of travel
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Goals from the config (``mission.*``); Zenoh goal commands replace them at run time."""
+
+    goal: Point | None = None  # one goal, local NED [x, y] or [x, y, z], m
+    waypoints: tuple[Point, ...] = ()  # flown in order (instead of goal)
+    goal_tolerance_m: float | None = None  # reached within this, m; None: the planner's tolerance
+    takeoff_altitude_m: float = 5.0  # auto_arm on the ground takes off to this altitude, m up
+
+
+@dataclass(frozen=True)
+class StatusConfig:
+    """The status publication (``status.*``)."""
+
+    rate_hz: float = 5.0  # apf/<vid>/status rate, Hz
+
+
+def _control(r: _Reader, data: Any) -> ControlConfig:
+    path = "control"
+    keys = (
+        "rate_hz", "max_speed_m_s", "max_accel_m_s2", "position_timeout_s", "safety_margin_m",
+        "yaw", "geofence",
+    )  # fmt: skip
+    d = r.section(data, path, keys)
+    base = ControlConfig()
+
+    def positive(key: str, default: float, maximum: float | None = None) -> float:
+        return r.number(d, key, path, default, minimum=0.0, exclusive=True, maximum=maximum)
+
+    return ControlConfig(
+        rate_hz=positive("rate_hz", base.rate_hz, maximum=1000.0),
+        max_speed_m_s=positive("max_speed_m_s", base.max_speed_m_s),
+        max_accel_m_s2=positive("max_accel_m_s2", base.max_accel_m_s2),
+        position_timeout_s=positive("position_timeout_s", base.position_timeout_s),
+        safety_margin_m=r.number(d, "safety_margin_m", path, base.safety_margin_m, minimum=0.0),
+        yaw=r.choice(d, "yaw", path, base.yaw, ("hold", "travel")),  # type: ignore[arg-type]
+        geofence=_geofence(r, d.get("geofence"), f"{path}.geofence"),
+    )
+
+
+def _geofence(r: _Reader, data: Any, path: str) -> GeofenceConfig:
+    d = r.section(data, path, ("polygon", "min_altitude_m", "max_altitude_m"))
+    polygon: tuple[tuple[float, float], ...] | None = None
+    raw = d.get("polygon")
+    if raw is not None:
+        where = f"{path}.polygon"
+        if isinstance(raw, str) or not isinstance(raw, Sequence):
+            r.fail(where, f"expected a list of [x, y] points, got {_kind(raw)}")
+        elif len(raw) < 3:
+            r.fail(where, f"needs at least 3 points, got {len(raw)}")
+        else:
+            vertices: list[tuple[float, float]] = []
+            for index, item in enumerate(raw):
+                point = r.point(item, f"{where}[{index}]")
+                if point is not None and len(point) != 2:
+                    r.fail(f"{where}[{index}]", "a geofence vertex is [x, y] (local NED, m)")
+                elif point is not None:
+                    vertices.append((point[0], point[1]))
+            polygon = tuple(vertices) if len(vertices) == len(raw) else None
+    low = r.optional_number(d, "min_altitude_m", path)
+    high = r.optional_number(d, "max_altitude_m", path)
+    if low is not None and high is not None and low >= high:
+        r.fail(f"{path}.max_altitude_m", f"must be > min_altitude_m ({low:g}), got {high:g}")
+    return GeofenceConfig(polygon=polygon, min_altitude_m=low, max_altitude_m=high)
+
+
+def _mission(r: _Reader, data: Any) -> MissionConfig:
+    path = "mission"
+    d = r.section(data, path, ("goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m"))
+    base = MissionConfig()
+    goal = None if d.get("goal") is None else r.point(d["goal"], f"{path}.goal")
+    waypoints: list[Point] = []
+    raw = d.get("waypoints")
+    if raw is not None:
+        where = f"{path}.waypoints"
+        if isinstance(raw, str) or not isinstance(raw, Sequence):
+            r.fail(where, f"expected a list of points, got {_kind(raw)}")
+        else:
+            for index, item in enumerate(raw):
+                point = r.point(item, f"{where}[{index}]")
+                if point is not None:
+                    waypoints.append(point)
+            if goal is not None and raw:
+                r.fail(where, "give mission.goal or mission.waypoints, not both")
+    return MissionConfig(
+        goal=goal,
+        waypoints=tuple(waypoints),
+        goal_tolerance_m=r.optional_number(
+            d, "goal_tolerance_m", path, minimum=0.0, exclusive=True
+        ),
+        takeoff_altitude_m=r.number(
+            d, "takeoff_altitude_m", path, base.takeoff_altitude_m, minimum=0.0, exclusive=True
+        ),
+    )
+
+
+def _status(r: _Reader, data: Any) -> StatusConfig:
+    d = r.section(data, "status", ("rate_hz",))
+    rate = r.number(d, "rate_hz", "status", 5.0, minimum=0.0, exclusive=True, maximum=1000.0)
+    return StatusConfig(rate_hz=rate)
