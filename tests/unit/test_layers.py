@@ -157,6 +157,7 @@ INNER_ORDERS = {
     "apf_companion.service": SERVICE_ORDER,
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
+    "sitl.autopilot": ("protocol", "rules"),
 }
 
 

@@ -3,20 +3,12 @@
 Pure: no socket, no clock. Every method takes the simulated time ``now`` (seconds since boot) and
 the vehicle truth; the endpoint turns MAVLink messages into these calls and their results into
 COMMAND_ACKs. Sources of each rule:
-
-- ArduCopter flight-mode numbers: ardupilot.org/copter/docs/parameters.html#fltmode1 and
-  ``enum class Mode::Number`` (STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9,
-  POSHOLD 16, BRAKE 17). Heartbeat base_mode flags as ``GCS_MAVLINK_Copter::base_mode``.
 - ArduCopter GUIDED and SET_POSITION_TARGET_LOCAL_NED: ardupilot.org/dev/docs/
   copter-commands-in-guided-mode.html: frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED,
   BODY_OFFSET_NED; any other frame stops the vehicle; a type_mask with neither position nor
   velocity stops it; velocity (and the velocity part of pos+vel) times out after GUID_TIMEOUT
   (3 s) and the vehicle stops, a position target is held. Not GUIDED: the message is ignored.
   Commands that fail answer MAV_RESULT_FAILED (arming checks, mode changes, takeoff).
-- PX4 custom_mode: ``union px4_custom_mode {uint16 reserved; uint8 main_mode; uint8 sub_mode}``
-  (src/modules/commander/px4_custom_mode.h): custom_mode = main << 16 | sub << 24; main modes
-  MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub modes READY 1,
-  TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
 - PX4 offboard: every valid SET_POSITION_TARGET_LOCAL_NED is PX4's "proof of life", in any mode
   (``src/modules/mavlink/mavlink_receiver.cpp`` publishes offboard_control_mode on each one).
   OFFBOARD can run, so a switch to it or arming in it is accepted, as soon as the last one is
@@ -52,153 +44,69 @@ COMMAND_ACKs. Sources of each rule:
   PX4 "Preflight Fail: No valid position"), unless forced (param2 = 21196); disarming in the air
   only when forced; PX4 auto-disarms 10 s after arming if still on the ground
   (COM_DISARM_PRFLT) and after landing.
+
+Owns :class:`Autopilot`, the one object with the autopilot's state: a little over 500 lines,
+left whole because its rules (modes, arming, take-off, setpoints, timeouts) all read and write
+that one state, and a tenth of the file is the import of protocol's numbers. Imports
+``protocol`` of the package and ``sitl.kinematics``; never the endpoint, the runner or pymavlink.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
-from sitl.kinematics import Command, Vec3, VehicleState
-
-Flavor = Literal["ardupilot", "px4"]
-FLAVORS: tuple[Flavor, ...] = ("ardupilot", "px4")
-
-# MAVLink enum values (common.xml), kept here so this module needs no pymavlink.
-MAV_TYPE_QUADROTOR = 2
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_AUTO_ENABLED = 4
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_LANDED_STATE_ON_GROUND = 1
-MAV_LANDED_STATE_IN_AIR = 2
-MAV_LANDED_STATE_TAKEOFF = 3
-MAV_LANDED_STATE_LANDING = 4
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_LOCAL_OFFSET_NED = 7
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-ARM_DISARM_FORCE_MAGIC = 21196
-
-# POSITION_TARGET_TYPEMASK bits (common.xml): a set bit means "ignore this field".
-TYPE_MASK_POSITION_IGNORE = 0x0007
-TYPE_MASK_VELOCITY_IGNORE = 0x0038
-TYPE_MASK_ACCEL_IGNORE = 0x01C0
-TYPE_MASK_FORCE_SET = 0x0200
-TYPE_MASK_YAW_IGNORE = 0x0400
-TYPE_MASK_YAW_RATE_IGNORE = 0x0800
-TYPE_MASK_POSITION_ONLY = 0x0DF8  # as MAVROS / MAVSDK / the ArduPilot docs send them
-TYPE_MASK_VELOCITY_ONLY = 0x0DC7
-TYPE_MASK_POSITION_VELOCITY = 0x0DC0
-
-# ArduCopter: Mode::Number -> name; the modes the stub flies.
-ARDUCOPTER_MODES: dict[int, str] = {
-    0: "STABILIZE",
-    2: "ALT_HOLD",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    9: "LAND",
-    16: "POSHOLD",
-    17: "BRAKE",
-}
-_AP_NEEDS_POSITION = frozenset({"GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE"})
-_AP_NOT_ARMABLE = frozenset({"RTL", "LAND"})  # Mode::allows_arming() is false for these
-_AP_GUIDED_FLAG = frozenset({"GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE"})
-
-PX4_MAIN_MANUAL = 1
-PX4_MAIN_ALTCTL = 2
-PX4_MAIN_POSCTL = 3
-PX4_MAIN_AUTO = 4
-PX4_MAIN_ACRO = 5
-PX4_MAIN_OFFBOARD = 6
-PX4_MAIN_STABILIZED = 7
-PX4_SUB_AUTO_TAKEOFF = 2
-PX4_SUB_AUTO_LOITER = 3
-PX4_SUB_AUTO_MISSION = 4
-PX4_SUB_AUTO_RTL = 5
-PX4_SUB_AUTO_LAND = 6
-
-# PX4 mode name -> (main mode, sub mode); the modes the stub flies.
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (PX4_MAIN_MANUAL, 0),
-    "ALTCTL": (PX4_MAIN_ALTCTL, 0),
-    "POSCTL": (PX4_MAIN_POSCTL, 0),
-    "ACRO": (PX4_MAIN_ACRO, 0),
-    "STABILIZED": (PX4_MAIN_STABILIZED, 0),
-    "OFFBOARD": (PX4_MAIN_OFFBOARD, 0),
-    "AUTO.TAKEOFF": (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF),
-    "AUTO.LOITER": (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),
-    "AUTO.RTL": (PX4_MAIN_AUTO, PX4_SUB_AUTO_RTL),
-    "AUTO.LAND": (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND),
-}
-_PX4_NEEDS_POSITION = frozenset(
-    {"POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"}
+from sitl.autopilot.protocol import (
+    _AP_GUIDED_FLAG,
+    _AP_NEEDS_POSITION,
+    _AP_NOT_ARMABLE,
+    _PX4_MANUAL_MODES,
+    _PX4_NEEDS_POSITION,
+    ARDUCOPTER_MODES,
+    COM_OF_LOSS_T_S,
+    DISARM_DELAY_S,
+    FLAVORS,
+    GUID_TIMEOUT_S,
+    LAND_SPEED_M_S,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_BODY_OFFSET_NED,
+    MAV_FRAME_LOCAL_NED,
+    MAV_FRAME_LOCAL_OFFSET_NED,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_LANDING,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
+    MAV_MODE_FLAG_AUTO_ENABLED,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_STANDBY,
+    MAV_TYPE_QUADROTOR,
+    MIS_TAKEOFF_ALT_M,
+    MOT_SPOOL_TIME_S,
+    PX4_MODES,
+    TAKEOFF_REACHED_M,
+    TYPE_MASK_POSITION_IGNORE,
+    TYPE_MASK_VELOCITY_IGNORE,
+    TYPE_MASK_YAW_IGNORE,
+    TYPE_MASK_YAW_RATE_IGNORE,
+    Event,
+    Flavor,
+    Setpoint,
+    px4_custom_mode,
+    px4_mode_name,
 )
-_PX4_MANUAL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL"})
-
-GUID_TIMEOUT_S = 3.0  # ArduCopter GUID_TIMEOUT default
-COM_OF_LOSS_T_S = 1.0  # PX4 COM_OF_LOSS_T default
-MIS_TAKEOFF_ALT_M = 2.5  # PX4 default takeoff altitude
-DISARM_DELAY_S = 10.0  # ArduCopter DISARM_DELAY / PX4 COM_DISARM_PRFLT
-LAND_SPEED_M_S = 0.7  # close to ArduCopter LAND_SPEED 50 cm/s and PX4 MPC_LAND_SPEED 0.7
-TAKEOFF_REACHED_M = 0.2  # takeoff done within this of the target altitude
-# ArduCopter's take-off keeps the copter landed while its motors spool up (_AutoTakeoff::run:
-# "aircraft stays in landed state until rotor speed run up has finished", MOT_SPOOL_TIME 0.5 s
-# by default, AP_MotorsMulticopter), then until its throttle ramp lifts it.
-MOT_SPOOL_TIME_S = 0.5
-
-
-def px4_custom_mode(main_mode: int, sub_mode: int) -> int:
-    """PX4's packing of main and sub mode into HEARTBEAT.custom_mode."""
-    return (main_mode << 16) | (sub_mode << 24)
-
-
-def px4_mode_name(custom_mode: int) -> str | None:
-    """The PX4 mode name of a custom_mode, or None if the stub does not fly it."""
-    main_mode = (custom_mode >> 16) & 0xFF
-    sub_mode = (custom_mode >> 24) & 0xFF
-    for name, (main, sub) in PX4_MODES.items():
-        if main == main_mode and (sub == sub_mode or (main != PX4_MAIN_AUTO and sub == 0)):
-            return name
-    return None
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """SET_POSITION_TARGET_LOCAL_NED as received (fields in the message's own frame)."""
-
-    frame: int
-    type_mask: int
-    position: Vec3
-    velocity: Vec3
-    yaw_rad: float
-    yaw_rate_rad_s: float
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something worth a log line: ``kind`` and its details."""
-
-    t: float
-    kind: str
-    details: dict[str, Any]
+from sitl.kinematics import Command, Vec3, VehicleState
 
 
 def _rotate_yaw(vec: Vec3, yaw_rad: float) -> Vec3:
