@@ -158,6 +158,7 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "sitl.autopilot": ("protocol", "rules"),
+    "sitl.endpoint": ("udp", "responder"),
 }
 
 
@@ -296,6 +297,7 @@ class TestLayers:
             ("apf_companion.config.links", "config"),
             ("apf_companion", "package"),
             ("sitl.world", "sitl"),
+            ("sitl.endpoint.udp", "sitl"),
         ],
     )
     def test_units_by_longest_prefix(self, module: str, unit: str) -> None:
