@@ -62,49 +62,6 @@ def walk(
 
 
 class TestForces:
-    @settings(max_examples=150, deadline=None)
-    @given(
-        kind=st.sampled_from(["apf", "modified"]),
-        m=st.sampled_from([0.5, 1.0, 2.0, 3.0]),
-        g0=st.floats(0.2, 3.0),
-        x=st.tuples(coordinate, coordinate),
-        goal=st.tuples(coordinate, coordinate),
-        fractions=st.lists(st.floats(0.1, 0.9), min_size=1, max_size=4),
-        angles=st.lists(st.floats(0.0, 2 * np.pi), min_size=4, max_size=4),
-    )
-    def test_force_is_minus_gradient_of_potential(
-        self,
-        kind: PlannerKind,
-        m: float,
-        g0: float,
-        x: tuple[float, float],
-        goal: tuple[float, float],
-        fractions: list[float],
-        angles: list[float],
-    ) -> None:
-        """F_att + F_rep equals minus the central finite-difference gradient of U_att + U_rep."""
-        position, target = np.array(x), np.array(goal)
-        if np.linalg.norm(target - position) < 0.3:
-            target = position + np.array([0.3, 0.4])
-        points = np.array(
-            [
-                position - f * g0 * np.array([np.cos(a), np.sin(a)])
-                for f, a in zip(fractions, angles, strict=False)
-            ]
-        )
-        params = PlannerParams(kind=kind, g0=g0, m=m, z=0.7)
-        force, _ = point_field(position, target, points, params)
-        h = 1e-6 * g0
-        gradient = np.zeros(2)
-        for axis in range(2):
-            shift = np.zeros(2)
-            shift[axis] = h
-            _, u_plus = point_field(position + shift, target, points, params)
-            _, u_minus = point_field(position - shift, target, points, params)
-            gradient[axis] = (u_plus - u_minus) / (2 * h)
-        scale = max(1.0, float(np.linalg.norm(force)))
-        assert np.linalg.norm(force + gradient) <= 1e-5 * scale
-
     @given(
         x=st.tuples(coordinate, coordinate, coordinate),
         goal=st.tuples(coordinate, coordinate, coordinate),
@@ -284,7 +241,8 @@ class TestFieldBeyondTheKeepOut:
     ) -> None:
         """F_att + F_rep from evaluate_field equals minus the central finite-difference gradient
         of U = 1/2 k_s rho_g^2 + sum 1/2 z (1/rho - 1/g0)^2 rho_g^m (m = 0 classic), computed
-        here with rho = |x - p| - robot radius for point obstacles p."""
+        here with rho = |x - p| - robot radius for point obstacles p, and minus that of the
+        field's own U_att + U_rep: the potential it reports is the one its force descends."""
         position, target = np.array(x), np.array(goal)
         if np.linalg.norm(target - position) < 0.3:
             target = position + np.array([0.3, 0.4])
@@ -307,12 +265,17 @@ class TestFieldBeyondTheKeepOut:
         force, _ = point_field(position, target, points, params)
         h = 1e-6 * g0
         gradient = np.zeros(2)
+        own = np.zeros(2)
         for axis in range(2):
             shift = np.zeros(2)
             shift[axis] = h
             gradient[axis] = (potential(position + shift) - potential(position - shift)) / (2 * h)
+            _, u_plus = point_field(position + shift, target, points, params)
+            _, u_minus = point_field(position - shift, target, points, params)
+            own[axis] = (u_plus - u_minus) / (2 * h)
         scale = max(1.0, float(np.linalg.norm(force)))
         assert np.linalg.norm(force + gradient) <= 1e-5 * scale
+        assert np.linalg.norm(force + own) <= 1e-5 * scale
 
 
 def disc_or_segment_distance(
