@@ -342,7 +342,7 @@ def armed_guided_on_ground() -> Autopilot:
 
 class TestArduCopterTakeoffRules:
     """ArduCopter's GUIDED take-off as ArduCopter/GCS_MAVLink_Copter.cpp, mode_guided.cpp,
-    takeoff.cpp and motors.cpp define it (sitl/autopilot.py docstring)."""
+    takeoff.cpp and motors.cpp define it (sitl/autopilot/rules.py docstring)."""
 
     def test_position_target_on_the_ground_ends_the_takeoff(self) -> None:
         """A position target right after NAV_TAKEOFF ends the TakeOff sub-mode: the copter stays
