@@ -4,6 +4,7 @@ sensors (sitl --proximity), and the echo rule while the companion sends OBSTACLE
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -56,12 +57,24 @@ def test_rangefinder_fused_while_obstacle_distance_goes_out(tmp_path: Path) -> N
         statuses = r.status.all()
         log = r.sitl_log()
     assert truth.collisions == 0
-    # Once it flies (and so sends), the rangefinder's one point (ArduPilot sends it with no
-    # field of view) and never a face (each an arc of many points). Before its first
-    # OBSTACLE_DISTANCE, the faces are the autopilot's sensor alone, and fused.
-    flying = next(i for i, s in enumerate(statuses) if s["state"] == "navigating")
-    counts = [s["sources"].get("mavlink", {}).get("count", 0) for s in statuses[flying:]]
+
+    # Before the first OBSTACLE_DISTANCE, the faces are the autopilot's sensor alone, and fused.
+    # From the first echo dropped on, the faces are never fused again: the source holds the
+    # rangefinder's one point (ArduPilot sends it with no field of view), never a face (each an
+    # arc of many points), once the next rangefinder reading has replaced the report fused
+    # before the echo rule applied (within a second). The echo rule starts when the first
+    # OBSTACLE_DISTANCE goes out (a fresh pose and heading), not at a state: a CI run under load
+    # saw the first `navigating` status before it.
+    def count(s: dict[str, Any]) -> int:
+        return int(s["sources"].get("mavlink", {}).get("count", 0))
+
+    echo = next(i for i, s in enumerate(statuses) if s["dropped"].get("proximity_echo", 0) > 0)
+    since = statuses[echo:]
+    settled = next(i for i, s in enumerate(since) if count(s) == 1)
+    assert since[settled]["stamp"] - since[0]["stamp"] <= 1.0, [count(s) for s in since[:30]]
+    counts = [count(s) for s in since[settled:]]
     assert max(counts) == 1, counts
+    assert any(s["state"] == "navigating" for s in since[settled:])
     assert statuses[-1]["dropped"].get("proximity_echo", 0) > 0, statuses[-1]["dropped"]
     belief = [line for line in log if line.get("event") == "proximity"]
     ahead = [line["faces_m"][0] for line in belief if line["faces_m"][0] is not None]
