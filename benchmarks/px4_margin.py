@@ -28,9 +28,9 @@ sys.path.insert(0, str(REPO))
 
 import zenoh  # noqa: E402
 
-from apf_companion import daemon as daemon_module  # noqa: E402
 from apf_companion.config import parse_config  # noqa: E402
 from apf_companion.daemon import Daemon  # noqa: E402
+from apf_companion.daemon import inputs as daemon_inputs  # noqa: E402
 from sitl.runner import Sitl, SitlOptions  # noqa: E402
 from tests.e2e.rig import deep_merge  # noqa: E402
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config  # noqa: E402
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     if args.reaction_time is not None:
-        daemon_module.PX4_REACTION_TIME_S = args.reaction_time
+        daemon_inputs.PX4_REACTION_TIME_S = args.reaction_time
     backends = ("stub", "px4") if args.backend == "both" else (args.backend,)
     print(
         "| mission | vehicle | time to goal (s) | path (m) | min clearance (m) "

@@ -14,9 +14,8 @@ from typing import Any
 
 import pytest
 
-from apf_companion import daemon as daemon_module
 from apf_companion.config import parse_config
-from apf_companion.daemon import BRING_UP_ATTEMPTS, Daemon
+from apf_companion.daemon import BRING_UP_ATTEMPTS, Daemon, bringup
 from apf_companion.links.mavlink import mavlink, mavutil
 from tests.helpers import free_udp_port
 
@@ -124,7 +123,7 @@ def wait_until(daemon: Daemon, what: str, timeout_s: float = 30.0) -> str:
 @pytest.fixture(autouse=True)
 def short_retries(monkeypatch: pytest.MonkeyPatch) -> None:
     """Retries 0.2, 0.4, 0.8, 1.6 s apart instead of 2 ... 16 s: the count is what is tested."""
-    monkeypatch.setattr(daemon_module, "COMMAND_RETRY_S", 0.2)
+    monkeypatch.setattr(bringup, "COMMAND_RETRY_S", 0.2)
 
 
 def test_refused_arming_is_reported_then_given_up() -> None:

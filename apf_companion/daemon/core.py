@@ -1,10 +1,13 @@
 """The companion process: the fixed-rate control loop between the links and the service.
 
 Owns the links' life cycle (MAVLink, Zenoh, systemd), the loop's timing (a fixed rate, with an
-immediate replan when a report brings an obstacle closer), the vehicle bring-up (mode, arming,
-takeoff, only where the config allows it), the status publication, and the orderly stop:
+immediate replan when a report brings an obstacle closer), the ingest of what Zenoh and the
+autopilot's proximity deliver, the setpoints and OBSTACLE_DISTANCE out, and the orderly stop:
 SIGTERM/SIGINT set the stop event, the loop sends one last hold setpoint, stops streaming, closes
-the sessions and `run` returns 0. Every decision about what to send is `service.tick`'s.
+the sessions and `run` returns 0. Every decision about what to send is `service.tick`'s; the
+bring-up (mode, arming, take-off) is `daemon.bringup`'s, the status message `daemon.status`'s.
+The one module of the package that opens links; nothing of ours imports it but the CLI, the
+demo and the package's `__init__`.
 """
 
 from __future__ import annotations
@@ -13,8 +16,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -22,15 +24,23 @@ import numpy as np
 from apf_companion import proximity_in, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.config import Config
+from apf_companion.daemon.bringup import SEVERITY_WARNING, BringUp
+from apf_companion.daemon.inputs import (
+    control_mode_of,
+    settings_for,
+    settings_from_config,
+    vehicle_input,
+)
+from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
 from apf_companion.geo import global_to_ned, ned_to_global
 from apf_companion.geometry import FloatArray, ObstacleSet
-from apf_companion.links.mavlink import CommandHandle, MavlinkLink, VehicleState
+from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.proximity import MAVLINK_SOURCE, obstacle_distance
-from apf_companion.service import Decision, Geofence, ServiceSettings, ServiceState, VehicleInput
+from apf_companion.service import Decision, ServiceState, VehicleInput
 
 log = logging.getLogger("apf_companion.daemon")
 
@@ -39,35 +49,7 @@ HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
 # one: ArduPilot's MAVLink backend times out after 500 ms (AP_Proximity_MAV.cpp), PX4's
 # CollisionPrevention after RANGE_STREAM_TIMEOUT_US (500 ms); twice that, for the link's delay.
 ECHO_HOLD_S = 1.0
-COMMAND_RETRY_S = 2.0  # a refused or unanswered mode/arm command is tried again after this
-COMMAND_SETTLE_S = 1.5  # an accepted one shows in the heartbeat (1 Hz) within this
-# A bring-up (mode, arming, take-off) that fails this many times (a refusal, a command left
-# unanswered, a disarm before the climb is over) is given up: the service holds, saying why.
-# The waits between tries double from COMMAND_RETRY_S (2, 4, 8, 16 s: ~30 s in all, longer
-# than ArduCopter's pre-arm checks take to pass after its position estimate is first sent).
-BRING_UP_ATTEMPTS = 5
-# The autopilot's own climb (ArduCopter) is given this long, plus the altitude at 0.5 m/s
-# (WPNAV_SPEED_UP is 2.5 m/s by default), before the bring-up is given up.
-CLIMB_TIMEOUT_BASE_S = 20.0
-CLIMB_TIMEOUT_RATE_M_S = 0.5
-MAV_LANDED_STATE_IN_AIR = 2
-MAV_LANDED_STATE_TAKEOFF = 3
-# PX4 takes OFFBOARD once one setpoint younger than COM_OF_LOSS_T has arrived (offboardCheck.cpp);
-# a few streamed first leave room for a lost datagram.
-PX4_STREAM_BEFORE_OFFBOARD_S = 0.3
-TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's clearance
-# The time PX4 flies on at its speed before a slower setpoint brakes it, as the speed limits near
-# obstacles count it (v t + v^2 / 2a): found on the real PX4 SITL, where 0, 0.4 and 0.8 s let
-# the daemon into the keep-out by 0.46, 0.25 and 0.12 m, and 1.0 s by 0 m in one flight and by
-# 0.10 m in another on a loaded machine (docs/stub-fidelity.md, section PX4: PX4's 0.3 s
-# setpoint-to-response delay, its velocity loop and the integrator that held the drag). 1.3 s
-# leaves room for that spread.
-PX4_REACTION_TIME_S = 1.3
-ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
-# MAVLink STATUSTEXT severities (MAV_SEVERITY)
-SEVERITY_WARNING = 4
-SEVERITY_NOTICE = 5
-SEVERITY_INFO = 6
+SEVERITY_INFO = 6  # MAV_SEVERITY_INFO, for STATUSTEXT (warnings: SEVERITY_WARNING)
 # Telemetry asked of the autopilot (MAVLink message id -> Hz).
 TELEMETRY_RATES_HZ = {
     32: 30.0,  # LOCAL_POSITION_NED: the planner's input
@@ -101,76 +83,6 @@ class SystemClock:
 
     def wall(self) -> float:
         return time.time()
-
-
-def settings_from_config(config: Config) -> ServiceSettings:
-    """What the service needs of the config."""
-    fence = config.control.geofence
-    geofence = None
-    limits = (fence.polygon, fence.min_altitude_m, fence.max_altitude_m)
-    if any(limit is not None for limit in limits):  # a limit of 0 m is a limit
-        polygon = None if fence.polygon is None else np.asarray(fence.polygon, dtype=np.float64)
-        geofence = Geofence(polygon, fence.min_altitude_m, fence.max_altitude_m)
-    tolerance = config.mission.goal_tolerance_m
-    margin_m = config.control.safety_margin_m
-    # The planner plans half a margin further out than the service's back-away threshold
-    # (radius + margin): the vehicle lags its setpoints, and a path planned on the threshold
-    # itself would dip inside it at every corner and chatter between backing away and going on.
-    planner = replace(
-        config.planner,
-        robot_radius_m=config.vehicle.radius_m + margin_m * (1.0 + TRACKING_ALLOWANCE),
-    )
-    return ServiceSettings(
-        planner=planner,
-        robot_radius_m=config.vehicle.radius_m,
-        safety_margin_m=config.control.safety_margin_m,
-        max_speed_m_s=config.control.max_speed_m_s,
-        max_accel_m_s2=config.control.max_accel_m_s2,
-        position_timeout_s=config.control.position_timeout_s,
-        link_timeout_s=config.vehicle.link_timeout_s,
-        goal_tolerance_m=config.planner.tolerance if tolerance is None else tolerance,
-        yaw_mode=config.control.yaw,
-        geofence=geofence,
-        takeoff_altitude_m=config.mission.takeoff_altitude_m,
-    )
-
-
-def vehicle_input(vs: VehicleState, control_mode: str | None) -> VehicleInput:
-    """The service's view of the link's vehicle state."""
-    heartbeat_age = vs.heartbeat_age_s
-    position_age = vs.position_age_s
-    return VehicleInput(
-        heartbeat_age_s=math.inf if heartbeat_age is None else heartbeat_age,
-        position=None if vs.position_ned is None else np.asarray(vs.position_ned, dtype=float),
-        velocity=None if vs.velocity_ned is None else np.asarray(vs.velocity_ned, dtype=float),
-        position_age_s=math.inf if position_age is None else position_age,
-        yaw_rad=vs.yaw_rad,
-        armed=vs.armed,
-        in_control_mode=control_mode is not None and vs.mode == control_mode,
-    )
-
-
-def control_mode_of(vs: VehicleState) -> str | None:
-    """The mode in which the autopilot follows our setpoints."""
-    if vs.flavor == "ardupilot":
-        return "GUIDED"
-    if vs.flavor == "px4":
-        return "OFFBOARD"
-    return None
-
-
-@dataclass
-class Counters:
-    """What the loop did, for the status and the benchmarks."""
-
-    ticks: int = 0
-    replans: int = 0  # extra ticks for a report that brought an obstacle closer (<= 1 a period)
-    dropped_ticks: int = 0  # periods missed because a tick overran
-    setpoints_sent: int = 0
-    obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
-    rejected_goals: int = 0
-    # samples the Zenoh link's latest-wins buffers overwrote or refused before the loop saw them
-    inbound_dropped: dict[str, int] = field(default_factory=dict)
 
 
 class Daemon:
@@ -210,15 +122,7 @@ class Daemon:
         self._readings = proximity_in.Readings(self.fusion.default_ttl_s(MAVLINK_SOURCE))
         self._last_pose_time: float | None = None
         self._streaming_since_m: float | None = None
-        self._pending: CommandHandle | None = None
-        self._pending_what = ""
-        self._retry_after_m = -math.inf
-        self._takeoff_requested = False  # the climb is planned (the service flies it first)
-        self._takeoff_sent = False  # MAV_CMD_NAV_TAKEOFF sent (ArduPilot)
-        self._takeoff_accepted_m: float | None = None  # when ArduPilot accepted it
-        self._climb_seen = False  # ArduPilot reported MAV_LANDED_STATE_TAKEOFF since then
-        self._bring_up_failures = 0  # since the last successful bring-up or new goal
-        self._was_armed = False
+        self.bring_up = BringUp(config, self.settings, self._set_error)
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
         # (obstacles, position) -> their nearest there: reports come faster than positions
         self._nearest_cache: tuple[ObstacleSet, tuple[float, ...], float] | None = None
@@ -233,6 +137,9 @@ class Daemon:
     def last_error(self, message: str | None) -> None:
         self._last_error = message
         self._rejected_at_error = self.fusion.rejected_reports
+
+    def _set_error(self, message: str) -> None:
+        self.last_error = message
 
     # --- life cycle ---------------------------------------------------------------------------
 
@@ -339,10 +246,9 @@ class Daemon:
         self._snapshot = snapshot
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
-        if vs.flavor == "px4" and self.settings.reaction_time_s != PX4_REACTION_TIME_S:
-            self.settings = replace(self.settings, reaction_time_s=PX4_REACTION_TIME_S)
-        self._bring_up(vs, vin, now_m)
-        vin = self._climb_input(vs, vin)
+        self.settings = settings_for(self.settings, vs)
+        self.state = self.bring_up.step(mav, vs, vin, self.state, self._streaming_since_m, now_m)
+        vin = self.bring_up.climb_input(vs, vin)
         self.last_input = vin
         previous = self.state.state
         decision, self.state = service.tick(
@@ -374,17 +280,7 @@ class Daemon:
                 self._streaming_since_m = now_m
         else:
             self._streaming_since_m = None
-        if (
-            self._takeoff_requested
-            and self.state.takeoff_point is None
-            and decision.state
-            not in (
-                "failsafe",
-                "waiting_for_vehicle",
-                "waiting_for_position",
-            )
-        ):
-            self._bring_up_done()
+        self.bring_up.after_tick(self.state, decision.state)
         self.last_decision = decision
         self.counters.ticks += 1
         if decision.state != previous:
@@ -625,7 +521,7 @@ class Daemon:
             self._refuse_goal(f"goal from {origin}: {error}")
             return
         self.state = new_state
-        self._bring_up_failures = 0  # a new goal is a new try at bringing the vehicle up
+        self.bring_up.new_goal()
         log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
 
     def _refuse_goal(self, message: str) -> None:
@@ -634,156 +530,6 @@ class Daemon:
         log.warning("%s", message)
         if self._mav is not None:
             self._mav.statustext(SEVERITY_WARNING, f"APF: {message}")
-
-    # --- vehicle bring-up: only what the config allows ---------------------------------------
-
-    def _bring_up(self, vs: VehicleState, vin: VehicleInput, now_m: float) -> None:
-        """Mode (vehicle.auto_mode), arming and takeoff (vehicle.auto_arm), one command at once.
-
-        Each refusal, unanswered command or disarm before the climb is over is reported
-        (last_error, the log, a STATUSTEXT, with the autopilot's own last STATUSTEXT) and tried
-        again after a growing wait, BRING_UP_ATTEMPTS times at most; then the service holds with
-        ``bring-up failed: ...`` until a new goal comes."""
-        cfg = self.config.vehicle
-        mav = self._mav
-        assert mav is not None
-        if self._was_armed and not vs.armed:
-            in_bring_up = self._takeoff_requested and self.state.takeoff_point is not None
-            # Landed and disarmed: the next flight takes off again.
-            self._takeoff_requested = self._takeoff_sent = False
-            self._takeoff_accepted_m = None
-            self._climb_seen = False
-            if in_bring_up:
-                self._bring_up_failure(vs, "the vehicle disarmed before the climb was over", now_m)
-        self._was_armed = vs.armed
-        if not self._check_pending(vs, now_m):
-            return
-        if self.state.bring_up_failed is not None:
-            return
-        self._watch_climb(vs, now_m)
-        mode = control_mode_of(vs)
-        has_mission = self.state.index < len(self.state.waypoints) and not self.state.cancelled
-        if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
-            return
-        fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
-        if cfg.auto_arm and fresh and not self._takeoff_requested and _on_ground(vs):
-            # The climb comes first, planned before arming: an armed vehicle on the ground never
-            # gets a setpoint that would have it climb and travel at once (PX4 in OFFBOARD
-            # follows whatever it is given the moment it is armed).
-            assert vin.position is not None
-            altitude = self.config.mission.takeoff_altitude_m
-            self.state = service.request_takeoff(self.state, vin.position, altitude)
-            self._takeoff_requested = True
-            log.info("take-off to %.1f m planned before the mission", altitude)
-        if cfg.auto_mode and vs.mode != mode:
-            if not fresh:
-                return  # both refuse GUIDED / OFFBOARD until their position estimate is ready
-            if mode == "OFFBOARD" and (
-                self._streaming_since_m is None
-                or now_m - self._streaming_since_m < PX4_STREAM_BEFORE_OFFBOARD_S
-            ):
-                return  # PX4 takes OFFBOARD only once our setpoints are streaming
-            self._send_command(mav.set_mode(mode), f"mode {mode}")
-            return
-        if not cfg.auto_arm or vs.mode != mode or not fresh:
-            return
-        if not vs.armed:
-            self._send_command(mav.arm(True), "arm")
-            return
-        if (
-            vs.flavor == "ardupilot"
-            and self._takeoff_requested
-            and not self._takeoff_sent
-            and _on_ground(vs)
-        ):
-            # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
-            # setpoint above it that the service streams.
-            altitude = self.config.mission.takeoff_altitude_m
-            self._takeoff_sent = True
-            self._send_command(mav.takeoff(altitude), f"takeoff to {altitude} m")
-
-    def _climb_input(self, vs: VehicleState, vin: VehicleInput) -> VehicleInput:
-        """ArduCopter flies the take-off itself from the moment the climb is planned: the
-        service must stream nothing until it is over (see service.tick), which ArduCopter
-        reports by EXTENDED_SYS_STATE leaving MAV_LANDED_STATE_TAKEOFF for IN_AIR
-        (GCS_MAVLINK_Copter::landed_state: TAKEOFF while ModeGuided::is_taking_off)."""
-        if vs.flavor != "ardupilot" or not self._takeoff_requested:
-            return vin
-        done = self._climb_seen and vs.landed_state == MAV_LANDED_STATE_IN_AIR
-        return replace(vin, autopilot_climbs=True, climb_done=done)
-
-    def _watch_climb(self, vs: VehicleState, now_m: float) -> None:
-        """Follow ArduCopter's climb after NAV_TAKEOFF was accepted; give up past its timeout."""
-        if self._takeoff_accepted_m is None or self.state.takeoff_point is None:
-            return
-        if vs.landed_state == MAV_LANDED_STATE_TAKEOFF:
-            self._climb_seen = True
-        altitude_m = self.config.mission.takeoff_altitude_m
-        limit_s = CLIMB_TIMEOUT_BASE_S + altitude_m / CLIMB_TIMEOUT_RATE_M_S
-        if now_m - self._takeoff_accepted_m > limit_s:
-            self._give_up(vs, f"the climb to {altitude_m:.1f} m took longer than {limit_s:.0f} s")
-
-    def _bring_up_done(self) -> None:
-        """The climb is over: the mission flies; failures count from zero again."""
-        self._takeoff_accepted_m = None
-        self._climb_seen = False
-        if self._bring_up_failures:
-            log.info("bring-up succeeded after %d failed tries", self._bring_up_failures)
-        self._bring_up_failures = 0
-
-    def _bring_up_failure(self, vs: VehicleState, what: str, now_m: float) -> None:
-        """One failed try: report it; try again after a growing wait, or give up."""
-        self._bring_up_failures += 1
-        if self._bring_up_failures >= BRING_UP_ATTEMPTS:
-            self._give_up(vs, f"{what}; gave up after {self._bring_up_failures} tries")
-            return
-        wait_s = COMMAND_RETRY_S * 2.0 ** (self._bring_up_failures - 1)
-        self._retry_after_m = now_m + wait_s
-        self._report(vs, f"{what}; try {self._bring_up_failures + 1} in {wait_s:.0f} s")
-
-    def _give_up(self, vs: VehicleState, why: str) -> None:
-        message = self._report(vs, why)
-        self.state = service.bring_up_failed(self.state, message)
-        self._takeoff_requested = self._takeoff_sent = False
-        self._takeoff_accepted_m = None
-        self._climb_seen = False
-
-    def _report(self, vs: VehicleState, what: str) -> str:
-        """``what`` with the autopilot's last STATUSTEXT, to last_error, the log and the GCS."""
-        text = vs.last_statustext
-        message = what if not text else f"{what} (autopilot: {text!r})"
-        self.last_error = message
-        log.warning("bring-up: %s", message)
-        if self._mav is not None:
-            self._mav.statustext(SEVERITY_WARNING, f"APF: {what}")
-        return message
-
-    def _send_command(self, handle: CommandHandle, what: str) -> None:
-        self._pending, self._pending_what = handle, what
-        log.info("asking the autopilot: %s", what)
-
-    def _check_pending(self, vs: VehicleState, now_m: float) -> bool:
-        """True when no command is in flight (the last one's outcome reported)."""
-        handle = self._pending
-        if handle is None:
-            return True
-        if not handle.done:
-            return False
-        self._pending = None
-        if handle.accepted:
-            log.info("autopilot accepted: %s", self._pending_what)
-            # Its effect shows in the next heartbeats: do not ask again before they can arrive.
-            self._retry_after_m = now_m + COMMAND_SETTLE_S
-            if self._pending_what.startswith("takeoff"):
-                self._takeoff_accepted_m = now_m
-                self._climb_seen = False
-            return True
-        if self._pending_what.startswith("takeoff"):
-            self._takeoff_sent = False  # asked again after the retry delay
-        self._bring_up_failure(
-            vs, f"autopilot refused {self._pending_what}: {handle.describe()}", now_m
-        )
-        return True
 
     # --- outputs ------------------------------------------------------------------------------
 
@@ -825,53 +571,23 @@ class Daemon:
         self, vs: VehicleState, decision: Decision, snapshot: Snapshot, now_w: float
     ) -> dict[str, Any]:
         """The status message of CONTRACT section 4 (plus a few more keys)."""
-        sources = {
-            name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
-            for name, src in snapshot.sources.items()
-        }
         # The most recent error, ours or the fusion's (a report rejected since ours was set).
         last_error = self.last_error
         if snapshot.last_error is not None and (
             last_error is None or snapshot.rejected_reports > self._rejected_at_error
         ):
             last_error = snapshot.last_error
-        nearest = decision.nearest_obstacle_m
-        return {
-            "vehicle": self.config.vehicle.id,
-            "state": decision.state,
-            "reason": decision.reason,
-            "stamp": now_w,
-            "position": _listed(vs.position_ned),
-            "velocity": _listed(vs.velocity_ned),
-            "goal": _listed(decision.goal),
-            "setpoint": _listed(decision.setpoint),
-            "nearest_obstacle": None if math.isinf(nearest) else nearest,
-            "obstacle_count": snapshot.obstacle_count,
-            "sources": sources,
-            "rejected_reports": snapshot.rejected_reports,
-            "rejected_goals": self.counters.rejected_goals,
-            "last_error": last_error,
-            "stuck_events": self.state.stuck_events,
-            "setpoints_sent": self.counters.setpoints_sent,
-            "uptime": self.clock.monotonic() - self._started_m,
-            "mode": vs.mode,
-            "armed": vs.armed,
-            "flavor": vs.flavor,
-            "planner_status": decision.planner_status,
-            "dropped": _summed(snapshot.dropped, self.counters.inbound_dropped),
-            "dropped_ticks": self.counters.dropped_ticks,
-            "link": {
-                "heartbeat_age": vs.heartbeat_age_s,
-                "other_source": vs.counters.other_source,
-                "bad_data": vs.counters.bad_data,
-                "unsigned_dropped": vs.counters.unsigned_dropped,
-                "bad_signature": vs.counters.bad_signature,
-                "restarts": vs.counters.restarts,
-                "other_address": vs.counters.other_address,
-                "unsent": vs.counters.unsent,
-                "address_moves": vs.counters.address_moves,
-            },
-        }
+        return status_message(
+            vehicle_id=self.config.vehicle.id,
+            vs=vs,
+            decision=decision,
+            state=self.state,
+            snapshot=snapshot,
+            last_error=last_error,
+            counters=self.counters,
+            uptime_s=self.clock.monotonic() - self._started_m,
+            now_w=now_w,
+        )
 
     def _kick_watchdog(self, now_m: float) -> None:
         """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""
@@ -881,26 +597,6 @@ class Daemon:
         if now_m - self._last_watchdog_m >= interval / 4.0:
             self.notifier.watchdog()
             self._last_watchdog_m = now_m
-
-
-def _on_ground(vs: VehicleState) -> bool:
-    if vs.landed is not None:
-        return vs.landed
-    return vs.position_ned is not None and -vs.position_ned[2] < ON_GROUND_ALTITUDE_M
-
-
-def _summed(*counts: Mapping[str, int]) -> dict[str, int]:
-    total: dict[str, int] = {}
-    for mapping in counts:
-        for reason, count in mapping.items():
-            total[reason] = total.get(reason, 0) + count
-    return total
-
-
-def _listed(values: Any) -> list[float] | None:
-    if values is None:
-        return None
-    return [float(v) for v in values]
 
 
 def _fmt(point: Any) -> str:

@@ -1,0 +1,102 @@
+"""The status message (CONTRACT section 4, plus a few more keys) from what one tick knew: the
+link's vehicle state, the service's decision and state, the fused snapshot and the loop's counts.
+
+Pure: builds a dict, publishes nothing (the loop encodes and sends it). Must not import zenoh,
+pymavlink or systemd (`links.mavlink` only for its VehicleState type).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from apf_companion.fusion import Snapshot
+from apf_companion.links.mavlink import VehicleState
+from apf_companion.service import Decision, ServiceState
+
+
+@dataclass
+class Counters:
+    """What the loop did, for the status and the benchmarks."""
+
+    ticks: int = 0
+    replans: int = 0  # extra ticks for a report that brought an obstacle closer (<= 1 a period)
+    dropped_ticks: int = 0  # periods missed because a tick overran
+    setpoints_sent: int = 0
+    obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
+    rejected_goals: int = 0
+    # samples the Zenoh link's latest-wins buffers overwrote or refused before the loop saw them
+    inbound_dropped: dict[str, int] = field(default_factory=dict)
+
+
+def status_message(
+    *,
+    vehicle_id: str,
+    vs: VehicleState,
+    decision: Decision,
+    state: ServiceState,
+    snapshot: Snapshot,
+    last_error: str | None,
+    counters: Counters,
+    uptime_s: float,
+    now_w: float,
+) -> dict[str, Any]:
+    """The status of CONTRACT section 4. ``last_error`` is the most recent error, the
+    daemon's own or the fusion's (the caller decides which)."""
+    sources = {
+        name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
+        for name, src in snapshot.sources.items()
+    }
+    nearest = decision.nearest_obstacle_m
+    return {
+        "vehicle": vehicle_id,
+        "state": decision.state,
+        "reason": decision.reason,
+        "stamp": now_w,
+        "position": _listed(vs.position_ned),
+        "velocity": _listed(vs.velocity_ned),
+        "goal": _listed(decision.goal),
+        "setpoint": _listed(decision.setpoint),
+        "nearest_obstacle": None if math.isinf(nearest) else nearest,
+        "obstacle_count": snapshot.obstacle_count,
+        "sources": sources,
+        "rejected_reports": snapshot.rejected_reports,
+        "rejected_goals": counters.rejected_goals,
+        "last_error": last_error,
+        "stuck_events": state.stuck_events,
+        "setpoints_sent": counters.setpoints_sent,
+        "uptime": uptime_s,
+        "mode": vs.mode,
+        "armed": vs.armed,
+        "flavor": vs.flavor,
+        "planner_status": decision.planner_status,
+        "dropped": _summed(snapshot.dropped, counters.inbound_dropped),
+        "dropped_ticks": counters.dropped_ticks,
+        "link": {
+            "heartbeat_age": vs.heartbeat_age_s,
+            "other_source": vs.counters.other_source,
+            "bad_data": vs.counters.bad_data,
+            "unsigned_dropped": vs.counters.unsigned_dropped,
+            "bad_signature": vs.counters.bad_signature,
+            "restarts": vs.counters.restarts,
+            "other_address": vs.counters.other_address,
+            "unsent": vs.counters.unsent,
+            "address_moves": vs.counters.address_moves,
+        },
+    }
+
+
+def _summed(*counts: Mapping[str, int]) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for mapping in counts:
+        for reason, count in mapping.items():
+            total[reason] = total.get(reason, 0) + count
+    return total
+
+
+def _listed(values: Any) -> list[float] | None:
+    if values is None:
+        return None
+    return [float(v) for v in values]
