@@ -27,6 +27,7 @@ from apf_companion.config import Config
 from apf_companion.daemon.bringup import SEVERITY_WARNING, BringUp
 from apf_companion.daemon.inputs import (
     control_mode_of,
+    on_ground,
     settings_for,
     settings_from_config,
     vehicle_input,
@@ -57,6 +58,15 @@ TELEMETRY_RATES_HZ = {
     245: 2.0,  # EXTENDED_SYS_STATE: landed state, for takeoff
     242: 0.5,  # HOME_POSITION: origin for other vehicles' global positions
     49: 0.5,  # GPS_GLOBAL_ORIGIN
+}
+# Idle on the ground (disarmed, no mission), the position and the heading are asked at lower
+# rates: still fresh for the hold and the status (position_timeout_s 0.5 s: 10 Hz loses four
+# in a row before it is stale), at a third less of the daemon's idle CPU (the reader wakes per
+# datagram; docs/benchmarks.md). TELEMETRY_RATES_HZ again from the moment a goal comes or the
+# vehicle is armed or off the ground, before any bring-up command is asked.
+GROUND_IDLE_RATES_HZ = {
+    32: 10.0,  # LOCAL_POSITION_NED
+    30: 5.0,  # ATTITUDE
 }
 # The autopilot's own sensors, when proximity.from_autopilot is on: ArduPilot streams
 # DISTANCE_SENSOR to a link only when asked (it is not in the daemon's default streams).
@@ -121,6 +131,7 @@ class Daemon:
         self._boot_clock = proximity_in.BootClock()
         self._readings = proximity_in.Readings(self.fusion.default_ttl_s(MAVLINK_SOURCE))
         self._last_pose_time: float | None = None
+        self._ground_idle = False  # asked for GROUND_IDLE_RATES_HZ (run asks the full ones)
         self._streaming_since_m: float | None = None
         self.bring_up = BringUp(config, self.settings, self._set_error)
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
@@ -240,6 +251,7 @@ class Daemon:
         if ingest:
             self._ingest()
         vs = mav.state()
+        self._ask_rates(mav, vs)
         self._record_pose(vs, now_m, now_w)
         self._ingest_proximity(vs, now_m, now_w)
         snapshot = self.fusion.snapshot(now_w)
@@ -461,6 +473,19 @@ class Daemon:
         nearest = float(obstacles.distance(position))
         self._nearest_cache = (obstacles, key, nearest)
         return nearest
+
+    def _ask_rates(self, mav: MavlinkLink, vs: VehicleState) -> None:
+        """GROUND_IDLE_RATES_HZ while disarmed on the ground with no mission, else the full
+        TELEMETRY_RATES_HZ; asked on each change (the link asks again after a restart)."""
+        state = self.state
+        has_mission = state.index < len(state.waypoints) and not state.cancelled
+        idle = not vs.armed and not has_mission and on_ground(vs)
+        if idle == self._ground_idle:
+            return
+        self._ground_idle = idle
+        rates = GROUND_IDLE_RATES_HZ if idle else TELEMETRY_RATES_HZ
+        mav.request_intervals({msg_id: rates[msg_id] for msg_id in GROUND_IDLE_RATES_HZ})
+        log.info("telemetry at the %s rates", "ground-idle" if idle else "full")
 
     def _record_pose(self, vs: VehicleState, now_m: float, now_w: float) -> None:
         """Feed the fusion's pose history (for body-frame reports) with each new position."""

@@ -31,6 +31,7 @@ from sitl.autopilot import (
     MAV_RESULT_UNSUPPORTED,
     MIS_TAKEOFF_ALT_M,
     Autopilot,
+    Event,
     Setpoint,
 )
 from sitl.endpoint.udp import UdpLink
@@ -287,6 +288,19 @@ class MavlinkEndpoint:
         else:
             self.interval_s[message_id] = interval_us / 1e6
         self._next_due[message_id] = now
+        interval = self.interval_s[message_id]
+        # In the log (event "message_interval"), so that tests judge the rates the companion
+        # asked for by what the vehicle was told.
+        self.autopilot.events.append(
+            Event(
+                now,
+                "message_interval",
+                {
+                    "message_id": message_id,
+                    "interval_s": None if math.isinf(interval) else interval,
+                },
+            )
+        )
         return MAV_RESULT_ACCEPTED
 
     def _get_interval(self, message_id: int, addr: tuple[str, int]) -> int:

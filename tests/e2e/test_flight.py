@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,3 +38,37 @@ def test_flies_around_an_obstacle_known_only_from_the_feed(tmp_path: Path, flavo
     # It did go round the post: some tick saw it within the sensor's range and off the line.
     ys = np.array([line["position"][1] for line in ticks])
     assert np.max(np.abs(ys)) > 0.5
+
+
+def test_idle_on_the_ground_asks_for_less_telemetry_and_a_goal_brings_it_back(
+    tmp_path: Path,
+) -> None:
+    """Disarmed on the ground with no goal, the daemon asks the autopilot for LOCAL_POSITION_NED
+    at 10 Hz and ATTITUDE at 5 Hz (its idle CPU is mostly waking for datagrams); a goal brings
+    back 30 and 20 Hz before the first bring-up command, and the flight reaches it. Judged by
+    what the stub was told (its log's message_interval events) and where it went."""
+    with rig(tmp_path) as r:
+        r.start_daemon_thread({})
+        r.wait_state("idle")
+        time.sleep(1.5)
+        idle = r.wait_status(lambda s: s["state"] == "idle", "still idle")
+        assert idle["position"] is not None  # the position stays fresh at the lower rate
+        r.publish_goal({"position": [3.0, 0.0, -2.0]})
+        r.wait_state("reached")
+        truth = r.sitl.truth()
+        log = r.sitl_log()
+    assert np.linalg.norm(np.array(truth.position) - [3.0, 0.0, -2.0]) < 0.6
+    guided = next(e for e in log if e.get("event") == "mode" and e["mode"] == "GUIDED")
+    asked = [e for e in log if e.get("event") == "message_interval"]
+
+    def rates_hz(msg_id: int) -> list[float]:
+        return [
+            round(1.0 / e["interval_s"], 3)
+            for e in asked
+            if e["message_id"] == msg_id and e["t"] <= guided["t"]
+        ]
+
+    # Full at start-up, low while idle, full again before GUIDED was asked for.
+    assert rates_hz(32)[-2:] == [10.0, 30.0], rates_hz(32)
+    assert rates_hz(30)[-2:] == [5.0, 20.0], rates_hz(30)
+    assert not [e for e in asked if e["t"] > guided["t"] and e["message_id"] in (30, 32)]
