@@ -59,4 +59,6 @@ def enu_to_ned(points: np.ndarray) -> np.ndarray:
 
 def apply(points: np.ndarray, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """R p + t for every row p of ``points``."""
-    return np.asarray(points, dtype=np.float64) @ rotation.T + translation
+    out = np.asarray(points, dtype=np.float64) @ rotation.T
+    out += translation  # in place: a second (N, 3) array costs as much as the product
+    return out

@@ -653,20 +653,34 @@ def _same_primitives(a: tuple[Primitive, ...], b: tuple[Primitive, ...]) -> bool
 
 def _thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """The first point of ``points`` in each voxel of size ``voxel_m``, in their order."""
-    if points.shape[0] < 2:
+    n = points.shape[0]
+    if n < 2:
         return points
     cells = np.floor(points / voxel_m).astype(np.int64)
-    cells -= cells.min(axis=0)
-    spans = cells.max(axis=0) + 1
-    if float(spans[0]) * float(spans[1]) * float(spans[2]) < 2.0**62:
-        # one integer a voxel, exact: a 1-D unique is ten times faster than rows
-        keys = (cells[:, 0] * spans[1] + cells[:, 1]) * spans[2] + cells[:, 2]
-        _, first = np.unique(keys, return_index=True)
-    else:
+    lows = [int(cells[:, k].min()) for k in range(3)]  # a column at a time: ten times faster
+    spans = [int(cells[:, k].max()) - lows[k] + 1 for k in range(3)]  # Python ints: no wrap
+    index_bits = (n - 1).bit_length()
+    if (spans[0] * spans[1] * spans[2] - 1).bit_length() + index_bits > 63:
         _, first = np.unique(cells, axis=0, return_index=True)
-    if first.shape[0] == points.shape[0]:
+    else:
+        # One integer a voxel (exact), with the point's index in its low bits: one plain sort
+        # (several times cheaper than np.unique's stable argsort) puts each voxel's points
+        # together, its first point at the head.
+        key = (cells[:, 0] - lows[0]) * spans[1] + (cells[:, 1] - lows[1])
+        key *= spans[2]
+        key += cells[:, 2] - lows[2]
+        key <<= index_bits
+        key |= np.arange(n)
+        key.sort()
+        voxel = key >> index_bits
+        head = np.empty(n, dtype=bool)
+        head[0] = True
+        np.not_equal(voxel[1:], voxel[:-1], out=head[1:])
+        first = key[head] & ((1 << index_bits) - 1)
+    if first.shape[0] == n:
         return points
-    return points[np.sort(first)]
+    first.sort()
+    return points[first]
 
 
 def _arc(a: float, b: float) -> float:

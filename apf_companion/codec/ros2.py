@@ -313,8 +313,11 @@ def decode_point_cloud2(payload: bytes, max_points: int) -> SensorPoints:
         points[:, column] = view.reshape(-1) if height == 1 else view.ravel()
     # one finite test for the three coordinates: a NaN or an infinity anywhere makes the sum
     # non-finite (float32 values cannot overflow a float64 sum; float64 ones beyond 1e307
-    # would, and are dropped as though missing, far beyond any index anyway)
-    finite = np.isfinite(points.sum(axis=1))
+    # would, and are dropped as though missing, far beyond any index anyway); summed a column
+    # at a time, as sum(axis=1) would add them, several times faster over three columns
+    total = points[:, 0] + points[:, 1]
+    total += points[:, 2]
+    finite = np.isfinite(total)
     if not finite.all():
         points = points[finite]
     return SensorPoints(stamp, frame_id, points)

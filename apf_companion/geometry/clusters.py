@@ -183,9 +183,19 @@ def _cluster_cells(points: FloatArray, link_m: float) -> _Clusters:
     # Shift by one so that neighbour offsets of -1 stay non-negative, then mix into one key.
     flat = (idx + 1) @ weights
     # The distinct cells, sorted, and each point's: keys are equal exactly within a cell, so an
-    # unstable sort groups them as np.unique would (a few times faster than its stable sort).
-    order = np.argsort(flat)
-    ordered = flat[order]
+    # unstable sort groups them as np.unique would (a few times faster than its stable sort),
+    # of the keys with each point's index in their low bits when they fit one int64 so (a plain
+    # sort: some three times cheaper than an argsort).
+    index_bits = (n - 1).bit_length()
+    if (math.prod(span.tolist()) - 1).bit_length() + index_bits <= 63:
+        packed = flat << index_bits
+        packed |= np.arange(n)
+        packed.sort()
+        ordered = packed >> index_bits
+        order = packed & ((1 << index_bits) - 1)
+    else:
+        order = np.argsort(flat)
+        ordered = flat[order]
     head = np.empty(n, dtype=bool)
     head[0] = True
     np.not_equal(ordered[1:], ordered[:-1], out=head[1:])

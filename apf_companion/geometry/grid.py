@@ -166,10 +166,14 @@ def _cell_pairs(
         return rank[order], item[order], (x0, y0), ny
     # Pack (rank, item) into one int64 from the start, so that one plain sort of the packed
     # values orders the pairs (a few times cheaper than sorting indices by two keys; the pairs
-    # are distinct, so any sort gives the one order) and a cell step is one addition.
+    # are distinct, so any sort gives the one order) and a cell step is one addition; into an
+    # int32 when the pairs fit one (a room's cloud does): it sorts in half the time.
     base = rank0 << item_bits
     base |= np.arange(n)
     step = (_SQUARE_X * ny + _SQUARE_Y) << item_bits
+    if ((x1 - x0 + 1) * ny - 1).bit_length() + item_bits <= 31:
+        base = base.astype(np.int32)
+        step = step.astype(np.int32)
     small = (nx_box == 3) & (ny_box == 3)
     if small.all():
         # Every box in one cell (cloud points, short pieces: nearly all of a large map): the
@@ -184,7 +188,8 @@ def _cell_pairs(
             )
         )
     packed.sort()
-    return packed >> item_bits, packed & ((1 << item_bits) - 1), (x0, y0), ny
+    rank = (packed >> item_bits).astype(np.int64, copy=False)
+    return rank, packed & ((1 << item_bits) - 1), (x0, y0), ny
 
 
 def _box_cells(

@@ -186,6 +186,14 @@ def test_thinning_keeps_real_returns_one_a_voxel(points: np.ndarray, voxel: floa
     assert len(kept_cells) == len(set(kept_cells)) and set(kept_cells) == cells
 
 
+def test_thinning_of_voxels_too_many_for_one_key_keeps_the_first_of_each() -> None:
+    # 1e6 m apart on three axes at 0.1 m: 1e21 voxels, past what one int64 key can number
+    far = np.array([[0.0, 0.0, 0.0], [1e6, -1e6, 1e6], [0.01, 0.02, 0.03], [1e6, -1e6, 1e6]])
+    assert _thin(far, 0.1).tolist() == far[:2].tolist()
+    near = np.array([[0.0, 0.0, 0.0], [0.35, 0.0, 0.0], [0.01, 0.02, 0.03], [0.32, 0.0, 0.01]])
+    assert _thin(near, 0.1).tolist() == near[:2].tolist()
+
+
 def test_a_dense_cloud_is_thinned_before_it_is_indexed() -> None:
     f = Fusion(FeedsConfig(), 1.0)
     wall = np.column_stack((np.full(2000, 5.0), np.linspace(0.0, 2.0, 2000), np.zeros(2000)))
