@@ -1,32 +1,64 @@
 """ROS 2 feeds: the cost of each message decoded (CDR), placed (mount and attitude) and fused.
 
 Each feed (a 360-beam LaserScan at 40 Hz, a 30,000-point PointCloud2 at 10 Hz, a 640 x 480
-depth image at 30 Hz) is played at its rate against the real `Fusion` in this process, the way
-the daemon does it: `Fusion.ingest_ros2` for every message, then a snapshot (where the obstacle
-index is rebuilt). Messages are serialized beforehand by rosbags (the dev extra), so only the
-service's side is timed. Per feed: CPU per message (process time: 100 % is one core) and that
-at the rate as a share of a core (target < 10 %), and the report-to-snapshot time, which is
-what a message adds before the next control tick can plan on it (its p50 and p99).
+depth image at 30 Hz) is measured two ways. Messages are serialized beforehand by rosbags (the
+dev extra), so only the service's side is timed.
 
-    .venv/bin/python benchmarks/ros2_feeds.py [--seconds S]
+In this process (the default): each feed is played at its rate against the real `Fusion`, the
+way the daemon does it: `Fusion.ingest_ros2` for every message, then a snapshot (where the
+obstacle index is rebuilt). Per feed: CPU per message (process time: 100 % is one core) and that
+at the rate as a share of a core (target < 10 %), and the report-to-snapshot time, which is
+what a message adds before the next control tick can plan on it (its p50 and p99). This isolates
+the decoding and fusing from everything else the daemon does.
+
+The daemon (``--daemon``): the whole path, as in benchmarks/loop.py. A Zenoh router (this
+process), the SITL stub (a thread) behind loop.py's sniffer (a process that relays MAVLink and
+stamps each SET_POSITION_TARGET_LOCAL_NED on arrival), the real `apf-companion run` process with
+the three topics in its `ros2:` config, and a publisher process that puts each feed on its exact
+rmw_zenoh key (`<domain>/<topic>/<DDS type>/<RIHS01 hash>`) at its rate, header.stamp the time of
+publication. The vehicle flies north; with no feed, then each feed alone, then all three at once,
+the daemon's CPU (utime + stime over wall time, /proc/<pid>/stat) is measured over a window; a
+feed's cost is that minus the no-feed baseline. The status is published at every tick, so each
+setpoint has its status: a message's report-to-setpoint latency is the arrival at the stub of
+the setpoint of the first tick whose status holds it (the status's stamp minus the source's age
+is the message's header.stamp), minus its publication (CLOCK_MONOTONIC, shared by the
+processes). A message superseded before a tick planned on it (a 40 Hz scan against a 20 Hz
+loop: latest wins) has no such setpoint and is counted apart.
+
+    .venv/bin/python benchmarks/ros2_feeds.py [--seconds S] [--daemon [--window S]]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import multiprocessing as mp
+import struct
+import subprocess
 import sys
+import tempfile
+import threading
 import time
+from multiprocessing.connection import Connection
+from multiprocessing.synchronize import Event as EventType
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apf_companion.config import FeedsConfig, Mount, Ros2TopicConfig
 from apf_companion.fusion import Fusion
+from benchmarks.loop import MOVING_M_S, ProcStat, sniff
+from sitl.runner import Sitl, SitlOptions
 from tests import ros2_msgs
+from tests.e2e.rig import VID, base_config, deep_merge
+from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 
+REPO = Path(__file__).resolve().parents[1]
 T0 = 1765500000.0
 
 
@@ -117,10 +149,304 @@ def play(typename: str, rate_hz: float, messages: list[bytes], seconds: float) -
     }
 
 
+# --- the daemon: the whole path over Zenoh -------------------------------------------------
+
+# The daemon's topics, source names and mounts (base_link: x forward, y left, z up): as in this
+# process, but facing aft, so that the wall and the post a feed shows (which move with the
+# vehicle) do not stand across its route and the leg is flown the same way under every feed.
+DAEMON_TOPICS = {
+    "sensor_msgs/msg/LaserScan": ("/scan", "scan", Mount((0.1, 0.0, 0.2), (0.0, 0.0, 180.0))),
+    "sensor_msgs/msg/PointCloud2": (
+        "/points",
+        "points",
+        Mount((0.1, 0.0, 0.2), (0.0, 5.0, 180.0)),
+    ),
+    "sensor_msgs/msg/Image": ("/depth", "depth", Mount((0.1, 0.0, 0.2), (-90.0, 0.0, 90.0))),
+}
+CAMERA_INFO_TOPIC = "/depth/camera_info"
+POOL = 20  # messages made per feed, put in turn (each with a fresh stamp)
+CONTROL_HZ = 20.0
+GOAL_NORTH_M = 500.0  # far enough to fly every window of the run
+SETTLE_S = 1.5  # after a feed starts (and the last one's returns expired: ttl 1 s)
+
+
+def stamped(message: bytes, stamp: float) -> bytes:
+    """``message`` (CDR) with its header.stamp set to ``stamp``: the header's Time (int32 sec,
+    uint32 nanosec) opens the body, right after the 4-byte encapsulation header."""
+    out = bytearray(message)
+    order = "<" if message[1] == 1 else ">"  # encapsulation 0001: little-endian, 0000: big
+    sec = math.floor(stamp)
+    struct.pack_into(order + "iI", out, 4, sec, min(round((stamp - sec) * 1e9), 999_999_999))
+    return bytes(out)
+
+
+def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
+    """For each list of feed types received: publish those feeds on their rmw_zenoh keys at
+    their rates (the CameraInfo at 1 Hz with the depth images) until "stop" comes, then send
+    back (type, header.stamp, CLOCK_MONOTONIC just before the put) of every message."""
+    import zenoh
+
+    rng = np.random.default_rng(2)
+    pools = {typename: make(POOL, rng) for _, typename, _, make in FEEDS}
+    rates = {typename: rate_hz for _, typename, rate_hz, _ in FEEDS}
+    info_message = ros2_msgs.camera_info(*CAMERA)
+    with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+        keys = {t: ros2_msgs.key(0, DAEMON_TOPICS[t][0], t) for t in pools}
+        pubs = {t: session.declare_publisher(k) for t, k in keys.items()}
+        info = session.declare_publisher(
+            ros2_msgs.key(0, CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
+        )
+        conn.send("ready")
+        while not stop.is_set():
+            if not conn.poll(0.1):
+                continue
+            names: list[str] = conn.recv()
+            start = time.monotonic()
+            due = dict.fromkeys(names, start)
+            if "sensor_msgs/msg/Image" in names:
+                due["info"] = start
+                due["sensor_msgs/msg/Image"] = start + 0.2  # its CameraInfo first
+            count = dict.fromkeys(names, 0)
+            sent: list[tuple[str, float, float]] = []
+            while not conn.poll(0 if due else 0.1):
+                if not due:
+                    continue  # the baseline: nothing to publish
+                name = min(due, key=due.__getitem__)
+                wait_s = due[name] - time.monotonic()
+                if wait_s > 0:
+                    time.sleep(min(wait_s, 0.05))
+                    continue
+                if name == "info":
+                    info.put(stamped(info_message, time.time()))
+                    due[name] += 1.0
+                    continue
+                stamp = time.time()
+                payload = stamped(pools[name][count[name] % POOL], stamp)
+                published = time.monotonic()
+                pubs[name].put(payload)
+                sent.append((name, stamp, published))
+                count[name] += 1
+                due[name] += 1.0 / rates[name]
+            conn.recv()  # "stop"
+            conn.send(sent)
+
+
+class DaemonRun:
+    """The router, the stub behind loop.py's sniffer, the publisher and the daemon, for one run:
+    the daemon reads the three topics and flies north at CONTROL_HZ, its status at
+    ``status_hz`` (above the control rate: at every tick)."""
+
+    def __init__(self, tmp: Path, status_hz: float) -> None:
+        import zenoh
+
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.session = zenoh.open(zenoh_config(listen=[self.endpoint], mode="router"))
+        self._lock = threading.Lock()
+        self.status: dict[str, Any] = {}
+        self.statuses: list[dict[str, Any]] = []
+        self.recording = False
+        self.session.declare_subscriber(f"apf/{VID}/status", self._on_status)
+        ctx = mp.get_context("spawn")  # fresh interpreters: no forked Zenoh runtime
+        self.stop = ctx.Event()
+        daemon_port = free_udp_port()
+        self.sniffer_conn, child = ctx.Pipe()
+        self.sniffer = ctx.Process(target=sniff, args=(daemon_port, child, self.stop))
+        self.sniffer.start()
+        relay_port = self.sniffer_conn.recv()
+        self.feed_conn, feed_child = ctx.Pipe()
+        self.feeder = ctx.Process(target=publisher, args=(self.endpoint, feed_child, self.stop))
+        self.feeder.start()
+        self.sitl = Sitl(
+            SitlOptions(
+                mavlink_url=f"udpout:127.0.0.1:{relay_port}", ekf_delay_s=0.5, max_speed_m_s=5.0
+            )
+        ).start()
+        topics = []
+        for typename, (topic, source, mount) in DAEMON_TOPICS.items():
+            entry: dict[str, Any] = {
+                "topic": topic,
+                "type": typename,
+                "source": source,
+                "mount": {"xyz": list(mount.xyz), "rpy_deg": list(mount.rpy_deg)},
+            }
+            if typename == "sensor_msgs/msg/Image":
+                entry["camera_info"] = CAMERA_INFO_TOPIC
+            topics.append(entry)
+        config = deep_merge(
+            base_config(daemon_port, self.endpoint),
+            {
+                "control": {"rate_hz": CONTROL_HZ},
+                "status": {"rate_hz": status_hz},
+                "ros2": {"topics": topics},
+            },
+        )
+        path = tmp / f"companion-ros2-{status_hz:g}.yaml"
+        path.write_text(yaml.safe_dump(config), encoding="utf-8")
+        command = [sys.executable, "-m", "apf_companion", "run", "--config", str(path)]
+        self.daemon = subprocess.Popen(
+            [*command, "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL
+        )
+        self.proc = ProcStat(self.daemon.pid)
+        assert self.feed_conn.recv() == "ready"
+
+    def _on_status(self, sample: Any) -> None:
+        message = json.loads(sample.payload.to_bytes())
+        with self._lock:
+            self.status = message
+            if self.recording:
+                self.statuses.append(message)
+
+    def wait(self, predicate: Any, what: str) -> None:
+        deadline = time.monotonic() + 60.0
+        while True:
+            with self._lock:
+                status = self.status
+            if status and predicate(status):
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out waiting for {what}; last status {status}")
+            time.sleep(0.02)
+
+    def fly(self) -> None:
+        """Give the goal, wait until the vehicle flies at altitude."""
+        self.wait(lambda s: s["state"] == "idle", "idle")
+        goal = json.dumps({"position": [GOAL_NORTH_M, 0.0, -2.0]}).encode()
+        self.session.put(f"apf/{VID}/goal", goal)
+        self.wait(
+            lambda s: (
+                s["state"] == "navigating"
+                and s["position"][2] < -1.5
+                and float(np.linalg.norm(s["velocity"])) > MOVING_M_S
+            ),
+            "flying north at altitude",
+        )
+
+    def setpoints(self) -> np.ndarray:
+        """(N, 8) number, arrival, x, y, z, vx, vy, vz of the setpoints relayed since the last
+        call."""
+        self.sniffer_conn.send("dump")
+        return np.array(self.sniffer_conn.recv(), dtype=np.float64).reshape(-1, 8)
+
+    def window(self, names: list[str], window_s: float) -> dict[str, Any]:
+        """The feeds ``names`` on: the daemon's CPU % over ``window_s`` (after SETTLE_S), and each
+        feed's latencies (s) of the messages a tick planned on, and how many it published."""
+        self.feed_conn.send(names)
+        time.sleep(SETTLE_S)
+        with self._lock:
+            self.statuses, self.recording = [], True
+        self.setpoints()
+        start = time.monotonic()
+        cpu, rss_mb = self.proc.measure(window_s)
+        end = time.monotonic()
+        self.feed_conn.send("stop")
+        sent: list[tuple[str, float, float]] = self.feed_conn.recv()
+        time.sleep(0.5)  # the ticks that plan on the window's last messages
+        with self._lock:
+            statuses, self.recording = list(self.statuses), False
+        seen = self.setpoints()
+        arrival = dict(zip(seen[:, 0].astype(int).tolist(), seen[:, 1].tolist(), strict=True))
+        out: dict[str, Any] = {
+            "cpu_pct": cpu,
+            "rss_mb": rss_mb,
+            "states": {s["state"] for s in statuses},
+            "rejected": (statuses[-1]["rejected_reports"], statuses[-1]["last_error"]),
+        }
+        for typename in names:
+            source = DAEMON_TOPICS[typename][1]
+            # the stamp each tick planned on (the status's stamp minus the source's age), in
+            # tick order, with the number of that tick's setpoint
+            planned = [
+                (s["stamp"] - s["sources"][source]["age"], s["setpoints_sent"])
+                for s in statuses
+                if source in s["sources"]
+            ]
+            stamps = np.array([p[0] for p in planned]).reshape(-1)
+            latencies: list[float] = []
+            published = 0
+            for name, stamp, t_pub in sent:
+                if name != typename or not start <= t_pub <= end:
+                    continue
+                published += 1
+                hit = np.flatnonzero(np.abs(stamps - stamp) < 1e-3)
+                if hit.shape[0] and planned[int(hit[0])][1] in arrival:
+                    latencies.append(arrival[planned[int(hit[0])][1]] - t_pub)
+            out[typename] = (latencies, published)
+        return out
+
+    def close(self) -> None:
+        """Stop everything."""
+        self.daemon.terminate()
+        self.daemon.wait(15.0)
+        self.stop.set()
+        self.feeder.join(10.0)
+        self.sniffer.join(10.0)
+        self.sitl.stop()
+        self.session.close()
+
+
+def daemon_table(window_s: float) -> bool:
+    """The whole path, in two daemon runs as benchmarks/loop.py measures it: the daemon's CPU per
+    feed over the no-feed baseline (status at 10 Hz), then each feed's report-to-setpoint
+    latency (status at every tick); whether every feed met the CPU target."""
+    phases: list[tuple[str, list[str]]] = [("none", [])]
+    phases += [(name, [typename]) for name, typename, _, _ in FEEDS]
+    phases.append(("all three at once", [t for _, t, _, _ in FEEDS]))
+    runs: list[list[dict[str, Any]]] = []
+    with tempfile.TemporaryDirectory(prefix="apf-ros2-") as tmp:
+        for status_hz in (10.0, 1000.0):
+            run = DaemonRun(Path(tmp), status_hz)
+            try:
+                run.fly()
+                runs.append([run.window(names, window_s) for _, names in phases])
+            finally:
+                run.close()
+    cpu_run, latency_run = runs
+    base = cpu_run[0]["cpu_pct"]
+    print(
+        f"the daemon (`apf-companion run`, {CONTROL_HZ:g} Hz, flying; windows of {window_s:g} s; "
+        "CPU: 100 % = one core, status at 10 Hz; latency: publication to the arrival at the stub "
+        "of the first setpoint planned with the message, status at every tick)"
+    )
+    print(
+        f"{'feed':28s} {'daemon CPU':>10s} {'feed CPU':>9s} {'planned':>9s} "
+        f"{'p50':>8s} {'p99':>8s} {'max':>8s}  states"
+    )
+    ok = True
+    for (name, names), c, r in zip(phases, cpu_run, latency_run, strict=True):
+        lat = [x for t in names for x in r[t][0]]
+        published = sum(r[t][1] for t in names)
+        feed = c["cpu_pct"] - base
+        if len(names) == 1:
+            ok &= feed < 10.0
+        cols = (
+            f"{np.percentile(lat, 50) * 1e3:6.1f}ms {np.percentile(lat, 99) * 1e3:6.1f}ms "
+            f"{max(lat) * 1e3:6.1f}ms"
+            if lat
+            else f"{'-':>8s} {'-':>8s} {'-':>8s}"
+        )
+        planned = f"{len(lat)}/{published}" if names else "-"
+        states = ",".join(sorted(c["states"] | r["states"]))
+        print(
+            f"{name:28s} {c['cpu_pct']:9.1f}% {feed if names else 0.0:8.1f}% {planned:>9s} "
+            f"{cols}  {states}"
+        )
+    print(f"daemon RSS at the end: {cpu_run[-1]['rss_mb']:.0f} MB")
+    for label, run_results in (("CPU", cpu_run), ("latency", latency_run)):
+        rejected, last_error = run_results[-1]["rejected"]
+        print(f"rejected messages ({label} run): {rejected}, last error: {last_error}")
+    return ok
+
+
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="feed time played, s")
+    parser.add_argument(
+        "--daemon", action="store_true", help="the whole path: the daemon over Zenoh instead"
+    )
+    parser.add_argument("--window", type=float, default=8.0, help="--daemon: window per feed, s")
     args = parser.parse_args()
+    if args.daemon:
+        return 0 if daemon_table(args.window) else 1
     rng = np.random.default_rng(1)
     ok = True
     print(f"{'feed':28s} {'rate':>6s} {'CPU/msg':>9s} {'core':>7s} {'p50':>8s} {'p99':>8s}")
