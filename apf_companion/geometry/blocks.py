@@ -59,8 +59,10 @@ class _Block:
         # The square [lo, hi] (x, y) whose every obstacle surface point is listed here.
         self.lo_x, self.lo_y, self.hi_x, self.hi_y = lo_x, lo_y, hi_x, hi_y
         planar = rows[:, _W] == 0
-        self.planar = _Table(rows[planar], 2) if planar.any() else None
-        self.spatial = _Table(rows[~planar], 3) if not planar.all() else None
+        some, every = bool(planar.any()), bool(planar.all())
+        # one kind only (a cloud's 3-D points, a 2-D map): its table from the rows, no copy
+        self.planar = None if not some else _Table(rows if every else rows[planar], 2)
+        self.spatial = None if every else _Table(rows if not some else rows[~planar], 3)
         self.pids = pids
         # The 2-D table of every element, made on the first 2-D query (the daemon's are 3-D).
         self._rows = rows
