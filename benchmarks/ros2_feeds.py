@@ -362,15 +362,23 @@ class DaemonRun:
             ]
             stamps = np.array([p[0] for p in planned]).reshape(-1)
             latencies: list[float] = []
-            published = 0
+            published = early = 0
             for name, stamp, t_pub in sent:
                 if name != typename or not start <= t_pub <= end:
                     continue
                 published += 1
-                hit = np.flatnonzero(np.abs(stamps - stamp) < 1e-3)
-                if hit.shape[0] and planned[int(hit[0])][1] in arrival:
-                    latencies.append(arrival[planned[int(hit[0])][1]] - t_pub)
+                # the first tick that planned on it (by setpoint number, whatever order the
+                # statuses came in)
+                ticks = [planned[int(k)][1] for k in np.flatnonzero(np.abs(stamps - stamp) < 1e-3)]
+                if ticks and min(ticks) in arrival:
+                    latency = arrival[min(ticks)] - t_pub
+                    if latency < 0:
+                        early += 1  # a setpoint before its message: a mismatch, not a latency
+                    else:
+                        latencies.append(latency)
             out[typename] = (latencies, published)
+            if early:
+                print(f"{typename}: {early} messages matched a setpoint sent before them")
         return out
 
     def close(self) -> None:
