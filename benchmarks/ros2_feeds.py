@@ -23,7 +23,10 @@ setpoint has its status: a message's report-to-setpoint latency is the arrival a
 the setpoint of the first tick whose status holds it (the status's stamp minus the source's age
 is the message's header.stamp), minus its publication (CLOCK_MONOTONIC, shared by the
 processes). A message superseded before a tick planned on it (a 40 Hz scan against a 20 Hz
-loop: latest wins) has no such setpoint and is counted apart.
+loop: latest wins) has no such setpoint and is counted apart. Each status's setpoint is checked
+against the relayed one of its number. The feeds' walls, floor and ceiling move with the
+vehicle (its sensors face aft), and they do bend its flight: the table gives how far north it
+was at the start and the end of each latency window, and the ticks that sent no setpoint.
 
     .venv/bin/python benchmarks/ros2_feeds.py [--seconds S] [--daemon [--window S]]
 """
@@ -231,6 +234,30 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
             conn.send(sent)
 
 
+def _arrivals(statuses: list[dict[str, Any]], seen: np.ndarray) -> tuple[list[float | None], int]:
+    """For each status, the arrival at the stub of its tick's setpoint: the relayed setpoint of
+    its number (``setpoints_sent``), checked against the status's own ``setpoint`` (within
+    1 mm, float32 on the wire); else the one nearest that number that matches (counted), else
+    None. Also how many were found at another number."""
+    numbers = seen[:, 0].astype(int)
+    remapped = 0
+    out: list[float | None] = []
+    for status in statuses:
+        setpoint = status["setpoint"]
+        if setpoint is None:
+            out.append(None)
+            continue
+        near = np.abs(numbers - status["setpoints_sent"]) <= 60
+        same = near & (np.abs(seen[:, 2:5] - np.asarray(setpoint)) < 1e-3).all(axis=1)
+        if not same.any():
+            out.append(None)
+            continue
+        k = int(np.flatnonzero(same)[np.argmin(np.abs(numbers[same] - status["setpoints_sent"]))])
+        remapped += int(numbers[k] != status["setpoints_sent"])
+        out.append(float(seen[k, 1]))
+    return out, remapped
+
+
 class DaemonRun:
     """The router, the stub behind loop.py's sniffer, the publisher and the daemon, for one run:
     the daemon reads the three topics and flies north at CONTROL_HZ, its status at
@@ -344,21 +371,24 @@ class DaemonRun:
         with self._lock:
             statuses, self.recording = list(self.statuses), False
         seen = self.setpoints()
-        arrival = dict(zip(seen[:, 0].astype(int).tolist(), seen[:, 1].tolist(), strict=True))
+        arrival, remapped = _arrivals(statuses, seen)
         out: dict[str, Any] = {
             "cpu_pct": cpu,
             "rss_mb": rss_mb,
             "states": {s["state"] for s in statuses},
             "rejected": (statuses[-1]["rejected_reports"], statuses[-1]["last_error"]),
+            "north_m": (statuses[0]["position"][0], statuses[-1]["position"][0]),
+            "no_setpoint": sum(1 for s in statuses if s["setpoint"] is None),
+            "ticks": len(statuses),
         }
         for typename in names:
             source = DAEMON_TOPICS[typename][1]
             # the stamp each tick planned on (the status's stamp minus the source's age), in
             # tick order, with the number of that tick's setpoint
             planned = [
-                (s["stamp"] - s["sources"][source]["age"], s["setpoints_sent"])
-                for s in statuses
-                if source in s["sources"]
+                (s["stamp"] - s["sources"][source]["age"], arrival[k])
+                for k, s in enumerate(statuses)
+                if source in s["sources"] and arrival[k] is not None
             ]
             stamps = np.array([p[0] for p in planned]).reshape(-1)
             latencies: list[float] = []
@@ -367,16 +397,17 @@ class DaemonRun:
                 if name != typename or not start <= t_pub <= end:
                     continue
                 published += 1
-                # the first tick that planned on it (by setpoint number, whatever order the
-                # statuses came in)
+                # the first tick that planned on it: its setpoint arrived first
                 ticks = [planned[int(k)][1] for k in np.flatnonzero(np.abs(stamps - stamp) < 1e-3)]
-                if ticks and min(ticks) in arrival:
-                    latency = arrival[min(ticks)] - t_pub
+                if ticks:
+                    latency = min(ticks) - t_pub
                     if latency < 0:
                         early += 1  # a setpoint before its message: a mismatch, not a latency
                     else:
                         latencies.append(latency)
             out[typename] = (latencies, published)
+        if remapped:
+            print(f"{remapped} statuses' setpoints were found at another number than theirs")
             if early:
                 print(f"{typename}: {early} messages matched a setpoint sent before them")
         return out
@@ -397,7 +428,10 @@ def daemon_table(window_s: float) -> bool:
     feed over the no-feed baseline (status at 10 Hz), then each feed's report-to-setpoint
     latency (status at every tick); whether every feed met the CPU target."""
     phases: list[tuple[str, list[str]]] = [("none", [])]
-    phases += [(name, [typename]) for name, typename, _, _ in FEEDS]
+    # the cloud last of the three: its floor and ceiling, which follow the vehicle, bend the
+    # flight most (held ticks, a lower and slower vehicle) for a while after it
+    alone = sorted(FEEDS, key=lambda f: f[1] == "sensor_msgs/msg/PointCloud2")
+    phases += [(name, [typename]) for name, typename, _, _ in alone]
     phases.append(("all three at once", [t for _, t, _, _ in FEEDS]))
     runs: list[list[dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="apf-ros2-") as tmp:
@@ -417,7 +451,7 @@ def daemon_table(window_s: float) -> bool:
     )
     print(
         f"{'feed':28s} {'daemon CPU':>10s} {'feed CPU':>9s} {'planned':>9s} "
-        f"{'p50':>8s} {'p99':>8s} {'max':>8s}  states"
+        f"{'p50':>8s} {'p99':>8s} {'max':>8s}  north m  held  states"
     )
     ok = True
     for (name, names), c, r in zip(phases, cpu_run, latency_run, strict=True):
@@ -436,7 +470,8 @@ def daemon_table(window_s: float) -> bool:
         states = ",".join(sorted(c["states"] | r["states"]))
         print(
             f"{name:28s} {c['cpu_pct']:9.1f}% {feed if names else 0.0:8.1f}% {planned:>9s} "
-            f"{cols}  {states}"
+            f"{cols}  {r['north_m'][0]:3.0f}-{r['north_m'][1]:<3.0f} "
+            f"{r['no_setpoint']:2d}/{r['ticks']:<3d} {states}"
         )
     print(f"daemon RSS at the end: {cpu_run[-1]['rss_mb']:.0f} MB")
     for label, run_results in (("CPU", cpu_run), ("latency", latency_run)):
