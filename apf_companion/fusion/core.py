@@ -5,7 +5,8 @@ expired at stamp + ttl), the source policies (``required`` fails closed: the sna
 while such a source is unheard, expired or dead; ``optional`` fails open: its obstacles just
 expire), liveliness (a token that disappears kills its source at once), a short pose history that
 places ``body_frd`` reports where the vehicle was at their stamp, the other vehicles (moving
-spheres), and the counters of what was rejected or dropped. Time is always a parameter.
+spheres), and the counters of what was rejected or dropped. Time is always a parameter. The pose
+history is `fusion.poses`', the placing of ROS 2 messages `fusion.ros2`'s.
 
 Memory is bounded whatever the feeds do: at most ``feeds.max_sources`` sources and as many other
 vehicles, each report bounded by the decoder's limits, a fixed-length pose history.
@@ -14,35 +15,21 @@ vehicles, each report bounded by the decoder's limits, a fixed-length pose histo
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
 
-from apf_companion import frames
-from apf_companion.codec import ros2
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
+from apf_companion.fusion.poses import PoseHistory
+from apf_companion.fusion.ros2 import Ros2Returns
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive, distance_to
-from apf_companion.memory import SensorMemory
 
 PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
-POSE_HISTORY_LEN = 512  # poses kept (about 10 s at 50 Hz)
-POSE_TOLERANCE_S = 0.5  # a body_frd stamp may lie this far outside the pose history, s
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
-# ROS 2 sensor returns are thinned to one a voxel of this size (local NED, m) before they are
-# indexed: a 3-D lidar's 30,000 points a scan lie centimetres apart near the vehicle, and the
-# index's clustering costs per point while the field it builds does not depend on the sampling
-# density (DESIGN.md, ObstacleSet.build). A kept point is a real return, never moved; the points
-# dropped lie within one voxel diagonal (0.17 m) of one that is kept, on the same surface.
-ROS2_VOXEL_M = 0.1
-# A depth image is deprojected at one pixel in ceil(width / DEPTH_COLUMNS) each way (640 x 480:
-# one in 8, 80 x 60 points) before the voxel thinning: neighbouring pixels of a VGA camera lie
-# millimetres apart at a few metres, far below the index's resolution.
-DEPTH_COLUMNS = 80
 
 
 @dataclass(frozen=True)
@@ -116,13 +103,8 @@ class Fusion:
         self._dead_since: dict[str, float] = {}  # sources whose liveliness token disappeared
         self._alive: dict[str, bool] = {}
         self._vehicles: dict[str, _Vehicle] = {}
-        # (t, position, yaw, roll, pitch): ATTITUDE's angles, rad
-        self._poses: deque[tuple[float, np.ndarray, float, float, float]] = deque(
-            maxlen=POSE_HISTORY_LEN
-        )
-        self._mounts: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # ROS 2 source -> (R, t)
-        self._cameras: dict[str, ros2.CameraModel] = {}  # ROS 2 depth source -> its CameraInfo
-        self._memories: dict[str, SensorMemory] = {}  # ROS 2 sources with a memory_s
+        self._poses = PoseHistory()
+        self._ros2 = Ros2Returns(self.limits)
         self._rejected = 0
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
@@ -219,105 +201,28 @@ class Fusion:
         return self.accept(source, report, now, shared)
 
     def ingest_ros2(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
-        """Decode a ROS 2 message of ``entry``'s topic (CDR, as rmw_zenoh carries it), place its
-        points in local NED and make them the report in force for ``entry.source``.
-
-        A ``sensor`` topic is placed with its mount and the vehicle's full attitude and position
-        at the message's stamp; a ``map_enu`` one is turned from ENU into NED. The stamp is
-        ``header.stamp`` (unix time), held to the rules of every report: further ahead than
-        ``feeds.max_future_s`` or older than the source's ttl is rejected (a sender on simulated
-        time: ``stamp: receipt`` takes the time of arrival instead)."""
-        name = entry.source
+        """A ROS 2 message of ``entry``'s topic (CDR, as rmw_zenoh carries it), placed in local
+        NED by `fusion.ros2` (its stamp held to the rules of every report), made the report in
+        force for ``entry.source``, or rejected and counted."""
         try:
-            if len(payload) > self.limits.max_payload_bytes:
-                raise ReportError(
-                    "payload",
-                    f"{len(payload)} bytes, more than {self.limits.max_payload_bytes}",
-                )
-            if entry.type == ros2.IMAGE:
-                camera = self._cameras.get(name)
-                if camera is None:
-                    raise ReportError(
-                        "camera_info", f"no CameraInfo on {entry.camera_info} yet: K unknown"
-                    )
-                stride = max(1, math.ceil(camera.width / DEPTH_COLUMNS))
-                message = ros2.decode_depth_image(payload, camera, stride, self.limits.max_points)
-            else:
-                message = ros2.decode(entry.type, payload, self.limits.max_points)
-            stamp = now if entry.stamp == "receipt" else message.stamp
-            ttl = self.default_ttl_s(name)
-            if stamp > now + self.limits.max_future_s:
-                raise ReportError(
-                    "header.stamp",
-                    f"{stamp - now:.3f} s in the future (limit {self.limits.max_future_s} s): "
-                    "clocks apart?",
-                )
-            if stamp + ttl <= now:
-                raise ReportError(
-                    "header.stamp",
-                    f"stale: {now - stamp:.3f} s old, beyond its ttl of {ttl:g} s (a sender on "
-                    "simulated time? then set stamp: receipt)",
-                )
-            points = self._place(entry, message, stamp)
-            if points.shape[0] and float(np.abs(points).max()) > self.limits.max_coordinate_m:
-                raise ReportError(
-                    "points",
-                    f"a point lies beyond +-{self.limits.max_coordinate_m:g} m of the origin",
-                )
-            cloud = (Primitive("cloud", points, 0.0),) if points.shape[0] else ()
-            self._check_extent(cloud)
+            report = self._ros2.report(
+                entry, payload, now, self.default_ttl_s(entry.source), self._poses
+            )
+            self._check_extent(report.obstacles)
         except ReportError as exc:
-            self.reject(name, exc, now)
+            self.reject(entry.source, exc, now)
             return False
-        return self.accept(name, ObstacleReport("local_ned", stamp, None, cloud), now)
+        return self.accept(entry.source, report, now)
 
     def ros2_camera_info(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
         """Keep the intrinsics of ``entry``'s camera (its CameraInfo topic) for its images; a
         malformed one is rejected and the last good one stays."""
         try:
-            self._cameras[entry.source] = ros2.decode_camera_info(payload)
+            self._ros2.camera_info(entry, payload)
         except ReportError as exc:
             self.reject(entry.source, ReportError(f"camera_info.{exc.path}", exc.reason), now)
             return False
         return True
-
-    def _place(
-        self, entry: Ros2TopicConfig, message: ros2.SensorPoints, stamp: float
-    ) -> np.ndarray:
-        """The entry's points in local NED, without those its crop box and minimum height
-        ignore, and with what its memory still holds."""
-        if entry.frame == "map_enu":
-            return _thin(self._above(entry, frames.enu_to_ned(message.points)), ROS2_VOXEL_M)
-        mount = self._mounts.get(entry.source)
-        if mount is None:
-            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
-            self._mounts[entry.source] = mount
-        position, yaw, roll, pitch = self._pose_at(stamp, f"{entry.topic} message")
-        body = frames.apply(message.points, *mount)
-        if entry.crop_box is not None:
-            flu = body @ frames.FLU_TO_FRD  # FRD -> FLU (the matrix is its own inverse)
-            low, high = (np.asarray(c) for c in entry.crop_box)
-            body = body[~((flu >= low) & (flu <= high)).all(axis=1)]
-        placed = self._above(entry, frames.frd_to_ned(body, position, roll, pitch, yaw))
-        placed = _thin(placed, ROS2_VOXEL_M)
-        if entry.memory_s is None:
-            return placed
-        memory = self._memories.get(entry.source)
-        if memory is None:
-            memory = SensorMemory(entry.memory_s, self.limits.max_points)
-            self._memories[entry.source] = memory
-        attitude = frames.rpy_matrix(roll, pitch, yaw)
-        rotation = attitude @ mount[0]  # the sensor's frame -> local NED
-        origin = position + attitude @ mount[1]
-        remembered = memory.update(placed, stamp, message.view, rotation, origin)
-        return _thin(remembered, ROS2_VOXEL_M)
-
-    @staticmethod
-    def _above(entry: Ros2TopicConfig, points: np.ndarray) -> np.ndarray:
-        """``points`` without those below the entry's minimum height (the ground)."""
-        if entry.min_height_m is None:
-            return points
-        return points[-points[:, 2] >= entry.min_height_m]
 
     @property
     def rejected_reports(self) -> int:
@@ -344,17 +249,8 @@ class Fusion:
         pitch_rad: float = 0.0,
     ) -> None:
         """The vehicle's local NED position and attitude (ATTITUDE's 3-2-1 Euler angles of body
-        FRD about NED) at ``t`` (unix s), in time order."""
-        pos = np.asarray(position, dtype=np.float64).reshape(-1)
-        if pos.shape[0] == 2:
-            pos = np.append(pos, 0.0)
-        if self._poses and t < self._poses[-1][0]:
-            return  # out of order: the history stays sorted
-        if self._poses and t == self._poses[-1][0]:
-            # the same vehicle sample seen again on the next tick: keep one entry per stamp,
-            # so the bounded history covers time rather than repeats
-            self._poses.pop()
-        self._poses.append((t, pos[:3].copy(), float(yaw_rad), float(roll_rad), float(pitch_rad)))
+        FRD about NED) at ``t`` (unix s), in time order (`PoseHistory.record`)."""
+        self._poses.record(t, position, yaw_rad, roll_rad, pitch_rad)
 
     def other_vehicle(self, vid: str, position: np.ndarray, stamp: float) -> None:
         """Another vehicle at ``position`` (our local NED) at ``stamp``: a sphere of
@@ -495,7 +391,7 @@ class Fusion:
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
         """The vehicle's position and yaw at ``stamp`` from the pose history (ReportError when
         the history does not reach it): where a sensor reading of that time was taken."""
-        position, yaw, _, _ = self._pose_at(stamp, "proximity reading")
+        position, yaw, _, _ = self._poses.at(stamp, "proximity reading")
         return position, yaw
 
     # --- internals ----------------------------------------------------------------------------
@@ -570,47 +466,6 @@ class Fusion:
             return False, None
         return True, "; ".join(reasons)
 
-    def _pose_at(
-        self, stamp: float, what: str = "body_frd report"
-    ) -> tuple[np.ndarray, float, float, float]:
-        """Position, yaw, roll and pitch at ``stamp``, interpolated; the nearest end within
-        POSE_TOLERANCE_S."""
-        if not self._poses:
-            raise ReportError("frame", f"{what} but no vehicle pose is known yet")
-        first_t, first_p, first_y, first_r, first_q = self._poses[0]
-        last_t, last_p, last_y, last_r, last_q = self._poses[-1]
-        if stamp <= first_t:
-            if first_t - stamp > POSE_TOLERANCE_S:
-                raise ReportError(
-                    "stamp", f"{what} {first_t - stamp:.2f} s older than the pose history"
-                )
-            return first_p, first_y, first_r, first_q
-        if stamp >= last_t:
-            if stamp - last_t > POSE_TOLERANCE_S:
-                raise ReportError(
-                    "stamp", f"{what} {stamp - last_t:.2f} s newer than the last pose"
-                )
-            return last_p, last_y, last_r, last_q
-        # the history is short and sorted: bisect on the times
-        times = [p[0] for p in self._poses]
-        lo, hi = 0, len(times) - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if times[mid] <= stamp:
-                lo = mid
-            else:
-                hi = mid
-        t0, p0, y0, r0, q0 = self._poses[lo]
-        t1, p1, y1, r1, q1 = self._poses[hi]
-        w = 0.0 if t1 == t0 else (stamp - t0) / (t1 - t0)
-        # each angle along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
-        return (
-            p0 + w * (p1 - p0),
-            y0 + w * _arc(y0, y1),
-            r0 + w * _arc(r0, r1),
-            q0 + w * _arc(q0, q1),
-        )
-
     def _check_extent(self, primitives: tuple[Primitive, ...]) -> None:
         """ReportError naming the first primitive whose surface lies beyond what the obstacle
         index holds (a body-frame report placed with a pose far out, or a grid too fine for
@@ -626,7 +481,7 @@ class Fusion:
 
     def _to_local(self, primitives: tuple[Primitive, ...], stamp: float) -> tuple[Primitive, ...]:
         """body_frd (x forward, y right, z down) -> local NED with the pose at ``stamp``."""
-        position, yaw, _, _ = self._pose_at(stamp)
+        position, yaw, _, _ = self._poses.at(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         out = []
         for p in primitives:
@@ -649,43 +504,6 @@ def _same_primitives(a: tuple[Primitive, ...], b: tuple[Primitive, ...]) -> bool
         and x.points.tobytes() == y.points.tobytes()
         for x, y in zip(a, b, strict=True)
     )
-
-
-def _thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """The first point of ``points`` in each voxel of size ``voxel_m``, in their order."""
-    n = points.shape[0]
-    if n < 2:
-        return points
-    cells = np.floor(points / voxel_m).astype(np.int64)
-    lows = [int(cells[:, k].min()) for k in range(3)]  # a column at a time: ten times faster
-    spans = [int(cells[:, k].max()) - lows[k] + 1 for k in range(3)]  # Python ints: no wrap
-    index_bits = (n - 1).bit_length()
-    if (spans[0] * spans[1] * spans[2] - 1).bit_length() + index_bits > 63:
-        _, first = np.unique(cells, axis=0, return_index=True)
-    else:
-        # One integer a voxel (exact), with the point's index in its low bits: one plain sort
-        # (several times cheaper than np.unique's stable argsort) puts each voxel's points
-        # together, its first point at the head.
-        key = (cells[:, 0] - lows[0]) * spans[1] + (cells[:, 1] - lows[1])
-        key *= spans[2]
-        key += cells[:, 2] - lows[2]
-        key <<= index_bits
-        key |= np.arange(n)
-        key.sort()
-        voxel = key >> index_bits
-        head = np.empty(n, dtype=bool)
-        head[0] = True
-        np.not_equal(voxel[1:], voxel[:-1], out=head[1:])
-        first = key[head] & ((1 << index_bits) - 1)
-    if first.shape[0] == n:
-        return points
-    first.sort()
-    return points[first]
-
-
-def _arc(a: float, b: float) -> float:
-    """b - a wrapped to (-pi, pi]: the shorter way round."""
-    return math.atan2(math.sin(b - a), math.cos(b - a))
 
 
 def _extent_m(points: np.ndarray, radius: float) -> float:
