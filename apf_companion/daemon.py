@@ -21,6 +21,7 @@ import numpy as np
 
 from apf_companion import proximity_in, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
+from apf_companion.codec.reports import JSON_ENCODINGS, nearest_bound
 from apf_companion.config import Config
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
@@ -83,6 +84,8 @@ PROXIMITY_RATES_HZ = {
     330: 10.0,  # OBSTACLE_DISTANCE (PX4's CollisionPrevention map)
 }
 _HOLD_STATES = ("holding", "idle", "reached")
+# A report brings an obstacle closer when it is nearer than the picture's nearest by this much.
+CLOSER_M = 0.01
 
 
 class Clock(Protocol):
@@ -166,6 +169,7 @@ class Counters:
     ticks: int = 0
     replans: int = 0  # extra ticks for a report that brought an obstacle closer (<= 1 a period)
     dropped_ticks: int = 0  # periods missed because a tick overran
+    wakes: int = 0  # times the Zenoh link woke the loop between ticks
     setpoints_sent: int = 0
     obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
     rejected_goals: int = 0
@@ -222,6 +226,9 @@ class Daemon:
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
         # (obstacles, position) -> their nearest there: reports come faster than positions
         self._nearest_cache: tuple[ObstacleSet, tuple[float, ...], float] | None = None
+        # (position, nearest) of the last tick, for `_urgent` on Zenoh's threads (replaced whole,
+        # never changed in place); None: no position yet, every report wakes the loop
+        self._screen: tuple[tuple[float, ...], float] | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
 
     @property
@@ -249,6 +256,7 @@ class Daemon:
             ) as zenoh_link,
         ):
             self._mav, self._zenoh = mav, zenoh_link
+            zenoh_link.urgent = self._urgent
             self._started_m = self.clock.monotonic()
             self._load_mission()
             rates = dict(TELEMETRY_RATES_HZ)
@@ -273,11 +281,14 @@ class Daemon:
         return 0
 
     def _loop(self) -> None:
-        """Ticks at the control rate; between two, what Zenoh delivers is fused as it comes
-        (decoded, no snapshot: the next tick builds one, once however many reports came), and
-        the first report of the period that brings an obstacle closer is answered at once by
-        an extra tick. So a period costs at most two snapshot builds and two planner runs
-        whatever the report rate; later closer reports of the period wait for its tick."""
+        """Ticks at the control rate; between two, the loop wakes only for what may need an
+        answer at once (a report that `_urgent` cannot clear, another vehicle, a goal, a ROS 2
+        message, a liveliness change): what Zenoh delivered is then fused (decoded, no
+        snapshot: the next tick builds one, once however many reports came), and the first
+        report of the period that brings an obstacle closer is answered at once by an extra
+        tick. Reports `_urgent` clears wait in the link for the next tick. So a period costs at
+        most two snapshot builds and two planner runs whatever the report rate; later closer
+        reports of the period wait for its tick."""
         assert self._zenoh is not None
         period_s = 1.0 / self.config.control.rate_hz
         deadline = self.clock.monotonic()
@@ -294,7 +305,10 @@ class Daemon:
                 remaining = deadline - self.clock.monotonic()
                 if remaining <= 0:
                     break
-                if self._zenoh.wakeup.wait(remaining) and self._ingest(judge=not replanned):
+                if not self._zenoh.wakeup.wait(remaining):
+                    continue
+                self.counters.wakes += 1
+                if self._ingest(judge=not replanned):
                     # A report brought an obstacle closer: answer it now, not at the next tick.
                     replanned = True
                     self.counters.replans += 1
@@ -395,8 +409,29 @@ class Daemon:
         self._send_proximity(vs, now_m, now_w)
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
+        self._update_screen()
         if self._on_tick is not None:
             self._on_tick(self, decision)
+
+    def _update_screen(self) -> None:
+        """Where the vehicle was at this tick and the nearest obstacle of the picture it planned
+        on there: what `_urgent` measures arriving reports against until the next tick."""
+        here = None if self.last_input is None else self.last_input.position
+        if here is None:
+            self._screen = None
+            return
+        self._screen = (tuple(here.tolist()), self._nearest_at(here))
+
+    def _urgent(self, encoding: str, payload: bytes) -> bool:
+        """On Zenoh's threads, for a small report as it arrives: False when it surely brings no
+        obstacle closer than the last tick's nearest (`nearest_bound` of it is no nearer), so
+        it can wait for the next tick without waking the loop; True otherwise (the loop then
+        judges it exactly, in `_ingest`). Reads only `_screen`, which the loop replaces whole."""
+        screen = self._screen
+        if screen is None or encoding.split(";", 1)[0].strip().lower() not in JSON_ENCODINGS:
+            return True
+        position, nearest = screen
+        return nearest_bound(payload, position) < nearest - CLOSER_M
 
     def _send_proximity(self, vs: VehicleState, now_m: float, now_w: float) -> None:
         """OBSTACLE_DISTANCE at proximity.to_autopilot_hz from the fused picture without what the
@@ -550,7 +585,7 @@ class Daemon:
             [self.fusion.nearest_report(name, here) for name in changed]
             + [self.fusion.nearest_vehicle(s.vehicle_id, here) for s in inbound.states]
         )
-        return new < self._nearest_at(here) - 0.01
+        return new < self._nearest_at(here) - CLOSER_M
 
     def _nearest_at(self, position: np.ndarray) -> float:
         """The nearest obstacle surface to ``position`` in the picture the last tick planned on

@@ -14,6 +14,7 @@ Every malformed input is rejected whole with a `ReportError` whose path names th
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -286,3 +287,88 @@ def _decode_cloud(
         far = float(pts[first][np.argmax(np.abs(pts[first]))])
         raise ReportError(f"points[{first}]", beyond_limit(far, limit))
     return ObstacleReport(frame, stamp, ttl, (Primitive("cloud", pts.astype(np.float64), 0.0),))
+
+
+# How many vertices a report may hold for `nearest_bound` to look at it (in Python floats);
+# a larger one is "cannot tell" and goes the full way.
+BOUND_MAX_VERTICES = 256
+_BOUND_VERTICES = {"point": ("p",), "sphere": ("c",), "segment": ("a", "b")}
+_BOUND_SLACK_M = 1e-6  # below the exact distance by more than the exact one's rounding
+
+
+def nearest_bound(payload: bytes, position: Sequence[float]) -> float:
+    """A lower bound on the signed surface distance from ``position`` (local NED, 3 values) to
+    every obstacle of the JSON report ``payload``, without validating it: inf for a report with
+    no obstacles, -inf when it cannot tell cheaply (not a JSON object of a report's shape, frame
+    ``body_frd``, anything malformed, more than BOUND_MAX_VERTICES vertices; the full decoder
+    then says what is wrong). Each primitive counts as the box around its vertices, inflated by
+    its radius, which holds all of its surface: a polygon's box is taken in the horizontal plane
+    and, if it contains ``position``, the bound is -inf (inside a polygon is negative)."""
+    try:
+        obj = _DECODER.decode(payload.decode("utf-8"))
+    except (ValueError, RecursionError):  # ReportError is a ValueError: a NaN or inf constant
+        return -math.inf
+    if type(obj) is not dict or obj.get("frame", "local_ned") != "local_ned":
+        return -math.inf
+    items = obj.get("obstacles")
+    if type(items) is not list:
+        return -math.inf
+    q = [float(v) for v in position]
+    best = math.inf
+    vertices = 0
+    for item in items:
+        if type(item) is not dict:
+            return -math.inf
+        kind = item.get("type")
+        keys = _BOUND_VERTICES.get(kind) if type(kind) is str else None
+        points: Any
+        if keys is not None:
+            points = [item.get(key) for key in keys]
+        elif kind in ("polyline", "polygon", "cloud"):
+            points = item.get("points")
+            if type(points) is not list or not points:
+                return -math.inf
+        else:
+            return -math.inf
+        vertices += len(points)
+        if vertices > BOUND_MAX_VERTICES:
+            return -math.inf
+        radius = item.get("r", 0.0)
+        if type(radius) not in (float, int) or not radius >= 0.0:
+            return -math.inf
+        bound = _box_distance(points, q, 2 if kind == "polygon" else 3)
+        if bound is None or (kind == "polygon" and bound <= 0.0):
+            return -math.inf
+        bound -= radius
+        if bound < best:
+            best = bound
+    return best - _BOUND_SLACK_M if best != math.inf else best
+
+
+def _box_distance(points: list[Any], q: list[float], max_dim: int) -> float | None:
+    """Distance from ``q`` to the box around ``points`` (all of 2 or all of 3 finite numbers)
+    in their dimension, at most ``max_dim``; None if they are not such points."""
+    first = points[0]
+    if type(first) is not list or len(first) not in (2, 3):
+        return None
+    dim = len(first)
+    low = [math.inf] * dim
+    high = [-math.inf] * dim
+    for point in points:
+        if type(point) is not list or len(point) != dim:
+            return None
+        for i, v in enumerate(point):
+            if type(v) is not float and type(v) is not int:
+                return None
+            if v < low[i]:
+                low[i] = v
+            if v > high[i]:
+                high[i] = v
+    d2 = 0.0
+    for i in range(min(dim, max_dim)):
+        lo, hi, x = float(low[i]), float(high[i]), q[i]
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return None
+        gap = lo - x if x < lo else x - hi if x > hi else 0.0
+        d2 += gap * gap
+    return math.sqrt(d2)

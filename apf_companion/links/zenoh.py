@@ -1,8 +1,11 @@
 """The Zenoh edge of the service: one session, the feeds in, status and state out (CONTRACT 3, 4).
 
 `ZenohLink` owns the session and everything declared on it. It decodes nothing: subscriber
-callbacks copy each sample's bytes into bounded buffers and set `wakeup`; the control loop calls
-`drain()` and hands the raw reports to `codec.reports` and `fusion` on its own thread.
+callbacks keep each sample in bounded buffers and set `wakeup`; the control loop calls `drain()`
+and hands the raw reports to `codec.reports` and `fusion` on its own thread. An obstacle report
+wakes the loop only when the owner's `urgent` hook (if set) says it must be seen at once; the
+others wait in the buffers for the loop's next `drain()`, so a flood of reports that change
+nothing urgent costs no thread switch per report.
 
 ROS 2 topics (``ros2.topics``) are read as rmw_zenoh puts them on Zenoh: the data key
 ``<domain_id>/<topic without its leading slash>/<DDS type>/<type hash>`` (rmw_zenoh's
@@ -16,7 +19,9 @@ The traps of zenoh-python 1.x, and how this module keeps out of each:
 - *A slow callback, or a channel nobody drains, stalls every other subscription of the session*:
   callbacks run on Zenoh's own threads and a FIFO channel that fills blocks them. Here every
   callback is O(1) (one dict store of the sample under a lock, set an event; the bytes are copied
-  in `drain()`, only for the samples that are still the latest) and every buffer is
+  in `drain()`, only for the samples that are still the latest), except the `urgent` hook on a
+  small report (at most URGENT_MAX_BYTES, copied at once and looked at without the lock), and
+  every buffer is
   latest-wins or a bounded deque that drops its oldest entry, so nothing ever waits on the
   control loop. Drops are counted and returned by `drain()`.
 - *A session that is never closed keeps the interpreter from exiting* (its threads hold the
@@ -54,6 +59,9 @@ _DEFAULT = ZenohConfig()
 _PUT = zenoh.SampleKind.PUT
 MAX_GOALS = 16  # pending goal commands kept, oldest dropped first
 MAX_LIVELINESS = 256  # pending liveliness changes kept, oldest dropped first
+# Reports up to this size are shown to the `urgent` hook on arrival; a larger one always wakes
+# the loop (judging it on Zenoh's thread would hold up every other subscription).
+URGENT_MAX_BYTES = 4096
 
 
 @dataclass(frozen=True)
@@ -175,11 +183,15 @@ class ZenohLink:
     ) -> None:
         self.prefix = config.prefix
         self.vehicle_id = vehicle_id
-        self.wakeup = threading.Event()  # set by every callback: the control loop may replan now
+        self.wakeup = threading.Event()  # set by the callbacks: the control loop may replan now
+        # (encoding, payload) of a small obstacle report -> whether it must wake the control loop
+        # (it may bring an obstacle closer); called on Zenoh's threads. None: every report wakes.
+        self.urgent: Callable[[str, bytes], bool] | None = None
         self._clock = clock
         self._max_sources = max_sources
         self._lock = threading.Lock()
-        self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float]] = {}
+        # (shared, source) -> the latest sample, its receipt time and its bytes if already copied
+        self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float, bytes | None]] = {}
         self._ros2_config = ros2 or Ros2Config()
         self._ros2: dict[tuple[int, bool], tuple[zenoh.Sample, float]] = {}
         self._goals: deque[RawGoal] = deque()
@@ -255,14 +267,21 @@ class ZenohLink:
         # keep the sample itself: its bytes are copied in drain(), only for the latest per
         # source, so a flood costs a dict store per sample and not a payload copy
         received_at = self._clock()
+        payload: bytes | None = None
+        wake = True
+        urgent = self.urgent
+        if urgent is not None and len(sample.payload) <= URGENT_MAX_BYTES:
+            payload = sample.payload.to_bytes()
+            wake = urgent(str(sample.encoding), payload)
         with self._lock:
             if where in self._reports:
                 self._count("reports_superseded")
             elif len(self._reports) >= self._max_sources:
                 self._count("reports_sources")
                 return
-            self._reports[where] = (sample, received_at)
-        self._wake()
+            self._reports[where] = (sample, received_at, payload)
+        if wake:
+            self._wake()
 
     def _ros2_callback(self, index: int, camera_info: bool) -> Callable[[zenoh.Sample], None]:
         where = (index, camera_info)
@@ -347,14 +366,14 @@ class ZenohLink:
             self._liveliness.clear()
             self._dropped.clear()
         reports = []
-        for (shared, source), (sample, received_at) in pending.items():
+        for (shared, source), (sample, received_at, payload) in pending.items():
             attachment = sample.attachment
             reports.append(
                 RawReport(
                     source,
                     shared,
                     str(sample.encoding),
-                    sample.payload.to_bytes(),
+                    sample.payload.to_bytes() if payload is None else payload,
                     attachment.to_bytes() if attachment is not None else None,
                     received_at,
                 )

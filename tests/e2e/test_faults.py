@@ -405,7 +405,9 @@ def feed_reports(r: Rig, mode: str, rate_hz: float, seconds: float, at: list[flo
 
 def test_a_flood_of_reports_costs_one_snapshot_and_one_replan_per_period(tmp_path: Path) -> None:
     """Hovering at the goal: a flood of reports from 10 sources far away, each one a change,
-    builds the obstacle snapshot at most once per tick and replans nothing; a flood of one
+    builds the obstacle snapshot at most once per tick, replans nothing and wakes the loop
+    between ticks at most about once a period (the Zenoh link tells such reports apart as they
+    arrive; they wait for the tick); a flood of one
     source whose obstacle comes closer with every report is answered by immediate replans, at
     most one per control period, each with its one snapshot build. Counted by the daemon's and
     the fusion's counters, not by timing."""
@@ -420,23 +422,28 @@ def test_a_flood_of_reports_costs_one_snapshot_and_one_replan_per_period(tmp_pat
         def counts() -> tuple[int, int, int]:
             return daemon.counters.ticks, daemon.counters.replans, daemon.fusion.builds
 
+        wakes0 = daemon.counters.wakes
         ticks0, replans0, builds0 = counts()
         far_sent = feed_reports(r, "far", 1000.0, 2.0, [3.0, 0.0])
         r.wait_status(lambda s: "far9" in s["sources"], "the far feed")
         ticks1, replans1, builds1 = counts()
+        far_wakes = daemon.counters.wakes - wakes0
         # 250 reports/s over 6 m in 2 s: each report 12 mm closer than the one before
         closer_sent = feed_reports(r, "closer", 250.0, 2.0, [3.0, 0.0])
         r.wait_status(lambda s: "closer0" in s["sources"], "the closer feed")
         ticks2, replans2, builds2 = counts()
     print(
         f"far: {far_sent} reports, {ticks1 - ticks0} ticks, {replans1 - replans0} replans, "
-        f"{builds1 - builds0} builds; closer: {closer_sent} reports, {ticks2 - ticks1} ticks, "
+        f"{builds1 - builds0} builds, {far_wakes} wakes; closer: {closer_sent} reports, "
+        f"{ticks2 - ticks1} ticks, "
         f"{replans2 - replans1} replans, {builds2 - builds1} builds"
     )
     far_ticks = ticks1 - ticks0
     assert far_sent > 10 * far_ticks  # a flood: many reports per period
     assert replans1 == replans0
     assert builds1 - builds0 <= far_ticks + 1  # + 1: a tick may be between its build and count
+    # the feed's sources each wake it once or so (new liveliness, first report): not per report
+    assert far_wakes <= far_ticks + 20
     closer_ticks, closer_replans = ticks2 - ticks1, replans2 - replans1
     periods = closer_ticks - closer_replans
     assert closer_sent > 5 * periods

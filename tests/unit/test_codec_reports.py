@@ -17,10 +17,11 @@ from apf_companion.codec.reports import (
     decode_report,
     encode_cloud,
     encode_report,
+    nearest_bound,
 )
 from apf_companion.config import FeedsConfig
 from apf_companion.errors import ReportError
-from apf_companion.geometry import Primitive
+from apf_companion.geometry import Primitive, distance_to
 
 NOW = 1_765_500_000.0
 LIMITS = ReportLimits()
@@ -411,3 +412,83 @@ class TestProperties:
         payload = encode_report([Primitive("cloud", pts)])
         report = decode_report(payload, JSON, None, NOW, LIMITS)
         np.testing.assert_array_equal(report.obstacles[0].points, pts)
+
+
+coordinate = st.floats(-100.0, 100.0, allow_nan=False)
+vertex2 = st.lists(coordinate, min_size=2, max_size=2)
+vertex3 = st.lists(coordinate, min_size=3, max_size=3)
+
+
+@st.composite
+def primitives(draw: st.DrawFn) -> Primitive:
+    """A valid primitive of any kind, 2-D or 3-D (a polygon 2-D), radius where allowed."""
+    kind = draw(st.sampled_from(["point", "sphere", "segment", "polyline", "polygon", "cloud"]))
+    vertex = vertex2 if kind == "polygon" else draw(st.sampled_from([vertex2, vertex3]))
+    count = {"point": 1, "sphere": 1, "segment": 2}.get(kind)
+    if count is None:
+        count = draw(st.integers(3 if kind == "polygon" else 2 if kind == "polyline" else 1, 8))
+    pts = np.array(draw(st.lists(vertex, min_size=count, max_size=count)))
+    radius = 0.0
+    if kind == "sphere":
+        radius = draw(st.floats(0.01, 5.0))
+    elif kind in ("point", "segment", "polyline"):
+        radius = draw(st.sampled_from([0.0, 0.5, 2.0]))
+    return Primitive(kind, pts, radius)
+
+
+class TestNearestBound:
+    """`nearest_bound`: never above the exact distance of what the report decodes to."""
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.lists(primitives(), max_size=5), vertex3)
+    def test_bound_is_below_the_exact_distance(
+        self, prims: list[Primitive], position: list[float]
+    ) -> None:
+        """For every valid local report, the bound is at most the exact signed distance."""
+        payload = encode_report(prims, stamp=NOW)
+        exact = distance_to(
+            decode_report(payload, JSON, None, NOW, LIMITS).obstacles, np.array(position)
+        )
+        bound = nearest_bound(payload, position)
+        assert bound <= exact
+        if not prims:
+            assert bound == math.inf
+
+    @settings(max_examples=300, deadline=None)
+    @given(report_obj, vertex3)
+    def test_random_report_shapes_never_raise(
+        self, obj: dict[str, Any], position: list[float]
+    ) -> None:
+        """Random report-shaped JSON gives a bound, never an exception; a decodable local one
+        a bound at most its exact distance."""
+        payload = json_dump(obj)
+        bound = nearest_bound(payload, position)
+        try:
+            report = decode_report(payload, JSON, None, NOW, LIMITS)
+        except ReportError:
+            return
+        if report.frame == "local_ned":
+            assert bound <= distance_to(report.obstacles, np.array(position))
+
+    def test_a_sphere_is_bounded_tightly(self) -> None:
+        """A sphere's bound is its exact distance (less the rounding slack)."""
+        payload = json.dumps({"obstacles": [{"type": "sphere", "c": [3, 4, 0], "r": 1}]}).encode()
+        assert nearest_bound(payload, [0.0, 0.0, 0.0]) == pytest.approx(4.0, abs=1e-5)
+
+    @pytest.mark.parametrize(
+        "payload",
+        [
+            b"not json",
+            b"[]",
+            json.dumps({"frame": "body_frd", "obstacles": [{"type": "point", "p": [9, 9]}]}),
+            json.dumps({"obstacles": [{"type": "point", "p": [1, "x"]}]}),
+            json.dumps({"obstacles": [{"type": "point", "p": [1, 2], "r": -1}]}),
+            json.dumps({"obstacles": [{"type": "polygon", "points": [[-1, -1], [1, -1], [0, 1]]}]}),
+            json.dumps({"obstacles": [{"type": "cloud", "points": [[50.0, 0.0]] * 300}]}),
+        ],
+    )
+    def test_cannot_tell(self, payload: bytes | str) -> None:
+        """Not a report, body frame, malformed, inside a polygon's box, too many vertices:
+        -inf, so the loop is woken and the full decoder judges it."""
+        data = payload.encode() if isinstance(payload, str) else payload
+        assert nearest_bound(data, [0.0, 0.0, 0.0]) == -math.inf
