@@ -212,25 +212,72 @@ def _decode_json(payload: bytes, now: float, limits: ReportLimits) -> ObstacleRe
     numbers_only = b"true" not in payload and b"false" not in payload
     obstacles: list[Primitive] = []
     total_points = 0
+    limit = limits.max_coordinate_m
     for i, item in enumerate(items):
-        path = f"obstacles[{i}]"
         prim = None
-        if numbers_only and type(item) is dict and item.get("type") == "cloud":
-            prim = _fast_cloud(item, path, limits)
+        if type(item) is dict:
+            kind = item.get("type")
+            if kind in _SIMPLE_VERTICES:
+                prim = _fast_simple(item, kind, limit)
+            elif numbers_only and kind == "cloud":
+                prim = _fast_cloud(item, limits)
         if prim is None:
-            prim = parse_obstacle(
-                item, path, ReportError, limits.max_points, limits.max_coordinate_m
-            )
+            prim = parse_obstacle(item, f"obstacles[{i}]", ReportError, limits.max_points, limit)
         total_points += prim.points.shape[0]
         if total_points > limits.max_points:
             raise ReportError(
-                path, f"too many points in the report: over limit {limits.max_points}"
+                f"obstacles[{i}]",
+                f"too many points in the report: over limit {limits.max_points}",
             )
         obstacles.append(prim)
     return ObstacleReport(frame, stamp, ttl, tuple(obstacles))
 
 
-def _fast_cloud(item: Any, path: str, limits: ReportLimits) -> Primitive | None:
+# The vertex keys of the primitives `_fast_simple` builds, and whether ``r`` is required.
+_SIMPLE_VERTICES: dict[str, tuple[tuple[str, ...], bool]] = {
+    "point": (("p",), False),
+    "sphere": (("c",), True),
+    "segment": (("a", "b"), False),
+}
+
+
+def _fast_simple(item: dict[str, Any], kind: str, limit: float) -> Primitive | None:
+    """A well-formed point, sphere or segment of float coordinates, built without
+    `parse_obstacle`'s per-key checks (the common small report); None: take the slow path,
+    which accepts the rest (integers, say) and finds the exact error."""
+    keys, needs_r = _SIMPLE_VERTICES[kind]
+    has_r = "r" in item
+    if len(item) != len(keys) + 1 + has_r or (needs_r and not has_r):
+        return None  # a key unknown for the kind, or one missing
+    radius = 0.0
+    if has_r:
+        radius = item["r"]
+        if (
+            type(radius) is not float
+            or not math.isfinite(radius)
+            or radius < 0.0
+            or (needs_r and radius == 0.0)
+            or radius > limit
+        ):
+            return None
+    vertices = []
+    for key in keys:
+        value = item.get(key)
+        if (
+            type(value) is not list
+            or not 2 <= len(value) <= 3
+            or not all(type(v) is float for v in value)
+            or not all(map(math.isfinite, value))
+            or max(map(abs, value)) > limit
+        ):
+            return None
+        vertices.append(value)
+    if len(vertices) == 2 and len(vertices[0]) != len(vertices[1]):
+        return None
+    return Primitive(kind, np.array(vertices, dtype=np.float64), radius)  # type: ignore[arg-type]
+
+
+def _fast_cloud(item: Any, limits: ReportLimits) -> Primitive | None:
     """A well-formed JSON cloud built without a Python loop over its points; None: take the
     slow path of `parse_obstacle` (which also finds the exact error)."""
     if (

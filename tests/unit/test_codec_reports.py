@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from apf_companion.codec.obstacles import parse_obstacle
 from apf_companion.codec.reports import (
     ObstacleReport,
     ReportLimits,
@@ -492,3 +493,41 @@ class TestNearestBound:
         -inf, so the loop is woken and the full decoder judges it."""
         data = payload.encode() if isinstance(payload, str) else payload
         assert nearest_bound(data, [0.0, 0.0, 0.0]) == -math.inf
+
+
+class TestSimpleFastPath:
+    @settings(max_examples=200, deadline=None)
+    @given(
+        st.lists(
+            primitives().filter(lambda p: p.kind in ("point", "sphere", "segment")), max_size=4
+        )
+    )
+    def test_points_spheres_segments_decode_as_the_general_parser_reads_them(
+        self, prims: list[Primitive]
+    ) -> None:
+        """Float points, spheres and segments (`_fast_simple`) decode to exactly what
+        `parse_obstacle` makes of the same dicts."""
+        payload = encode_report(prims, stamp=NOW)
+        report = decode_report(payload, JSON, None, NOW, LIMITS)
+        items = json.loads(payload)["obstacles"]
+        assert len(report.obstacles) == len(items)
+        for got, item in zip(report.obstacles, items, strict=True):
+            want = parse_obstacle(item, "x", ReportError, None, LIMITS.max_coordinate_m)
+            assert (got.kind, got.radius) == (want.kind, want.radius)
+            np.testing.assert_array_equal(got.points, want.points)
+
+    @pytest.mark.parametrize(
+        ("obstacle", "path"),
+        [
+            ({"type": "sphere", "c": [1.0, 2.0], "r": 0.0}, "obstacles[1].r"),
+            ({"type": "sphere", "c": [1.0, 2.0]}, "obstacles[1].r"),
+            ({"type": "point", "p": [1.0, 2.0], "q": 1.0}, "obstacles[1].q"),
+            ({"type": "segment", "a": [1.0, 2.0], "b": [1.0, 2.0, 3.0]}, "obstacles[1].b"),
+            ({"type": "point", "p": [1.0, 2e7]}, "obstacles[1].p[1]"),
+        ],
+    )
+    def test_what_the_fast_path_refuses_is_named_by_the_general_one(
+        self, obstacle: dict[str, Any], path: str
+    ) -> None:
+        """A malformed simple primitive still gets the general parser's error and path."""
+        assert error_of(with_obstacle(obstacle)).path == path
