@@ -12,8 +12,13 @@ Everything on loopback, as in the end-to-end tests: a Zenoh router (this process
 - a feed that publishes small reports (3 primitives each, 50 m or more off the route: work, no
   replans) in one of the shapes of FEED_SHAPES: sources x reports/s over all of them, paced
   evenly and taken in turn; a fresh stamp in every report, except the one-source shape, which
-  sends the same bytes every time; each source repeats its obstacles, except in the last shape
-  (not in issue 15's table), where every report moves them 1 mm, so every report is a change.
+  sends the same bytes every time; each source repeats its obstacles, except in the "each one
+  moved" shape (not in issue 15's table), where every report moves them 1 mm, so every report is
+  a change; and, in the last two shapes, a ROS 2 LaserScan (360 beams at 40 Hz on the rmw_zenoh
+  key of ``/scan``, serialized by rosbags as tests/ros2_msgs.py does: returns at 25 m over the
+  forward half, none behind), alone and with the reports. The scan's returns move on with the
+  vehicle: ahead of it they only move away from where it was, so they are never "an obstacle
+  coming closer" (returns behind it would be, at every scan, and replan once a period).
 
 Per rate, two daemon runs in an empty world. First (status at 10 Hz): the daemon idles with no
 goal (CPU, RSS), then flies north towards a goal 200 m away with the feed on at 1,000 reports/s
@@ -100,14 +105,17 @@ class FeedShape:
     rate_hz: float
     same_payload: bool = False
     moving: bool = False
+    scan_hz: float = 0.0  # a ROS 2 LaserScan at this rate besides the reports (0: none)
 
     @property
     def label(self) -> str:
+        scan = f"LaserScan {self.scan_hz:g} Hz" if self.scan_hz else ""
         if self.sources == 0:
-            return "none (the stub's sensor only)"
+            return scan or "none (the stub's sensor only)"
         same = " (same payload)" if self.same_payload else ""
         moving = ", each one moved" if self.moving else ""
-        return f"{self.rate_hz:,.0f}/s from {self.sources}{same}{moving}"
+        reports = f"{self.rate_hz:,.0f}/s from {self.sources}{same}{moving}"
+        return f"{scan} + {reports}" if scan else reports
 
 
 NO_FEED = FeedShape(0, 0.0)
@@ -119,7 +127,12 @@ FEED_SHAPES = (
     TARGET_FEED,
     FeedShape(100, 1000.0),
     FeedShape(10, 1000.0, moving=True),  # not in the issue's table: the cost of real changes
+    FeedShape(0, 0.0, scan_hz=40.0),  # the ROS 2 input (issue 15's last bullet)
+    FeedShape(10, 1000.0, scan_hz=40.0),
 )
+SCAN_TOPIC = "/scan"
+SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+SCAN_RANGE_M = 25.0  # the returns of the forward half: beyond the posts
 
 
 # --- the sniffer process ---------------------------------------------------------------------
@@ -205,7 +218,12 @@ def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> No
     (reports sent, seconds spent publishing)."""
     import zenoh
 
+    from tests import ros2_msgs
+
     publishers: list[Any] = []
+    scan_pub: Any = None
+    scan_ranges = np.full(360, np.inf)  # beam i at -180 + i degrees: no return behind
+    scan_ranges[90:270] = SCAN_RANGE_M
     with zenoh.open(zenoh_config(connect=[endpoint])) as session:
         conn.send("ready")
         while not stop.is_set():
@@ -220,22 +238,34 @@ def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> No
                         congestion_control=zenoh.CongestionControl.DROP,
                     )
                 )
+            if shape.scan_hz and scan_pub is None:
+                scan_pub = session.declare_publisher(ros2_msgs.key(0, SCAN_TOPIC, SCAN_TYPE))
             fixed = [feed_payload(i, None) for i in range(shape.sources)]
-            start, count = time.monotonic(), 0
-            period_s = 1.0 / shape.rate_hz if shape.sources else 0.0
-            while shape.sources and run.is_set() and not stop.is_set():
-                i = count % shape.sources
-                if shape.same_payload:
-                    payload = fixed[i]
-                else:
-                    north_m = 0.001 * count if shape.moving else 0.0
-                    payload = feed_payload(i, time.time(), north_m)
-                publishers[i].put(payload)
-                count += 1
-                ahead_s = count * period_s - (time.monotonic() - start)
+            start, count, scans = time.monotonic(), 0, 0
+            period_s = 1.0 / shape.rate_hz if shape.sources else math.inf
+            scan_period_s = 1.0 / shape.scan_hz if shape.scan_hz else math.inf
+            while (shape.sources or shape.scan_hz) and run.is_set() and not stop.is_set():
+                elapsed = time.monotonic() - start
+                if shape.sources and count * period_s <= elapsed:
+                    i = count % shape.sources
+                    if shape.same_payload:
+                        payload = fixed[i]
+                    else:
+                        north_m = 0.001 * count if shape.moving else 0.0
+                        payload = feed_payload(i, time.time(), north_m)
+                    publishers[i].put(payload)
+                    count += 1
+                if shape.scan_hz and scans * scan_period_s <= elapsed:
+                    scan_pub.put(ros2_msgs.laser_scan(scan_ranges, time.time()))
+                    scans += 1
+                due = min(
+                    count * period_s if shape.sources else math.inf,
+                    scans * scan_period_s if shape.scan_hz else math.inf,
+                )
+                ahead_s = due - (time.monotonic() - start)
                 if ahead_s > 0:
                     time.sleep(ahead_s)
-            conn.send((count, time.monotonic() - start))
+            conn.send((count + scans, time.monotonic() - start))
 
 
 # --- the floor: a bare loop at the same rate ---------------------------------------------------
@@ -363,9 +393,14 @@ class Bench:
                 max_speed_m_s=5.0,
             )
         ).start()
+        scan = {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}
         config = deep_merge(
             base_config(daemon_port, self.endpoint),
-            {"control": {"rate_hz": rate_hz}, "status": {"rate_hz": status_hz}},
+            {
+                "control": {"rate_hz": rate_hz},
+                "status": {"rate_hz": status_hz},
+                "ros2": {"topics": [scan]},
+            },
         )
         path = tmp / f"companion-{rate_hz:g}-{status_hz:g}.yaml"
         path.write_text(yaml.safe_dump(config), encoding="utf-8")
@@ -531,6 +566,8 @@ class Bench:
             status = self.latest()
             if status["state"] != "navigating":
                 raise RuntimeError(f"no longer flying the leg after {shape.label}: {status}")
+            if shape.scan_hz and "scan" not in status["sources"]:
+                raise RuntimeError(f"the daemon did not take the scans in: {status}")
             out.append((cpu, sent_hz, int(status["dropped_ticks"]) - dropped))
         return idle_cpu, out
 
@@ -623,12 +660,12 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
         f"{repeats} runs, each idle {idle_s:g} s, then flying {window_s:g} s per shape; "
         "median (least-most), 100 % = one core)"
     )
-    header = "feed while flying | daemon CPU % | feed sent /s | dropped ticks"
+    header = "feed while flying | daemon CPU % | feed sent /s (reports + scans) | dropped ticks"
     print(header)
     print("-" * len(header))
     for shape, c, hz, d in zip(FEED_SHAPES, cpu, sent, dropped, strict=True):
-        print(f"{shape.label:31} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
-    print(f"{'idle on the ground, no feed':31} | {spread(idle):>15} |         |")
+        print(f"{shape.label:40} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
+    print(f"{'idle on the ground, no feed':40} | {spread(idle):>15} |         |")
     print(
         f"targets: {TARGET_FEED.label} < {TARGETS['feed_cpu_pct']:g} %, idle < "
         f"{TARGETS['idle_cpu_pct']:g} %"
