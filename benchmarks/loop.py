@@ -36,10 +36,12 @@ rate, whose |interval - 1/rate| says how late the kernel (or the hypervisor) wak
 The feed table (``--repeats`` daemon runs at 20 Hz, status at 10 Hz): the stub's world has posts
 4 m either side of the route every 10 m and its range sensor reports them at 10 Hz (8 m range);
 each run measures the daemon idle on the ground with no goal, then flies north and runs every
-feed shape in turn (a settling second, then the measured window); the table gives the median of
-the runs and their spread (least-most).
+feed shape in turn (a settling second, then the measured window); then a second daemon run in
+the same world with the MAVLink proximity input on (the stub's rangefinder and 360-degree ring,
+DISTANCE_SENSOR / OBSTACLE_DISTANCE at 10 Hz, fused as the source ``mavlink``) measures idle and
+flying with no feed. The table gives the median of the runs and their spread (least-most).
 
-    .venv/bin/python benchmarks/loop.py [--quick] [--repeats N] [--feeds-only]
+    .venv/bin/python benchmarks/loop.py [--quick] [--repeats N] [--only loop|feeds]
 """
 
 from __future__ import annotations
@@ -130,6 +132,7 @@ FEED_SHAPES = (
     FeedShape(0, 0.0, scan_hz=40.0),  # the ROS 2 input (issue 15's last bullet)
     FeedShape(10, 1000.0, scan_hz=40.0),
 )
+PROXIMITY_INPUT = ("rangefinder", "ring")  # the stub's own sensors (sitl/proximity.py), 10 Hz
 SCAN_TOPIC = "/scan"
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 SCAN_RANGE_M = 25.0  # the returns of the forward half: beyond the posts
@@ -353,7 +356,12 @@ class Bench:
     stub's world and its range sensor (empty and none without)."""
 
     def __init__(
-        self, rate_hz: float, status_hz: float, tmp: Path, world: Path | None = None
+        self,
+        rate_hz: float,
+        status_hz: float,
+        tmp: Path,
+        world: Path | None = None,
+        proximity: tuple[str, ...] = (),
     ) -> None:
         import zenoh
 
@@ -391,6 +399,7 @@ class Bench:
                 zenoh_listen=("tcp/127.0.0.1:0",) if world is not None else (),
                 ekf_delay_s=0.5,
                 max_speed_m_s=5.0,
+                proximity=proximity,  # type: ignore[arg-type]  # checked by SitlOptions
             )
         ).start()
         scan = {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}
@@ -548,16 +557,20 @@ class Bench:
         return latencies, misses
 
     def feed_cpu(
-        self, idle_s: float, settle_s: float, window_s: float
+        self,
+        idle_s: float,
+        settle_s: float,
+        window_s: float,
+        shapes: tuple[FeedShape, ...] = FEED_SHAPES,
     ) -> tuple[float, list[tuple[float, float, int]]]:
-        """CPU idle on the ground with no goal; then flying, per shape of FEED_SHAPES: (CPU %,
+        """CPU idle on the ground with no goal; then flying, per shape of ``shapes``: (CPU %,
         reports/s the feed sent, ticks dropped)."""
         self.wait(lambda s: s["state"] == "idle", "idle")
         time.sleep(1.0)
         idle_cpu, _ = self.proc.measure(idle_s)
         self.fly()
         out: list[tuple[float, float, int]] = []
-        for shape in FEED_SHAPES:
+        for shape in shapes:
             dropped = int(self.latest()["dropped_ticks"])
             self.start_feed(shape)
             time.sleep(settle_s)
@@ -644,6 +657,8 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
     cpu: list[list[float]] = [[] for _ in FEED_SHAPES]
     sent: list[list[float]] = [[] for _ in FEED_SHAPES]
     dropped = [0 for _ in FEED_SHAPES]
+    proximity_idle: list[float] = []
+    proximity_cpu: list[float] = []
     for _ in range(repeats):
         bench = Bench(20.0, 10.0, tmp, world=world)
         try:
@@ -655,6 +670,17 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
             cpu[k].append(c)
             sent[k].append(hz)
             dropped[k] += d
+        # The MAVLink proximity input: the stub's rangefinder and 360-degree ring, streamed as
+        # DISTANCE_SENSOR / OBSTACLE_DISTANCE at 10 Hz, fused as the source "mavlink".
+        bench = Bench(20.0, 10.0, tmp, world=world, proximity=PROXIMITY_INPUT)
+        try:
+            idle_cpu, rows = bench.feed_cpu(idle_s, settle_s, window_s, (NO_FEED,))
+            if "mavlink" not in bench.latest()["sources"]:
+                raise RuntimeError(f"the stub's proximity was not fused: {bench.latest()}")
+        finally:
+            bench.close()
+        proximity_idle.append(idle_cpu)
+        proximity_cpu.append(rows[0][0])
     print(
         f"daemon CPU under obstacle feeds (20 Hz, the stub's sensor at {SENSOR_RANGE_M:g} m; "
         f"{repeats} runs, each idle {idle_s:g} s, then flying {window_s:g} s per shape; "
@@ -666,6 +692,9 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
     for shape, c, hz, d in zip(FEED_SHAPES, cpu, sent, dropped, strict=True):
         print(f"{shape.label:40} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
     print(f"{'idle on the ground, no feed':40} | {spread(idle):>15} |         |")
+    label = "MAVLink proximity in (rangefinder + ring)"
+    print(f"{label:40} | {spread(proximity_cpu):>15} |         |")
+    print(f"{'idle on the ground, with it':40} | {spread(proximity_idle):>15} |         |")
     print(
         f"targets: {TARGET_FEED.label} < {TARGETS['feed_cpu_pct']:g} %, idle < "
         f"{TARGETS['idle_cpu_pct']:g} %"
