@@ -12,8 +12,13 @@ Everything on loopback, as in the end-to-end tests: a Zenoh router (this process
 - a feed that publishes small reports (3 primitives each, 50 m or more off the route: work, no
   replans) in one of the shapes of FEED_SHAPES: sources x reports/s over all of them, paced
   evenly and taken in turn; a fresh stamp in every report, except the one-source shape, which
-  sends the same bytes every time; each source repeats its obstacles, except in the last shape
-  (not in issue 15's table), where every report moves them 1 mm, so every report is a change.
+  sends the same bytes every time; each source repeats its obstacles, except in the "each one
+  moved" shape (not in issue 15's table), where every report moves them 1 mm, so every report is
+  a change; and, in the last two shapes, a ROS 2 LaserScan (360 beams at 40 Hz on the rmw_zenoh
+  key of ``/scan``, serialized by rosbags as tests/ros2_msgs.py does: returns at 25 m over the
+  forward half, none behind), alone and with the reports. The scan's returns move on with the
+  vehicle: ahead of it they only move away from where it was, so they are never "an obstacle
+  coming closer" (returns behind it would be, at every scan, and replan once a period).
 
 Per rate, two daemon runs in an empty world. First (status at 10 Hz): the daemon idles with no
 goal (CPU, RSS), then flies north towards a goal 200 m away with the feed on at 1,000 reports/s
@@ -31,10 +36,12 @@ rate, whose |interval - 1/rate| says how late the kernel (or the hypervisor) wak
 The feed table (``--repeats`` daemon runs at 20 Hz, status at 10 Hz): the stub's world has posts
 4 m either side of the route every 10 m and its range sensor reports them at 10 Hz (8 m range);
 each run measures the daemon idle on the ground with no goal, then flies north and runs every
-feed shape in turn (a settling second, then the measured window); the table gives the median of
-the runs and their spread (least-most).
+feed shape in turn (a settling second, then the measured window); then a second daemon run in
+the same world with the MAVLink proximity input on (the stub's rangefinder and 360-degree ring,
+DISTANCE_SENSOR / OBSTACLE_DISTANCE at 10 Hz, fused as the source ``mavlink``) measures idle and
+flying with no feed. The table gives the median of the runs and their spread (least-most).
 
-    .venv/bin/python benchmarks/loop.py [--quick] [--repeats N] [--feeds-only]
+    .venv/bin/python benchmarks/loop.py [--quick] [--repeats N] [--only loop|feeds]
 """
 
 from __future__ import annotations
@@ -100,14 +107,17 @@ class FeedShape:
     rate_hz: float
     same_payload: bool = False
     moving: bool = False
+    scan_hz: float = 0.0  # a ROS 2 LaserScan at this rate besides the reports (0: none)
 
     @property
     def label(self) -> str:
+        scan = f"LaserScan {self.scan_hz:g} Hz" if self.scan_hz else ""
         if self.sources == 0:
-            return "none (the stub's sensor only)"
+            return scan or "none (the stub's sensor only)"
         same = " (same payload)" if self.same_payload else ""
         moving = ", each one moved" if self.moving else ""
-        return f"{self.rate_hz:,.0f}/s from {self.sources}{same}{moving}"
+        reports = f"{self.rate_hz:,.0f}/s from {self.sources}{same}{moving}"
+        return f"{scan} + {reports}" if scan else reports
 
 
 NO_FEED = FeedShape(0, 0.0)
@@ -119,7 +129,13 @@ FEED_SHAPES = (
     TARGET_FEED,
     FeedShape(100, 1000.0),
     FeedShape(10, 1000.0, moving=True),  # not in the issue's table: the cost of real changes
+    FeedShape(0, 0.0, scan_hz=40.0),  # the ROS 2 input (issue 15's last bullet)
+    FeedShape(10, 1000.0, scan_hz=40.0),
 )
+PROXIMITY_INPUT = ("rangefinder", "ring")  # the stub's own sensors (sitl/proximity.py), 10 Hz
+SCAN_TOPIC = "/scan"
+SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+SCAN_RANGE_M = 25.0  # the returns of the forward half: beyond the posts
 
 
 # --- the sniffer process ---------------------------------------------------------------------
@@ -205,7 +221,12 @@ def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> No
     (reports sent, seconds spent publishing)."""
     import zenoh
 
+    from tests import ros2_msgs
+
     publishers: list[Any] = []
+    scan_pub: Any = None
+    scan_ranges = np.full(360, np.inf)  # beam i at -180 + i degrees: no return behind
+    scan_ranges[90:270] = SCAN_RANGE_M
     with zenoh.open(zenoh_config(connect=[endpoint])) as session:
         conn.send("ready")
         while not stop.is_set():
@@ -220,22 +241,34 @@ def feed(endpoint: str, run: EventType, stop: EventType, conn: Connection) -> No
                         congestion_control=zenoh.CongestionControl.DROP,
                     )
                 )
+            if shape.scan_hz and scan_pub is None:
+                scan_pub = session.declare_publisher(ros2_msgs.key(0, SCAN_TOPIC, SCAN_TYPE))
             fixed = [feed_payload(i, None) for i in range(shape.sources)]
-            start, count = time.monotonic(), 0
-            period_s = 1.0 / shape.rate_hz if shape.sources else 0.0
-            while shape.sources and run.is_set() and not stop.is_set():
-                i = count % shape.sources
-                if shape.same_payload:
-                    payload = fixed[i]
-                else:
-                    north_m = 0.001 * count if shape.moving else 0.0
-                    payload = feed_payload(i, time.time(), north_m)
-                publishers[i].put(payload)
-                count += 1
-                ahead_s = count * period_s - (time.monotonic() - start)
+            start, count, scans = time.monotonic(), 0, 0
+            period_s = 1.0 / shape.rate_hz if shape.sources else math.inf
+            scan_period_s = 1.0 / shape.scan_hz if shape.scan_hz else math.inf
+            while (shape.sources or shape.scan_hz) and run.is_set() and not stop.is_set():
+                elapsed = time.monotonic() - start
+                if shape.sources and count * period_s <= elapsed:
+                    i = count % shape.sources
+                    if shape.same_payload:
+                        payload = fixed[i]
+                    else:
+                        north_m = 0.001 * count if shape.moving else 0.0
+                        payload = feed_payload(i, time.time(), north_m)
+                    publishers[i].put(payload)
+                    count += 1
+                if shape.scan_hz and scans * scan_period_s <= elapsed:
+                    scan_pub.put(ros2_msgs.laser_scan(scan_ranges, time.time()))
+                    scans += 1
+                due = min(
+                    count * period_s if shape.sources else math.inf,
+                    scans * scan_period_s if shape.scan_hz else math.inf,
+                )
+                ahead_s = due - (time.monotonic() - start)
                 if ahead_s > 0:
                     time.sleep(ahead_s)
-            conn.send((count, time.monotonic() - start))
+            conn.send((count + scans, time.monotonic() - start))
 
 
 # --- the floor: a bare loop at the same rate ---------------------------------------------------
@@ -323,7 +356,12 @@ class Bench:
     stub's world and its range sensor (empty and none without)."""
 
     def __init__(
-        self, rate_hz: float, status_hz: float, tmp: Path, world: Path | None = None
+        self,
+        rate_hz: float,
+        status_hz: float,
+        tmp: Path,
+        world: Path | None = None,
+        proximity: tuple[str, ...] = (),
     ) -> None:
         import zenoh
 
@@ -361,11 +399,17 @@ class Bench:
                 zenoh_listen=("tcp/127.0.0.1:0",) if world is not None else (),
                 ekf_delay_s=0.5,
                 max_speed_m_s=5.0,
+                proximity=proximity,  # type: ignore[arg-type]  # checked by SitlOptions
             )
         ).start()
+        scan = {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}
         config = deep_merge(
             base_config(daemon_port, self.endpoint),
-            {"control": {"rate_hz": rate_hz}, "status": {"rate_hz": status_hz}},
+            {
+                "control": {"rate_hz": rate_hz},
+                "status": {"rate_hz": status_hz},
+                "ros2": {"topics": [scan]},
+            },
         )
         path = tmp / f"companion-{rate_hz:g}-{status_hz:g}.yaml"
         path.write_text(yaml.safe_dump(config), encoding="utf-8")
@@ -513,16 +557,20 @@ class Bench:
         return latencies, misses
 
     def feed_cpu(
-        self, idle_s: float, settle_s: float, window_s: float
+        self,
+        idle_s: float,
+        settle_s: float,
+        window_s: float,
+        shapes: tuple[FeedShape, ...] = FEED_SHAPES,
     ) -> tuple[float, list[tuple[float, float, int]]]:
-        """CPU idle on the ground with no goal; then flying, per shape of FEED_SHAPES: (CPU %,
+        """CPU idle on the ground with no goal; then flying, per shape of ``shapes``: (CPU %,
         reports/s the feed sent, ticks dropped)."""
         self.wait(lambda s: s["state"] == "idle", "idle")
         time.sleep(1.0)
         idle_cpu, _ = self.proc.measure(idle_s)
         self.fly()
         out: list[tuple[float, float, int]] = []
-        for shape in FEED_SHAPES:
+        for shape in shapes:
             dropped = int(self.latest()["dropped_ticks"])
             self.start_feed(shape)
             time.sleep(settle_s)
@@ -531,6 +579,8 @@ class Bench:
             status = self.latest()
             if status["state"] != "navigating":
                 raise RuntimeError(f"no longer flying the leg after {shape.label}: {status}")
+            if shape.scan_hz and "scan" not in status["sources"]:
+                raise RuntimeError(f"the daemon did not take the scans in: {status}")
             out.append((cpu, sent_hz, int(status["dropped_ticks"]) - dropped))
         return idle_cpu, out
 
@@ -607,6 +657,8 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
     cpu: list[list[float]] = [[] for _ in FEED_SHAPES]
     sent: list[list[float]] = [[] for _ in FEED_SHAPES]
     dropped = [0 for _ in FEED_SHAPES]
+    proximity_idle: list[float] = []
+    proximity_cpu: list[float] = []
     for _ in range(repeats):
         bench = Bench(20.0, 10.0, tmp, world=world)
         try:
@@ -618,17 +670,31 @@ def feed_table(tmp: Path, repeats: int, idle_s: float, settle_s: float, window_s
             cpu[k].append(c)
             sent[k].append(hz)
             dropped[k] += d
+        # The MAVLink proximity input: the stub's rangefinder and 360-degree ring, streamed as
+        # DISTANCE_SENSOR / OBSTACLE_DISTANCE at 10 Hz, fused as the source "mavlink".
+        bench = Bench(20.0, 10.0, tmp, world=world, proximity=PROXIMITY_INPUT)
+        try:
+            idle_cpu, rows = bench.feed_cpu(idle_s, settle_s, window_s, (NO_FEED,))
+            if "mavlink" not in bench.latest()["sources"]:
+                raise RuntimeError(f"the stub's proximity was not fused: {bench.latest()}")
+        finally:
+            bench.close()
+        proximity_idle.append(idle_cpu)
+        proximity_cpu.append(rows[0][0])
     print(
         f"daemon CPU under obstacle feeds (20 Hz, the stub's sensor at {SENSOR_RANGE_M:g} m; "
         f"{repeats} runs, each idle {idle_s:g} s, then flying {window_s:g} s per shape; "
         "median (least-most), 100 % = one core)"
     )
-    header = "feed while flying | daemon CPU % | feed sent /s | dropped ticks"
+    header = "feed while flying | daemon CPU % | feed sent /s (reports + scans) | dropped ticks"
     print(header)
     print("-" * len(header))
     for shape, c, hz, d in zip(FEED_SHAPES, cpu, sent, dropped, strict=True):
-        print(f"{shape.label:31} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
-    print(f"{'idle on the ground, no feed':31} | {spread(idle):>15} |         |")
+        print(f"{shape.label:40} | {spread(c):>15} | {float(np.median(hz)):7.0f} | {d}")
+    print(f"{'idle on the ground, no feed':40} | {spread(idle):>15} |         |")
+    label = "MAVLink proximity in (rangefinder + ring)"
+    print(f"{label:40} | {spread(proximity_cpu):>15} |         |")
+    print(f"{'idle on the ground, with it':40} | {spread(proximity_idle):>15} |         |")
     print(
         f"targets: {TARGET_FEED.label} < {TARGETS['feed_cpu_pct']:g} %, idle < "
         f"{TARGETS['idle_cpu_pct']:g} %"

@@ -24,6 +24,7 @@ class Counters:
     ticks: int = 0
     replans: int = 0  # extra ticks for a report that brought an obstacle closer (<= 1 a period)
     dropped_ticks: int = 0  # periods missed because a tick overran
+    wakes: int = 0  # times the Zenoh link woke the loop between ticks
     setpoints_sent: int = 0
     obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
     rejected_goals: int = 0
