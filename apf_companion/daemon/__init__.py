@@ -1,9 +1,10 @@
-"""`apf-companion run`: the daemon, in four modules.
+"""`apf-companion run`: the daemon, in five modules.
 
 - `core`: the Daemon, its links' life cycle and the fixed-rate loop (ingest, tick, outputs).
 - `bringup`: mode, arming and take-off, with the retries and the giving up.
 - `inputs`: the service's settings and vehicle input from the config and the link's state.
 - `status`: the status message and the loop's counters.
+- `proximity`: OBSTACLE_DISTANCE out and the autopilot's own proximity sensors in.
 
 The package is the top of the product's layers: it may import every unit below it (DESIGN.md);
 only the CLI and the demo import it.

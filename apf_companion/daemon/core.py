@@ -7,7 +7,13 @@ SIGTERM/SIGINT set the stop event, the loop sends one last hold setpoint, stops 
 the sessions and `run` returns 0. Every decision about what to send is `service.tick`'s; the
 bring-up (mode, arming, take-off) is `daemon.bringup`'s, the status message `daemon.status`'s.
 The one module of the package that opens links; nothing of ours imports it but the CLI, the
-demo and the package's `__init__`.
+demo and the package's `__init__`. MAVLink proximity in and out is `daemon.proximity`'s.
+
+Why it is over 500 lines: the loop, its tick, the ingest of what Zenoh delivered and the goals
+all read and write the same few things (the links, the fusion, the service's state, the last
+tick's picture and position), in an order that is the loop's contract (ingest, decide, send,
+publish); split further, each piece would take the whole daemon as an argument and the order
+would be spread over files. What could stand alone (bring-up, inputs, status, proximity) does.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from apf_companion import proximity_in, service
+from apf_companion import service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.codec.reports import JSON_ENCODINGS, nearest_bound
 from apf_companion.config import Config
@@ -33,6 +39,7 @@ from apf_companion.daemon.inputs import (
     settings_from_config,
     vehicle_input,
 )
+from apf_companion.daemon.proximity import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
@@ -41,16 +48,11 @@ from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
-from apf_companion.proximity import MAVLINK_SOURCE, obstacle_distance
 from apf_companion.service import Decision, ServiceState, VehicleInput
 
 log = logging.getLogger("apf_companion.daemon")
 
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
-# The autopilot's merged proximity may still hold our OBSTACLE_DISTANCE this long after the last
-# one: ArduPilot's MAVLink backend times out after 500 ms (AP_Proximity_MAV.cpp), PX4's
-# CollisionPrevention after RANGE_STREAM_TIMEOUT_US (500 ms); twice that, for the link's delay.
-ECHO_HOLD_S = 1.0
 SEVERITY_INFO = 6  # MAV_SEVERITY_INFO, for STATUSTEXT (warnings: SEVERITY_WARNING)
 # Telemetry asked of the autopilot (MAVLink message id -> Hz).
 TELEMETRY_RATES_HZ = {
@@ -68,12 +70,6 @@ TELEMETRY_RATES_HZ = {
 GROUND_IDLE_RATES_HZ = {
     32: 10.0,  # LOCAL_POSITION_NED
     30: 5.0,  # ATTITUDE
-}
-# The autopilot's own sensors, when proximity.from_autopilot is on: ArduPilot streams
-# DISTANCE_SENSOR to a link only when asked (it is not in the daemon's default streams).
-PROXIMITY_RATES_HZ = {
-    132: 10.0,  # DISTANCE_SENSOR
-    330: 10.0,  # OBSTACLE_DISTANCE (PX4's CollisionPrevention map)
 }
 _HOLD_STATES = ("holding", "idle", "reached")
 # A report brings an obstacle closer when it is nearer than the picture's nearest by this much.
@@ -130,9 +126,7 @@ class Daemon:
         self._last_heartbeat_m = -math.inf
         self._last_status_m = -math.inf
         self._last_watchdog_m = -math.inf
-        self._last_proximity_m = -math.inf
-        self._boot_clock = proximity_in.BootClock()
-        self._readings = proximity_in.Readings(self.fusion.default_ttl_s(MAVLINK_SOURCE))
+        self.proximity = ProximityBridge(config, self.fusion, self._drop_inbound)
         self._last_pose_time: float | None = None
         self._ground_idle = False  # asked for GROUND_IDLE_RATES_HZ (run asks the full ones)
         self._streaming_since_m: float | None = None
@@ -266,7 +260,7 @@ class Daemon:
         vs = mav.state()
         self._ask_rates(mav, vs)
         self._record_pose(vs, now_m, now_w)
-        self._ingest_proximity(vs, now_m, now_w)
+        self.proximity.ingest(mav, vs, now_m, now_w)
         snapshot = self.fusion.snapshot(now_w)
         self._snapshot = snapshot
         mode = control_mode_of(vs)
@@ -313,7 +307,8 @@ class Daemon:
         if now_m - self._last_heartbeat_m >= HEARTBEAT_PERIOD_S:
             mav.send_heartbeat()
             self._last_heartbeat_m = now_m
-        self._send_proximity(vs, now_m, now_w)
+        if self.proximity.send(mav, vs, self.settings.position_timeout_s, now_m, now_w):
+            self.counters.obstacle_distance_sent += 1
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
         self._update_screen()
@@ -339,83 +334,6 @@ class Daemon:
             return True
         position, nearest = screen
         return nearest_bound(payload, position) < nearest - CLOSER_M
-
-    def _send_proximity(self, vs: VehicleState, now_m: float, now_w: float) -> None:
-        """OBSTACLE_DISTANCE at proximity.to_autopilot_hz from the fused picture without what the
-        autopilot itself sent (no echo), around the vehicle's fresh pose; none on a stale pose, so
-        the autopilot's MAVLink proximity times out (500 ms, AP_Proximity_MAV.cpp) rather than
-        trusting distances from the wrong place."""
-        rate = self.config.proximity.to_autopilot_hz
-        if rate <= 0 or now_m - self._last_proximity_m < 1.0 / rate or self._mav is None:
-            return
-        age = vs.position_age_s
-        if vs.position_ned is None or vs.yaw_rad is None or age is None:
-            return
-        heading_age = math.inf if vs.attitude_time is None else vs.now - vs.attitude_time
-        if max(age, heading_age) > self.settings.position_timeout_s:
-            return  # the sectors are body-frame: a stale heading turns them all
-        msg = obstacle_distance(
-            self.fusion.primitives_except(frozenset({MAVLINK_SOURCE})),
-            np.asarray(vs.position_ned),
-            vs.yaw_rad,
-            self.config.planner.robot_radius_m,
-            self.config.proximity.min_distance_m,
-            self.config.proximity.max_distance_m,
-        )
-        self._mav.send_obstacle_distance(
-            int(now_w * 1e6), msg.distances_cm, msg.min_distance_cm, msg.max_distance_cm
-        )
-        self._last_proximity_m = now_m
-        self.counters.obstacle_distance_sent += 1
-
-    def _ingest_proximity(self, vs: VehicleState, now_m: float, now_w: float) -> None:
-        """The vehicle's DISTANCE_SENSOR / OBSTACLE_DISTANCE -> the source ``mavlink``, each
-        placed with the pose at its own time. The echo rule: while we send OBSTACLE_DISTANCE (and
-        for ECHO_HOLD_S after), the autopilot's merged proximity (ArduPilot's DISTANCE_SENSOR
-        ids from 10, its or PX4's OBSTACLE_DISTANCE) holds our own picture too and is not fused;
-        its rangefinders (ids 0-9) and other components' messages still are."""
-        if self._mav is None:
-            return
-        received = self._mav.drain_proximity()
-        if not self.config.proximity.from_autopilot:
-            return
-        autopilot = self.config.vehicle.target_component
-        echoing = now_m - self._last_proximity_m <= ECHO_HOLD_S
-        if echoing:
-            self._readings.forget_merged(autopilot)
-        for arrival_m, msg in received:
-            arrival_w = now_w - (now_m - arrival_m)
-            sender = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
-            kind = msg.get_type()
-            from_autopilot = sender[1] == autopilot
-            if echoing and from_autopilot and (kind == "OBSTACLE_DISTANCE" or msg.id >= 10):
-                self._drop_inbound("proximity_echo")
-                continue
-            try:
-                if kind == "DISTANCE_SENSOR":
-                    stamp = self._boot_clock.to_ours(sender, msg.time_boot_ms / 1e3, arrival_w)
-                    faces = from_autopilot and vs.flavor == "ardupilot"
-                    reading = proximity_in.distance_sensor(msg, sender, stamp, faces)
-                else:
-                    usec = int(msg.time_usec)
-                    if usec >= proximity_in.UNIX_US_AFTER:
-                        stamp = min(usec / 1e6, arrival_w)
-                    else:
-                        stamp = self._boot_clock.to_ours(sender, usec / 1e6, arrival_w)
-                    reading = proximity_in.obstacle_distance(msg, sender, stamp)
-                if reading is None:
-                    self._drop_inbound("proximity_downward")  # the ground, not an obstacle
-                    continue
-                position, yaw = self.fusion.pose_at(reading.stamp)
-            except ReportError as exc:
-                self.fusion.reject(MAVLINK_SOURCE, exc, now_w)
-                log.warning("rejected %s: %s", kind, exc)
-                continue
-            if not self._readings.add(reading, position, yaw):
-                self._drop_inbound("proximity_out_of_order")
-        report = self._readings.report(now_w)
-        if report is not None:
-            self.fusion.accept(MAVLINK_SOURCE, report, now_w)
 
     def _drop_inbound(self, reason: str) -> None:
         dropped = self.counters.inbound_dropped

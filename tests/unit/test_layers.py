@@ -158,7 +158,7 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("poses", "ros2", "core"),
-    "apf_companion.daemon": ("inputs", "status", "bringup", "core"),
+    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
     "sitl.autopilot": ("protocol", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }
