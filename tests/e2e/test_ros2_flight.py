@@ -221,3 +221,50 @@ def test_flies_round_a_post_only_a_60_degree_depth_camera_sees(tmp_path: Path) -
     assert abreast, "the vehicle never had the post out of the camera's view"
     assert all(s["sources"].get("depth", {}).get("count", 0) > 0 for s in abreast)
     assert all(s["nearest_obstacle"] is not None and s["nearest_obstacle"] < 2.5 for s in abreast)
+
+
+def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_path: Path) -> None:
+    """Hovering, a mounted lidar at 40 Hz with +-3 cm of range noise sees the same post over and
+    over: no scan earns an immediate tick of its own (each lands in the next periodic tick). A
+    return 1 m nearer than the post does, at once."""
+    rng = np.random.default_rng(13)
+    nearer = threading.Event()
+    with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
+
+        def scan() -> bytes:
+            truth = r.sitl.truth()
+            at, yaw = np.array(truth.position[:2]), truth.yaw_rad
+            ranges = scan_ranges(at, yaw)
+            ranges = ranges + rng.uniform(-0.03, 0.03, ranges.shape)
+            if nearer.is_set():
+                hit = np.flatnonzero(np.isfinite(ranges))
+                ranges[hit[len(hit) // 2]] -= 1.0
+            return ros2_msgs.laser_scan(ranges, time.time(), frame_id="laser")
+
+        key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
+        with publishing(r, key, scan, rate_hz=40.0):
+            entry = {
+                "topic": "/scan",
+                "type": "sensor_msgs/msg/LaserScan",
+                "source": "lidar",
+                "frame": "sensor",
+                "mount": {"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]},
+                "ttl_s": 0.5,
+            }
+            daemon = r.start_daemon_thread(
+                {"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}}
+            )
+            r.wait_state("reached")
+            r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
+            replans, ticks = daemon.counters.replans, daemon.counters.ticks
+            time.sleep(3.0)
+            rescanned = daemon.counters.replans - replans, daemon.counters.ticks - ticks
+            replans = daemon.counters.replans
+            nearer.set()
+            deadline = time.monotonic() + 5.0
+            while daemon.counters.replans == replans and time.monotonic() < deadline:
+                time.sleep(0.01)
+            answered = daemon.counters.replans - replans
+    # ~120 scans in ~60 periods: the noise alone earned a tick in 17 of 77 (a 1 cm rule)
+    assert rescanned[1] > 30 and rescanned[0] <= 2, rescanned
+    assert answered >= 1
