@@ -350,11 +350,18 @@ def nearest_bound(payload: bytes, position: Sequence[float]) -> float:
     ``body_frd``, anything malformed, more than BOUND_MAX_VERTICES vertices; the full decoder
     then says what is wrong). Each primitive counts as the box around its vertices, inflated by
     its radius, which holds all of its surface: a polygon's box is taken in the horizontal plane
-    and, if it contains ``position``, the bound is -inf (inside a polygon is negative)."""
+    and, if it contains ``position``, the bound is -inf (inside a polygon is negative). Never
+    raises: it runs on Zenoh's threads, where an exception would lose the report uncounted."""
     try:
-        obj = _DECODER.decode(payload.decode("utf-8"))
-    except (ValueError, RecursionError):  # ReportError is a ValueError: a NaN or inf constant
+        return _nearest_bound(payload, position)
+    except (ValueError, ArithmeticError, RecursionError, TypeError):
+        # ReportError is a ValueError (a NaN or inf constant); an integer too large for a float
+        # is an OverflowError. The full decoder names what is wrong.
         return -math.inf
+
+
+def _nearest_bound(payload: bytes, position: Sequence[float]) -> float:
+    obj = _DECODER.decode(payload.decode("utf-8"))
     if type(obj) is not dict or obj.get("frame", "local_ned") != "local_ned":
         return -math.inf
     items = obj.get("obstacles")

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import threading
 import time
 from collections import deque
@@ -56,6 +57,7 @@ from apf_companion.config import Ros2Config, ZenohConfig
 from apf_companion.errors import ConfigError
 
 _DEFAULT = ZenohConfig()
+log = logging.getLogger("apf_companion.zenoh")
 _PUT = zenoh.SampleKind.PUT
 MAX_GOALS = 16  # pending goal commands kept, oldest dropped first
 MAX_LIVELINESS = 256  # pending liveliness changes kept, oldest dropped first
@@ -272,7 +274,10 @@ class ZenohLink:
         urgent = self.urgent
         if urgent is not None and len(sample.payload) <= URGENT_MAX_BYTES:
             payload = sample.payload.to_bytes()
-            wake = urgent(str(sample.encoding), payload)
+            try:
+                wake = urgent(str(sample.encoding), payload)
+            except Exception:  # a hook that cannot tell must not lose the report: wake
+                log.exception("urgent hook failed on a report of %s", where[1])
         with self._lock:
             if where in self._reports:
                 self._count("reports_superseded")

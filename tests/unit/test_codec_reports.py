@@ -486,6 +486,9 @@ class TestNearestBound:
             json.dumps({"obstacles": [{"type": "point", "p": [1, 2], "r": -1}]}),
             json.dumps({"obstacles": [{"type": "polygon", "points": [[-1, -1], [1, -1], [0, 1]]}]}),
             json.dumps({"obstacles": [{"type": "cloud", "points": [[50.0, 0.0]] * 300}]}),
+            # integers too large for a float (OverflowError, not a ValueError)
+            b'{"obstacles": [{"type": "point", "p": [1' + b"0" * 400 + b", 0, 0]}]}",
+            b'{"obstacles": [{"type": "sphere", "c": [1, 0, 0], "r": 1' + b"0" * 400 + b"}]}",
         ],
     )
     def test_cannot_tell(self, payload: bytes | str) -> None:
