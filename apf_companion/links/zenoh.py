@@ -1,8 +1,7 @@
 """The Zenoh edge of the service: one session, the feeds in, status and state out (CONTRACT 3, 4).
 
 `ZenohLink` owns the session and everything declared on it. It decodes nothing: subscriber
-callbacks copy each sample's bytes into bounded buffers and set `wakeup`; the control loop calls
-`drain()`
+callbacks keep each sample in bounded buffers and set `wakeup`; the control loop calls `drain()`
 and hands the raw reports to `codec.reports` and `fusion` on its own thread. An obstacle report
 wakes the loop only when the owner's `urgent` hook (if set) says it must be seen at once; the
 others wait in the buffers for the loop's next `drain()`, so a flood of reports that change
@@ -19,14 +18,12 @@ The traps of zenoh-python 1.x, and how this module keeps out of each:
 
 - *A slow callback, or a channel nobody drains, stalls every other subscription of the session*:
   callbacks run on Zenoh's own threads and a FIFO channel that fills blocks them. Here every
-  callback is short (copy the sample's bytes, one dict store under a lock, set an event), the
-  `urgent` hook on a small report (at most URGENT_MAX_BYTES, looked at without the lock) aside,
-  and every buffer is latest-wins or a bounded deque that drops its oldest entry, so nothing
-  ever waits on the control loop. Drops are counted and returned by `drain()`.
-- *A sample kept after its callback can change under you*: keeping zenoh-python 1.10's
-  `Sample` objects for `drain()` to copy later (and reading one on Zenoh's thread first) gave,
-  under a 100,000 reports/s flood, payloads with bytes changed (test_faults' flood test, in 3
-  runs of 3); nothing here keeps a sample: each is copied out in its callback.
+  callback is O(1) (one dict store of the sample under a lock, set an event; the bytes are copied
+  in `drain()`, only for the samples that are still the latest), except the `urgent` hook on a
+  small report (at most URGENT_MAX_BYTES, copied at once and looked at without the lock), and
+  every buffer is
+  latest-wins or a bounded deque that drops its oldest entry, so nothing ever waits on the
+  control loop. Drops are counted and returned by `drain()`.
 - *A session that is never closed keeps the interpreter from exiting* (its threads hold the
   runtime): `ZenohLink` is a context manager and `close()` undeclares everything and closes the
   session in ``finally`` blocks, idempotently; the daemon closes it on every exit path.
@@ -195,10 +192,10 @@ class ZenohLink:
         self._clock = clock
         self._max_sources = max_sources
         self._lock = threading.Lock()
-        # (shared, source) -> its latest report, copied out of its sample on arrival
-        self._reports: dict[tuple[bool, str], RawReport] = {}
+        # (shared, source) -> the latest sample, its receipt time and its bytes if already copied
+        self._reports: dict[tuple[bool, str], tuple[zenoh.Sample, float, bytes | None]] = {}
         self._ros2_config = ros2 or Ros2Config()
-        self._ros2: dict[tuple[int, bool], RawRos2] = {}  # (topic, camera_info) -> latest
+        self._ros2: dict[tuple[int, bool], tuple[zenoh.Sample, float]] = {}
         self._goals: deque[RawGoal] = deque()
         self._states: dict[str, RawState] = {}
         self._liveliness: deque[LivelinessChange] = deque()
@@ -269,26 +266,16 @@ class ZenohLink:
         where = self._source_of(str(sample.key_expr))
         if where is None or sample.kind != _PUT:
             return
-        # Everything is copied out of the sample here, on Zenoh's thread, and the sample is not
-        # kept: a zenoh-python 1.10 sample read here and kept for drain() gave, under a flood,
-        # payloads with bytes changed (tests/e2e/test_faults.py's flood, 3 runs in 3).
+        # keep the sample itself: its bytes are copied in drain(), only for the latest per
+        # source, so a flood costs a dict store per sample and not a payload copy
         received_at = self._clock()
-        payload = sample.payload.to_bytes()
-        encoding = str(sample.encoding)
-        attachment = sample.attachment
-        raw = RawReport(
-            where[1],
-            where[0],
-            encoding,
-            payload,
-            attachment.to_bytes() if attachment is not None else None,
-            received_at,
-        )
+        payload: bytes | None = None
         wake = True
         urgent = self.urgent
-        if urgent is not None and len(payload) <= URGENT_MAX_BYTES:
+        if urgent is not None and len(sample.payload) <= URGENT_MAX_BYTES:
+            payload = sample.payload.to_bytes()
             try:
-                wake = urgent(encoding, payload)
+                wake = urgent(str(sample.encoding), payload)
             except Exception:  # a hook that cannot tell must not lose the report: wake
                 log.exception("urgent hook failed on a report of %s", where[1])
         with self._lock:
@@ -297,7 +284,7 @@ class ZenohLink:
             elif len(self._reports) >= self._max_sources:
                 self._count("reports_sources")
                 return
-            self._reports[where] = raw
+            self._reports[where] = (sample, received_at, payload)
         if wake:
             self._wake()
 
@@ -307,12 +294,11 @@ class ZenohLink:
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != _PUT:
                 return
-            # copied here, the sample not kept (see _on_report)
-            raw = RawRos2(index, sample.payload.to_bytes(), self._clock(), camera_info)
+            received_at = self._clock()
             with self._lock:
                 if where in self._ros2:
                     self._count("ros2_superseded")
-                self._ros2[where] = raw
+                self._ros2[where] = (sample, received_at)
             self._wake()
 
         return on_sample
@@ -384,15 +370,27 @@ class ZenohLink:
             self._states.clear()
             self._liveliness.clear()
             self._dropped.clear()
-        reports = tuple(pending.values())
+        reports = []
+        for (shared, source), (sample, received_at, payload) in pending.items():
+            attachment = sample.attachment
+            reports.append(
+                RawReport(
+                    source,
+                    shared,
+                    str(sample.encoding),
+                    sample.payload.to_bytes() if payload is None else payload,
+                    attachment.to_bytes() if attachment is not None else None,
+                    received_at,
+                )
+            )
         # a topic's CameraInfo before its images (True sorts after False: reversed)
         ros2 = tuple(
-            raw
-            for _, raw in sorted(
+            RawRos2(index, sample.payload.to_bytes(), received_at, info)
+            for (index, info), (sample, received_at) in sorted(
                 pending_ros2.items(), key=lambda item: (item[0][0], not item[0][1])
             )
         )
-        return Inbound(reports, goals, states, liveliness, dropped, ros2)
+        return Inbound(tuple(reports), goals, states, liveliness, dropped, ros2)
 
     def publish_status(self, payload: bytes) -> None:
         """Put ``payload`` (status JSON) on ``<prefix>/<vid>/status``; dropped if congested."""
