@@ -45,8 +45,9 @@ def test_idle_on_the_ground_asks_for_less_telemetry_and_a_goal_brings_it_back(
 ) -> None:
     """Disarmed on the ground with no goal, the daemon asks the autopilot for LOCAL_POSITION_NED
     at 10 Hz and ATTITUDE at 5 Hz (its idle CPU is mostly waking for datagrams); a goal brings
-    back 30 and 20 Hz before the first bring-up command, and the flight reaches it. Judged by
-    what the stub was told (its log's message_interval events) and where it went."""
+    back 30 and 20 Hz, in force before the vehicle is armed, and the flight reaches it. Judged by
+    what the stub was told (its log's message_interval events) and where it went. (The mode
+    command is not queued behind the interval commands, so GUIDED may come between the two.)"""
     with rig(tmp_path) as r:
         r.start_daemon_thread({})
         r.wait_state("idle")
@@ -58,17 +59,15 @@ def test_idle_on_the_ground_asks_for_less_telemetry_and_a_goal_brings_it_back(
         truth = r.sitl.truth()
         log = r.sitl_log()
     assert np.linalg.norm(np.array(truth.position) - [3.0, 0.0, -2.0]) < 0.6
-    guided = next(e for e in log if e.get("event") == "mode" and e["mode"] == "GUIDED")
+    armed = next(e for e in log if e.get("event") == "armed")
     asked = [e for e in log if e.get("event") == "message_interval"]
 
     def rates_hz(msg_id: int) -> list[float]:
-        return [
-            round(1.0 / e["interval_s"], 3)
-            for e in asked
-            if e["message_id"] == msg_id and e["t"] <= guided["t"]
-        ]
+        """The rates asked, a command retransmitted (its ack late) counted once."""
+        rates = [round(1.0 / e["interval_s"], 3) for e in asked if e["message_id"] == msg_id]
+        return [rate for i, rate in enumerate(rates) if i == 0 or rate != rates[i - 1]]
 
-    # Full at start-up, low while idle, full again before GUIDED was asked for.
-    assert rates_hz(32)[-2:] == [10.0, 30.0], rates_hz(32)
-    assert rates_hz(30)[-2:] == [5.0, 20.0], rates_hz(30)
-    assert not [e for e in asked if e["t"] > guided["t"] and e["message_id"] in (30, 32)]
+    # Full at start-up, low while idle, full again: nothing else, and in force before arming.
+    assert rates_hz(32) == [30.0, 10.0, 30.0], rates_hz(32)
+    assert rates_hz(30) == [20.0, 5.0, 20.0], rates_hz(30)
+    assert all(e["t"] < armed["t"] for e in asked if e["message_id"] in (30, 32))
