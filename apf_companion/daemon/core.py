@@ -42,7 +42,7 @@ from apf_companion.daemon.inputs import (
 from apf_companion.daemon.proximity import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
-from apf_companion.fusion import ROS2_VOXEL_M, Fusion, Snapshot
+from apf_companion.fusion import Fusion, Snapshot
 from apf_companion.geo import global_to_ned, ned_to_global
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
@@ -72,11 +72,11 @@ GROUND_IDLE_RATES_HZ = {
     30: 5.0,  # ATTITUDE
 }
 _HOLD_STATES = ("holding", "idle", "reached")
-# A report brings an obstacle closer when it is nearer than the picture's nearest by this much;
-# a ROS 2 sensor's returns by more than the diagonal of the voxel they are thinned to (a new
-# scan of the same surfaces keeps other points of them, up to that much nearer).
+# A report brings an obstacle closer when it is nearer than the picture's nearest by this much
+# more than its source's sampling resolution (`Fusion.resolution_m`: a lidar's next scan of the
+# same surfaces samples them elsewhere, up to a voxel nearer with nothing coming closer; else a
+# moving lidar earns a tick of its own every period, twice the planning for nothing new).
 CLOSER_M = 0.01
-ROS2_CLOSER_M = ROS2_VOXEL_M * math.sqrt(3.0)
 
 
 class Clock(Protocol):
@@ -368,7 +368,6 @@ class Daemon:
                 "alive" if change.alive else "lost its liveliness token",
             )
         changed: list[str] = []  # sources whose obstacles changed (a repeat changes none)
-        changed_ros2: list[str] = []  # ROS 2 sources whose returns changed
         for raw in inbound.reports:
             rejected_before = self.fusion.rejected_reports
             version = self.fusion.version
@@ -395,14 +394,14 @@ class Daemon:
                 version = self.fusion.version
                 self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w)
                 if self.fusion.version != version:
-                    changed_ros2.append(entry.source)
+                    changed.append(entry.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
         for raw_state in inbound.states:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if not judge or not (changed or changed_ros2 or inbound.states) or self.last_input is None:
+        if not judge or not (changed or inbound.states) or self.last_input is None:
             return False
         # Where the vehicle was at the last tick, the position that picture was planned from:
         # both sides are measured there, and it stays put for the period, so the picture's
@@ -411,19 +410,11 @@ class Daemon:
         if here is None:
             return False
         new = min(
-            [self.fusion.nearest_report(name, here) for name in changed]
+            [self.fusion.nearest_report(n, here) + self.fusion.resolution_m(n) for n in changed]
             + [self.fusion.nearest_vehicle(s.vehicle_id, here) for s in inbound.states]
             + [math.inf]
         )
-        # A sensor's next scan of the same surfaces samples them elsewhere: its nearest return
-        # moves by up to a voxel of the thinning either way with nothing coming closer, so only
-        # a return nearer by more than that is worth a tick of its own (else a moving lidar
-        # earns one every period: twice the planning for nothing new).
-        new_ros2 = min(
-            [self.fusion.nearest_report(name, here) for name in changed_ros2] + [math.inf]
-        )
-        nearest = self._nearest_at(here)
-        return new < nearest - CLOSER_M or new_ros2 < nearest - ROS2_CLOSER_M
+        return new < self._nearest_at(here) - CLOSER_M
 
     def _nearest_at(self, position: np.ndarray) -> float:
         """The nearest obstacle surface to ``position`` in the picture the last tick planned on

@@ -25,11 +25,12 @@ from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_rep
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
 from apf_companion.fusion.poses import PoseHistory
-from apf_companion.fusion.ros2 import Ros2Returns
+from apf_companion.fusion.ros2 import ROS2_VOXEL_M, Ros2Returns
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive, distance_to
 
 PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
+ROS2_RESOLUTION_M = ROS2_VOXEL_M * math.sqrt(3.0)  # a voxel's diagonal (Fusion.resolution_m)
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,7 @@ class _Entry:
     stamp: float
     expires_at: float
     count: int
+    resolution_m: float  # see Fusion.resolution_m
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,8 +134,16 @@ class Fusion:
             return conf.ttl_s
         return self._feeds.default_ttl_s
 
-    def accept(self, source: str, report: ObstacleReport, now: float, shared: bool = False) -> bool:
-        """Make ``report`` the one in force for ``source`` (``shared/<source>`` if shared).
+    def accept(
+        self,
+        source: str,
+        report: ObstacleReport,
+        now: float,
+        shared: bool = False,
+        resolution_m: float = 0.0,
+    ) -> bool:
+        """Make ``report`` the one in force for ``source`` (``shared/<source>`` if shared), its
+        surfaces sampled to within ``resolution_m`` (see `resolution_m`).
 
         Returns False when the report is not used: refused by a limit or out of order (counted in
         ``dropped``), or a ``body_frd`` report with no pose near its stamp (counted as rejected).
@@ -175,11 +185,13 @@ class Fusion:
             # The source repeats what it holds (a static scene republished): its stamp and
             # expiry move on, its obstacles and their index stay; no rebuild.
             self._entries[name] = _Entry(
-                previous.primitives, report.stamp, expires_at, report.count
+                previous.primitives, report.stamp, expires_at, report.count, resolution_m
             )
             self._counters_changed = True
             return True
-        self._entries[name] = _Entry(primitives, report.stamp, expires_at, report.count)
+        self._entries[name] = _Entry(
+            primitives, report.stamp, expires_at, report.count, resolution_m
+        )
         self._changed()
         return True
 
@@ -212,7 +224,7 @@ class Fusion:
         except ReportError as exc:
             self.reject(entry.source, exc, now)
             return False
-        return self.accept(entry.source, report, now)
+        return self.accept(entry.source, report, now, resolution_m=ROS2_RESOLUTION_M)
 
     def ros2_camera_info(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
         """Keep the intrinsics of ``entry``'s camera (its CameraInfo topic) for its images; a
@@ -301,6 +313,14 @@ class Fusion:
         close, and as close when nothing else is nearer."""
         entry = self._entries.get(source)
         return math.inf if entry is None else distance_to(entry.primitives, position)
+
+    def resolution_m(self, source: str) -> float:
+        """How far the surfaces of ``source``'s report in force may lie from where its next
+        report of the same scene puts them, by the way they were sampled: 0 for a report (its
+        primitives are the surfaces), the thinning voxel's diagonal for ROS 2 returns (a new
+        scan keeps other points of the same surfaces, up to that much nearer). 0 if none."""
+        entry = self._entries.get(source)
+        return 0.0 if entry is None else entry.resolution_m
 
     def nearest_vehicle(self, vid: str, position: np.ndarray) -> float:
         """The same for the other vehicle ``vid`` (its sphere; inf if it is not known)."""

@@ -253,3 +253,21 @@ def test_a_depth_camera_on_its_optical_frame() -> None:
     np.testing.assert_allclose(got, [[13.2, 20, -5], [13.2, 22.25, -5]], atol=1e-6)
     assert not f.ros2_camera_info(entry, b"\x00\x01\x00\x00", T0)
     assert (f.last_error or "").startswith("depth: camera_info.")
+
+
+def test_resolution_is_the_voxel_diagonal_for_returns_and_zero_for_reports() -> None:
+    """A source's resolution is what the daemon's "came closer" rule allows a new sample of the
+    same surfaces: ROS 2 returns are thinned to a voxel, so a rescan may move its nearest return
+    by up to the voxel's diagonal; a report's primitives are its surfaces."""
+    f = fusion_at()
+    assert f.resolution_m("lidar") == 0.0  # nothing in force yet
+    assert f.ingest_ros2(SCAN, ros2_msgs.laser_scan(beams(d90=3.0), T0), T0)
+    assert f.resolution_m("lidar") == pytest.approx(ROS2_VOXEL_M * math.sqrt(3.0))
+    assert f.ingest(
+        "sonar",
+        b'{"stamp": %.1f, "obstacles": [{"type": "point", "p": [1, 2]}]}' % T0,
+        "application/json",
+        None,
+        T0,
+    )
+    assert f.resolution_m("sonar") == 0.0
