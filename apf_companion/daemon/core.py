@@ -314,6 +314,11 @@ class Daemon:
             self.counters.obstacle_distance_sent += 1
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
+        if vin.position is not None and math.isfinite(decision.nearest_obstacle_m):
+            # service.tick measured it at this position in this picture (inf: not measured, or
+            # nothing there, which _nearest_at answers at no cost): not measured twice a tick
+            key = tuple(np.asarray(vin.position, dtype=np.float64).tolist())
+            self._nearest_cache = (snapshot.obstacles, key, decision.nearest_obstacle_m)
         self._update_screen()
         if self._on_tick is not None:
             self._on_tick(self, decision)

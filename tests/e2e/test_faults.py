@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import subprocess
 import sys
 import threading
@@ -21,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from apf_companion.codec.reports import encode_cloud, encode_report
 from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
+from apf_companion.service import Decision
 from tests.e2e.rig import (
     REPO,
     VID,
@@ -428,8 +430,15 @@ def test_a_flood_of_reports_costs_one_snapshot_and_one_replan_per_period(tmp_pat
     source whose obstacle comes closer with every report is answered by immediate replans, at
     most one per control period, each with its one snapshot build. Counted by the daemon's and
     the fusion's counters, not by timing."""
+    screened: list[tuple[float, float]] = []  # (the screen's nearest, the exact one) per tick
+
+    def screen(d: Daemon, _: Decision) -> None:
+        if d._screen is not None and d._snapshot is not None:
+            here = np.array(d._screen[0])
+            screened.append((d._screen[1], float(d._snapshot.obstacles.distance(here))))
+
     with rig(tmp_path) as r:
-        daemon = r.start_daemon_thread({"mission": {"goal": [3.0, 0.0]}})
+        daemon = r.start_daemon_thread({"mission": {"goal": [3.0, 0.0]}}, on_tick=screen)
         r.wait_state("reached")
         # An obstacle 20 m off first: the far feed's, 50 m off, are then never the nearest.
         post = [Primitive("sphere", np.array([[3.0, 20.0, -2.0]]), 0.3)]
@@ -466,6 +475,10 @@ def test_a_flood_of_reports_costs_one_snapshot_and_one_replan_per_period(tmp_pat
     assert closer_sent > 5 * periods
     assert 1 <= closer_replans <= periods + 1
     assert builds2 - builds1 <= closer_ticks + 1
+    # what arriving reports were judged against was, every tick, the exact nearest of the
+    # picture planned on, at the vehicle (the tick's own measure, not taken twice)
+    assert len(screened) >= closer_ticks and any(math.isfinite(e) for _, e in screened)
+    assert all(got == pytest.approx(exact, abs=1e-9) for got, exact in screened)
 
 
 def periodic_ticks(daemon: Daemon) -> int:
