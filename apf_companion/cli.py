@@ -1,13 +1,13 @@
 """The `apf-companion` command line (CONTRACT section 1): one function per subcommand.
 
-Owns argument parsing, logging set-up and the translation of input errors into exit codes:
+Owns argument parsing, which commands set up the log (`logs`), and the translation of input errors
+into exit codes:
 0 success, 1 the run did not reach its goal (``simulate``), 2 bad arguments or bad input files.
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import sys
 from collections.abc import Callable
@@ -25,8 +25,6 @@ EXIT_OK = 0
 EXIT_NOT_REACHED = 1
 EXIT_BAD_INPUT = 2
 
-log = logging.getLogger("apf_companion")
-
 
 def _add_log_level(parser: argparse.ArgumentParser, default: str | None) -> None:
     parser.add_argument(
@@ -42,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand; each sets ``handler`` to its function."""
     parser = argparse.ArgumentParser(
         prog="apf-companion",
+        formatter_class=_formatter,
         description="Companion-computer obstacle avoidance with the modified APF planner.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -50,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = commands.add_parser(
         "simulate",
+        formatter_class=_formatter,
         help="offline planner run on a scenario file",
         description="Run the planner offline on a scenario file (or a bundled scenario's name) "
         "and print the outcome; exit 0 if the goal was reached, 1 if not, 2 on bad input.",
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser(
         "run",
+        formatter_class=_formatter,
         help="the daemon: MAVLink link, Zenoh feeds, planner and setpoint stream",
         description="Run the companion service until SIGTERM or SIGINT (exit 0). A bad config "
         "exits 2 with every error and its key path.",
@@ -78,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = commands.add_parser(
         "check-config",
+        formatter_class=_formatter,
         help="validate a config file",
         description="Validate a config file: exit 0 and a one-line summary, or exit 2 and "
         "every error with its key path.",
@@ -88,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser(
         "demo",
+        formatter_class=_formatter,
         help="the stub, its sensor feed on a Zenoh peer and the service, flying a scenario",
         description="Fly a scenario end to end on loopback: the SITL stub with the scenario's "
         "world and its simulated range sensor publishing on an embedded Zenoh peer, and the "
@@ -111,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _logs_info(args: argparse.Namespace) -> bool:
+    return LOG_LEVELS.index(args.log_level) <= LOG_LEVELS.index("info")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """`apf-companion simulate`: load, run, report; writes only the files asked for."""
     from apf_companion import simulate
@@ -121,7 +128,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from apf_companion import plots
 
         plots.require_matplotlib()  # before the run: a missing extra fails fast
-    log.info("simulating %s (%d obstacles)", scenario.name, len(scenario.obstacles))
+    if _logs_info(args):
+        import logging
+
+        log = logging.getLogger("apf_companion")
+        log.info("simulating %s (%d obstacles)", scenario.name, len(scenario.obstacles))
     result = simulate.run(scenario, kind=args.planner)
     if args.trace is not None:
         simulate.write_trace(result, args.trace)
@@ -175,6 +186,7 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """`apf-companion run`: the daemon, until SIGTERM/SIGINT."""
+    import logging
     import signal
 
     from apf_companion.daemon import Daemon
@@ -185,7 +197,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     daemon = Daemon(config)
 
     def stop(signum: int, _frame: object) -> None:
-        log.info("%s: stopping", signal.Signals(signum).name)
+        logging.getLogger("apf_companion").info("%s: stopping", signal.Signals(signum).name)
         daemon.stop_event.set()
 
     signal.signal(signal.SIGTERM, stop)
@@ -201,36 +213,35 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK if result.reached and result.collisions == 0 else EXIT_NOT_REACHED
 
 
-_SYSLOG_PRIORITY = {"CRITICAL": 2, "ERROR": 3, "WARNING": 4, "INFO": 6, "DEBUG": 7}
+def _help_width() -> int:
+    """What argparse would ask shutil for (COLUMNS, else the terminal's, else 80) less its 2,
+    without loading shutil (and the compression modules it loads) on every run."""
+    try:
+        columns = int(os.environ.get("COLUMNS", "0"))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            columns = 80
+    return columns - 2
 
 
-class _JournalFormatter(logging.Formatter):
-    """Under systemd (JOURNAL_STREAM set) each line starts with its syslog priority, ``<3>`` for
-    errors to ``<7>`` for debug, and carries no timestamp: journald adds both."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        priority = _SYSLOG_PRIORITY.get(record.levelname, 6)
-        return f"<{priority}>{record.name}: {record.getMessage()}" + (
-            "\n" + self.formatException(record.exc_info) if record.exc_info else ""
-        )
-
-
-def _configure_logging(level: str) -> None:
-    handler = logging.StreamHandler(sys.stderr)
-    if os.environ.get("JOURNAL_STREAM"):
-        handler.setFormatter(_JournalFormatter())
-    else:
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    root = logging.getLogger()
-    root.handlers[:] = [handler]
-    root.setLevel(getattr(logging, level.upper()))
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=_help_width())
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `apf-companion` and `python -m apf_companion`; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    _configure_logging(args.log_level)
+    if args.command in ("run", "demo") or _logs_info(args):
+        # simulate logs one info line and check-config none: at the default level they start
+        # without the logging package (docs/benchmarks.md, start-up)
+        from apf_companion import logs
+
+        logs.configure(args.log_level)
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
         return handler(args)

@@ -26,6 +26,7 @@ UNITS = {
     "apf_companion": "package",
     "apf_companion.__main__": "main",
     "apf_companion.cli": "cli",
+    "apf_companion.logs": "logs",
     "apf_companion.errors": "errors",
     "apf_companion.geo": "geo",
     "apf_companion.frames": "frames",
@@ -52,6 +53,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "package": frozenset(),
     "errors": frozenset(),
     "geo": frozenset(),
+    "logs": frozenset(),
     "frames": frozenset(),
     "memory": frozenset({"errors", "geometry", "config", "codec"}),
     "geometry": frozenset({"errors"}),
@@ -88,7 +90,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario", "proximity"}),
     "demo": frozenset({"errors", "config", "scenario", "plots", "daemon", "sitl"}),
     "cli": frozenset(
-        {"package", "errors", "config", "scenario", "simulate", "plots", "daemon", "demo"}
+        {"package", "errors", "logs", "config", "scenario", "simulate", "plots", "daemon", "demo"}
     ),
     "main": frozenset({"cli"}),
 }
@@ -333,3 +335,40 @@ def test_commands_load_only_what_they_use(argv: list[str]) -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
     )
     assert done.stdout.strip() == "[]", done.stdout
+
+
+@pytest.mark.parametrize(
+    ("argv", "logs"),
+    [
+        (["simulate", str(ROOT / "config" / "scenarios" / "s1-ring.yaml")], False),
+        (["check-config", str(ROOT / "config" / "companion.yaml")], False),
+        (
+            [
+                "simulate",
+                str(ROOT / "config" / "scenarios" / "s1-ring.yaml"),
+                "--log-level",
+                "info",
+            ],
+            True,
+        ),
+        (["--log-level", "debug", "check-config", str(ROOT / "config" / "companion.yaml")], True),
+    ],
+)
+def test_commands_that_log_nothing_start_without_logging(argv: list[str], logs: bool) -> None:
+    """At the default level simulate and check-config log nothing, so they load neither the
+    logging package nor shutil (argparse's terminal width): start-up (issue 11); asked for info
+    or debug, the log is set up as for every command, and simulate says what it runs."""
+    code = (
+        "import contextlib, io, sys\n"
+        "from apf_companion.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    main({argv!r})\n"
+        "print('logging' in sys.modules, 'shutil' in sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert done.stdout.split() == [str(logs), "False"], done.stdout
+    assert ("INFO apf_companion: simulating S1 ring" in done.stderr) == (
+        logs and argv[0] == "simulate"
+    ), done.stderr
