@@ -1,7 +1,8 @@
 """Fusion of the obstacle feeds into the one snapshot the planner reads (CONTRACT section 3).
 
-- `core`: `Fusion` (sources, policies, liveliness, other vehicles, the prepared parts and the
-  `Snapshot`), the one class the daemon holds;
+- `core`: `Fusion` (sources, policies, liveliness, other vehicles and the `Snapshot`), the one
+  class the daemon holds;
+- `parts`: the reports prepared for the snapshot's index in parts, kept while unchanged;
 - `poses`: the vehicle's recent poses, for reports stamped in the body frame;
 - `ros2`: ROS 2 sensor messages placed in local NED (mounts, cameras, memory, thinning).
 

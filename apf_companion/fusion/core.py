@@ -6,7 +6,8 @@ while such a source is unheard, expired or dead; ``optional`` fails open: its ob
 expire), liveliness (a token that disappears kills its source at once), a short pose history that
 places ``body_frd`` reports where the vehicle was at their stamp, the other vehicles (moving
 spheres), and the counters of what was rejected or dropped. Time is always a parameter. The pose
-history is `fusion.poses`', the placing of ROS 2 messages `fusion.ros2`'s.
+history is `fusion.poses`', the placing of ROS 2 messages `fusion.ros2`'s, the parts the index is
+built from (kept between snapshots) `fusion.parts`'.
 
 Memory is bounded whatever the feeds do: at most ``feeds.max_sources`` sources and as many other
 vehicles, each report bounded by the decoder's limits, a fixed-length pose history.
@@ -24,11 +25,11 @@ import numpy as np
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
+from apf_companion.fusion.parts import PreparedParts
 from apf_companion.fusion.poses import PoseHistory
 from apf_companion.fusion.ros2 import ROS2_VOXEL_M, Ros2Returns
-from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive, distance_to
+from apf_companion.geometry import ObstacleSet, Primitive, distance_to
 
-PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept (_parts)
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
 ROS2_RESOLUTION_M = ROS2_VOXEL_M * math.sqrt(3.0)  # a voxel's diagonal (Fusion.resolution_m)
 
@@ -116,10 +117,7 @@ class Fusion:
         self._obstacles: ObstacleSet | None = None
         self._obstacles_version = -1
         self._builds = 0
-        # The reports grouped for the index (clouds clustered), by the first source of each
-        # part, with the primitives they were prepared from (see _parts).
-        self._prepared: dict[str, tuple[tuple[tuple[Primitive, ...], ...], PreparedObstacles]] = {}
-        self._vehicles_prepared: tuple[tuple[_Vehicle, ...], PreparedObstacles] | None = None
+        self._parts = PreparedParts(cell_size_m)
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -365,7 +363,10 @@ class Fusion:
         ):
             return cached
         if self._obstacles is None or self._obstacles_version != self._version:
-            self._obstacles = ObstacleSet.merge(self._parts())
+            reports = [(name, entry.primitives) for name, entry in self._entries.items()]
+            vehicles = tuple(v.position for v in self._vehicles.values())
+            radius = self._feeds.other_vehicle_radius_m
+            self._obstacles = ObstacleSet.merge(self._parts.parts(reports, vehicles, radius))
             self._obstacles_version = self._version
             self._builds += 1
         sources: dict[str, SourceStatus] = {}
@@ -415,49 +416,6 @@ class Fusion:
         return position, yaw
 
     # --- internals ----------------------------------------------------------------------------
-
-    def _parts(self) -> list[PreparedObstacles]:
-        """Every source's primitives prepared for the index, in source order, then the other
-        vehicles: the same primitives, in the same order, as one build of all.
-
-        A large report (a cloud of PREPARED_ALONE_POINTS or more) is one part, prepared when it
-        arrives and kept while it is in force, so a small report elsewhere does not re-cluster
-        it. Consecutive small reports are prepared together as one part (a call per source
-        would cost more than the vectorised whole: a hundred small sources), again only when
-        one of them changed."""
-        parts: list[PreparedObstacles] = []
-        kept: dict[str, tuple[tuple[tuple[Primitive, ...], ...], PreparedObstacles]] = {}
-        run: list[tuple[str, _Entry]] = []
-
-        def add(group: list[tuple[str, _Entry]]) -> None:
-            name = group[0][0]
-            # a repeated report keeps its primitives (accept): those compare by identity
-            held = tuple(entry.primitives for _, entry in group)
-            cached = self._prepared.get(name)
-            if cached is None or cached[0] != held:
-                primitives = [p for prims in held for p in prims]
-                cached = (held, ObstacleSet.prepare(primitives, self._cell_size_m))
-            kept[name] = cached
-            parts.append(cached[1])
-
-        for name, entry in self._entries.items():
-            if sum(p.points.shape[0] for p in entry.primitives) >= PREPARED_ALONE_POINTS:
-                if run:
-                    add(run)
-                    run = []
-                add([(name, entry)])
-            else:
-                run.append((name, entry))
-        if run:
-            add(run)
-        self._prepared = kept
-        vehicles = tuple(self._vehicles.values())
-        if self._vehicles_prepared is None or self._vehicles_prepared[0] != vehicles:
-            radius = self._feeds.other_vehicle_radius_m
-            spheres = [Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles]
-            self._vehicles_prepared = (vehicles, ObstacleSet.prepare(spheres, self._cell_size_m))
-        parts.append(self._vehicles_prepared[1])
-        return parts
 
     def _changed(self) -> None:
         self._version += 1

@@ -159,7 +159,7 @@ INNER_ORDERS = {
     "apf_companion.service": SERVICE_ORDER,
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
-    "apf_companion.fusion": ("poses", "ros2", "core"),
+    "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
     "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
     "sitl.autopilot": ("protocol", "rules"),
     "sitl.endpoint": ("udp", "responder"),
