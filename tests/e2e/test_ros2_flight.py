@@ -35,6 +35,18 @@ SENSOR_RANGE_M = 8.0
 NO_SENSOR = {"sensor_range_m": None, "zenoh_connect": (), "zenoh_listen": ()}
 
 
+def scan_entry(mount: dict[str, list[float]]) -> dict[str, Any]:
+    """The config entry of the laser on /scan (source ``lidar``) at ``mount``."""
+    return {
+        "topic": "/scan",
+        "type": "sensor_msgs/msg/LaserScan",
+        "source": "lidar",
+        "frame": "sensor",
+        "mount": mount,
+        "ttl_s": 0.5,
+    }
+
+
 def scan_ranges(position: np.ndarray, yaw: float, beams: int = 360) -> np.ndarray:
     """Ranges of a level scanner at ``position`` (NED x, y) facing ``yaw`` onto the post: beam i
     at -180 + i * 360 / beams degrees, counter-clockwise seen from above (REP-103)."""
@@ -132,15 +144,7 @@ def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(tmp_path: Pat
 
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=20.0):
-            entry = {
-                "topic": "/scan",
-                "type": "sensor_msgs/msg/LaserScan",
-                "source": "lidar",
-                "frame": "sensor",
-                "mount": MOUNT,
-                "ttl_s": 0.5,
-            }
-            statuses, log, truth = fly(r, entry)
+            statuses, log, truth = fly(r, scan_entry(MOUNT))
 
     judge(statuses, log, truth, "lidar")
 
@@ -243,14 +247,7 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
 
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=40.0):
-            entry = {
-                "topic": "/scan",
-                "type": "sensor_msgs/msg/LaserScan",
-                "source": "lidar",
-                "frame": "sensor",
-                "mount": {"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]},
-                "ttl_s": 0.5,
-            }
+            entry = scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]})
             daemon = r.start_daemon_thread(
                 {"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}}
             )
