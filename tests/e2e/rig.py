@@ -415,6 +415,11 @@ def send_udp(port: int, datagrams: list[bytes]) -> None:
             sock.sendto(data, ("127.0.0.1", port))
 
 
+# The flood's last report, two far points where the flood's reports have one: the status shows
+# it (``count`` 2) once the daemon has read everything the flood sent before it.
+FLOOD_LAST = (
+    b'{"obstacles": [{"type": "point", "p": [30, 30, -2]}, {"type": "point", "p": [31, 30, -2]}]}'
+)
 FLOOD_SCRIPT = """
 import sys, time, zenoh
 from tests.helpers import zenoh_config
@@ -432,17 +437,36 @@ with zenoh.open(zenoh_config(connect=[endpoint])) as session:
         ahead = sent / rate_hz - elapsed
         if ahead > 0:
             time.sleep(ahead)
-    print(sent, time.monotonic() - start)
+    # queued behind the flood's backlog (same priority, FIFO) and never dropped
+    session.put(key, sys.argv[5].encode(), congestion_control=zenoh.CongestionControl.BLOCK)
+    print(sent, time.monotonic() - start, flush=True)
+    sys.stdin.read()  # the session closes when the test closes stdin
 """
 
 
 def start_flood(endpoint: str, key: str, rate_hz: float, seconds: float) -> subprocess.Popen[str]:
     """Another process that puts small reports on ``key`` at up to ``rate_hz`` for ``seconds``
-    (outside the test's process, so its loop does not take the daemon thread's GIL); prints
-    ``flooding`` when it starts, then the number sent and the seconds it took."""
+    (outside the test's process, so its loop does not take the daemon thread's GIL), then
+    FLOOD_LAST; prints ``flooding`` when it starts, then the number sent and the seconds it took.
+    It closes its session only when its stdin is closed (``communicate()``): close it once the
+    daemon has FLOOD_LAST, when the flood's link is idle. zenoh 1.x cuts a write in progress at
+    close and then writes the rest of its queue on the same stream, so a session closed while
+    its link is backed up delivers one sample whose payload runs on into the next batch's header
+    (benchmarks/zenoh_payload_check.py; zenoh's io/zenoh-transport/src/unicast/universal/link.rs,
+    `write_loop`: `run_until_cancelled`, then "Drain the transmission pipeline")."""
     return subprocess.Popen(
-        [sys.executable, "-c", FLOOD_SCRIPT, endpoint, key, str(rate_hz), str(seconds)],
+        [
+            sys.executable,
+            "-c",
+            FLOOD_SCRIPT,
+            endpoint,
+            key,
+            str(rate_hz),
+            str(seconds),
+            FLOOD_LAST.decode(),
+        ],
         cwd=REPO,
+        stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

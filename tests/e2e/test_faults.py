@@ -216,9 +216,10 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(
 ) -> None:
     """While hovering at the goal: random datagrams, truncated, duplicated and other-id MAVLink
     frames on the daemon's port, a ~100,000 reports/s Zenoh flood and payloads over the size
-    limit. The loop keeps its rate, nothing forged is believed, and the status counts the
-    garbage (link counters), the overwritten flood samples (dropped) and the oversize payloads
-    (rejected_reports; each named in the log, the last in last_error)."""
+    limit. The loop keeps its rate, nothing forged is believed, the flood's last report is the
+    one the daemon keeps, and the status counts the garbage (link counters), the overwritten
+    flood samples (dropped) and the oversize payloads (rejected_reports; each named in the log,
+    the last in last_error): no flood sample is rejected, up to and after the flood's close."""
     caplog.set_level(logging.WARNING, logger="apf_companion.daemon")
     with rig(tmp_path) as r:
         daemon = r.start_daemon_thread(
@@ -226,28 +227,37 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(
         )
         before = r.wait_state("reached")
         flood = start_flood(r.router_endpoint, f"apf/{VID}/obstacles/flood", FLOOD_RATE_HZ, FLOOD_S)
-        assert flood.stdout is not None and flood.stdout.readline().strip() == "flooding"
-        start_m, start_ticks = time.monotonic(), periodic_ticks(daemon)
-        start_t = r.sitl.truth().t
-        datagrams, truncated, from_others = garbage_datagrams(np.random.default_rng(6))
-        for i in range(0, len(datagrams), 20):
-            send_udp(r.mavlink_port, datagrams[i : i + 20])
-            time.sleep(0.02)
-        oversize = json.dumps({"obstacles": [], "pad": "x" * 4096}).encode()
-        for _ in range(3):
-            r.put(f"apf/{VID}/obstacles/big", oversize)
-            time.sleep(0.3)
-        output, _ = flood.communicate(timeout=30.0)
-        elapsed_s, ticks = time.monotonic() - start_m, periodic_ticks(daemon) - start_ticks
-        after = r.wait_status(lambda s: "flood" in s["sources"], "the flood's source")
-        during = [s for s in r.status.all() if s["stamp"] > before["stamp"]]
+        try:
+            assert flood.stdout is not None and flood.stdout.readline().strip() == "flooding"
+            start_m, start_ticks = time.monotonic(), periodic_ticks(daemon)
+            start_t = r.sitl.truth().t
+            datagrams, truncated, from_others = garbage_datagrams(np.random.default_rng(6))
+            for i in range(0, len(datagrams), 20):
+                send_udp(r.mavlink_port, datagrams[i : i + 20])
+                time.sleep(0.02)
+            oversize = json.dumps({"obstacles": [], "pad": "x" * 4096}).encode()
+            for _ in range(3):
+                r.put(f"apf/{VID}/obstacles/big", oversize)
+                time.sleep(0.3)
+            sent, flood_s = flood.stdout.readline().split()  # the flood is over, FLOOD_LAST sent
+            elapsed_s, ticks = time.monotonic() - start_m, periodic_ticks(daemon) - start_ticks
+            # FLOOD_LAST (two points) came after every flood sample on the same link
+            after = r.wait_status(
+                lambda s: s["sources"].get("flood", {}).get("count") == 2, "the flood's last report"
+            )
+        finally:
+            # Closes the flood's stdin: its session closes, its link idle now that the daemon
+            # has read it all (closed while backed up, zenoh 1.x splices one sample: start_flood).
+            flood.communicate(timeout=30.0)
+        closed_w = time.time()
+        final = r.wait_status(lambda s: s["stamp"] > closed_w + 0.5, "a status after the close")
+        during = [s for s in r.status.all() if before["stamp"] < s["stamp"] <= after["stamp"]]
         truth = r.sitl.truth()
         log = r.sitl_log()
-    sent, flood_s = output.split()[-2:]
     print(
         f"flood: {int(sent)} reports in {float(flood_s):.2f} s; {ticks} ticks in {elapsed_s:.2f} s"
     )
-    assert int(sent) / float(flood_s) > 10_000, output  # a flood, whatever this machine manages
+    assert int(sent) / float(flood_s) > 10_000, (sent, flood_s)  # a flood, whatever this machine
     # The loop kept its rate, as the vehicle sees it: its setpoints came all through the flood
     # with no gap an autopilot acts on (PX4 wants > 2 Hz in OFFBOARD), all at the goal.
     assert_stream_without_gaps(log, start_t, truth.t, [3.0, 0.0, -2.0])
@@ -259,22 +269,14 @@ def test_garbage_and_a_flood_leave_the_loop_at_its_rate(
     assert link["bad_data"] - before["link"]["bad_data"] >= truncated
     assert link["other_source"] - before["link"]["other_source"] >= from_others
     assert after["dropped"].get("reports_superseded", 0) > 1000
+    # Every report rejected, up to half a second after the flood's close, is one of the three
+    # oversize ones, each named and counted: not one flood sample is lost to a rejection.
     rejected = [m.getMessage() for m in caplog.records if "rejected report" in m.getMessage()]
-    oversize = [m for m in rejected if m.startswith("rejected report: big: payload: too large")]
-    stray = [m for m in rejected if m not in oversize]
-    # The three oversize reports, each rejected and named. Besides them, at most one sample of
-    # the flood may arrive with bytes changed (seen in about one run in three on this 2-core
-    # machine since the loop sleeps through far reports, in every case counted after `after`,
-    # when the flood had ended; the cause is not found: nothing of ours writes a payload, and
-    # copying every sample in its callback did not stop it): rejected whole, named and counted
-    # like any malformed report.
-    assert len(oversize) == 3 and len(stray) <= 1, rejected
-    assert all(m.startswith("rejected report: flood: payload: not UTF-8") for m in stray)
-    assert after["rejected_reports"] - before["rejected_reports"] in (3, len(rejected))
-    assert after["last_error"] is not None and (
-        "too large" in after["last_error"] or after["last_error"].startswith("flood: ")
-    )
-    assert after["sources"]["flood"]["count"] == 1 and "big" not in after["sources"]
+    assert len(rejected) == 3, rejected
+    assert all(m.startswith("rejected report: big: payload: too large") for m in rejected)
+    assert final["rejected_reports"] - before["rejected_reports"] == 3
+    assert final["last_error"] is not None and "too large" in final["last_error"]
+    assert after["sources"]["flood"]["count"] == 2 and "big" not in after["sources"]
 
 
 def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Path) -> None:
