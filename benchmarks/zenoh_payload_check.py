@@ -16,9 +16,9 @@ What it showed with zenoh-python 1.10.2 on a 2-core machine (2026-12-17): ONE sa
 whose payload is its own first bytes followed by the next batch's length (2 bytes,
 little-endian), a FRAME header and sequence number, the next message's header and the start of
 its payload; 0.2-1.7 s after the flood ended, as the publisher's session closed; already so on
-arrival in the callback, before any code of ours could touch it. ``direct``: copy 5 runs of 5,
+arrival in the callback, before any code of ours could touch it. ``direct``: copy 7 runs of 8,
 link 3 of 4 (``store`` sees it only when it is the sample kept last); ``router``: 3 of 6. With
-``--linger 2`` (the backlog read before the close): 0 of 9; ``client``: 0 of 5. zenoh's TX task
+``--linger 2`` (the backlog read before the close): 0 of 12; ``client``: 0 of 5. zenoh's TX task
 (io/zenoh-transport/src/unicast/universal/link.rs, `write_loop`) is stopped at close by
 `run_until_cancelled`, which can cut a `send_batch` inside its `write_all` when the reader is
 slow, and then writes the rest of the queue on the same stream ("Drain the transmission
