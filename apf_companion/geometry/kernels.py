@@ -80,7 +80,9 @@ def _polygon_signed(q: FloatArray, edges: FloatArray) -> tuple[FloatArray, Float
     y0 = P0[:, 1]
     y1 = edges[:, _PY1]
     straddle = (y0[None, :] > q[:, 1:2]) != (y1[None, :] > q[:, 1:2])
-    with np.errstate(invalid="ignore", divide="ignore"):
+    # a horizontal edge divides by zero and straddles nothing; far-out coordinates (a report's
+    # bound taken before validation) may overflow to inf, which compares as it should
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         x_cross = x0 + (q[:, 1:2] - y0) * (edges[:, _PX1] - x0) / (y1 - y0)
     inside = (np.count_nonzero(straddle & (q[:, 0:1] < x_cross), axis=1) % 2) == 1
     d = dist[rows, j]
