@@ -1,7 +1,8 @@
 """The service's log on stderr: one handler on the root logger, plain lines with a timestamp, or
 under systemd (JOURNAL_STREAM set) lines that start with their syslog priority and carry no
-timestamp, which journald adds. Owns nothing else; imported only by the commands that log (the
-logging package is a fifth of `simulate`'s start-up)."""
+timestamp, which journald adds. Owns nothing else and imports nothing of the project; imported
+only by the commands that log (the logging package is a fifth of `simulate`'s start-up).
+"""
 
 from __future__ import annotations
 

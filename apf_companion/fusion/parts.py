@@ -8,7 +8,8 @@ arrives and kept while it is in force, so a small report elsewhere does not re-c
 Consecutive small reports are prepared together as one part (a call per source would cost more
 than the vectorised whole: a hundred small sources), again only when one of them changed.
 
-Owns only that cache; knows nothing of policies, expiry or stamps (`fusion.core`).
+Owns only that cache; knows nothing of policies, expiry or stamps (`fusion.core`). Pure; imports
+geometry only: nothing of the codecs, the config or the links.
 """
 
 from __future__ import annotations
