@@ -1,7 +1,8 @@
 """The service's log on stderr: one handler on the root logger, plain lines with a timestamp, or
 under systemd (JOURNAL_STREAM set) lines that start with their syslog priority and carry no
 timestamp, which journald adds. Owns nothing else and imports nothing of the project; imported
-only by the commands that log (the logging package is a fifth of `simulate`'s start-up).
+only by the commands that log (the logging package, with threading and traceback, costs a
+start-up several milliseconds: docs/benchmarks.md).
 """
 
 from __future__ import annotations
