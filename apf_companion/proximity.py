@@ -17,6 +17,14 @@ nearest point within a wedge is either its nearest point overall, when that lies
 or on one of the wedge's two edge rays (the minimum of a convex function over a convex set meets
 the active constraint), so the answer is exact up to the rounding to whole cm: the per-element
 minimum over the pieces of those two candidates.
+
+Owns `SectorMap` too: the same message for the daemon's 10 Hz send, from each source's pieces
+kept while its report is in force and, from their second message on, a grid over them (cells of
+_CELL_M), so a message evaluates only the pieces whose box comes within max_distance of the
+vehicle (a polygon whole, for its inside test). A piece farther away cannot change an element
+(the kernels drop it), and every kernel works element by element, with no matrix product whose
+rounding could depend on the other rows, so the message is the brute force's to the bit
+(tests/unit/test_proximity.py, TestSectorMap).
 """
 
 from __future__ import annotations
@@ -34,6 +42,10 @@ SECTORS = 72
 INCREMENT_DEG = 360.0 / SECTORS
 UINT16_MAX = 65535
 _CHUNK = 4096  # pieces evaluated at once: bounds the (72, chunk) temporaries
+_GRID_MIN_ROWS = 256  # a kept batch this large gets a grid (SectorMap)
+_CELL_M = 4.0  # its cell size, m
+_KEY_SHIFT = 1 << 32  # a cell (ix, iy) as one int64 key: ix * 2^32 + iy
+_REACH_SLACK_M = 1e-3  # added to max_distance when picking the pieces near the vehicle, m
 
 
 @dataclass(frozen=True)
@@ -60,6 +72,159 @@ class _Pieces:
     inside: bool = False  # the vehicle is inside a solid polygon
 
 
+class _Batch:
+    """Primitives cut into capsules in local NED, one row each: ends ``a``, ``b`` (x, y), radius
+    ``r``, the vertical extent ``z_low``-``z_high`` of the row's centre line (-inf, inf: every
+    altitude: a 2-D primitive or a polygon) and its box with the radius (``lo``, ``hi``, x, y);
+    polygons as row ranges with their boxes. What `obstacle_distance` cuts for each message, and
+    what `SectorMap` keeps between messages, with a grid over it once it is used twice."""
+
+    def __init__(self, primitives: Iterable[Primitive]) -> None:
+        a: list[FloatArray] = []
+        b: list[FloatArray] = []
+        r: list[FloatArray] = []
+        z_low: list[FloatArray] = []
+        z_high: list[FloatArray] = []
+        self.polygons: list[tuple[int, int]] = []  # rows [start, stop) of each polygon's edges
+        self.polygon_boxes: list[tuple[float, float, float, float]] = []  # x0, y0, x1, y1
+        rows = 0
+        for p in primitives:
+            pts = p.points
+            n = pts.shape[0]
+            if p.kind in ("point", "sphere", "cloud"):
+                a.append(pts[:, :2])
+                b.append(pts[:, :2])
+                if pts.shape[1] == 3:
+                    z_low.append(pts[:, 2])
+                    z_high.append(pts[:, 2])
+            elif p.kind == "polygon":
+                self.polygons.append((rows, rows + n))
+                lo_xy, hi_xy = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+                self.polygon_boxes.append((lo_xy[0], lo_xy[1], hi_xy[0], hi_xy[1]))
+                a.append(pts[:, :2])
+                b.append(np.roll(pts[:, :2], -1, axis=0))
+            else:  # segment, polyline: one capsule per edge
+                n -= 1
+                a.append(pts[:-1, :2])
+                b.append(pts[1:, :2])
+                if pts.shape[1] == 3:
+                    z_low.append(np.minimum(pts[:-1, 2], pts[1:, 2]))
+                    z_high.append(np.maximum(pts[:-1, 2], pts[1:, 2]))
+            if len(z_low) < len(a):  # 2-D or a polygon: every altitude
+                z_low.append(np.full(n, -math.inf))
+                z_high.append(np.full(n, math.inf))
+            r.append(np.full(n, p.radius))
+            rows += n
+        self.count = rows
+        self.a = np.concatenate(a) if a else np.zeros((0, 2))
+        self.b = np.concatenate(b) if b else np.zeros((0, 2))
+        self.r = np.concatenate(r) if r else np.zeros(0)
+        self.z_low = np.concatenate(z_low) if z_low else np.zeros(0)
+        self.z_high = np.concatenate(z_high) if z_high else np.zeros(0)
+        self._boxes: tuple[FloatArray, FloatArray] | None = None  # lo, hi: see boxes
+        self.uses = 0
+        self.grid: _Cells | None = None
+
+    def boxes(self) -> tuple[FloatArray, FloatArray]:
+        """Each row's box with its radius: lower and upper corners (x, y), computed once."""
+        if self._boxes is None:
+            self._boxes = (
+                np.minimum(self.a, self.b) - self.r[:, None],
+                np.maximum(self.a, self.b) + self.r[:, None],
+            )
+        return self._boxes
+
+    def rows_near(self, xy: FloatArray, reach_m: float) -> np.ndarray:
+        """The rows (ascending) whose boxes come within ``reach_m`` of ``xy`` in x and in y: a
+        superset of those whose surface does. From the grid once the batch was used before."""
+        self.uses += 1
+        lo, hi = self.boxes()
+        if self.grid is None and self.uses >= 2 and self.count >= _GRID_MIN_ROWS:
+            self.grid = _Cells(lo, hi)
+        x, y = float(xy[0]), float(xy[1])
+        rows = None if self.grid is None else self.grid.near(x, y, reach_m)
+        if rows is not None:
+            lo, hi = lo[rows], hi[rows]
+        near = (lo[:, 0] <= x + reach_m) & (hi[:, 0] >= x - reach_m)
+        near &= (lo[:, 1] <= y + reach_m) & (hi[:, 1] >= y - reach_m)
+        found = np.flatnonzero(near) if rows is None else rows[near]
+        # A polygon counts whole whenever its box is near: the vehicle may be inside it with
+        # every edge far away, and the inside test needs all of them.
+        whole = [
+            np.arange(i, j)
+            for (i, j), (x0, y0, x1, y1) in zip(self.polygons, self.polygon_boxes, strict=True)
+            if x0 <= x + reach_m and x1 >= x - reach_m and y0 <= y + reach_m and y1 >= y - reach_m
+        ]
+        if whole:
+            return np.union1d(found, np.concatenate(whole))
+        return found if rows is None else np.sort(found)
+
+    def add(
+        self,
+        pieces: _Pieces,
+        rows: np.ndarray | None,
+        origin: FloatArray,
+        cos_sin: tuple[float, float],
+        altitude: float | None,
+        band_m: float,
+    ) -> None:
+        """The ``rows`` (None: all) that reach the altitude band (see the module doc), in the
+        body frame; the inside test of each polygon whose every edge is among them."""
+        a, b, r = self.a, self.b, self.r
+        z_low, z_high = self.z_low, self.z_high
+        if rows is not None:
+            a, b, r, z_low, z_high = a[rows], b[rows], r[rows], z_low[rows], z_high[rows]
+        if altitude is not None:
+            keep = (z_low - r - band_m <= altitude) & (altitude <= z_high + r + band_m)
+            if not keep.all():
+                a, b, r = a[keep], b[keep], r[keep]
+                rows = np.flatnonzero(keep) if rows is None else rows[keep]
+        if a.shape[0] == 0:
+            return
+        a = _body(a, origin, cos_sin)
+        pieces.a.append(a)
+        pieces.b.append(_body(b, origin, cos_sin))
+        pieces.r.append(r)
+        for i, j in self.polygons:
+            if rows is None:
+                lo, hi = i, j
+            else:
+                lo, hi = (int(k) for k in np.searchsorted(rows, (i, j)))
+            if hi - lo == j - i and _inside_polygon(a[lo:hi]):
+                pieces.inside = True
+
+
+class _Cells:
+    """A grid over a batch's rows: each row whose box is at most _CELL_M wide listed in the cell
+    of its box's centre (sorted keys), the wider ones in ``wide``, looked up always."""
+
+    def __init__(self, lo: FloatArray, hi: FloatArray) -> None:
+        wide = np.any(hi - lo > _CELL_M, axis=1)
+        self.wide = np.flatnonzero(wide)
+        narrow = np.flatnonzero(~wide)
+        cell = np.floor((lo[narrow] + hi[narrow]) * (0.5 / _CELL_M)).astype(np.int64)
+        keys = cell[:, 0] * _KEY_SHIFT + cell[:, 1]
+        order = np.argsort(keys, kind="stable")
+        self.keys = keys[order]
+        self.rows = narrow[order]
+
+    def near(self, x: float, y: float, reach_m: float) -> np.ndarray | None:
+        """The rows whose boxes may come within ``reach_m`` of (x, y) (None: too many cells to
+        look up; take every row)."""
+        # a listed box reaches at most half a cell from its centre's cell
+        half = reach_m + _CELL_M
+        ix = np.arange(math.floor((x - half) / _CELL_M), math.floor((x + half) / _CELL_M) + 1)
+        iy = np.arange(math.floor((y - half) / _CELL_M), math.floor((y + half) / _CELL_M) + 1)
+        if ix.shape[0] * iy.shape[0] > self.keys.shape[0]:
+            return None
+        wanted = (ix[:, None] * _KEY_SHIFT + iy[None, :]).ravel()
+        start = np.searchsorted(self.keys, wanted, side="left")
+        lens = np.searchsorted(self.keys, wanted, side="right") - start
+        total = int(lens.sum())
+        offs = np.repeat(start - (np.cumsum(lens) - lens), lens)
+        return np.concatenate((self.rows[offs + np.arange(total)], self.wide))
+
+
 def obstacle_distance(
     primitives: Iterable[Primitive],
     position_ned: FloatArray,
@@ -69,17 +234,74 @@ def obstacle_distance(
     max_distance_m: float,
 ) -> ObstacleDistance:
     """The OBSTACLE_DISTANCE distances of ``primitives`` (local NED) seen from ``position_ned``
-    with heading ``yaw_rad`` (0 north, clockwise); see the module docstring for the rules."""
+    with heading ``yaw_rad`` (0 north, clockwise); see the module docstring for the rules. Cuts
+    every primitive anew; `SectorMap` gives the same message from what it kept."""
+    pos, altitude, cos_sin = _pose(position_ned, yaw_rad)
+    batch = _Batch(primitives)
+    pieces = _Pieces([], [], [])
+    batch.add(pieces, None, pos[:2], cos_sin, altitude, band_m)
+    return _message(pieces, min_distance_m, max_distance_m)
+
+
+class SectorMap:
+    """`obstacle_distance` for a picture that changes by groups (one source's report, the other
+    vehicles): each group cut once while it is in force (kept by identity) and, from its second
+    message on, a grid over it, so a message costs what lies within max_distance of the vehicle
+    rather than the size of the map. Same message as `obstacle_distance`, to the bit."""
+
+    def __init__(self) -> None:
+        self._batches: dict[int, tuple[tuple[Primitive, ...], _Batch]] = {}
+
+    def obstacle_distance(
+        self,
+        groups: Iterable[tuple[Primitive, ...]],
+        position_ned: FloatArray,
+        yaw_rad: float,
+        band_m: float,
+        min_distance_m: float,
+        max_distance_m: float,
+    ) -> ObstacleDistance:
+        """The message of every primitive of ``groups``, as `obstacle_distance` gives it."""
+        pos, altitude, cos_sin = _pose(position_ned, yaw_rad)
+        max_cm = round(max_distance_m * 100.0)
+        # The kernels drop a piece whose surface lies beyond max_cm: anything nearer has its box
+        # within this of the vehicle (the slack covers the rounding of the body frame).
+        reach_m = max_cm / 100.0 + _REACH_SLACK_M
+        kept: dict[int, tuple[tuple[Primitive, ...], _Batch]] = {}
+        pieces = _Pieces([], [], [])
+        for group in groups:
+            if not group:
+                continue
+            held = self._batches.get(id(group))
+            batch = held[1] if held is not None and held[0] is group else _Batch(group)
+            kept[id(group)] = (group, batch)  # the group itself: its id is not reused meanwhile
+            batch.add(pieces, batch.rows_near(pos, reach_m), pos[:2], cos_sin, altitude, band_m)
+        self._batches = kept
+        return _message(pieces, min_distance_m, max_distance_m)
+
+
+def _pose(
+    position_ned: FloatArray, yaw_rad: float
+) -> tuple[FloatArray, float | None, tuple[float, float]]:
+    """The checked position, its altitude (None in 2-D) and the heading's cos and sin."""
     pos = np.asarray(position_ned, dtype=np.float64).reshape(-1)
     if pos.shape[0] not in (2, 3) or not np.isfinite(pos).all() or not math.isfinite(yaw_rad):
         raise ValueError(f"position and yaw must be finite, got {pos.tolist()} and {yaw_rad}")
     altitude = float(pos[2]) if pos.shape[0] == 3 else None
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    # local NED -> body: rotate by -yaw about the vertical
-    rot = np.array([[c, s], [-s, c]])
-    pieces = _Pieces([], [], [])
-    for p in primitives:
-        _add(pieces, p, pos[:2], rot, altitude, band_m)
+    return pos, altitude, (math.cos(yaw_rad), math.sin(yaw_rad))
+
+
+def _body(xy: FloatArray, origin: FloatArray, cos_sin: tuple[float, float]) -> FloatArray:
+    """Local NED x, y -> body frame relative to ``origin``: rotated by -yaw about the vertical.
+    Element by element (no matrix product), so a row's value never depends on the others."""
+    c, s = cos_sin
+    dx = xy[:, 0] - origin[0]
+    dy = xy[:, 1] - origin[1]
+    return np.stack([dx * c + dy * s, dx * -s + dy * c], axis=1)
+
+
+def _message(pieces: _Pieces, min_distance_m: float, max_distance_m: float) -> ObstacleDistance:
+    """Per element the nearest surface of ``pieces``, in cm, as the message has it."""
     min_cm = round(min_distance_m * 100.0)
     max_cm = round(max_distance_m * 100.0)
     best = np.full(SECTORS, math.inf)
@@ -111,55 +333,6 @@ def obstacle_distance(
     return ObstacleDistance(tuple(int(v) for v in cm), min_cm, max_cm)
 
 
-def _add(
-    pieces: _Pieces,
-    p: Primitive,
-    origin: FloatArray,
-    rot: FloatArray,
-    altitude: float | None,
-    band_m: float,
-) -> None:
-    """Cut ``p`` into body-frame capsules that reach the altitude band (see the module doc)."""
-    pts = p.points
-    radius = p.radius
-
-    def body(xy: FloatArray) -> FloatArray:
-        return np.asarray((xy[:, :2] - origin) @ rot.T, dtype=np.float64)
-
-    def reaches(z_low: FloatArray, z_high: FloatArray, r: float) -> FloatArray:
-        if altitude is None or pts.shape[1] == 2:
-            return np.ones(z_low.shape[0], dtype=bool)
-        return np.asarray((z_low - r - band_m <= altitude) & (altitude <= z_high + r + band_m))
-
-    if p.kind in ("point", "sphere", "cloud"):
-        z = pts[:, 2] if pts.shape[1] == 3 else np.zeros(pts.shape[0])
-        keep = reaches(z, z, radius)
-        if keep.any():
-            xy = body(pts[keep])
-            pieces.a.append(xy)
-            pieces.b.append(xy)
-            pieces.r.append(np.full(xy.shape[0], radius))
-        return
-    if p.kind == "polygon":
-        ring = np.vstack([pts, pts[:1]])
-        xy = body(ring)
-        if _inside_polygon(xy[:-1]):
-            pieces.inside = True
-        pieces.a.append(xy[:-1])
-        pieces.b.append(xy[1:])
-        pieces.r.append(np.zeros(xy.shape[0] - 1))
-        return
-    # segment, polyline: one capsule per edge
-    a, b = pts[:-1], pts[1:]
-    if pts.shape[1] == 3:
-        keep = reaches(np.minimum(a[:, 2], b[:, 2]), np.maximum(a[:, 2], b[:, 2]), radius)
-        a, b = a[keep], b[keep]
-    if a.shape[0]:
-        pieces.a.append(body(a))
-        pieces.b.append(body(b))
-        pieces.r.append(np.full(a.shape[0], radius))
-
-
 def _inside_polygon(xy: FloatArray) -> bool:
     """The origin inside the polygon ``xy`` (even-odd rule)."""
     x0, y0 = xy[:, 0], xy[:, 1]
@@ -178,9 +351,12 @@ def _sector_minima(a: FloatArray, b: FloatArray, r: FloatArray, max_cm: int) -> 
     """Per sector, the nearest surface (m) of the capsules a-b of radius r within it."""
     out = np.full(SECTORS, math.inf)
     d = b - a
-    length2 = np.einsum("ij,ij->i", d, d)
+    # element by element (no einsum or matrix product), so a piece's value never depends on
+    # which others are evaluated with it (SectorMap evaluates only the near ones)
+    length2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(length2 > 0, np.clip(-np.einsum("ij,ij->i", a, d) / length2, 0.0, 1.0), 0.0)
+        dot = a[:, 0] * d[:, 0] + a[:, 1] * d[:, 1]
+        t = np.where(length2 > 0, np.clip(-dot / length2, 0.0, 1.0), 0.0)
     near = a + t[:, None] * d  # nearest point of each centre segment to the vehicle
     centre_dist = np.hypot(near[:, 0], near[:, 1])
     surface = centre_dist - r
@@ -237,8 +413,8 @@ def _ray_hits(a: FloatArray, b: FloatArray, r: FloatArray, d: FloatArray) -> Flo
 
 def _disc_hits(u: FloatArray, centre: FloatArray, r: FloatArray) -> FloatArray:
     """Ray (from the origin along each u) against discs: the entry distance, inf if missed."""
-    proj = u @ centre.T  # (E, N)
-    c2 = np.einsum("ij,ij->i", centre, centre)
+    proj = u[:, 0:1] * centre[None, :, 0] + u[:, 1:2] * centre[None, :, 1]  # (E, N)
+    c2 = centre[:, 0] * centre[:, 0] + centre[:, 1] * centre[:, 1]
     h2 = (r * r)[None, :] - (c2[None, :] - proj * proj)
     ok = (h2 >= 0.0) & (r[None, :] > 0.0)
     entry = proj - np.sqrt(np.where(ok, h2, 0.0))

@@ -6,6 +6,12 @@ the map size), given as one sensor cloud; a second layout gives the same density
 segments. Queries follow a straight route across the map in steps of 0.1 m, as the planner does:
 query(x, g0) then segment_clearance(x, x + step).
 
+A second table times the daemon's OBSTACLE_DISTANCE (apf_companion.proximity, sent at 10 Hz) on
+the same layouts, 1,000 to 100,000 points, at positions along the same route, with the message's
+default range (30 m): cut anew every message (`obstacle_distance`, what the daemon did before),
+then through a kept `SectorMap` (what it does now: each source's obstacles cut once while in
+force, and gridded from their second message on), its first message (a new report) apart.
+
     .venv/bin/python benchmarks/geometry_query.py [--quick] [--seed N]
 """
 
@@ -19,6 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 from apf_companion.geometry import ObstacleSet, Primitive
+from apf_companion.proximity import SectorMap, obstacle_distance
 
 DENSITY_PER_M2 = 0.5  # obstacle points per square metre of map
 G0_M = 1.0  # influence distance = cell size, as the planner uses it
@@ -83,6 +90,36 @@ def run(sizes: list[int], calls: int, seed: int) -> None:
             )
 
 
+def _proximity_ms(prims: list[Primitive], route: np.ndarray) -> tuple[float, float, float]:
+    """ms per OBSTACLE_DISTANCE along ``route``: cut anew, a kept map's first and later ones."""
+    group = tuple(prims)  # one source's report
+    args = (0.3, 1.0, 0.2, 30.0)  # yaw, band, min and max distance
+    messages = route.shape[0]
+    anew = _per_call_us(lambda i: obstacle_distance(prims, route[i], *args), messages)
+    sectors = SectorMap()
+    t0 = time.perf_counter()
+    sectors.obstacle_distance([group], route[0], *args)
+    first_ms = (time.perf_counter() - t0) * 1e3
+    kept = _per_call_us(lambda i: sectors.obstacle_distance([group], route[i], *args), messages)
+    return anew / 1e3, first_ms, kept / 1e3
+
+
+def run_proximity(sizes: list[int], messages: int, seed: int) -> None:
+    """OBSTACLE_DISTANCE per message, ms: cut anew, kept (first and later messages)."""
+    rng = np.random.default_rng(seed)
+    header = f"{'layout':8} {'points':>9} {'anew_ms':>8} {'first_ms':>9} {'kept_ms':>8}"
+    print(f"\nOBSTACLE_DISTANCE (72 sectors, 30 m), per message\n{header}")
+    print("-" * len(header))
+    for kind in ("cloud", "walls"):
+        for n in sizes:
+            prims, side = _layout(kind, n, rng)
+            route = np.linspace(
+                [side * 0.2, side * 0.2, 0.0], [side * 0.8, side * 0.6, 0.0], messages
+            )
+            anew, first_ms, kept = _proximity_ms(prims, route)
+            print(f"{kind:8} {n:9d} {anew:8.2f} {first_ms:9.2f} {kept:8.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer sizes and calls")
@@ -90,8 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         run([10, 1_000, 100_000], calls=300, seed=args.seed)
+        run_proximity([1_000, 10_000, 100_000], messages=5, seed=args.seed)
     else:
         run([10, 100, 1_000, 10_000, 100_000, 1_000_000], calls=2_000, seed=args.seed)
+        run_proximity([1_000, 10_000, 100_000], messages=20, seed=args.seed)
     return 0
 
 

@@ -3,10 +3,10 @@ proximity.to_autopilot_hz, never from a stale pose or heading) and the autopilot
 DISTANCE_SENSOR / OBSTACLE_DISTANCE in, as the fusion's source ``mavlink``, with the echo rule
 (never fuse our own picture back).
 
-Owns the time of the last message out, the senders' boot clocks and the readings in force. The
-sectors are `apf_companion.proximity`'s, the readings `apf_companion.proximity_in`'s; this module
-only moves them between the link and the fusion. Must not import zenoh or the loop
-(`daemon.core`).
+Owns the time of the last message out, the sector map kept between messages, the senders' boot
+clocks and the readings in force. The sectors are `apf_companion.proximity`'s, the readings
+`apf_companion.proximity_in`'s; this module only moves them between the link and the fusion.
+Must not import zenoh or the loop (`daemon.core`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from apf_companion.config import Config
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
-from apf_companion.proximity import MAVLINK_SOURCE, obstacle_distance
+from apf_companion.proximity import MAVLINK_SOURCE, SectorMap
 
 log = logging.getLogger("apf_companion.daemon")
 
@@ -49,6 +49,9 @@ class ProximityBridge:
         self._last_sent_m = -math.inf
         self._boot_clock = proximity_in.BootClock()
         self._readings = proximity_in.Readings(fusion.default_ttl_s(MAVLINK_SOURCE))
+        # each source's obstacles cut (and gridded) once while in force: a message costs what
+        # lies within max_distance of the vehicle, not the size of the map
+        self._sectors = SectorMap()
 
     def send(
         self,
@@ -71,8 +74,8 @@ class ProximityBridge:
         heading_age = math.inf if vs.attitude_time is None else vs.now - vs.attitude_time
         if max(age, heading_age) > position_timeout_s:
             return False  # the sectors are body-frame: a stale heading turns them all
-        msg = obstacle_distance(
-            self.fusion.primitives_except(frozenset({MAVLINK_SOURCE})),
+        msg = self._sectors.obstacle_distance(
+            self.fusion.groups_except(frozenset({MAVLINK_SOURCE})),
             np.asarray(vs.position_ned),
             vs.yaw_rad,
             self.config.planner.robot_radius_m,

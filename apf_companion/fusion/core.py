@@ -118,6 +118,8 @@ class Fusion:
         # part, with the primitives they were prepared from (see _parts).
         self._prepared: dict[str, tuple[tuple[tuple[Primitive, ...], ...], PreparedObstacles]] = {}
         self._vehicles_prepared: tuple[tuple[_Vehicle, ...], PreparedObstacles] | None = None
+        # the other vehicles' spheres for groups_except, kept while the vehicles stay
+        self._vehicle_spheres: tuple[tuple[_Vehicle, ...], tuple[Primitive, ...]] | None = None
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -377,15 +379,21 @@ class Fusion:
         self._counters_changed = False
         return snap
 
-    def primitives_except(self, excluded: frozenset[str]) -> tuple[Primitive, ...]:
-        """The primitives in force (local NED) of every source but ``excluded``, then the other
-        vehicles as spheres, as of the last `snapshot` (which drops what expired): what the
-        companion passes on to the autopilot (`apf_companion.proximity`)."""
-        out = [p for name, e in self._entries.items() if name not in excluded for p in e.primitives]
-        radius = self._feeds.other_vehicle_radius_m
-        out.extend(
-            Primitive("sphere", v.position[np.newaxis, :], radius) for v in self._vehicles.values()
-        )
+    def groups_except(self, excluded: frozenset[str]) -> tuple[tuple[Primitive, ...], ...]:
+        """The primitives in force (local NED) of every source but ``excluded``, one tuple per
+        source, then the other vehicles as spheres, as of the last `snapshot` (which drops what
+        expired): what the companion passes on to the autopilot (`apf_companion.proximity`).
+        Each tuple is the same object while its source's obstacles (or the vehicles) stay, so
+        the receiver may keep what it derives from one (`proximity.SectorMap`)."""
+        out = [e.primitives for name, e in self._entries.items() if name not in excluded]
+        vehicles = tuple(self._vehicles.values())
+        if self._vehicle_spheres is None or self._vehicle_spheres[0] != vehicles:
+            radius = self._feeds.other_vehicle_radius_m
+            spheres = tuple(
+                Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles
+            )
+            self._vehicle_spheres = (vehicles, spheres)
+        out.append(self._vehicle_spheres[1])
         return tuple(out)
 
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from apf_companion.config import ConfigErrors, ProximityConfig, parse_config
 from apf_companion.geometry import Primitive
-from apf_companion.proximity import INCREMENT_DEG, SECTORS, obstacle_distance
+from apf_companion.proximity import INCREMENT_DEG, SECTORS, SectorMap, obstacle_distance
 
 HERE = np.array([0.0, 0.0, -5.0])
 
@@ -192,3 +192,92 @@ class TestClouds:
         for i in range(SECTORS):
             if wall[i] <= 2990:
                 assert abs(cloud[i] - wall[i]) <= 2, (i, wall[i], cloud[i])
+
+
+def _primitive(draw: st.DrawFn, span: float) -> Primitive:
+    """Any kind, 2-D or 3-D, somewhere within ``span`` of the origin."""
+    kind = draw(st.sampled_from(["point", "sphere", "segment", "polyline", "polygon", "cloud"]))
+    dim = 2 if kind == "polygon" else draw(st.sampled_from([2, 3]))
+    coord = st.floats(-span, span, allow_nan=False)
+    centre = np.array([draw(coord) for _ in range(dim)])
+    step = st.floats(-span / 4, span / 4, allow_nan=False)
+    if kind in ("point", "sphere"):
+        radius = draw(st.floats(0.05, 3.0)) if kind == "sphere" else draw(st.sampled_from([0, 0.4]))
+        return Primitive(kind, centre[None, :], radius)
+    if kind == "polygon":
+        n = draw(st.integers(3, 7))
+        angles = np.sort(
+            np.array(draw(st.lists(st.floats(0, 2 * math.pi), min_size=n, max_size=n)))
+        )
+        size = draw(st.floats(0.5, 2 * span))  # up to well past max_distance: the vehicle inside
+        ring = centre + size * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        return Primitive(kind, ring)
+    if kind == "cloud":
+        seed = draw(st.integers(0, 2**32 - 1))
+        n = draw(st.sampled_from([1, 20, 300, 2000]))  # 300 and 2,000: the grid's sizes
+        spread = draw(st.floats(0.1, span))
+        return Primitive(kind, centre + np.random.default_rng(seed).normal(0, spread, (n, dim)))
+    n = 2 if kind == "segment" else draw(st.integers(2, 8))
+    walk = np.cumsum(np.array([[draw(step) for _ in range(dim)] for _ in range(n)]), axis=0)
+    return Primitive(kind, centre + walk, draw(st.sampled_from([0.0, 0.3])))
+
+
+@st.composite
+def _scenes(draw: st.DrawFn) -> tuple[list[tuple[Primitive, ...]], list[np.ndarray], float]:
+    span = draw(st.sampled_from([5.0, 30.0, 120.0]))
+    groups = [
+        tuple(_primitive(draw, span) for _ in range(draw(st.integers(0, 5))))
+        for _ in range(draw(st.integers(1, 4)))
+    ]
+    coord = st.floats(-span, span, allow_nan=False)
+    dim = draw(st.sampled_from([2, 3]))
+    path = [np.array([draw(coord) for _ in range(dim)]) for _ in range(draw(st.integers(1, 4)))]
+    return groups, path, draw(st.sampled_from([10.0, 30.0, 30.004]))
+
+
+class TestSectorMap:
+    @settings(max_examples=150, deadline=None)
+    @given(scene=_scenes(), yaw=st.floats(-math.pi, math.pi), band=st.sampled_from([0.0, 1.0]))
+    def test_the_same_message_as_cutting_everything_anew(
+        self,
+        scene: tuple[list[tuple[Primitive, ...]], list[np.ndarray], float],
+        yaw: float,
+        band: float,
+    ) -> None:
+        """Kept groups, gridded from their second message on, give the message of the brute
+        force over every primitive, to the bit, wherever the vehicle goes; a group replaced by
+        another object (a source's new report) is cut anew."""
+        groups, path, max_m = scene
+        sectors = SectorMap()
+        for k, position in enumerate(path):
+            if k == 2:
+                groups = [tuple(reversed(g)) for g in groups]  # new objects: new reports
+            everything = [p for g in groups for p in g]
+            expected = obstacle_distance(everything, position, yaw, band, 0.2, max_m)
+            for _ in range(2):  # the first look of a group, then the gridded one
+                assert (
+                    sectors.obstacle_distance(groups, position, yaw, band, 0.2, max_m) == expected
+                )
+
+    def test_a_replaced_group_reads_its_own_obstacles(self) -> None:
+        """A group is kept by identity only: a new report of the same size elsewhere counts."""
+        sectors = SectorMap()
+        ahead = (Primitive("cloud", np.array([[5.0, y, -5.0] for y in np.linspace(-1, 1, 300)])),)
+        for _ in range(3):
+            cm = sectors.obstacle_distance([ahead], HERE, 0.0, 1.0, 0.2, 30.0).distances_cm
+            assert cm[0] == 500
+        behind = (Primitive("cloud", ahead[0].points * np.array([-1.0, 1.0, 1.0])),)
+        cm = sectors.obstacle_distance([behind], HERE, 0.0, 1.0, 0.2, 30.0).distances_cm
+        assert cm[36] == 500 and cm[0] == 3001
+
+    def test_inside_a_polygon_whose_edges_are_all_far(self) -> None:
+        """A solid footprint 1 km across around the vehicle blocks every way, though no edge
+        lies within max_distance."""
+        square = Primitive(
+            "polygon",
+            np.array([[-500.0, -500.0], [500.0, -500.0], [500.0, 500.0], [-500.0, 500.0]]),
+        )
+        sectors = SectorMap()
+        for _ in range(2):
+            msg = sectors.obstacle_distance([(square,)], HERE, 0.3, 1.0, 0.2, 30.0)
+            assert msg.distances_cm == (20,) * SECTORS
