@@ -21,10 +21,11 @@ minimum over the pieces of those two candidates.
 Owns `SectorMap` too: the same message for the daemon's 10 Hz send, from each source's pieces
 kept while its report is in force and, from their second message on, a grid over them (cells of
 _CELL_M), so a message evaluates only the pieces whose box comes within max_distance of the
-vehicle (a polygon whole, for its inside test). A piece farther away cannot change an element
-(the kernels drop it), and every kernel works element by element, with no matrix product whose
-rounding could depend on the other rows, so the message is the brute force's to the bit
-(tests/unit/test_proximity.py, TestSectorMap).
+vehicle (a polygon whole, for its inside test), and tries each capsule only on the edge rays
+within its angular extent (`_edge_minima`) instead of all 73. A piece farther away cannot change
+an element (the kernels drop it), a ray outside a capsule's extent misses it, and every kernel
+works element by element, with no matrix product whose rounding could depend on the other rows,
+so the message is the brute force's to the bit (tests/unit/test_proximity.py, TestSectorMap).
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ _GRID_MIN_ROWS = 256  # a kept batch this large gets a grid (SectorMap)
 _CELL_M = 4.0  # its cell size, m
 _KEY_SHIFT = 1 << 32  # a cell (ix, iy) as one int64 key: ix * 2^32 + iy
 _REACH_SLACK_M = 1e-3  # added to max_distance when picking the pieces near the vehicle, m
+# added each way to a capsule's angular extent (_edge_minima): far above the rounding of a
+# ray's hit test (about 1e-8 rad at a grazing hit), far below an increment
+_ARC_SLACK_RAD = 1e-6
 
 
 @dataclass(frozen=True)
@@ -277,7 +281,7 @@ class SectorMap:
             kept[id(group)] = (group, batch)  # the group itself: its id is not reused meanwhile
             batch.add(pieces, batch.rows_near(pos, reach_m), pos[:2], cos_sin, altitude, band_m)
         self._batches = kept
-        return _message(pieces, min_distance_m, max_distance_m)
+        return _message(pieces, min_distance_m, max_distance_m, prune=True)
 
 
 def _pose(
@@ -300,8 +304,11 @@ def _body(xy: FloatArray, origin: FloatArray, cos_sin: tuple[float, float]) -> F
     return np.stack([dx * c + dy * s, dx * -s + dy * c], axis=1)
 
 
-def _message(pieces: _Pieces, min_distance_m: float, max_distance_m: float) -> ObstacleDistance:
-    """Per element the nearest surface of ``pieces``, in cm, as the message has it."""
+def _message(
+    pieces: _Pieces, min_distance_m: float, max_distance_m: float, prune: bool = False
+) -> ObstacleDistance:
+    """Per element the nearest surface of ``pieces``, in cm, as the message has it; ``prune``:
+    each capsule tried only on the edge rays within its angular extent (`_edge_minima`)."""
     min_cm = round(min_distance_m * 100.0)
     max_cm = round(max_distance_m * 100.0)
     best = np.full(SECTORS, math.inf)
@@ -322,7 +329,9 @@ def _message(pieces: _Pieces, min_distance_m: float, max_distance_m: float) -> O
             stop = start + _CHUNK
             np.minimum(
                 best,
-                _sector_minima(a_all[start:stop], b_all[start:stop], r_all[start:stop], max_cm),
+                _sector_minima(
+                    a_all[start:stop], b_all[start:stop], r_all[start:stop], max_cm, prune
+                ),
                 out=best,
             )
     cm = np.where(
@@ -347,7 +356,9 @@ _EDGE_ANGLES = np.radians((np.arange(SECTORS + 1) - 0.5) * INCREMENT_DEG)
 _EDGE_RAYS = np.stack([np.cos(_EDGE_ANGLES), np.sin(_EDGE_ANGLES)], axis=1)  # (73, 2)
 
 
-def _sector_minima(a: FloatArray, b: FloatArray, r: FloatArray, max_cm: int) -> FloatArray:
+def _sector_minima(
+    a: FloatArray, b: FloatArray, r: FloatArray, max_cm: int, prune: bool = False
+) -> FloatArray:
     """Per sector, the nearest surface (m) of the capsules a-b of radius r within it."""
     out = np.full(SECTORS, math.inf)
     d = b - a
@@ -367,13 +378,13 @@ def _sector_minima(a: FloatArray, b: FloatArray, r: FloatArray, max_cm: int) -> 
     if not reach.any():
         return out
     a, b, r, d, near, surface = a[reach], b[reach], r[reach], d[reach], near[reach], surface[reach]
+    centre_dist = centre_dist[reach]
     # 1. each piece's nearest point, in the sector of its bearing
     bearing = np.degrees(np.arctan2(near[:, 1], near[:, 0])) % 360.0
     sector = np.floor((bearing + INCREMENT_DEG / 2.0) / INCREMENT_DEG).astype(np.intp) % SECTORS
     np.minimum.at(out, sector, surface)
     # 2. the first hit of each edge ray; sector i lies between edges i and i + 1
-    hits = _ray_hits(a, b, r, d)  # (73, N)
-    edge_min = hits.min(axis=1)
+    edge_min = _edge_minima(a, b, r, d, centre_dist) if prune else _ray_hits(a, b, r, d).min(axis=1)
     np.minimum(out, np.minimum(edge_min[:-1], edge_min[1:]), out=out)
     return out
 
@@ -391,6 +402,71 @@ def _point_minima(xy: FloatArray, max_cm: int) -> FloatArray:
     sector = np.floor((bearing + INCREMENT_DEG / 2.0) / INCREMENT_DEG).astype(np.intp) % SECTORS
     np.minimum.at(out, sector, dist)
     return out
+
+
+def _edge_minima(
+    a: FloatArray, b: FloatArray, r: FloatArray, d: FloatArray, centre_dist: FloatArray
+) -> FloatArray:
+    """Per edge ray, its first hit (m) among the capsules a-b of radius r, each tried only on
+    the rays within its angular extent: the bearings of its centre segment (an arc under 180
+    degrees, the vehicle being off it) widened by asin(r / centre_dist), since every point of
+    the capsule lies within r of a point of the segment at least centre_dist away. A ray
+    outside that misses the capsule, so the minima are those of `_ray_hits` over all rays:
+    each (ray, capsule) pair is computed by the same element-wise expressions."""
+    start = np.arctan2(a[:, 1], a[:, 0])
+    sweep = np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])
+    half = np.arcsin(np.minimum(r / centre_dist, 1.0)) + _ARC_SLACK_RAD
+    inc = math.radians(INCREMENT_DEG)
+    # edge ray k points at (k - 0.5) increments: the rays of the arc are k0..k1 (mod SECTORS)
+    k0 = np.ceil((np.minimum(start, start + sweep) - half) / inc + 0.5).astype(np.intp)
+    k1 = np.floor((np.maximum(start, start + sweep) + half) / inc + 0.5).astype(np.intp)
+    count = np.clip(k1 - k0 + 1, 0, SECTORS)
+    piece = np.repeat(np.arange(a.shape[0]), count)
+    ray = (np.repeat(k0 - (np.cumsum(count) - count), count) + np.arange(piece.shape[0])) % SECTORS
+    # rays 0 and SECTORS point the same way (rounded apart): the one is tried with the other
+    again = ray == 0
+    piece = np.concatenate((piece, piece[again]))
+    ray = np.concatenate((ray, np.full(int(np.count_nonzero(again)), SECTORS)))
+    out = np.full(SECTORS + 1, math.inf)
+    if piece.shape[0]:
+        hits = _pair_hits(_EDGE_RAYS[ray], a[piece], b[piece], r[piece], d[piece])
+        np.minimum.at(out, ray, hits)
+    return out
+
+
+def _pair_hits(
+    u: FloatArray, a: FloatArray, b: FloatArray, r: FloatArray, d: FloatArray
+) -> FloatArray:
+    """`_ray_hits` of one ray per capsule (row i: ray u[i] against capsule i), by the same
+    element-wise expressions as `_ray_hits`, `_disc_hits` and `_segment_hits`."""
+    ux, uy = u[:, 0], u[:, 1]
+
+    def disc(centre: FloatArray) -> FloatArray:
+        proj = ux * centre[:, 0] + uy * centre[:, 1]
+        c2 = centre[:, 0] * centre[:, 0] + centre[:, 1] * centre[:, 1]
+        h2 = (r * r) - (c2 - proj * proj)
+        ok = (h2 >= 0.0) & (r > 0.0)
+        entry = proj - np.sqrt(np.where(ok, h2, 0.0))
+        return np.where(ok & (entry >= 0.0), entry, math.inf)
+
+    hits = np.minimum(disc(a), disc(b))
+    length = np.hypot(d[:, 0], d[:, 1])
+    has_side = length > 0
+    if has_side.any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n = np.stack([-d[:, 1], d[:, 0]], axis=1) / length[:, None]
+        n = np.where(has_side[:, None], n, 0.0)
+        denom = ux * d[:, 1] - uy * d[:, 0]
+        for sign in (1.0, -1.0):
+            p = a + sign * r[:, None] * n
+            cross_pd = p[:, 0] * d[:, 1] - p[:, 1] * d[:, 0]
+            cross_pu = p[:, 0] * uy - p[:, 1] * ux
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = cross_pd / denom
+                s = cross_pu / denom
+            ok = (denom != 0.0) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
+            hits = np.minimum(hits, np.where(has_side & ok, t, math.inf))
+    return hits
 
 
 def _ray_hits(a: FloatArray, b: FloatArray, r: FloatArray, d: FloatArray) -> FloatArray:
