@@ -46,6 +46,7 @@ _CHUNK = 4096  # pieces evaluated at once: bounds the (72, chunk) temporaries
 _GRID_MIN_ROWS = 256  # a kept batch this large gets a grid (SectorMap)
 _CELL_M = 4.0  # its cell size, m
 _KEY_SHIFT = 1 << 32  # a cell (ix, iy) as one int64 key: ix * 2^32 + iy
+_GRID_LIMIT_M = 1e9  # |x|, |y| the grid lists and looks up: cell indices well within 2^31, m
 _REACH_SLACK_M = 1e-3  # added to max_distance when picking the pieces near the vehicle, m
 # added each way to a capsule's angular extent (_edge_minima): far above the rounding of a
 # ray's hit test (about 1e-8 rad at a grazing hit), far below an increment
@@ -203,10 +204,12 @@ class _Cells:
     of its box's centre (sorted keys), the wider ones in ``wide``, looked up always."""
 
     def __init__(self, lo: FloatArray, hi: FloatArray) -> None:
-        wide = np.any(hi - lo > _CELL_M, axis=1)
+        centre = (lo + hi) * 0.5
+        # too wide, or too far out for a cell key: looked up always
+        wide = np.any(hi - lo > _CELL_M, axis=1) | np.any(np.abs(centre) > _GRID_LIMIT_M, axis=1)
         self.wide = np.flatnonzero(wide)
         narrow = np.flatnonzero(~wide)
-        cell = np.floor((lo[narrow] + hi[narrow]) * (0.5 / _CELL_M)).astype(np.int64)
+        cell = np.floor(centre[narrow] / _CELL_M).astype(np.int64)
         keys = cell[:, 0] * _KEY_SHIFT + cell[:, 1]
         order = np.argsort(keys, kind="stable")
         self.keys = keys[order]
@@ -215,6 +218,8 @@ class _Cells:
     def near(self, x: float, y: float, reach_m: float) -> np.ndarray | None:
         """The rows whose boxes may come within ``reach_m`` of (x, y) (None: too many cells to
         look up; take every row)."""
+        if not (abs(x) <= _GRID_LIMIT_M and abs(y) <= _GRID_LIMIT_M):
+            return None  # no cell key so far out: nothing listed is near anyway
         # a listed box reaches at most half a cell from its centre's cell
         half = reach_m + _CELL_M
         ix = np.arange(math.floor((x - half) / _CELL_M), math.floor((x + half) / _CELL_M) + 1)

@@ -281,3 +281,17 @@ class TestSectorMap:
         for _ in range(2):
             msg = sectors.obstacle_distance([(square,)], HERE, 0.3, 1.0, 0.2, 30.0)
             assert msg.distances_cm == (20,) * SECTORS
+
+    def test_far_out_obstacles_and_positions(self) -> None:
+        """Beyond what a cell key holds (1e20 m out) the map still gives the brute force's
+        message, and a vehicle position far beyond any obstacle is answered, not refused."""
+        far = np.array([1e20, -3e20])
+        ring = far + 5.0 * np.stack([np.cos(np.arange(300)), np.sin(np.arange(300))], axis=1)
+        groups = [(Primitive("cloud", ring),), (Primitive("sphere", np.array([[2.0, 0.0]]), 0.5),)]
+        sectors = SectorMap()
+        for position in (np.array([*far, -5.0]), HERE, np.array([1e30, -1e30, -5.0])):
+            expected = obstacle_distance(
+                [p for g in groups for p in g], position, 0.2, 1.0, 0.2, 30.0
+            )
+            for _ in range(2):
+                assert sectors.obstacle_distance(groups, position, 0.2, 1.0, 0.2, 30.0) == expected
