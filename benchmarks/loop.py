@@ -351,21 +351,18 @@ def leg_world(path: Path) -> Path:
     return path
 
 
-class Bench:
-    """The router, the stub, the sniffer, the feed and the daemon, for one run; ``world``: the
-    stub's world and its range sensor (empty and none without)."""
+class DaemonBench:
+    """The router (this process's Zenoh session, with the daemon's status subscribed), the
+    sniffer in front of the stub, and, once `start` is called, the stub and the daemon as a
+    process: what every daemon benchmark runs (this one and `ros2_feeds.py`). A subclass starts
+    its feed as ``self.feeder`` between the two."""
 
-    def __init__(
-        self,
-        rate_hz: float,
-        status_hz: float,
-        tmp: Path,
-        world: Path | None = None,
-        proximity: tuple[str, ...] = (),
-    ) -> None:
+    feeder: Any  # the feed's process, set by the subclass before `start`
+
+    def __init__(self, goal_north_m: float = GOAL_NORTH_M) -> None:
         import zenoh
 
-        self.rate_hz = rate_hz
+        self.goal_north_m = goal_north_m
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.session = zenoh.open(zenoh_config(listen=[self.endpoint], mode="router"))
         self._lock = threading.Lock()
@@ -373,52 +370,25 @@ class Bench:
         self.statuses: list[dict[str, Any]] = []  # every status while ``recording``
         self.recording = False
         self.session.declare_subscriber(f"apf/{VID}/status", self._on_status)
-        self.probe = self.session.declare_publisher(
-            f"apf/{VID}/obstacles/probe", encoding=zenoh.Encoding.APPLICATION_JSON
-        )
-        ctx = mp.get_context("spawn")  # fresh interpreters: no forked Zenoh runtime
-        self.ctx = ctx
-        self.stop = ctx.Event()
-        daemon_port = free_udp_port()
-        self.sniffer_conn, child = ctx.Pipe()
-        self.sniffer = ctx.Process(target=sniff, args=(daemon_port, child, self.stop))
+        self.ctx = mp.get_context("spawn")  # fresh interpreters: no forked Zenoh runtime
+        self.stop = self.ctx.Event()
+        self.daemon_port = free_udp_port()
+        self.sniffer_conn, child = self.ctx.Pipe()
+        self.sniffer = self.ctx.Process(target=sniff, args=(self.daemon_port, child, self.stop))
         self.sniffer.start()
-        relay_port = self.sniffer_conn.recv()
-        self.feed_run = ctx.Event()
-        self.feed_conn, feed_child = ctx.Pipe()
-        self.feeder = ctx.Process(
-            target=feed, args=(self.endpoint, self.feed_run, self.stop, feed_child)
-        )
-        self.feeder.start()
-        self.sitl = Sitl(
-            SitlOptions(
-                mavlink_url=f"udpout:127.0.0.1:{relay_port}",
-                world=world,
-                sensor_range_m=SENSOR_RANGE_M if world is not None else None,
-                zenoh_connect=(self.endpoint,) if world is not None else (),
-                zenoh_listen=("tcp/127.0.0.1:0",) if world is not None else (),
-                ekf_delay_s=0.5,
-                max_speed_m_s=5.0,
-                proximity=proximity,  # type: ignore[arg-type]  # checked by SitlOptions
-            )
-        ).start()
-        scan = {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}
-        config = deep_merge(
-            base_config(daemon_port, self.endpoint),
-            {
-                "control": {"rate_hz": rate_hz},
-                "status": {"rate_hz": status_hz},
-                "ros2": {"topics": [scan]},
-            },
-        )
-        path = tmp / f"companion-{rate_hz:g}-{status_hz:g}.yaml"
-        path.write_text(yaml.safe_dump(config), encoding="utf-8")
+        self.relay_port: int = self.sniffer_conn.recv()
+
+    def start(self, sitl: SitlOptions, config: dict[str, Any], path: Path) -> None:
+        """The stub (``sitl``, its MAVLink to the sniffer's relay port) and the daemon, with the
+        rig's base config merged with ``config`` (written to ``path``)."""
+        self.sitl = Sitl(sitl).start()
+        merged = deep_merge(base_config(self.daemon_port, self.endpoint), config)
+        path.write_text(yaml.safe_dump(merged), encoding="utf-8")
         command = [sys.executable, "-m", "apf_companion", "run", "--config", str(path)]
         self.daemon = subprocess.Popen(
             [*command, "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL
         )
         self.proc = ProcStat(self.daemon.pid)
-        assert self.feed_conn.recv() == "ready"
 
     def _on_status(self, sample: Any) -> None:
         message = json.loads(sample.payload.to_bytes())
@@ -445,19 +415,9 @@ class Bench:
         rows = self.sniffer_conn.recv()
         return np.array(rows, dtype=np.float64).reshape(-1, 8)
 
-    def start_feed(self, shape: FeedShape) -> None:
-        self.feed_run.set()
-        self.feed_conn.send(shape)
-
-    def stop_feed(self) -> float:
-        """Stop the feed; the reports/s it sent."""
-        self.feed_run.clear()
-        sent, seconds = self.feed_conn.recv()
-        return float(sent / seconds) if seconds > 0 else 0.0
-
     def fly(self) -> None:
         """Give the goal, wait until the vehicle flies at altitude."""
-        goal = json.dumps({"position": [GOAL_NORTH_M, 0.0, -2.0]}).encode()
+        goal = json.dumps({"position": [self.goal_north_m, 0.0, -2.0]}).encode()
         self.session.put(f"apf/{VID}/goal", goal)
         self.wait(
             lambda s: (
@@ -467,6 +427,71 @@ class Bench:
             ),
             "flying north at altitude",
         )
+
+    def close(self) -> None:
+        """Stop everything."""
+        self.daemon.terminate()
+        self.daemon.wait(15.0)
+        self.stop.set()
+        self.feeder.join(10.0)
+        self.sniffer.join(10.0)
+        self.sitl.stop()
+        self.session.close()
+
+
+class Bench(DaemonBench):
+    """This benchmark's run: the feed of small reports (`feed`) and the probe publisher;
+    ``world``: the stub's world and its range sensor (empty and none without)."""
+
+    def __init__(
+        self,
+        rate_hz: float,
+        status_hz: float,
+        tmp: Path,
+        world: Path | None = None,
+        proximity: tuple[str, ...] = (),
+    ) -> None:
+        import zenoh
+
+        super().__init__()
+        self.rate_hz = rate_hz
+        self.probe = self.session.declare_publisher(
+            f"apf/{VID}/obstacles/probe", encoding=zenoh.Encoding.APPLICATION_JSON
+        )
+        self.feed_run = self.ctx.Event()
+        self.feed_conn, feed_child = self.ctx.Pipe()
+        self.feeder = self.ctx.Process(
+            target=feed, args=(self.endpoint, self.feed_run, self.stop, feed_child)
+        )
+        self.feeder.start()
+        sitl = SitlOptions(
+            mavlink_url=f"udpout:127.0.0.1:{self.relay_port}",
+            world=world,
+            sensor_range_m=SENSOR_RANGE_M if world is not None else None,
+            zenoh_connect=(self.endpoint,) if world is not None else (),
+            zenoh_listen=("tcp/127.0.0.1:0",) if world is not None else (),
+            ekf_delay_s=0.5,
+            max_speed_m_s=5.0,
+            proximity=proximity,  # type: ignore[arg-type]  # checked by SitlOptions
+        )
+        scan = {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}
+        config = {
+            "control": {"rate_hz": rate_hz},
+            "status": {"rate_hz": status_hz},
+            "ros2": {"topics": [scan]},
+        }
+        self.start(sitl, config, tmp / f"companion-{rate_hz:g}-{status_hz:g}.yaml")
+        assert self.feed_conn.recv() == "ready"
+
+    def start_feed(self, shape: FeedShape) -> None:
+        self.feed_run.set()
+        self.feed_conn.send(shape)
+
+    def stop_feed(self) -> float:
+        """Stop the feed; the reports/s it sent."""
+        self.feed_run.clear()
+        sent, seconds = self.feed_conn.recv()
+        return float(sent / seconds) if seconds > 0 else 0.0
 
     def timing(self, idle_s: float, flying_s: float) -> Row:
         """Idle CPU and RSS; then jitter, CPU and RSS flying with the feed on."""
@@ -583,16 +608,6 @@ class Bench:
                 raise RuntimeError(f"the daemon did not take the scans in: {status}")
             out.append((cpu, sent_hz, int(status["dropped_ticks"]) - dropped))
         return idle_cpu, out
-
-    def close(self) -> None:
-        """Stop everything."""
-        self.daemon.terminate()
-        self.daemon.wait(15.0)
-        self.stop.set()
-        self.feeder.join(10.0)
-        self.sniffer.join(10.0)
-        self.sitl.stop()
-        self.session.close()
 
 
 def spread(values: list[float]) -> str:

@@ -34,14 +34,10 @@ was at the start and the end of each latency window, and the ticks that sent no 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import multiprocessing as mp
 import struct
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from multiprocessing.connection import Connection
 from multiprocessing.synchronize import Event as EventType
@@ -49,17 +45,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apf_companion.config import FeedsConfig, Mount, Ros2TopicConfig
 from apf_companion.fusion import Fusion
-from benchmarks.loop import MOVING_M_S, ProcStat, sniff
-from sitl.runner import Sitl, SitlOptions
+from benchmarks.loop import DaemonBench
+from sitl.runner import SitlOptions
 from tests import ros2_msgs
-from tests.e2e.rig import VID, base_config, deep_merge
-from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
+from tests.helpers import zenoh_config
 
 REPO = Path(__file__).resolve().parents[1]
 T0 = 1765500000.0
@@ -258,36 +252,21 @@ def _arrivals(statuses: list[dict[str, Any]], seen: np.ndarray) -> tuple[list[fl
     return out, remapped
 
 
-class DaemonRun:
-    """The router, the stub behind loop.py's sniffer, the publisher and the daemon, for one run:
-    the daemon reads the three topics and flies north at CONTROL_HZ, its status at
-    ``status_hz`` (above the control rate: at every tick)."""
+class DaemonRun(DaemonBench):
+    """loop.py's daemon bench with this script's publisher as the feed: the daemon reads the
+    three topics and flies north at CONTROL_HZ, its status at ``status_hz`` (above the control
+    rate: at every tick)."""
 
     def __init__(self, tmp: Path, status_hz: float) -> None:
-        import zenoh
-
-        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        self.session = zenoh.open(zenoh_config(listen=[self.endpoint], mode="router"))
-        self._lock = threading.Lock()
-        self.status: dict[str, Any] = {}
-        self.statuses: list[dict[str, Any]] = []
-        self.recording = False
-        self.session.declare_subscriber(f"apf/{VID}/status", self._on_status)
-        ctx = mp.get_context("spawn")  # fresh interpreters: no forked Zenoh runtime
-        self.stop = ctx.Event()
-        daemon_port = free_udp_port()
-        self.sniffer_conn, child = ctx.Pipe()
-        self.sniffer = ctx.Process(target=sniff, args=(daemon_port, child, self.stop))
-        self.sniffer.start()
-        relay_port = self.sniffer_conn.recv()
-        self.feed_conn, feed_child = ctx.Pipe()
-        self.feeder = ctx.Process(target=publisher, args=(self.endpoint, feed_child, self.stop))
+        super().__init__(GOAL_NORTH_M)
+        self.feed_conn, feed_child = self.ctx.Pipe()
+        self.feeder = self.ctx.Process(
+            target=publisher, args=(self.endpoint, feed_child, self.stop)
+        )
         self.feeder.start()
-        self.sitl = Sitl(
-            SitlOptions(
-                mavlink_url=f"udpout:127.0.0.1:{relay_port}", ekf_delay_s=0.5, max_speed_m_s=5.0
-            )
-        ).start()
+        sitl = SitlOptions(
+            mavlink_url=f"udpout:127.0.0.1:{self.relay_port}", ekf_delay_s=0.5, max_speed_m_s=5.0
+        )
         topics = []
         for typename, (topic, source, mount) in DAEMON_TOPICS.items():
             entry: dict[str, Any] = {
@@ -299,60 +278,18 @@ class DaemonRun:
             if typename == "sensor_msgs/msg/Image":
                 entry["camera_info"] = CAMERA_INFO_TOPIC
             topics.append(entry)
-        config = deep_merge(
-            base_config(daemon_port, self.endpoint),
-            {
-                "control": {"rate_hz": CONTROL_HZ},
-                "status": {"rate_hz": status_hz},
-                "ros2": {"topics": topics},
-            },
-        )
-        path = tmp / f"companion-ros2-{status_hz:g}.yaml"
-        path.write_text(yaml.safe_dump(config), encoding="utf-8")
-        command = [sys.executable, "-m", "apf_companion", "run", "--config", str(path)]
-        self.daemon = subprocess.Popen(
-            [*command, "--log-level", "warning"], cwd=REPO, stdout=subprocess.DEVNULL
-        )
-        self.proc = ProcStat(self.daemon.pid)
+        config = {
+            "control": {"rate_hz": CONTROL_HZ},
+            "status": {"rate_hz": status_hz},
+            "ros2": {"topics": topics},
+        }
+        self.start(sitl, config, tmp / f"companion-ros2-{status_hz:g}.yaml")
         assert self.feed_conn.recv() == "ready"
 
-    def _on_status(self, sample: Any) -> None:
-        message = json.loads(sample.payload.to_bytes())
-        with self._lock:
-            self.status = message
-            if self.recording:
-                self.statuses.append(message)
-
-    def wait(self, predicate: Any, what: str) -> None:
-        deadline = time.monotonic() + 60.0
-        while True:
-            with self._lock:
-                status = self.status
-            if status and predicate(status):
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out waiting for {what}; last status {status}")
-            time.sleep(0.02)
-
     def fly(self) -> None:
-        """Give the goal, wait until the vehicle flies at altitude."""
+        """From idle, give the goal and wait until the vehicle flies at altitude."""
         self.wait(lambda s: s["state"] == "idle", "idle")
-        goal = json.dumps({"position": [GOAL_NORTH_M, 0.0, -2.0]}).encode()
-        self.session.put(f"apf/{VID}/goal", goal)
-        self.wait(
-            lambda s: (
-                s["state"] == "navigating"
-                and s["position"][2] < -1.5
-                and float(np.linalg.norm(s["velocity"])) > MOVING_M_S
-            ),
-            "flying north at altitude",
-        )
-
-    def setpoints(self) -> np.ndarray:
-        """(N, 8) number, arrival, x, y, z, vx, vy, vz of the setpoints relayed since the last
-        call."""
-        self.sniffer_conn.send("dump")
-        return np.array(self.sniffer_conn.recv(), dtype=np.float64).reshape(-1, 8)
+        super().fly()
 
     def window(self, names: list[str], window_s: float) -> dict[str, Any]:
         """The feeds ``names`` on: the daemon's CPU % over ``window_s`` (after SETTLE_S), and each
@@ -411,16 +348,6 @@ class DaemonRun:
             if early:
                 print(f"{typename}: {early} messages matched a setpoint sent before them")
         return out
-
-    def close(self) -> None:
-        """Stop everything."""
-        self.daemon.terminate()
-        self.daemon.wait(15.0)
-        self.stop.set()
-        self.feeder.join(10.0)
-        self.sniffer.join(10.0)
-        self.sitl.stop()
-        self.session.close()
 
 
 def daemon_table(window_s: float) -> bool:
