@@ -23,6 +23,10 @@ from apf_companion.planner import PlannerParams
 _KEYS = ("name", "start", "goal", "robot_radius", "planner", "obstacles")
 _REQUIRED = ("start", "goal")
 # The bundled scenarios, for `resolve_scenario` by name (a source checkout or an editable install).
+# libyaml's parser under PyYAML's safe constructor, where the wheel has it: the same data in a sixth
+# of the time (about 3 ms of simulate's start-up). The two differ only on YAML 1.1's extra line
+# breaks (NEL, LS, PS) inside a plain scalar, which libyaml folds (tests/unit/test_scenario.py).
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "config" / "scenarios"
 # Where `pip install .` puts the bundled scenarios (pyproject's data-files), for installs that
 # are not a source checkout.
@@ -69,7 +73,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except OSError as exc:
         raise ScenarioError(str(file), f"cannot read: {exc.strerror or exc}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise ScenarioError(str(file), f"not valid YAML: {exc}") from exc
     return parse_scenario(data, base_dir=file.parent, source=file)

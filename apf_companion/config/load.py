@@ -48,6 +48,9 @@ class Config:
     ros2: Ros2Config = field(default_factory=Ros2Config)
 
 
+# libyaml's parser under PyYAML's safe constructor where the wheel has it, as for scenarios
+# (apf_companion.scenario.SAFE_LOADER): the same data in a sixth of the time
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _SECTIONS = (
     "vehicle", "zenoh", "planner", "control", "mission", "status", "feeds", "proximity", "ros2",
 )  # fmt: skip
@@ -157,7 +160,7 @@ def load_config(path: str | Path) -> Config:
     except UnicodeDecodeError as error:
         raise ConfigErrors([ConfigError("", f"{file} is not UTF-8 text")]) from error
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -15,9 +15,11 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from apf_companion.config.load import SAFE_LOADER as CONFIG_LOADER
 from apf_companion.errors import ScenarioError
 from apf_companion.planner import PlannerKind
 from apf_companion.scenario import (
+    SAFE_LOADER,
     SCENARIO_DIR,
     Scenario,
     load_scenario,
@@ -235,3 +237,49 @@ class TestEveryBundledScenario:
         result = run(with_escape(load_scenario(resolve_scenario(name)), False), "modified")
         assert result.status == "stalled"
         assert result.stuck_events == 1
+
+
+# YAML documents as our files hold them: mappings of names to numbers, strings, lists, nulls;
+# text without control characters or YAML 1.1's extra line breaks (NEL, LS, PS), which libyaml
+# folds inside a plain scalar where PyYAML's pure parser keeps them.
+_TEXT = st.text(
+    st.characters(blacklist_categories=("Cc", "Cs"), blacklist_characters="\x85\u2028\u2029\ufeff"),
+    max_size=12,
+)
+_SCALARS = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**12), 10**12)
+    | st.floats(allow_nan=False, width=64)
+    | _TEXT
+)
+_DOCUMENTS = st.recursive(
+    _SCALARS,
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(_TEXT, inner, max_size=4),
+    max_leaves=20,
+)
+
+
+class TestSafeLoader:
+    """SAFE_LOADER (libyaml's parser where the wheel has it) reads every document as PyYAML's
+    pure-Python safe_load does: the files, the config and the scenarios mean the same."""
+
+    @pytest.mark.parametrize(
+        "path",
+        sorted(SCENARIO_DIR.parent.glob("*.yaml"))
+        + BUNDLED
+        + sorted((Path(__file__).parents[1] / "e2e" / "worlds").glob("*.yaml")),
+        ids=lambda p: p.name,
+    )
+    def test_the_bundled_files_load_the_same(self, path: Path) -> None:
+        text = path.read_text(encoding="utf-8")
+        assert yaml.load(text, Loader=SAFE_LOADER) == yaml.safe_load(text)
+
+    @settings(max_examples=200, deadline=None)
+    @given(document=_DOCUMENTS, flow=st.booleans())
+    def test_any_dumped_document_loads_the_same(self, document: Any, flow: bool) -> None:
+        text = yaml.safe_dump(document, default_flow_style=flow, allow_unicode=True)
+        assert yaml.load(text, Loader=SAFE_LOADER) == yaml.safe_load(text) == document
+
+    def test_the_config_reads_with_the_same_loader(self) -> None:
+        assert CONFIG_LOADER is SAFE_LOADER
