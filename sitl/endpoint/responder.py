@@ -58,6 +58,14 @@ MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
 MSG_EXTENDED_SYS_STATE = 245
 MSG_HEARTBEAT = 0
+MSG_DISTANCE_SENSOR = 132
+# SET_MESSAGE_INTERVAL for a message ArduPilot knows but the stub's streams do not send
+# (DISTANCE_SENSOR: the proximity model sends it, on its own schedule, when it is on):
+# ArduPilot maps the id to its ap_message and accepts (GCS_Common.cpp set_message_interval); an
+# id it has no ap_message for is refused with MAV_RESULT_DENIED. Measured against the real
+# ArduCopter SITL (V4.7.0-dev, ../shared/peers) with no rangefinder or proximity sensor:
+# DISTANCE_SENSOR (132) ACCEPTED, OBSTACLE_DISTANCE (330) DENIED.
+ARDUPILOT_KNOWN_UNSTREAMED = frozenset({MSG_DISTANCE_SENSOR})
 
 # Default rates (Hz, simulated time). ArduPilot: what MAVProxy / the SRx_ stream parameters give
 # a GCS link (4 Hz position and attitude, 2 Hz status); PX4: its "onboard" MAVLink mode on the
@@ -277,8 +285,19 @@ class MavlinkEndpoint:
 
     def _set_interval(self, message_id: int, interval_us: float, now: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops the stream, 0 restores its default."""
-        if message_id not in self.interval_s or message_id == MSG_HEARTBEAT:
+        if message_id == MSG_HEARTBEAT:
             return self._unavailable()
+        if message_id not in self.interval_s:
+            # PX4 and ArduPilot refuse a message they do not send (ARDUPILOT_KNOWN_UNSTREAMED)
+            if self.autopilot.flavor != "ardupilot" or message_id not in ARDUPILOT_KNOWN_UNSTREAMED:
+                return MAV_RESULT_DENIED
+            if not math.isfinite(interval_us) or interval_us < -1:
+                return MAV_RESULT_DENIED
+            asked = None if interval_us <= 0 else interval_us / 1e6
+            self.autopilot.events.append(
+                Event(now, "message_interval", {"message_id": message_id, "interval_s": asked})
+            )
+            return MAV_RESULT_ACCEPTED
         if not math.isfinite(interval_us) or interval_us < -1:
             return MAV_RESULT_DENIED
         if interval_us == -1:

@@ -22,6 +22,7 @@ from sitl.autopilot import (
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
@@ -308,6 +309,14 @@ class TestArduPilot:
         assert client.command(CMD_SET_MESSAGE_INTERVAL, MSG_LOCAL_POSITION_NED, -1) == 0
         client.drain()
         assert client.recv("LOCAL_POSITION_NED", 0.6) is None
+
+    def test_message_intervals_it_does_not_stream_as_arducopter_answers(self, ardupilot) -> None:
+        """As the real ArduCopter answers with no proximity sensor (measured, see the stub's
+        ARDUPILOT_KNOWN_UNSTREAMED): DISTANCE_SENSOR accepted, OBSTACLE_DISTANCE denied."""
+        _, client = ardupilot
+        ready(client)
+        assert client.command(CMD_SET_MESSAGE_INTERVAL, 132, 100_000) == MAV_RESULT_ACCEPTED
+        assert client.command(CMD_SET_MESSAGE_INTERVAL, 330, 100_000) == MAV_RESULT_DENIED
 
     def test_global_position_from_home(self) -> None:
         """GLOBAL_POSITION_INT at the origin is the --home point."""
