@@ -118,7 +118,7 @@ class Fusion:
         self._obstacles_version = -1
         self._builds = 0
         self._parts = PreparedParts(cell_size_m)
-        # the other vehicles' spheres for groups_except, kept while the vehicles stay
+        # the other vehicles' spheres (_spheres), kept while the vehicles stay
         self._vehicle_spheres: tuple[tuple[_Vehicle, ...], tuple[Primitive, ...]] | None = None
 
     # --- inputs -------------------------------------------------------------------------------
@@ -366,9 +366,7 @@ class Fusion:
             return cached
         if self._obstacles is None or self._obstacles_version != self._version:
             reports = [(name, entry.primitives) for name, entry in self._entries.items()]
-            vehicles = tuple(v.position for v in self._vehicles.values())
-            radius = self._feeds.other_vehicle_radius_m
-            self._obstacles = ObstacleSet.merge(self._parts.parts(reports, vehicles, radius))
+            self._obstacles = ObstacleSet.merge(self._parts.parts(reports, self._spheres()))
             self._obstacles_version = self._version
             self._builds += 1
         sources: dict[str, SourceStatus] = {}
@@ -407,14 +405,7 @@ class Fusion:
         Each tuple is the same object while its source's obstacles (or the vehicles) stay, so
         the receiver may keep what it derives from one (`proximity.SectorMap`)."""
         out = [e.primitives for name, e in self._entries.items() if name not in excluded]
-        vehicles = tuple(self._vehicles.values())
-        if self._vehicle_spheres is None or self._vehicle_spheres[0] != vehicles:
-            radius = self._feeds.other_vehicle_radius_m
-            spheres = tuple(
-                Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles
-            )
-            self._vehicle_spheres = (vehicles, spheres)
-        out.append(self._vehicle_spheres[1])
+        out.append(self._spheres())
         return tuple(out)
 
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
@@ -424,6 +415,18 @@ class Fusion:
         return position, yaw
 
     # --- internals ----------------------------------------------------------------------------
+
+    def _spheres(self) -> tuple[Primitive, ...]:
+        """The other vehicles as spheres, the same tuple while none moved, came or went (the
+        index's part of them and OBSTACLE_DISTANCE's group are kept by its identity)."""
+        vehicles = tuple(self._vehicles.values())
+        if self._vehicle_spheres is None or self._vehicle_spheres[0] != vehicles:
+            radius = self._feeds.other_vehicle_radius_m
+            spheres = tuple(
+                Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles
+            )
+            self._vehicle_spheres = (vehicles, spheres)
+        return self._vehicle_spheres[1]
 
     def _changed(self) -> None:
         self._version += 1

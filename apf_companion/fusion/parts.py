@@ -16,8 +16,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 from apf_companion.geometry import ObstacleSet, PreparedObstacles, Primitive
 
 PREPARED_ALONE_POINTS = 512  # a report this large is indexed on its own and kept
@@ -33,17 +31,16 @@ class PreparedParts:
     def __init__(self, cell_size_m: float) -> None:
         self._cell_size_m = cell_size_m
         self._kept: dict[str, _Part] = {}
-        self._vehicles: tuple[tuple[np.ndarray, ...], PreparedObstacles] | None = None
+        self._vehicles: tuple[tuple[Primitive, ...], PreparedObstacles] | None = None
 
     def parts(
         self,
         reports: Sequence[tuple[str, tuple[Primitive, ...]]],
-        vehicles: tuple[np.ndarray, ...],
-        vehicle_radius_m: float,
+        vehicles: tuple[Primitive, ...],
     ) -> list[PreparedObstacles]:
         """Every report's primitives prepared, in the given order, then one part of the other
-        vehicles (spheres of ``vehicle_radius_m`` at ``vehicles``, compared by identity: a
-        vehicle that moved has a new position array)."""
+        vehicles' spheres (``vehicles``, compared by identity: the fusion keeps the same tuple
+        while no vehicle moved)."""
         parts: list[PreparedObstacles] = []
         kept: dict[str, _Part] = {}
         run: list[tuple[str, tuple[Primitive, ...]]] = []
@@ -69,12 +66,7 @@ class PreparedParts:
         if run:
             add(run)
         self._kept = kept
-        if self._vehicles is None or not _same_arrays(self._vehicles[0], vehicles):
-            spheres = [Primitive("sphere", p[np.newaxis, :], vehicle_radius_m) for p in vehicles]
-            self._vehicles = (vehicles, ObstacleSet.prepare(spheres, self._cell_size_m))
+        if self._vehicles is None or self._vehicles[0] is not vehicles:
+            self._vehicles = (vehicles, ObstacleSet.prepare(list(vehicles), self._cell_size_m))
         parts.append(self._vehicles[1])
         return parts
-
-
-def _same_arrays(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
-    return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
