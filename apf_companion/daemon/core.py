@@ -314,23 +314,23 @@ class Daemon:
             self.counters.obstacle_distance_sent += 1
         self._publish(vs, vin, decision, snapshot, now_m, now_w)
         self._kick_watchdog(now_m)
-        if vin.position is not None and math.isfinite(decision.nearest_obstacle_m):
-            # service.tick measured it at this position in this picture (inf: not measured, or
-            # nothing there, which _nearest_at answers at no cost): not measured twice a tick
-            key = tuple(np.asarray(vin.position, dtype=np.float64).tolist())
-            self._nearest_cache = (snapshot.obstacles, key, decision.nearest_obstacle_m)
-        self._update_screen()
+        self._update_screen(decision)
         if self._on_tick is not None:
             self._on_tick(self, decision)
 
-    def _update_screen(self) -> None:
+    def _update_screen(self, decision: Decision) -> None:
         """Where the vehicle was at this tick and the nearest obstacle of the picture it planned
         on there: what `_urgent` measures arriving reports against until the next tick."""
         here = None if self.last_input is None else self.last_input.position
         if here is None:
             self._screen = None
             return
-        self._screen = (tuple(here.tolist()), self._nearest_at(here))
+        key = tuple(here.tolist())
+        if self._snapshot is not None and math.isfinite(decision.nearest_obstacle_m):
+            # service.tick measured it at this position in this picture (inf: not measured, or
+            # nothing there, which _nearest_at answers at no cost): not measured twice a tick
+            self._nearest_cache = (self._snapshot.obstacles, key, decision.nearest_obstacle_m)
+        self._screen = (key, self._nearest_at(here))
 
     def _urgent(self, encoding: str, payload: bytes) -> bool:
         """On Zenoh's threads, for a small report as it arrives: False when it surely brings no
