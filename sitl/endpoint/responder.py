@@ -287,19 +287,17 @@ class MavlinkEndpoint:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops the stream, 0 restores its default."""
         if message_id == MSG_HEARTBEAT:
             return self._unavailable()
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return MAV_RESULT_DENIED
         if message_id not in self.interval_s:
             # PX4 and ArduPilot refuse a message they do not send (ARDUPILOT_KNOWN_UNSTREAMED)
             if self.autopilot.flavor != "ardupilot" or message_id not in ARDUPILOT_KNOWN_UNSTREAMED:
-                return MAV_RESULT_DENIED
-            if not math.isfinite(interval_us) or interval_us < -1:
                 return MAV_RESULT_DENIED
             asked = None if interval_us <= 0 else interval_us / 1e6
             self.autopilot.events.append(
                 Event(now, "message_interval", {"message_id": message_id, "interval_s": asked})
             )
             return MAV_RESULT_ACCEPTED
-        if not math.isfinite(interval_us) or interval_us < -1:
-            return MAV_RESULT_DENIED
         if interval_us == -1:
             self.interval_s[message_id] = math.inf
         elif interval_us == 0:
