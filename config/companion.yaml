@@ -62,6 +62,12 @@ mission:
   waypoints: []                       # [[x, y, z], ...] flown in order, instead of goal; default []
   goal_tolerance_m: null              # reached within this, m; default (null) planner's tolerance
   takeoff_altitude_m: 5.0             # with auto_arm on the ground, take off to this, m up; default 5.0
+  # Every goal and waypoint (this file's, Zenoh's) is refused below min_altitude_m above home or
+  # farther than max_distance_m from home (horizontally). Home is HOME_POSITION once the autopilot
+  # has sent it, else the local NED origin (check-config judges this file's goals from the origin).
+  # NED z is down: 5 m up is z = -5. A landing is the autopilot's LAND, never a goal at the ground.
+  min_altitude_m: 1.0                 # m above home; default 1.0
+  max_distance_m: 1000.0              # m from home; default 1000
 
 status:
   rate_hz: 5                          # apf/<vid>/status publication rate, Hz; default 5

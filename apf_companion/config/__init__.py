@@ -24,8 +24,10 @@ service, links or daemon (they import it).
 """
 
 from apf_companion.config.control import (
+    DEFAULT_GOAL_LIMITS,
     ControlConfig,
     GeofenceConfig,
+    GoalLimits,
     MissionConfig,
     StatusConfig,
     YawPolicy,
@@ -45,12 +47,14 @@ from apf_companion.config.ros2 import (
 )
 
 __all__ = [
+    "DEFAULT_GOAL_LIMITS",
     "ROS2_TYPES",
     "Config",
     "ConfigErrors",
     "ControlConfig",
     "FeedsConfig",
     "GeofenceConfig",
+    "GoalLimits",
     "MissionConfig",
     "Mount",
     "Point",

@@ -6,6 +6,7 @@ Imports ``reader`` of the package; no other section.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -46,6 +47,56 @@ class MissionConfig:
     waypoints: tuple[Point, ...] = ()  # flown in order (instead of goal)
     goal_tolerance_m: float | None = None  # reached within this, m; None: the planner's tolerance
     takeoff_altitude_m: float = 5.0  # auto_arm on the ground takes off to this altitude, m up
+    min_altitude_m: float = 1.0  # no goal or waypoint lower than this above home, m
+    max_distance_m: float = 1000.0  # nor farther than this from home (horizontally), m
+
+    @property
+    def limits(self) -> GoalLimits:
+        """The limits every goal and waypoint is accepted under."""
+        return GoalLimits(self.min_altitude_m, self.max_distance_m)
+
+
+@dataclass(frozen=True)
+class GoalLimits:
+    """Where a goal or waypoint may be, relative to home (``mission.min_altitude_m`` and
+    ``mission.max_distance_m``): the one check of every goal, whatever brought it (the config,
+    a Zenoh goal, a waypoint list), in ``violation``. A landing is the autopilot's LAND mode,
+    never a waypoint at the ground, so no goal may lie below ``min_altitude_m``."""
+
+    min_altitude_m: float = 1.0
+    max_distance_m: float = 1000.0
+
+    def violation(
+        self,
+        point: Sequence[float],
+        home: Sequence[float] | None = None,
+        flat_altitude_m: float | None = None,
+    ) -> str | None:
+        """Why ``point`` (local NED, m) may not be flown to, or None. ``home`` is home in the
+        same frame (None: the local origin). A 2-D point flies at ``flat_altitude_m`` above the
+        local origin (the take-off altitude), so that altitude is what is judged; with None
+        (the vehicle's own altitude) only the distance is."""
+        hx, hy, hz = (0.0, 0.0, 0.0) if home is None else (home[0], home[1], home[2])
+        distance = math.hypot(point[0] - hx, point[1] - hy)
+        if not distance <= self.max_distance_m:
+            return (
+                f"is {distance:.1f} m from home, beyond mission.max_distance_m "
+                f"({self.max_distance_m:g} m)"
+            )
+        if len(point) > 2:
+            altitude = hz - point[2]  # NED: up is -z
+            how = f"z {point[2]:g} is {altitude:.2f} m above home"
+        elif flat_altitude_m is not None:
+            altitude = hz + flat_altitude_m
+            how = f"flown at mission.takeoff_altitude_m, {altitude:.2f} m above home"
+        else:
+            return None
+        if not altitude >= self.min_altitude_m:
+            return (
+                f"{how}, below mission.min_altitude_m ({self.min_altitude_m:g} m; "
+                "NED z is down, so a height of h m is z = -h)"
+            )
+        return None
 
 
 @dataclass(frozen=True)
@@ -53,6 +104,9 @@ class StatusConfig:
     """The status publication (``status.*``)."""
 
     rate_hz: float = 5.0  # apf/<vid>/status rate, Hz
+
+
+DEFAULT_GOAL_LIMITS = GoalLimits()
 
 
 def _control(r: _Reader, data: Any) -> ControlConfig:
@@ -106,10 +160,15 @@ def _geofence(r: _Reader, data: Any, path: str) -> GeofenceConfig:
 
 def _mission(r: _Reader, data: Any) -> MissionConfig:
     path = "mission"
-    d = r.section(data, path, ("goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m"))
+    keys = (
+        "goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m", "min_altitude_m",
+        "max_distance_m",
+    )  # fmt: skip
+    d = r.section(data, path, keys)
     base = MissionConfig()
     goal = None if d.get("goal") is None else r.point(d["goal"], f"{path}.goal")
     waypoints: list[Point] = []
+    named: list[tuple[str, Point]] = [] if goal is None else [(f"{path}.goal", goal)]
     raw = d.get("waypoints")
     if raw is not None:
         where = f"{path}.waypoints"
@@ -120,9 +179,10 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
                 point = r.point(item, f"{where}[{index}]")
                 if point is not None:
                     waypoints.append(point)
+                    named.append((f"{where}[{index}]", point))
             if goal is not None and raw:
                 r.fail(where, "give mission.goal or mission.waypoints, not both")
-    return MissionConfig(
+    mission = MissionConfig(
         goal=goal,
         waypoints=tuple(waypoints),
         goal_tolerance_m=r.optional_number(
@@ -131,7 +191,24 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
         takeoff_altitude_m=r.number(
             d, "takeoff_altitude_m", path, base.takeoff_altitude_m, minimum=0.0, exclusive=True
         ),
+        min_altitude_m=r.number(d, "min_altitude_m", path, base.min_altitude_m, minimum=0.0),
+        max_distance_m=r.number(
+            d, "max_distance_m", path, base.max_distance_m, minimum=0.0, exclusive=True
+        ),
     )
+    # The config's own goals under the limits every goal meets, home taken at the local origin
+    # (where the vehicle is known to be before it reports HOME_POSITION; the daemon checks them
+    # again against home once it knows it). Not judged when a limit is itself wrong.
+    if not any(e.path in (f"{path}.min_altitude_m", f"{path}.max_distance_m") for e in r.errors):
+        for where, point in named:
+            why = mission.limits.violation(point, None, mission.takeoff_altitude_m)
+            if why is not None:
+                r.fail(where, f"{_fmt(point)} {why}")
+    return mission
+
+
+def _fmt(point: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{float(v):g}" for v in point) + "]"
 
 
 def _status(r: _Reader, data: Any) -> StatusConfig:

@@ -500,8 +500,17 @@ class Daemon:
 
     def _set_waypoints(self, waypoints: tuple[np.ndarray, ...], origin: str) -> None:
         obstacles = self.fusion.snapshot(self.clock.wall()).obstacles
+        # Home: HOME_POSITION once the autopilot has said it, else the local origin (where the
+        # EKF started, normally where the vehicle was switched on; README "Goal limits").
+        home = None if self._mav is None else self._mav.state().home_ned
         new_state, error = service.set_waypoints(
-            self.state, waypoints, obstacles, self.settings.keep_out_m
+            self.state,
+            waypoints,
+            obstacles,
+            self.settings.keep_out_m,
+            limits=self.settings.goal_limits,
+            home=None if home is None else np.asarray(home, dtype=np.float64),
+            flat_altitude_m=self.settings.takeoff_altitude_m,
         )
         if error is not None:
             self._refuse_goal(f"goal from {origin}: {error}")

@@ -57,6 +57,7 @@ def settings_from_config(config: Config) -> ServiceSettings:
         yaw_mode=config.control.yaw,
         geofence=geofence,
         takeoff_altitude_m=config.mission.takeoff_altitude_m,
+        goal_limits=config.mission.limits,
     )
 
 

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from apf_companion.config import DEFAULT_GOAL_LIMITS, GoalLimits
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerState
 from apf_companion.service.records import ServiceState
@@ -22,14 +23,25 @@ def set_waypoints(
     waypoints: tuple[FloatArray, ...],
     obstacles: ObstacleSet,
     keep_out_m: float,
+    limits: GoalLimits = DEFAULT_GOAL_LIMITS,
+    home: FloatArray | None = None,
+    flat_altitude_m: float | None = None,
 ) -> tuple[ServiceState, str | None]:
     """Accept a new goal or waypoint list (replacing the old one), or refuse it with a reason.
 
-    A waypoint inside an obstacle (closer than ``keep_out_m`` to a surface) refuses the whole
-    command: the vehicle keeps what it was doing.
+    Every goal and waypoint, from the config or from Zenoh, passes here. A waypoint lower than
+    ``limits.min_altitude_m`` above ``home`` or farther than ``limits.max_distance_m`` from it
+    (local NED; None: the local origin; a 2-D one judged at ``flat_altitude_m``, the altitude
+    it is flown at), or inside an obstacle (closer than ``keep_out_m`` to a surface), refuses
+    the whole command: the vehicle keeps what it was doing (holds, if it had no goal).
     """
     if not waypoints:
         return state, "no waypoints given"
+    home_xyz = None if home is None else (float(home[0]), float(home[1]), float(home[2]))
+    for i, wp in enumerate(waypoints):
+        why = limits.violation([float(v) for v in wp], home_xyz, flat_altitude_m)
+        if why is not None:
+            return state, f"waypoint {i} {_fmt(wp)} {why}: refused"
     for i, wp in enumerate(waypoints):
         clearance = obstacles.distance(wp)
         if clearance < keep_out_m:

@@ -1,7 +1,7 @@
 """What a tick needs of the config: `ServiceSettings`, the `Geofence` and the yaw mode (pure).
 
-Bottom of the service package: imports nothing of it; of apf_companion only `geometry` and
-`planner` (the planner's parameters).
+Bottom of the service package: imports nothing of it; of apf_companion only `geometry`,
+`planner` (the planner's parameters) and `config` (the goal limits).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import Literal
 
 import numpy as np
 
+from apf_companion.config import DEFAULT_GOAL_LIMITS, GoalLimits
 from apf_companion.geometry import FloatArray
 from apf_companion.planner import PlannerParams
 
@@ -71,6 +72,9 @@ class ServiceSettings:
     # the stopping distance is v t + v^2 / 2a. 0 for an autopilot that brakes at once; PX4 lags
     # by about 0.3 s (docs/stub-fidelity.md, section PX4), and the daemon sets it for PX4.
     reaction_time_s: float = 0.0
+    goal_limits: GoalLimits = (
+        DEFAULT_GOAL_LIMITS  # mission.min_altitude_m / max_distance_m, from home
+    )
 
     @property
     def keep_out_m(self) -> float:

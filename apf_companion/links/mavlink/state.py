@@ -62,6 +62,7 @@ class VehicleState:
     pitch_rad: float | None = None  # ATTITUDE.pitch, rad
     attitude_time: float | None = None
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
+    home_ned: Vec3 | None = None  # HOME_POSITION x, y, z: home in the local NED frame, m
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
     landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) as sent
     last_statustext: str | None = None  # the vehicle's last STATUSTEXT
@@ -130,6 +131,7 @@ class VehicleTracker:
         self.pitch_rad: float | None = None
         self.attitude_time: float | None = None
         self.global_origin: tuple[float, float, float] | None = None
+        self.home_ned: Vec3 | None = None
         self.landed: bool | None = None
         self.landed_state: int | None = None
         self._last_boot_ms: int | None = None
@@ -156,6 +158,7 @@ class VehicleTracker:
                 pitch_rad=self.pitch_rad,
                 attitude_time=self.attitude_time,
                 global_origin=self.global_origin,
+                home_ned=self.home_ned,
                 landed=self.landed,
                 landed_state=self.landed_state,
                 last_statustext=self.last_statustext,
@@ -263,6 +266,9 @@ class VehicleTracker:
         self.global_origin = _geodetic(msg)
 
     def _on_home_position(self, msg: Any, now: float) -> None:
+        home = (float(msg.x), float(msg.y), float(msg.z))
+        if all(math.isfinite(v) for v in home):
+            self.home_ned = home
         if not self._origin_from_ekf:
             self.global_origin = _geodetic(msg)
 
