@@ -172,6 +172,11 @@ def cmd_check_config(args: argparse.Namespace) -> int:
     config = _load_config(args.config)
     if config is None:
         return EXIT_BAD_INPUT
+    problems = _device_problems(config)
+    for problem in problems:
+        print(f"{args.config}: {problem}", file=sys.stderr)
+    if problems:
+        return EXIT_BAD_INPUT
     mission = config.mission
     goals = len(mission.waypoints) or (1 if mission.goal is not None else 0)
     sources = ", ".join(f"{n} ({s.policy})" for n, s in config.feeds.sources.items()) or "any"
@@ -182,6 +187,29 @@ def cmd_check_config(args: argparse.Namespace) -> int:
         f"feeds {sources}, signing {'on' if config.vehicle.signing.enabled else 'off'}"
     )
     return EXIT_OK
+
+
+def _device_problems(config: Config) -> list[str]:
+    """What check-config finds on this machine beyond the file: the serial device of
+    ``vehicle.mavlink_url`` must exist and be a character device (``run`` waits for one that is
+    not there yet, as a USB adapter plugged in late; check-config says so)."""
+    import stat
+
+    from apf_companion.config import serial_device
+
+    serial = serial_device(config.vehicle.mavlink_url)
+    if serial is None or serial[0].upper().startswith("COM"):
+        return []
+    where = "vehicle.mavlink_url"
+    try:
+        info = os.stat(serial[0])
+    except FileNotFoundError:
+        return [f"{where}: {serial[0]} does not exist (is the flight controller connected?)"]
+    except OSError as error:
+        return [f"{where}: {serial[0]}: {error.strerror}"]
+    if not stat.S_ISCHR(info.st_mode):
+        return [f"{where}: {serial[0]} is not a serial device (not a character device)"]
+    return []
 
 
 def cmd_run(args: argparse.Namespace) -> int:

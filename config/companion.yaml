@@ -5,9 +5,13 @@
 vehicle:
   id: vehicle1                        # <vid> in the Zenoh keys apf/<vid>/...; default vehicle1
   # pymavlink URL: udpin:HOST:PORT (listen), udpout:HOST:PORT (send to), udp:HOST:PORT (listen),
-  # tcp:HOST:PORT, or a serial device /dev/ttyAMA0 (with baud). Default udpin:127.0.0.1:14540.
+  # tcp:HOST:PORT, or a serial device: /dev/ttyAMA0 (a Pi's UART), /dev/ttyUSB0, /dev/ttyACM0
+  # (USB), /dev/serial/by-id/... (a name that survives re-plugging), optionally with ,BAUD
+  # (/dev/ttyACM0,57600: then leave baud out). A serial device must exist for check-config; run
+  # waits for one that is not there yet and reopens it when it comes back (USB unplugged).
+  # Default udpin:127.0.0.1:14540.
   mavlink_url: udpin:127.0.0.1:14540
-  baud: 921600                        # serial URLs only, bit/s; default 921600
+  baud: 921600                        # serial only, bit/s: the autopilot's SERIALn_BAUD / SER_TELn_BAUD; default 921600
   system_id: 1                        # our MAVLink system id (the vehicle's own); default 1
   component_id: 191                   # our component id, MAV_COMP_ID_ONBOARD_COMPUTER; default 191
   target_system: 1                    # the autopilot's system id; nothing else is believed; default 1

@@ -33,7 +33,7 @@ from apf_companion.config.control import (
     YawPolicy,
 )
 from apf_companion.config.feeds import FeedsConfig, SourceConfig, SourcePolicy
-from apf_companion.config.links import SigningConfig, VehicleConfig, ZenohConfig
+from apf_companion.config.links import SigningConfig, VehicleConfig, ZenohConfig, serial_device
 from apf_companion.config.load import Config, load_config, parse_config
 from apf_companion.config.proximity import ProximityConfig
 from apf_companion.config.reader import ConfigErrors, Point
@@ -72,4 +72,5 @@ __all__ = [
     "ZenohConfig",
     "load_config",
     "parse_config",
+    "serial_device",
 ]

@@ -7,6 +7,7 @@ file and the Zenoh JSON5 file are opened by the links that use them).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -32,9 +33,9 @@ class VehicleConfig:
 
     id: str = "vehicle1"  # <vid> in Zenoh keys
     mavlink_url: str = (
-        "udpin:127.0.0.1:14540"  # pymavlink URL: udpin:, udpout:, udp:, tcp:, /dev/tty*
+        "udpin:127.0.0.1:14540"  # udpin:, udpout:, udp:, tcp: HOST:PORT, or a device path
     )
-    baud: int = 921600  # serial URLs only, bit/s
+    baud: int = 921600  # serial URLs only, bit/s (a URL's ",BAUD" is copied here)
     system_id: int = 1  # our MAVLink system id (a companion shares its vehicle's system)
     component_id: int = 191  # our component id: MAV_COMP_ID_ONBOARD_COMPUTER
     target_system: int = 1  # the autopilot's system id: only it is believed
@@ -68,8 +69,18 @@ def _vehicle(r: _Reader, data: Any, base_dir: Path | None) -> VehicleConfig:
     d = r.section(data, path, keys)
     base = VehicleConfig()
     url = r.string(d, "mavlink_url", path, base.mavlink_url)
+    url_baud = None
     if "mavlink_url" in d and url != base.mavlink_url:
-        _check_url(r, url, f"{path}.mavlink_url")
+        url_baud = _check_url(r, url, f"{path}.mavlink_url")
+    baud = r.integer(d, "baud", path, base.baud, 50, 20_000_000)
+    if url_baud is not None:
+        if "baud" in d and baud != url_baud:
+            r.fail(
+                f"{path}.baud",
+                f"{baud} differs from the baud rate in vehicle.mavlink_url ({url_baud}): "
+                "give it once",
+            )
+        baud = url_baud
     signing_data = r.section(d.get("signing"), f"{path}.signing", ("key_file", "link_id"))
     key_file: str | None = None
     if signing_data.get("key_file") is not None:
@@ -77,7 +88,7 @@ def _vehicle(r: _Reader, data: Any, base_dir: Path | None) -> VehicleConfig:
     return VehicleConfig(
         id=r.string(d, "id", path, base.id, chunk=True),
         mavlink_url=url,
-        baud=r.integer(d, "baud", path, base.baud, 50, 20_000_000),
+        baud=baud,
         system_id=r.integer(d, "system_id", path, base.system_id, 1, 255),
         component_id=r.integer(d, "component_id", path, base.component_id, 1, 255),
         target_system=r.integer(d, "target_system", path, base.target_system, 1, 255),
@@ -96,18 +107,50 @@ def _vehicle(r: _Reader, data: Any, base_dir: Path | None) -> VehicleConfig:
 
 
 _URL_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:")
+_HOST = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?$")
 
 
-def _check_url(r: _Reader, url: str, where: str) -> None:
-    if url.startswith("/dev/") or url.upper().startswith("COM"):
-        return
+def serial_device(url: str) -> tuple[str, int | None] | None:
+    """A serial URL's device path and the baud rate it names, or None for a network URL.
+
+    The forms are pymavlink's: an absolute device path (``/dev/ttyUSB0``, ``/dev/ttyAMA0``,
+    ``/dev/serial/by-id/...``), optionally followed by ``,BAUD`` (``/dev/ttyACM0,57600``), or a
+    Windows ``COMn``. A baud given here overrides nothing: ``vehicle.baud`` and a ``,BAUD`` may
+    not both be given (``_vehicle`` checks it). ``(path, None)`` when no baud is named; a ``,``
+    followed by no number leaves the whole text as the path."""
+    if not (url.startswith("/") or url.upper().startswith("COM")):
+        return None
+    path, sep, baud = url.rpartition(",")
+    if sep and baud.isdigit():
+        return path, int(baud)
+    return url, None
+
+
+def _check_url(r: _Reader, url: str, where: str) -> int | None:
+    """Check a MAVLink URL; the baud rate a serial URL names (None if none, or a network URL)."""
+    serial = serial_device(url)
+    if serial is not None:
+        if not 50 <= (serial[1] or 50) <= 20_000_000:
+            r.fail(where, f"baud rate {serial[1]} out of range [50, 20000000]")
+        return serial[1]
+    scheme, colon, _ = url.partition(":")
     for prefix in _URL_PREFIXES:
         if url.startswith(prefix):
-            host, sep, port = url[len(prefix) :].rpartition(":")
-            if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            rest = url[len(prefix) :]
+            if rest.startswith("//"):
+                r.fail(where, f"{url!r} is not a form pymavlink reads: write {prefix}HOST:PORT")
+                return None
+            host, sep, port = rest.rpartition(":")
+            if not sep or not _HOST.match(host) or not port.isdigit() or not 0 < int(port) < 65536:
                 r.fail(where, f"expected {prefix}HOST:PORT, got {url!r}")
-            return
-    r.fail(where, f"expected udpin:, udpout:, udp:, tcp: HOST:PORT or a serial device, got {url!r}")
+            return None
+    what = f"unsupported scheme {scheme + colon!r}" if colon else f"unsupported URL {url!r}"
+    r.fail(
+        where,
+        f"{what}: expected udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT, "
+        "a serial device path (/dev/ttyUSB0, optionally ,BAUD) or COMn",
+    )
+    return None
 
 
 def _zenoh(r: _Reader, data: Any, base_dir: Path | None) -> ZenohConfig:

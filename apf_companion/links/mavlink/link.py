@@ -34,7 +34,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from apf_companion.config import VehicleConfig
+from apf_companion.config import VehicleConfig, serial_device
 from apf_companion.errors import ConfigError
 from apf_companion.geometry import FloatArray
 from apf_companion.links.mavlink import outbound
@@ -59,6 +59,9 @@ log = logging.getLogger("apf_companion.links.mavlink")
 
 _POLL_S = 0.05  # with a command in flight, the reader wakes this often to retransmit or time out
 _IDLE_POLL_S = 0.5  # with none, it sleeps until input, a new command or close (the wake pipe)
+SERIAL_REOPEN_S = (
+    1.0  # a serial device that went away (or is not there yet) is looked for this often
+)
 
 
 class MavlinkLink:
@@ -84,30 +87,42 @@ class MavlinkLink:
         self._boot = clock()
         # appended by the reader thread, drained by the daemon (deque ops are atomic)
         self._proximity_in: deque[tuple[float, Any]] = deque(maxlen=PROXIMITY_BACKLOG)
+        serial = serial_device(cfg.mavlink_url)
+        self._serial_path = None if serial is None else serial[0]  # None: a network link
+        self._serial_lost_at: float | None = None  # our clock when the device went away
+        self._serial_error: str | None = None  # why it last failed to open
 
     # ---- lifetime --------------------------------------------------------------------------
 
     def open(self) -> MavlinkLink:
-        """Open the connection and start the reader thread."""
+        """Open the connection and start the reader thread. A serial device that is not there
+        yet (a USB adapter not plugged in) is waited for: the reader opens it when it comes."""
         url = self.cfg.mavlink_url
-        reconnect = url.startswith("tcp:") or not url.startswith(("udp", "tcp"))
-        if not url.startswith(("udp", "tcp")):
-            _check_serial_device(url)
-        self._conn = mavutil.mavlink_connection(
-            url,
-            baud=self.cfg.baud,
-            source_system=self.cfg.system_id,
-            source_component=self.cfg.component_id,
-            dialect=DIALECT,
-            autoreconnect=reconnect,
-        )
-        self._conn.mav.robust_parsing = True
         self._peer = None
-        if isinstance(self._conn, mavutil.mavudp) and self._conn.udp_server:
-            self._peer = _UdpPeer(self._conn.port, self.cfg.link_timeout_s)
-            self._conn.mav.file = self._peer
-        if self._signer is not None:
-            self._signer.attach(self._conn, self.cfg.signing.link_id)
+        if self._serial_path is not None:
+            _check_serial_device(self._serial_path)
+            if not self._open_serial():
+                log.warning(
+                    "MAVLink: serial device %s (vehicle.mavlink_url) is not there; waiting "
+                    "for it (looked for every %.0f s)",
+                    self._serial_path,
+                    SERIAL_REOPEN_S,
+                )
+        else:
+            self._conn = mavutil.mavlink_connection(
+                url,
+                baud=self.cfg.baud,
+                source_system=self.cfg.system_id,
+                source_component=self.cfg.component_id,
+                dialect=DIALECT,
+                autoreconnect=url.startswith("tcp:"),
+            )
+            self._conn.mav.robust_parsing = True
+            if isinstance(self._conn, mavutil.mavudp) and self._conn.udp_server:
+                self._peer = _UdpPeer(self._conn.port, self.cfg.link_timeout_s)
+                self._conn.mav.file = self._peer
+            if self._signer is not None:
+                self._signer.attach(self._conn, self.cfg.signing.link_id)
         self._stop.clear()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -117,6 +132,64 @@ class MavlinkLink:
         log.info("MAVLink link open on %s as %d/%d%s", url, self.cfg.system_id,
                  self.cfg.component_id, " (signed)" if self._signer else "")  # fmt: skip
         return self
+
+    def _open_serial(self) -> bool:
+        """Open the serial device at ``vehicle.baud`` (caller: open, or the reader while the
+        device is lost); False while it is not there or cannot be opened. Opened as
+        pymavlink's mavserial itself, never through mavlink_connection, which would replay a
+        regular file as a log."""
+        assert self._serial_path is not None
+        try:
+            _check_serial_device(self._serial_path)
+            conn = mavutil.mavserial(
+                self._serial_path,
+                baud=self.cfg.baud,
+                autoreconnect=False,
+                source_system=self.cfg.system_id,
+                source_component=self.cfg.component_id,
+            )
+        except (OSError, ConfigError) as error:
+            self._serial_error = str(error)
+            return False
+        conn.mav.robust_parsing = True
+        if self._signer is not None:
+            self._signer.attach(conn, self.cfg.signing.link_id)
+        with self._io_lock:
+            self._conn = conn
+        self._serial_lost_at = None
+        return True
+
+    def _serial_lost(self, error: BaseException) -> None:
+        """The serial device went away (unplugged, or its driver reset): close it; the reader
+        reopens it every SERIAL_REOPEN_S. Meanwhile nothing is sent (counted ``unsent``), and
+        the vehicle's heartbeat times out as on any lost link."""
+        with self._io_lock:
+            conn, self._conn = self._conn, None
+        if conn is not None:
+            with contextlib.suppress(Exception):
+                conn.close()
+        self._serial_lost_at = self._clock()
+        self._vehicle.count("reader_errors")
+        log.warning(
+            "MAVLink: serial device %s lost (%s); reopening it every %.0f s",
+            self._serial_path,
+            error,
+            SERIAL_REOPEN_S,
+        )
+
+    def _reopen_serial(self) -> None:
+        """Reader thread, while the device is lost: try it again every SERIAL_REOPEN_S."""
+        if self._open_serial():
+            lost = self._serial_lost_at
+            log.warning(
+                "MAVLink: serial device %s open at %d baud%s",
+                self._serial_path,
+                self.cfg.baud,
+                "" if lost is None else f" again after {self._clock() - lost:.1f} s",
+            )
+        else:
+            self._service_commands()  # unanswered commands still time out
+            self._stop.wait(SERIAL_REOPEN_S)
 
     def close(self) -> None:
         """Stop the reader and close the connection; pending commands end as timed out."""
@@ -176,7 +249,10 @@ class MavlinkLink:
             try:
                 conn = self._conn
                 if conn is None:
-                    return
+                    if self._serial_path is None:
+                        return  # closed
+                    self._reopen_serial()
+                    continue
                 # Idle, the reader wakes only for input: no polling while nothing is in flight.
                 timeout = _POLL_S if self._commands.in_flight else _IDLE_POLL_S
                 readable, _, _ = select.select([conn.fd, self._wake_r], [], [], timeout)
@@ -187,9 +263,13 @@ class MavlinkLink:
                     self._drain()
                 self._service_commands()
             except (OSError, ValueError) as error:
-                # A closed or reconnecting descriptor: pymavlink reopens tcp/serial links itself.
+                # A closed or reconnecting descriptor: pymavlink reopens tcp links itself, the
+                # serial device is reopened here (pyserial's SerialException is an OSError).
                 if self._stop.is_set():
                     return
+                if self._serial_path is not None:
+                    self._serial_lost(error)
+                    continue
                 self._vehicle.count("reader_errors")
                 log.warning("MAVLink reader: %s", error)
                 self._stop.wait(_POLL_S)
@@ -326,7 +406,7 @@ class MavlinkLink:
         padded = list(params) + [0.0] * (7 - len(params))
         handle = CommandHandle(command, padded, _enum_name("MAV_CMD", command))
         with self._io_lock:
-            if self._conn is None:
+            if self._conn is None and (self._serial_path is None or self._thread is None):
                 handle._finish(None, timed_out=True)
                 return handle
             self._commands.submit(handle, self._clock())
@@ -335,6 +415,9 @@ class MavlinkLink:
 
     def _send_command(self, handle: CommandHandle, confirmation: int) -> None:
         # Caller holds _io_lock (the command queue is only used under it).
+        if self._conn is None:
+            self._vehicle.count("unsent")  # a serial device away: retransmitted, or timed out
+            return
         self._send_locked(
             self._conn.mav.command_long_encode(
                 self.cfg.target_system,
@@ -447,6 +530,9 @@ class MavlinkLink:
 
     def _send(self, build: outbound.Encoder) -> None:
         with self._io_lock:
+            if self._conn is None and self._serial_path is not None and self._thread is not None:
+                self._vehicle.count("unsent")  # the serial device is away: reopened by the reader
+                return
             if self._conn is None:
                 raise LinkError("the MAVLink link is closed")
             self._send_locked(build(self._conn.mav))
@@ -463,14 +549,20 @@ class MavlinkLink:
         if self._signer is not None:
             self._signer.stamp(mav)
         mav.send(msg)
+        if getattr(self._conn, "portdead", False):
+            # mavserial.write swallowed the error of a device that went away: the reader,
+            # woken, finds it lost on its next read and reopens it
+            self._vehicle.count("unsent")
+            self._wake_reader()
+            return
         self._vehicle.count("sent")
 
 
 def _check_serial_device(path: str) -> None:
-    """Refuse a device path that is not a serial port. pymavlink replays a regular file as a
-    log and executes one whose path holds /bin/ or ends in .elf, so ``/dev/../usr/bin/x`` would
-    run a program as the vehicle link. A path that does not exist yet (a USB adapter not plugged
-    in) is left to pymavlink's serial open."""
+    """Refuse a device path that is not a serial port (a character device, through any
+    symlink such as /dev/serial/by-id/...): the link opens it with pyserial alone, but a
+    regular file or a program must never pass for the vehicle. A path that does not exist yet
+    (a USB adapter not plugged in) passes: the open fails and is tried again."""
     try:
         info = os.stat(path)
     except OSError:
