@@ -48,6 +48,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import socket
 import threading
 import time
 from collections import deque
@@ -177,6 +178,24 @@ def session_config(config: ZenohConfig) -> zenoh.Config:
     return conf
 
 
+def _endpoint_aliases(endpoint: str) -> frozenset[str]:
+    """The link destinations a connect endpoint may show as: itself without its metadata and
+    config (``?...``, ``#...``), and with its host resolved (``localhost`` links show
+    ``127.0.0.1``)."""
+    bare = endpoint.split("#", 1)[0].split("?", 1)[0]
+    aliases = {endpoint, bare}
+    protocol, slash, address = bare.partition("/")
+    host, colon, port = address.rpartition(":")
+    if slash and colon and port.isdigit():
+        with contextlib.suppress(OSError, UnicodeError):
+            for *_, sockaddr in socket.getaddrinfo(host.strip("[]"), int(port)):
+                ip = str(sockaddr[0])
+                aliases.add(
+                    f"{protocol}/{ip}:{port}" if ":" not in ip else f"{protocol}/[{ip}]:{port}"
+                )
+    return frozenset(aliases)
+
+
 class ZenohLink:
     """The session and its subscribers, publishers and liveliness token, for one vehicle."""
 
@@ -212,11 +231,61 @@ class ZenohLink:
         self._own_obstacles = f"{self.prefix}/{vehicle_id}/obstacles/"
         self._shared_obstacles = f"{self.prefix}/shared/obstacles/"
         self.session = zenoh.open(session_config(config))
+        # connect endpoint -> the link destinations it may show as (its host resolved), and
+        # whether a link to it is up: watched so that an unreachable one is said, with its name
+        self._endpoints = {endpoint: _endpoint_aliases(endpoint) for endpoint in config.connect}
+        self._endpoint_up = dict.fromkeys(config.connect, False)
         try:
             self._declare()
+            self._watch_endpoints()
         except BaseException:
             self.close()
             raise
+
+    def _watch_endpoints(self) -> None:
+        """A ``zenoh.connect`` endpoint nobody answers on logs nothing in Zenoh (it retries in
+        silence, and "my feed never arrives" has no clue): say it at WARNING with the endpoint,
+        and again when a link to it comes up or goes. Zenoh's link events (``session.info``,
+        zenoh-python 1.10) carry each link's destination; the links up at once are read too,
+        since the listener's history may miss one still being set up."""
+        if not self._endpoints:
+            return
+        info = self.session.info
+        self._declared.append(info.declare_link_events_listener(self._on_link_event, history=True))
+        for link in info.links():
+            self._link_changed(str(link.dst), up=True, quiet=True)
+        with self._lock:
+            down = [endpoint for endpoint, up in self._endpoint_up.items() if not up]
+        for endpoint in down:
+            log.warning(
+                "zenoh: cannot reach zenoh.connect endpoint %s (nothing answers there yet): "
+                "no feed or router through it until it comes up; Zenoh keeps trying",
+                endpoint,
+            )
+
+    def _on_link_event(self, event: Any) -> None:
+        self._link_changed(str(event.link.dst), up=event.kind == zenoh.SampleKind.PUT)
+
+    def _link_changed(self, destination: str, up: bool, quiet: bool = False) -> None:
+        for endpoint, aliases in self._endpoints.items():
+            if destination not in aliases:
+                continue
+            with self._lock:
+                changed = self._endpoint_up[endpoint] != up
+                self._endpoint_up[endpoint] = up
+            if changed and not quiet:
+                if up:
+                    log.warning("zenoh: zenoh.connect endpoint %s is up", endpoint)
+                else:
+                    log.warning(
+                        "zenoh: lost the link to zenoh.connect endpoint %s; Zenoh keeps trying",
+                        endpoint,
+                    )
+
+    def endpoints_up(self) -> dict[str, bool]:
+        """Each ``zenoh.connect`` endpoint and whether a link to it is up now."""
+        with self._lock:
+            return dict(self._endpoint_up)
 
     def _declare(self) -> None:
         s = self.session
