@@ -72,6 +72,20 @@ GROUND_IDLE_RATES_HZ = {
     30: 5.0,  # ATTITUDE
 }
 _HOLD_STATES = ("holding", "idle", "reached")
+NO_VEHICLE_WARNING_S = 5.0  # no HEARTBEAT this long after start: say there is no vehicle
+_FLAVOR_NAMES = {"ardupilot": "ArduPilot", "px4": "PX4"}
+
+
+def proximity_rates(flavor: str) -> dict[int, float]:
+    """The autopilot's proximity messages to ask for: ArduPilot streams DISTANCE_SENSOR but has
+    no ap_message for OBSTACLE_DISTANCE (GCS_Common.cpp set_message_interval answers
+    MAV_RESULT_DENIED, measured on the real ArduCopter SITL: sitl/endpoint/responder.py), so it
+    is asked of PX4 only, which streams its CollisionPrevention map as OBSTACLE_DISTANCE."""
+    if flavor == "ardupilot":
+        return {msg_id: hz for msg_id, hz in PROXIMITY_RATES_HZ.items() if msg_id != 330}
+    return dict(PROXIMITY_RATES_HZ)
+
+
 # A report brings an obstacle closer when it is nearer than the picture's nearest by this much
 # more than its source's sampling resolution (`Fusion.resolution_m`: a lidar's next scan of the
 # same surfaces samples them elsewhere, up to a voxel nearer with nothing coming closer; else a
@@ -131,7 +145,9 @@ class Daemon:
         self._last_watchdog_m = -math.inf
         self.proximity = ProximityBridge(config, self.fusion, self._drop_inbound)
         self._last_pose_time: float | None = None
-        self._ground_idle = False  # asked for GROUND_IDLE_RATES_HZ (run asks the full ones)
+        self._ground_idle = False  # asked for GROUND_IDLE_RATES_HZ (else the full ones)
+        self._rates_flavor: str | None = None  # the flavour the telemetry was asked of
+        self._no_vehicle_said = False
         self._streaming_since_m: float | None = None
         self.bring_up = BringUp(config, self.settings, self._set_error)
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
@@ -173,10 +189,6 @@ class Daemon:
             zenoh_link.urgent = self._urgent
             self._started_m = self.clock.monotonic()
             self._load_mission()
-            rates = dict(TELEMETRY_RATES_HZ)
-            if self.config.proximity.from_autopilot:
-                rates.update(PROXIMITY_RATES_HZ)
-            mav.request_intervals(rates)
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
             log.info(
@@ -261,6 +273,7 @@ class Daemon:
         if ingest:
             self._ingest()
         vs = mav.state()
+        self._watch_vehicle(mav, vs, now_m)
         self._ask_rates(mav, vs)
         self._record_pose(vs, now_m, now_w)
         self.proximity.ingest(mav, vs, now_m, now_w)
@@ -435,9 +448,38 @@ class Daemon:
         self._nearest_cache = (obstacles, key, nearest)
         return nearest
 
+    def _watch_vehicle(self, mav: MavlinkLink, vs: VehicleState, now_m: float) -> None:
+        """Say once when no vehicle has been heard NO_VEHICLE_WARNING_S after start (and why,
+        as far as the link can tell), and when one is; ask for the telemetry once its flavour
+        is known, since which messages an autopilot streams depends on it."""
+        if vs.flavor is not None and self._rates_flavor != vs.flavor:
+            self._rates_flavor = vs.flavor
+            rates = dict(TELEMETRY_RATES_HZ)
+            if self.config.proximity.from_autopilot:
+                rates.update(proximity_rates(vs.flavor))
+            mav.request_intervals(rates)
+            self._ground_idle = False  # the full rates were just asked
+            log.info(
+                "vehicle heard: %s, system %d; telemetry asked",
+                _FLAVOR_NAMES.get(vs.flavor, vs.flavor),
+                self.config.vehicle.target_system,
+            )
+        waited_s = now_m - self._started_m
+        silent = vs.heartbeat_time is None and waited_s >= NO_VEHICLE_WARNING_S
+        if silent and not self._no_vehicle_said:
+            self._no_vehicle_said = True
+            log.warning(
+                "%s after %.0f s (README, Troubleshooting: waiting_for_vehicle)",
+                mav.no_vehicle_reason(),
+                waited_s,
+            )
+
     def _ask_rates(self, mav: MavlinkLink, vs: VehicleState) -> None:
         """GROUND_IDLE_RATES_HZ while disarmed on the ground with no mission, else the full
-        TELEMETRY_RATES_HZ; asked on each change (the link asks again after a restart)."""
+        TELEMETRY_RATES_HZ; asked on each change (the link asks again after a restart), from
+        the moment the vehicle's flavour is known (`_watch_vehicle` asks the first rates)."""
+        if self._rates_flavor is None:
+            return
         state = self.state
         has_mission = state.index < len(state.waypoints) and not state.cancelled
         idle = not vs.armed and not has_mission and on_ground(vs)

@@ -66,6 +66,13 @@ MSG_DISTANCE_SENSOR = 132
 # ArduCopter SITL (V4.7.0-dev, ../shared/peers) with no rangefinder or proximity sensor:
 # DISTANCE_SENSOR (132) ACCEPTED, OBSTACLE_DISTANCE (330) DENIED.
 ARDUPILOT_KNOWN_UNSTREAMED = frozenset({MSG_DISTANCE_SENSOR})
+MSG_OBSTACLE_DISTANCE = 330
+# PX4 accepts SET_MESSAGE_INTERVAL for any message it has a stream for, sending or not
+# (src/modules/mavlink/mavlink_receiver.cpp MavlinkReceiver::set_message_interval: PX4_OK when
+# get_stream_name(msgId) finds it in streams_list, src/modules/mavlink/mavlink_messages.cpp,
+# which holds DISTANCE_SENSOR and OBSTACLE_DISTANCE); the stub's proximity model sends those on
+# its own schedule, so they are accepted and logged like ArduPilot's.
+PX4_KNOWN_UNSTREAMED = frozenset({MSG_DISTANCE_SENSOR, MSG_OBSTACLE_DISTANCE})
 
 # Default rates (Hz, simulated time). ArduPilot: what MAVProxy / the SRx_ stream parameters give
 # a GCS link (4 Hz position and attitude, 2 Hz status); PX4: its "onboard" MAVLink mode on the
@@ -290,8 +297,13 @@ class MavlinkEndpoint:
         if not math.isfinite(interval_us) or interval_us < -1:
             return MAV_RESULT_DENIED
         if message_id not in self.interval_s:
-            # PX4 and ArduPilot refuse a message they do not send (ARDUPILOT_KNOWN_UNSTREAMED)
-            if self.autopilot.flavor != "ardupilot" or message_id not in ARDUPILOT_KNOWN_UNSTREAMED:
+            # PX4 and ArduPilot refuse a message they have no stream for (*_KNOWN_UNSTREAMED)
+            known = (
+                ARDUPILOT_KNOWN_UNSTREAMED
+                if self.autopilot.flavor == "ardupilot"
+                else PX4_KNOWN_UNSTREAMED
+            )
+            if message_id not in known:
                 return MAV_RESULT_DENIED
             asked = None if interval_us <= 0 else interval_us / 1e6
             self.autopilot.events.append(

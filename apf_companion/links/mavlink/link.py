@@ -240,6 +240,26 @@ class MavlinkLink:
         """No heartbeat within ``vehicle.link_timeout_s`` (or none yet)."""
         return not self.state().link_ok
 
+    def no_vehicle_reason(self) -> str:
+        """Why no vehicle is believed, in a user's words: what was heard and where to look."""
+        cfg = self.cfg
+        vs = self.state()
+        ids = f"system {cfg.target_system} component {cfg.target_component}"
+        if self._serial_path is not None and self._conn is None:
+            return f"no vehicle: serial device {self._serial_path} is not there"
+        if vs.heartbeat_age_s is not None:
+            return f"no vehicle: the last HEARTBEAT from {ids} was {vs.heartbeat_age_s:.1f} s ago"
+        counts = vs.counters
+        heard = ""
+        if counts.other_source:
+            heard = (
+                f"; {counts.other_source} message(s) from other ids were heard (check "
+                "vehicle.target_system / target_component)"
+            )
+        elif counts.bad_data or counts.unsigned_dropped or counts.bad_signature:
+            heard = "; only unreadable, unsigned or badly signed data was heard"
+        return f"no vehicle: no HEARTBEAT from {ids} on {cfg.mavlink_url}{heard}"
+
     def wait_heartbeat(self, timeout_s: float) -> bool:
         """Block until the first vehicle heartbeat, up to ``timeout_s`` of real time."""
         return self._vehicle.wait_heartbeat(timeout_s)
@@ -399,12 +419,22 @@ class MavlinkLink:
         now = self._clock()
         with self._io_lock:
             expired = self._commands.service(now)
+        if not expired:
+            return
+        vehicle = self.state()
         for handle in expired:
-            log.warning("MAVLink %s", handle.describe())
+            if vehicle.link_ok:
+                log.warning("MAVLink %s", handle.describe())
+            else:
+                # Unanswered because nobody is there: say that, not "no COMMAND_ACK".
+                log.warning("MAVLink %s: not done: %s", handle.name, self.no_vehicle_reason())
 
-    def _command(self, command: int, params: Sequence[float]) -> CommandHandle:
+    def _command(
+        self, command: int, params: Sequence[float], label: str | None = None
+    ) -> CommandHandle:
         padded = list(params) + [0.0] * (7 - len(params))
-        handle = CommandHandle(command, padded, _enum_name("MAV_CMD", command))
+        name = _enum_name("MAV_CMD", command)
+        handle = CommandHandle(command, padded, name if label is None else f"{name} {label}")
         with self._io_lock:
             if self._conn is None and (self._serial_path is None or self._thread is None):
                 handle._finish(None, timed_out=True)
@@ -442,8 +472,13 @@ class MavlinkLink:
         for msg_id, rate_hz in rates_hz.items():
             interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
             self._intervals[int(msg_id)] = float(rate_hz)
+            what = "off" if rate_hz <= 0 else f"at {rate_hz:g} Hz"
             handles.append(
-                self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [float(msg_id), interval_us])
+                self._command(
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [float(msg_id), interval_us],
+                    f"({_message_name(int(msg_id))} {what})",
+                )
             )
         return handles
 
@@ -556,6 +591,12 @@ class MavlinkLink:
             self._wake_reader()
             return
         self._vehicle.count("sent")
+
+
+def _message_name(msg_id: int) -> str:
+    """A MAVLink message's name (``LOCAL_POSITION_NED``), or its id where the dialect has none."""
+    message = mavlink.mavlink_map.get(msg_id)
+    return f"message {msg_id}" if message is None else str(message.msgname)
 
 
 def _check_serial_device(path: str) -> None:
