@@ -77,7 +77,10 @@ def decode_goal(payload: bytes, max_coordinate_m: float = math.inf) -> GoalComma
     if len(keys) != 1 or not keys <= {"position", "waypoints", "cancel"}:
         extra = sorted(keys - {"position", "waypoints", "cancel"})
         if extra:
-            raise ReportError(str(extra[0]), "unknown key (position, waypoints or cancel)")
+            # named in the reason, not as the path: the daemon prefixes "goal: ", and a sender's
+            # {"goal": ...} would read "goal: goal: unknown key"
+            why = f"unknown key {str(extra[0])!r} (position, waypoints or cancel)"
+            raise ReportError("payload", why)
         raise ReportError("payload", "a goal has exactly one of position, waypoints, cancel")
     if "cancel" in obj:
         if obj["cancel"] is not True:

@@ -153,21 +153,38 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
 def load_config(path: str | Path) -> Config:
     """Read and parse a YAML config file; YAML syntax errors name the line and column."""
     file = Path(path)
+    # The messages do not name the file: the caller prints each as "<file>: <message>".
     try:
         text = file.read_text(encoding="utf-8")
     except OSError as error:
-        raise ConfigErrors([ConfigError("", f"cannot read {file}: {error.strerror}")]) from error
+        raise ConfigErrors([ConfigError("", f"cannot read it: {error.strerror}")]) from error
     except UnicodeDecodeError as error:
-        raise ConfigErrors([ConfigError("", f"{file} is not UTF-8 text")]) from error
+        raise ConfigErrors([ConfigError("", "not UTF-8 text")]) from error
     try:
         data = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark or error.context_mark
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = error.problem or error.context or "invalid YAML"
-        raise ConfigErrors(
-            [ConfigError("", f"{file}: YAML syntax error{where}: {problem}")]
-        ) from error
+        raise ConfigErrors([ConfigError("", yaml_problem(error, text))]) from error
     except yaml.YAMLError as error:
-        raise ConfigErrors([ConfigError("", f"{file}: YAML error: {error}")]) from error
+        raise ConfigErrors([ConfigError("", f"YAML error: {error}")]) from error
     return parse_config(data, base_dir=file.parent)
+
+
+def yaml_problem(error: yaml.MarkedYAMLError, text: str) -> str:
+    """A YAML syntax error in a user's words, with its line and column: a tab is said to be
+    one (YAML indents with spaces only; libyaml says "found character that cannot start any
+    token")."""
+    mark = error.problem_mark or error.context_mark
+    problem = error.problem or error.context or "invalid YAML"
+    if mark is None:
+        return f"YAML syntax error: {problem}"
+    where = f"line {mark.line + 1}, column {mark.column + 1}"
+    lines = text.splitlines()
+    line = lines[mark.line] if mark.line < len(lines) else ""
+    at_tab = line[mark.column : mark.column + 1] == "\t"
+    if at_tab or ("tab" in problem and "\t" in line):
+        column = mark.column + 1 if at_tab else line.index("\t") + 1
+        return (
+            f"YAML syntax error at line {mark.line + 1}, column {column}: a tab character; "
+            "YAML indents with spaces only (replace the tab with spaces)"
+        )
+    return f"YAML syntax error at {where}: {problem}"

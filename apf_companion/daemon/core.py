@@ -136,6 +136,10 @@ class Daemon:
         self.last_input: VehicleInput | None = None  # what last_decision was made from
         self._last_error: str | None = None
         self._rejected_at_error = 0  # the fusion's rejected_reports when last_error was set
+        self._last_error_at_w: float | None = None  # wall clock when last_error was set
+        # the fusion's rejected_reports as last seen by the status, and when it last grew
+        self._rejected_seen = 0
+        self._fusion_error_at_w: float | None = None
         self._on_tick = on_tick
         self._mav: MavlinkLink | None = None
         self._zenoh: ZenohLink | None = None
@@ -167,6 +171,7 @@ class Daemon:
     def last_error(self, message: str | None) -> None:
         self._last_error = message
         self._rejected_at_error = self.fusion.rejected_reports
+        self._last_error_at_w = self.clock.wall()
 
     def _set_error(self, message: str) -> None:
         self.last_error = message
@@ -610,11 +615,19 @@ class Daemon:
         """The status message of CONTRACT section 4 (plus a few more keys)."""
         # The most recent error, ours or the fusion's (a report rejected since ours was set).
         last_error = self.last_error
+        error_at = self._last_error_at_w
+        if snapshot.rejected_reports > self._rejected_seen:
+            # a report was rejected since the last status: its error is at most a status old
+            self._rejected_seen = snapshot.rejected_reports
+            self._fusion_error_at_w = now_w
         if snapshot.last_error is not None and (
             last_error is None or snapshot.rejected_reports > self._rejected_at_error
         ):
             last_error = snapshot.last_error
+            error_at = self._fusion_error_at_w
+        age = None if last_error is None or error_at is None else max(0.0, now_w - error_at)
         return status_message(
+            last_error_age_s=age,
             vehicle_id=self.config.vehicle.id,
             vs=vs,
             decision=decision,

@@ -41,11 +41,13 @@ def status_message(
     snapshot: Snapshot,
     last_error: str | None,
     counters: Counters,
+    last_error_age_s: float | None = None,
     uptime_s: float,
     now_w: float,
 ) -> dict[str, Any]:
     """The status of CONTRACT section 4. ``last_error`` is the most recent error, the
-    daemon's own or the fusion's (the caller decides which)."""
+    daemon's own or the fusion's (the caller decides which), and ``last_error_age_s`` how long
+    ago it happened (an error is kept until the next one, so its age says whether it is news)."""
     sources = {
         name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
         for name, src in snapshot.sources.items()
@@ -66,6 +68,7 @@ def status_message(
         "rejected_reports": snapshot.rejected_reports,
         "rejected_goals": counters.rejected_goals,
         "last_error": last_error,
+        "last_error_age": last_error_age_s,
         "stuck_events": state.stuck_events,
         "setpoints_sent": counters.setpoints_sent,
         "uptime": uptime_s,

@@ -50,7 +50,7 @@ class TestGoal:
             ({"waypoints": []}, "waypoints"),
             ({"waypoints": [[0, 0], [1, 1, 1]]}, "waypoints[1]"),
             ({"waypoints": [[0, 0], [1, "a"]]}, "waypoints[1][1]"),
-            ({"position": [1, 2], "speed": 3}, "speed"),
+            ({"position": [1, 2], "speed": 3}, "payload"),  # the key is named in the reason
             ({"position": [1, 2], "cancel": True}, "payload"),
             ({}, "payload"),
             ({"position": [1]}, "position"),
