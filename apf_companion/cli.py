@@ -88,6 +88,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_log_level(check, None)
     check.set_defaults(handler=cmd_check_config)
 
+    link = commands.add_parser(
+        "check-link",
+        formatter_class=_formatter,
+        help="check the wiring to the flight controller",
+        description="Open the config's MAVLink link, wait for the autopilot, and print its "
+        "type, version, system id, mode and the telemetry rates it sends at the daemon's "
+        "rates; exit 0, or say what is missing and exit 2. Asks the autopilot for those "
+        "rates, as the daemon does; commands nothing else.",
+    )
+    link.add_argument("config", type=Path, metavar="FILE", help="YAML config")
+    link.add_argument(
+        "--wait", type=float, default=10.0, metavar="S", help="wait this long for a heartbeat"
+    )
+    _add_log_level(link, None)
+    link.set_defaults(handler=cmd_check_link)
+
     demo = commands.add_parser(
         "demo",
         formatter_class=_formatter,
@@ -210,6 +226,24 @@ def _device_problems(config: Config) -> list[str]:
     if not stat.S_ISCHR(info.st_mode):
         return [f"{where}: {serial[0]} is not a serial device (not a character device)"]
     return []
+
+
+def cmd_check_link(args: argparse.Namespace) -> int:
+    """`apf-companion check-link`: what the autopilot on the link says, or what is missing."""
+    config = _load_config(args.config)
+    if config is None:
+        return EXIT_BAD_INPUT
+    problems = _device_problems(config)
+    if not problems:
+        from apf_companion.daemon.check_link import check_link, verdict
+
+        print(f"link: {config.vehicle.mavlink_url}")
+        lines, problems = verdict(check_link(config, wait_s=args.wait))
+        for line in lines:
+            print(line)
+    for problem in problems:
+        print(f"{args.config}: {problem}", file=sys.stderr)
+    return EXIT_BAD_INPUT if problems else EXIT_OK
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -74,6 +74,14 @@ MSG_OBSTACLE_DISTANCE = 330
 # its own schedule, so they are accepted and logged like ArduPilot's.
 PX4_KNOWN_UNSTREAMED = frozenset({MSG_DISTANCE_SENSOR, MSG_OBSTACLE_DISTANCE})
 
+# AUTOPILOT_VERSION.flight_sw_version (major << 24 | minor << 16 | patch << 8 | type), as the real
+# SITLs of ../shared/peers answer MAV_CMD_REQUEST_MESSAGE 148 (measured with `apf-companion
+# check-link`, tests/sitl_real/test_check_link.py): ArduCopter V4.7.0-dev 4.7.0 with
+# FIRMWARE_VERSION_TYPE_DEV (0; GCS_Common.cpp send_autopilot_version packs AP_FWVersion so);
+# PX4 main built from an untagged tree 0.0.0 with FIRMWARE_VERSION_TYPE_OFFICIAL (255; its
+# version is git describe's, px4_firmware_version() in src/lib/version/version.c).
+FLIGHT_SW_VERSION = {"ardupilot": (4 << 24) | (7 << 16) | 0, "px4": 255}
+
 # Default rates (Hz, simulated time). ArduPilot: what MAVProxy / the SRx_ stream parameters give
 # a GCS link (4 Hz position and attitude, 2 Hz status); PX4: its "onboard" MAVLink mode on the
 # companion port 14540, trimmed (PX4 sends LOCAL_POSITION_NED at 30 Hz and ATTITUDE at 100 Hz).
@@ -423,7 +431,17 @@ class MavlinkEndpoint:
             # MAV_PROTOCOL_CAPABILITY_ MAVLINK2 | SET_POSITION_TARGET_LOCAL_NED | COMMAND_INT
             capabilities = 8192 | 128 | 8
             return mav.autopilot_version_encode(
-                capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+                capabilities,
+                FLIGHT_SW_VERSION[self.autopilot.flavor],
+                0,
+                0,
+                0,
+                [0] * 8,
+                [0] * 8,
+                [0] * 8,
+                0,
+                0,
+                self.system_id,
             )
         return None
 

@@ -160,7 +160,7 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
-    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
+    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core", "check_link"),
     "sitl.autopilot": ("protocol", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }

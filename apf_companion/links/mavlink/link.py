@@ -232,6 +232,15 @@ class MavlinkLink:
             out.append(self._proximity_in.popleft())
         return out
 
+    def message_counts(self) -> dict[str, int]:
+        """How many of each message type were believed since the link opened."""
+        return self._vehicle.message_counts()
+
+    def autopilot_version(self) -> str | None:
+        """The firmware version from AUTOPILOT_VERSION (``request_message(148)`` asks for it)."""
+        with self._vehicle.lock:
+            return self._vehicle.autopilot_version
+
     def heartbeat_age_s(self) -> float | None:
         """Seconds since the vehicle's last heartbeat (None before the first)."""
         return self.state().heartbeat_age_s
@@ -481,6 +490,13 @@ class MavlinkLink:
                 )
             )
         return handles
+
+    def request_message(self, msg_id: int) -> CommandHandle:
+        """MAV_CMD_REQUEST_MESSAGE: the autopilot sends that message once (AUTOPILOT_VERSION,
+        HOME_POSITION, ...)."""
+        return self._command(
+            mavlink.MAV_CMD_REQUEST_MESSAGE, [float(msg_id)], f"({_message_name(msg_id)})"
+        )
 
     def set_mode(self, name: str) -> CommandHandle:
         """MAV_CMD_DO_SET_MODE to a mode by name (GUIDED on ArduPilot, OFFBOARD on PX4, ...)."""

@@ -109,6 +109,9 @@ class VehicleTracker:
         self.system_status: int | None = None
         self.peer_address: tuple[str, int] | None = None
         self.last_statustext: str | None = None
+        self.kinds: dict[str, int] = {}  # believed messages by type (check-link's rates)
+        # AUTOPILOT_VERSION: "4.6.2 official" and the firmware's git hash, once asked and sent
+        self.autopilot_version: str | None = None
         self._forget()
         self._decoders: dict[str, Callable[[Any, float], str | None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -118,6 +121,7 @@ class VehicleTracker:
             "HOME_POSITION": self._on_home_position,
             "EXTENDED_SYS_STATE": self._on_extended_sys_state,
             "STATUSTEXT": self._on_statustext,
+            "AUTOPILOT_VERSION": self._on_autopilot_version,
         }
 
     def _forget(self) -> None:
@@ -177,7 +181,13 @@ class VehicleTracker:
         decode = self._decoders.get(kind)
         with self.lock:
             self.counts["believed"] += 1
+            self.kinds[kind] = self.kinds.get(kind, 0) + 1
             return None if decode is None else decode(msg, now)
+
+    def message_counts(self) -> dict[str, int]:
+        """How many of each message type were believed since the link opened."""
+        with self.lock:
+            return dict(self.kinds)
 
     def moved_to(self, address: tuple[str, int], moved: bool) -> None:
         """A udpin link now sends to ``address`` (its first, or a move)."""
@@ -281,6 +291,11 @@ class VehicleTracker:
             landed = False
         self.landed, self.landed_state = landed, landed_state
 
+    def _on_autopilot_version(self, msg: Any, now: float) -> None:
+        self.autopilot_version = firmware_version(
+            int(msg.flight_sw_version), bytes(msg.flight_custom_version)
+        )
+
     def _on_statustext(self, msg: Any, now: float) -> None:
         text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
         self.last_statustext = text.rstrip("\0")
@@ -288,3 +303,27 @@ class VehicleTracker:
 
 def _geodetic(msg: Any) -> tuple[float, float, float]:
     return (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+
+
+# FIRMWARE_VERSION_TYPE, the low byte of AUTOPILOT_VERSION.flight_sw_version (common.xml)
+_VERSION_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
+
+
+def firmware_version(flight_sw_version: int, custom: bytes = b"") -> str:
+    """AUTOPILOT_VERSION's flight_sw_version (major << 24 | minor << 16 | patch << 8 | type,
+    as ArduPilot's GCS_Common.cpp and PX4's px4_firmware_version() pack it) as text, with the
+    firmware's git hash (flight_custom_version, first 8 bytes) when it is there."""
+    major = (flight_sw_version >> 24) & 0xFF
+    minor = (flight_sw_version >> 16) & 0xFF
+    patch = (flight_sw_version >> 8) & 0xFF
+    kind = flight_sw_version & 0xFF
+    text = f"{major}.{minor}.{patch} {_VERSION_TYPES.get(kind, f'type {kind}')}"
+    raw = bytes(custom[:8])
+    digest = raw.rstrip(b"\0")
+    if digest and all(32 < b < 127 for b in digest):
+        text += f" ({digest.decode('ascii')})"  # ArduPilot: the hash's first 8 characters
+    elif digest:
+        # PX4: the hash's first 16 hex digits as a little-endian uint64 (mavlink_messages.cpp
+        # copies px4_firmware_version_binary() into the array), so read back to front
+        text += f" ({raw[::-1].hex()})"
+    return text
