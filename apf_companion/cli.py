@@ -1,4 +1,4 @@
-"""The `apf-companion` command line (CONTRACT section 1): one function per subcommand.
+"""The `apf-companion` command line (README "Commands"): one function per subcommand.
 
 Owns argument parsing, which commands set up the log (`logs`), and the translation of input errors
 into exit codes:
@@ -30,6 +30,7 @@ def _add_log_level(parser: argparse.ArgumentParser, default: str | None) -> None
     parser.add_argument(
         "--log-level",
         choices=LOG_LEVELS,
+        type=str.lower,  # DEBUG or debug, as apf-sitl takes either
         # On subcommands SUPPRESS keeps the top-level value unless the option is repeated there.
         default=argparse.SUPPRESS if default is None else default,
         help="log verbosity on stderr (default: warning)",

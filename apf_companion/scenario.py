@@ -1,4 +1,4 @@
-"""Scenario files (CONTRACT section 2): start, goal, robot radius, planner block and obstacles.
+"""Scenario files (docs/interfaces.md): start, goal, robot radius, planner block and obstacles.
 
 Owns reading and validating one YAML scenario file into a frozen `Scenario`; every mistake raises
 `ScenarioError` naming the key (``obstacles[2].points[1][0]: ...``). Reads files, nothing else.

@@ -3,7 +3,7 @@
 Owns the loop that calls `planner.plan_step` from the start until the goal is reached, the planner
 stalls or is blocked, or ``max_steps`` runs out, and what is measured on the way (path length, the
 smallest clearance along every step, collisions judged with ``robot_radius``). Pure: no files, no
-clock; `write_trace` is the one function that writes (the CSV of CONTRACT section 2).
+clock; `write_trace` is the one function that writes (the CSV of docs/interfaces.md).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ _LIPSCHITZ_SLACK_M = 1e-9
 
 @dataclass(frozen=True, eq=False)
 class SimResult:
-    """One run: the outcome, the figures of CONTRACT section 2, and one trace row per position.
+    """One run: the outcome, the figures of docs/interfaces.md, and one trace row per position.
 
     ``positions`` is (N + 1, d): the start, then the position after each of the N ``steps``;
     ``f_att``, ``f_rep`` (force magnitudes), ``u_att``, ``u_rep`` (energies) and ``statuses`` are
@@ -51,7 +51,7 @@ class SimResult:
     statuses: tuple[str, ...]
 
     def summary(self) -> dict[str, Any]:
-        """The ``--json`` object (CONTRACT section 2, plus ``status``); inf clearance is null."""
+        """The ``--json`` object (docs/interfaces.md, plus ``status``); inf clearance is null."""
         return {
             "scenario": self.scenario,
             "planner": self.planner,

@@ -3,7 +3,7 @@
 For each scenario and planner: the outcome, steps and path length with the escape off (the
 paper's plain walker) and on (the product), and the path length over the shortest collision-free
 path: the visibility graph of `benchmarks/reference.py` (obstacles grown by robot_radius).
-S1 is also reported as a rate over ring phases (ALGORITHM.md).
+S1 is also reported as a rate over ring phases (docs/algorithm.md).
 
     .venv/bin/python benchmarks/scenarios.py [--traps] [--phases N]
 """
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.reference import shortest_path
 
-PAPER = {  # the paper's step counts (ALGORITHM.md, "The paper's scenarios")
+PAPER = {  # the paper's step counts (docs/algorithm.md, "The paper's scenarios")
     "s1-ring": "~200 (modified)",
     "s2-arena": "~400 (modified)",
     "s3-room": "~700 (modified)",

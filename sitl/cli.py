@@ -1,4 +1,4 @@
-"""``apf-sitl``: the command line of the SITL stub (CONTRACT section 5), a thin wrapper of `Sitl`.
+"""``apf-sitl``: the command line of the SITL stub (docs/interfaces.md), a thin wrapper of `Sitl`.
 
 ``main(argv) -> int``: 0 after SIGTERM/SIGINT, 2 on bad arguments or an unusable file, 1 if the
 simulation loop failed.
@@ -127,14 +127,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="EP",
-        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; with "
+        "--sensor-range only: the session is the sensor's)",
     )
     a(
         "--zenoh-listen",
         action="append",
         default=[],
         metavar="EP",
-        help="Zenoh endpoint to listen on (repeatable)",
+        help="Zenoh endpoint to listen on (repeatable; with --sensor-range only: the session "
+        "is the sensor's)",
     )
     a(
         "--log",
@@ -244,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     a(
         "--log-level",
         default="INFO",
+        type=str.upper,  # debug or DEBUG, as apf-companion takes either
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),
         help="default %(default)s",
     )

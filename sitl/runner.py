@@ -36,7 +36,7 @@ log = logging.getLogger("sitl")
 
 @dataclass(frozen=True)
 class SitlOptions:
-    """Every option of ``apf-sitl`` (CONTRACT section 5), with units in the names."""
+    """Every option of ``apf-sitl`` (docs/interfaces.md), with units in the names."""
 
     mavlink_url: str = "udpout:127.0.0.1:14540"
     flavor: Flavor = "ardupilot"
@@ -99,6 +99,11 @@ class SitlOptions:
                 self.sensor_range_m is None
                 or (math.isfinite(self.sensor_range_m) and self.sensor_range_m > 0),
                 "--sensor-range: must be > 0",
+            ),
+            (
+                self.sensor_range_m is not None or not (self.zenoh_listen or self.zenoh_connect),
+                "--zenoh-listen / --zenoh-connect: the stub's Zenoh session is its sensor's; "
+                "give --sensor-range M as well",
             ),
             (math.isfinite(self.rate_hz) and 1 <= self.rate_hz <= 1000, "--rate-hz: 1..1000"),
             (1 <= self.system_id <= 255, "--system-id: 1..255"),

@@ -2,7 +2,7 @@
 
 `sense` (pure) turns the world, the vehicle truth and a noise generator into what a sensor would
 report, as primitives or as a cloud of points sampled on the surfaces facing the vehicle, in
-``local_ned`` or ``body_frd`` (CONTRACT section 3). `ZenohSensor` owns the Zenoh session, the
+``local_ned`` or ``body_frd`` (docs/interfaces.md). `ZenohSensor` owns the Zenoh session, the
 publisher (congestion control DROP: a late scan is worth nothing) and the liveliness token on the
 report key (DESIGN.md: its disappearance is the feed's death).
 """
@@ -152,7 +152,7 @@ def sense(
 def encode_scan(
     scan: Scan, fmt: SensorFormat, stamp: float, ttl: float
 ) -> tuple[bytes, bytes | None]:
-    """(payload, attachment) of a scan in the chosen wire format (CONTRACT section 3)."""
+    """(payload, attachment) of a scan in the chosen wire format (docs/interfaces.md)."""
     if fmt == "primitives":
         return encode_report(scan.primitives, scan.frame, stamp, ttl), None
     cloud = scan.cloud if scan.cloud is not None else np.zeros((0, 3))

@@ -1,4 +1,4 @@
-"""Goal commands, status and vehicle state on Zenoh (CONTRACT sections 3 and 4): bytes <-> values.
+"""Goal commands, status and vehicle state on Zenoh (docs/interfaces.md): bytes <-> values.
 
 Pure. Decoders raise `ReportError` naming the field; encoders emit compact UTF-8 JSON, with
 non-finite floats (e.g. ``nearest_obstacle`` when there is none) written as ``null`` so that
@@ -139,7 +139,7 @@ def _plain(value: Any) -> Any:
 
 
 def encode_status(status: Mapping[str, Any]) -> bytes:
-    """The status JSON of CONTRACT section 4 (the caller supplies its keys)."""
+    """The status JSON of docs/interfaces.md, "Status" (the caller supplies its keys)."""
     return json.dumps(_plain(status), separators=(",", ":"), allow_nan=False).encode("utf-8")
 
 

@@ -1,4 +1,4 @@
-"""Obstacle dicts (scenario files and JSON reports, CONTRACT section 3) -> `Primitive`. Pure."""
+"""Obstacle dicts (scenario files and JSON reports, docs/interfaces.md) -> `Primitive`. Pure."""
 
 from __future__ import annotations
 
@@ -145,7 +145,7 @@ def parse_obstacle(
 
 
 def primitive_to_dict(p: Primitive) -> dict[str, Any]:
-    """The obstacle dict of CONTRACT section 3 for ``p``: the inverse of `parse_obstacle`."""
+    """The obstacle dict of docs/interfaces.md for ``p``: the inverse of `parse_obstacle`."""
     out: dict[str, Any] = {"type": p.kind}
     points = p.points.tolist()
     if p.kind == "point":

@@ -1,4 +1,4 @@
-"""Obstacle reports on Zenoh (CONTRACT section 3): bytes <-> `ObstacleReport`. Pure.
+"""Obstacle reports on Zenoh (docs/interfaces.md, "Zenoh keys"): bytes <-> `ObstacleReport`. Pure.
 
 Two encodings are understood:
 

@@ -1,4 +1,4 @@
-"""The daemon's configuration: frozen dataclasses and the one loader (CONTRACT section 6). Pure.
+"""The daemon's configuration: frozen dataclasses and the one loader (config/companion.yaml). Pure.
 
 ``parse_config(data)`` turns a decoded YAML document into a :class:`Config`; ``load_config(path)``
 reads the file first. Every problem is collected (unknown keys, wrong types, out-of-range values),

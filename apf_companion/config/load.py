@@ -70,7 +70,7 @@ def _given(data: Mapping[str, Any], path: str) -> bool:
 def _check_stopping_distance(
     r: _Reader, data: Mapping[str, Any], planner: PlannerParams, control: ControlConfig
 ) -> None:
-    """g0 >= max_speed^2 / (2 max_accel) (the paper's section-2 rule, corrected in ALGORITHM.md:
+    """g0 >= max_speed^2 / (2 max_accel) (the paper's section-2 rule, corrected: docs/algorithm.md;
     it prints G0 >= V_max / 2A_max, not a length). The field acts within g0 beyond the keep-out;
     a vehicle entering it at full speed must be able to brake to rest before the keep-out, or
     the repulsion starts too late to turn it and only the service's braking keeps it out.

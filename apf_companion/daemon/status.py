@@ -1,4 +1,4 @@
-"""The status message (CONTRACT section 4, plus a few more keys) from what one tick knew: the
+"""The status message (docs/interfaces.md, plus a few more keys) from what one tick knew: the
 link's vehicle state, the service's decision and state, the fused snapshot and the loop's counts.
 
 Pure: builds a dict, publishes nothing (the loop encodes and sends it). Must not import zenoh,
@@ -45,7 +45,7 @@ def status_message(
     uptime_s: float,
     now_w: float,
 ) -> dict[str, Any]:
-    """The status of CONTRACT section 4. ``last_error`` is the most recent error, the
+    """The status of docs/interfaces.md, "Status". ``last_error`` is the most recent error, the
     daemon's own or the fusion's (the caller decides which), and ``last_error_age_s`` how long
     ago it happened (an error is kept until the next one, so its age says whether it is news)."""
     sources = {

@@ -1,4 +1,4 @@
-"""Fusion of the obstacle feeds into the one snapshot the planner reads (CONTRACT section 3).
+"""Fusion of the obstacle feeds into the one snapshot the planner reads (docs/interfaces.md).
 
 - `core`: `Fusion` (sources, policies, liveliness, other vehicles and the `Snapshot`), the one
   class the daemon holds;

@@ -1,4 +1,4 @@
-"""Fusion of the obstacle feeds into the one snapshot the planner reads (CONTRACT section 3). Pure.
+"""Fusion of the obstacle feeds into the one snapshot the planner reads (docs/interfaces.md). Pure.
 
 `Fusion` owns, for every source, its latest accepted report (replaced whole; ``[]`` clears it;
 expired at stamp + ttl), the source policies (``required`` fails closed: the snapshot is *held*

@@ -1,4 +1,4 @@
-"""Obstacle primitives of CONTRACT section 3 and the answer of a query (pure numpy, no I/O).
+"""Obstacle primitives of docs/interfaces.md and the answer of a query (pure numpy, no I/O).
 
 A primitive is given in 2-D (it spans every altitude: distances are taken in the horizontal plane)
 or in 3-D. Every primitive carries an inflation radius ``radius`` (the sphere's own radius for a

@@ -1,7 +1,7 @@
 """Classic (Khatib) and modified (the paper's) artificial potential field planners (pure, no I/O).
 
-See ALGORITHM.md in the shared docs and the paper in ``paper/``. The package, bottom to top (each
-module may import only those listed before it):
+See docs/algorithm.md (the equations, their sources, the corrections). The package, bottom to
+top (each module may import only those listed before it):
 
 - `params`: `PlannerParams`, the gains and limits of one run, and the file block's validation;
 - `field`: the forces and potentials (`evaluate_field`, `field_at`) and `Obstacles`, what the

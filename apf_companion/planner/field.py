@@ -1,4 +1,4 @@
-"""Forces and potentials (ALGORITHM.md, "Forces"): the field of either planner as a pure function
+"""Forces and potentials (docs/algorithm.md): the field of either planner as a pure function
 of the nearest points, and `Obstacles`, what the planner reads of an obstacle snapshot.
 
 Imports only `params` of the package (and nothing of apf_companion above `errors`): the field
@@ -38,7 +38,7 @@ class Obstacles(Protocol):
 
 
 # ---------------------------------------------------------------------------------------------
-# Forces and potentials (ALGORITHM.md, "Forces"): pure functions of nearest points.
+# Forces and potentials (docs/algorithm.md): pure functions of nearest points.
 
 
 class Field(NamedTuple):
@@ -84,7 +84,7 @@ def evaluate_field(
     # radius r (the vehicle plus its margins), and no step comes closer than r to a surface, so on
     # R_R a field with g0 <= r would never act and g0 would mean something else for every vehicle
     # size. The field is therefore that of configuration-space obstacles (every surface grown by
-    # r): rho = R_R - r, and g0 is the influence distance beyond the keep-out (ALGORITHM.md,
+    # r): rho = R_R - r, and g0 is the influence distance beyond the keep-out (docs/algorithm.md,
     # "Symbols"). With r = 0, the paper's scenarios, rho is R_R.
     rho = distances - params.robot_radius_m
     # Inside the keep-out (rho <= 0) the field is undefined; the step rule never goes there, and a

@@ -37,8 +37,8 @@ _PLANNER_KEYS = (
 class PlannerParams:
     """Gains and limits of one planner run. Lengths in metres.
 
-    ``z`` left as None takes the scale-consistent default k_s * g0^(4 - m) (ALGORITHM.md, "Gains
-    carry a length scale"); ``goal_tolerance`` left as None takes ``step``.
+    ``z`` left as None takes the scale-consistent default k_s * g0^(4 - m) (docs/algorithm.md,
+    "Gains with a length scale"); ``goal_tolerance`` left as None takes ``step``.
     """
 
     kind: PlannerKind = "modified"

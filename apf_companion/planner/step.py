@@ -1,4 +1,4 @@
-"""The step rule (ALGORITHM.md, "The step rule"): `plan_step`, one setpoint from the field with
+"""The step rule (docs/algorithm.md, "The step rule"): `plan_step`, one setpoint from the field with
 the goal-line shortcut, the damping of reversals and the hand-over to stall detection and the
 escape.
 
@@ -39,7 +39,7 @@ def plan_step(
     params: PlannerParams,
     state: PlannerState,
 ) -> StepResult:
-    """The next setpoint from ``position`` towards ``goal`` (ALGORITHM.md, "The step rule").
+    """The next setpoint from ``position`` towards ``goal`` (docs/algorithm.md, "The step rule").
 
     Pure: the same inputs give the same result. Only obstacles within g0 of the keep-out (or the
     step's reach) are queried, and the escape looks no farther than its follow radius (standoff +
@@ -96,7 +96,7 @@ def plan_step(
     equilibrium = norm == 0.0
     reversal = False
     # The damping is ours, like the escape: with the escape off the walker is the paper's plain
-    # fixed-step one, whose bounces are what carry it through S1's ring (ALGORITHM.md).
+    # fixed-step one, whose bounces are what carry it through S1's ring (docs/algorithm.md).
     if params.escape and state.last_heading is not None and not equilibrium:
         last = np.asarray(state.last_heading)
         if float(heading @ last) < 0.0:

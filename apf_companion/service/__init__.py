@@ -1,6 +1,6 @@
 """One control tick: vehicle state and the fused obstacle snapshot in, one decision out (pure).
 
-The only place where missing, stale or bad data becomes a safety decision (CONTRACT section 4);
+The only place where missing, stale or bad data becomes a safety decision (docs/interfaces.md);
 `decide` says how. The package, bottom to top (each module may import only those listed before
 it):
 

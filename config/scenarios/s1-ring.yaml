@@ -1,6 +1,6 @@
 # S1 of the paper: 10 point obstacles on a ring of radius 0.18 centred on the goal.
 # The ring's points are about g0 apart: a narrow-passage problem whose outcome flips with the
-# ring's phase (ALGORITHM.md); the tests report it as a rate over phases. Paper's gains.
+# ring's phase (docs/algorithm.md); the tests report it as a rate over phases. Paper's gains.
 name: S1 ring of points around the goal
 start: [0.0, 0.0]
 goal: [10.0, 10.0]

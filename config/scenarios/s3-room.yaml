@@ -1,5 +1,5 @@
 # S3 of the paper: a circular wall of radius 7 centred on the origin, the goal 0.5 g0 inside it.
-# Not reproduced with the paper's gains (ALGORITHM.md): both planners reach this goal.
+# Not reproduced with the paper's gains (docs/algorithm.md): both planners reach this goal.
 name: S3 goal near a room wall
 start: [0.0, 0.0]
 goal: [5.1529, 2.9750]

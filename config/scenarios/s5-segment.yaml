@@ -1,5 +1,5 @@
 # S5 of the paper: the segment x = 4, 4 <= y <= 7. The start-goal diagonal meets its end (4, 4)
-# exactly: both planners stall there by symmetry (ALGORITHM.md); the escape gets round it.
+# exactly: both planners stall there by symmetry (docs/algorithm.md); the escape gets round it.
 name: S5 wall end on the diagonal
 start: [0.0, 0.0]
 goal: [10.0, 10.0]

@@ -236,7 +236,7 @@ class TestErrors:
 
 
 class TestStoppingDistance:
-    """planner.g0 >= control.max_speed_m_s^2 / (2 control.max_accel_m_s2) (ALGORITHM.md)."""
+    """planner.g0 >= control.max_speed_m_s^2 / (2 control.max_accel_m_s2) (docs/algorithm.md)."""
 
     def test_g0_below_the_stopping_distance_names_the_three_keys(self) -> None:
         """g0 0.5 m at the default 2 m/s and 2 m/s^2 (1 m to stop): one error at planner.g0

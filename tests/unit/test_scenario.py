@@ -1,5 +1,5 @@
 """Scenario files: the loader rejects bad files naming the key; the bundled files behave as
-ALGORITHM.md says (the paper's traps with the escape off, every goal reached with it on)."""
+docs/algorithm.md says (the paper's traps with the escape off, every goal reached with it on)."""
 
 from __future__ import annotations
 
@@ -165,7 +165,7 @@ class TestLoader:
 
 
 class TestPaperScenarios:
-    """ALGORITHM.md, "The paper's scenarios", with the escape off (the paper's plain walker)."""
+    """docs/algorithm.md, "The paper's scenarios", with the escape off (the plain walker)."""
 
     @pytest.mark.parametrize(
         ("name", "kind"), [("s2-arena", "apf"), ("s5-segment", "apf"), ("s5-segment", "modified")]
@@ -189,7 +189,7 @@ class TestPaperScenarios:
         assert result.path_length < 37.5 * 1.01
 
     def test_s1_as_a_rate_over_ring_phases(self) -> None:
-        """S1 over 20 seeded ring phases: the outcome flips with the phase (ALGORITHM.md): the
+        """S1 over 20 seeded ring phases: the outcome flips with the phase (docs/algorithm.md): the
         classic planner is trapped in some phases, the modified one reaches in most; neither
         ever collides. (The two rates are close; which is higher varies with the phase set.)"""
         phases = np.random.default_rng(1).uniform(0.0, math.pi / 5, size=20)
