@@ -52,6 +52,7 @@ class DemoResult:
     collisions: int
     setpoints_sent: int
     track: np.ndarray  # (N, 3) truth positions, local NED
+    times_s: np.ndarray  # (N,) the stub's simulated time of each, s
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -146,6 +147,7 @@ def run_demo(
         thread = threading.Thread(target=run_daemon, name="apf-daemon", daemon=True)
         thread.start()
         track: list[tuple[float, float, float]] = []
+        times: list[float] = []  # the stub's simulated seconds of each sample
         clearances: list[float] = []
         started = time.monotonic()
         last_print = -math.inf
@@ -155,6 +157,7 @@ def run_demo(
                 time.sleep(SAMPLE_PERIOD_S)
                 truth = sitl.truth()
                 track.append(truth.position)
+                times.append(truth.t)
                 clearances.append(truth.clearance_m - scenario.robot_radius)
                 decision = daemon.last_decision
                 if decision is None:
@@ -190,6 +193,7 @@ def run_demo(
         collisions=truth.collisions,
         setpoints_sent=daemon.counters.setpoints_sent,
         track=positions,
+        times_s=np.asarray(times, dtype=np.float64),
     )
     (out_dir / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
     _write_plot(scenario, result, out_dir / "flight.png", stream)
@@ -210,7 +214,13 @@ def _write_plot(scenario: Scenario, result: DemoResult, path: Path, stream: Text
     except InputError as exc:
         stream.write(f"no plot: {exc}\n")
         return
-    plots.plot_flight(scenario, result.track, path, title=f"{scenario.name} ({result.flavor})")
+    plots.plot_flight(
+        scenario,
+        result.track,
+        path,
+        title=f"{scenario.name} ({result.flavor})",
+        times_s=result.times_s,
+    )
     stream.write(f"plot: {path}\n")
 
 

@@ -57,10 +57,12 @@ def plot_run(
     plt.close(fig)
 
 
-def _draw_obstacle(ax: Any, primitive: Primitive) -> None:
+def _draw_obstacle(ax: Any, primitive: Primitive, map_view: bool = False) -> None:
+    """One obstacle in the horizontal plane: x along the horizontal axis, or, with
+    ``map_view``, as a map (east along the horizontal axis, north up)."""
     import matplotlib.patches as mpatches
 
-    pts = primitive.points[:, :2]
+    pts = primitive.points[:, [1, 0]] if map_view else primitive.points[:, :2]
     style = {"color": "dimgray"}
     if primitive.kind == "sphere" or (primitive.kind == "point" and primitive.radius > 0):
         ax.add_patch(mpatches.Circle(tuple(pts[0]), primitive.radius, alpha=0.6, **style))
@@ -139,13 +141,32 @@ def _draw_surface(ax: Any, scenario: Scenario, result: SimResult, world: Obstacl
     ax.set_title("potential surface")
 
 
-def plot_flight(scenario: Scenario, track: FloatArray, path: Path, title: str = "") -> None:
-    """Write a PNG of a flown track (N, 3) local NED over the scenario's obstacles: the top view
-    and the altitude along the flight (``apf-companion demo``)."""
+def plot_flight(
+    scenario: Scenario,
+    track: FloatArray,
+    path: Path,
+    title: str = "",
+    times_s: FloatArray | None = None,
+) -> None:
+    """Write a PNG of a flown track (N, 3) local NED over the scenario's obstacles
+    (``apf-companion demo``): the top view drawn as a map, north up and east to the right (a
+    local NED x/y plot with x across reads mirrored), and the altitude against ``times_s``
+    (seconds of the flight, one per row of ``track``; the sample index if None)."""
     require_matplotlib()
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = flight_figure(scenario, track, title, times_s)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def flight_figure(
+    scenario: Scenario, track: FloatArray, title: str = "", times_s: FloatArray | None = None
+) -> Any:
+    """The figure `plot_flight` writes (a matplotlib Figure; the caller closes it)."""
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(12, 5))
@@ -153,18 +174,29 @@ def plot_flight(scenario: Scenario, track: FloatArray, path: Path, title: str = 
     ax_alt = fig.add_subplot(1, 2, 2)
     fig.suptitle(title or scenario.name)
     for primitive in scenario.obstacles:
-        _draw_obstacle(ax_top, primitive)
+        _draw_obstacle(ax_top, primitive, map_view=True)
     if track.shape[0]:
-        ax_top.plot(track[:, 0], track[:, 1], "-", color="tab:blue", label="flown")
-        ax_alt.plot(-track[:, 2], color="tab:blue")
-    ax_top.plot(*scenario.start[:2], "o", color="tab:green", label="start")
-    ax_top.plot(*scenario.goal[:2], "*", color="tab:red", markersize=12, label="goal")
-    ax_top.set_xlabel("x north (m)")
-    ax_top.set_ylabel("y east (m)")
+        ax_top.plot(track[:, 1], track[:, 0], "-", color="tab:blue", label="flown")
+        if times_s is None:
+            ax_alt.plot(-track[:, 2], color="tab:blue")
+        else:
+            ax_alt.plot(times_s - times_s[0], -track[:, 2], color="tab:blue")
+    ax_top.plot(scenario.start[1], scenario.start[0], "o", color="tab:green", label="start")
+    ax_top.plot(
+        scenario.goal[1], scenario.goal[0], "*", color="tab:red", markersize=12, label="goal"
+    )
+    ax_top.set_xlabel("east (m)  \u2192")
+    ax_top.set_ylabel("north (m)  \u2192")
     ax_top.set_aspect("equal", adjustable="datalim")
-    ax_top.legend(loc="best")
-    ax_alt.set_xlabel("sample")
-    ax_alt.set_ylabel("altitude (m)")
+    ax_top.set_title("top view (north up)")
+    ax_top.annotate(
+        "N", xy=(0.95, 0.95), xytext=(0.95, 0.83), xycoords="axes fraction",
+        ha="center", arrowprops={"arrowstyle": "-|>", "color": "black"},
+    )  # fmt: skip
+    ax_top.legend(loc="lower right")
+    ax_alt.set_xlabel("time (s)" if times_s is not None else "sample")
+    ax_alt.set_ylabel("altitude above the local origin (m)")
+    ax_alt.set_title("altitude")
+    ax_alt.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
