@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from apf_companion import __version__
-from apf_companion.errors import InputError
+from apf_companion.errors import InputError, LinkUnavailableError
 
 if TYPE_CHECKING:
     from apf_companion.config import Config
@@ -311,6 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"apf-companion {args.command}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except LinkUnavailableError as exc:
+        print(f"apf-companion {args.command}: {exc}", file=sys.stderr)
+        return EXIT_NOT_REACHED  # a runtime failure (README, Commands: exit 1)
     except OSError as exc:
         print(f"apf-companion {args.command}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,4 +1,5 @@
-"""The errors raised on bad input; each message names where (a key path or a field) and why."""
+"""The errors raised on bad input; each message names where (a key path or a field) and why;
+and `LinkUnavailableError`, a link that cannot be opened at start."""
 
 from __future__ import annotations
 
@@ -22,3 +23,8 @@ class ScenarioError(InputError):
 
 class ConfigError(InputError):
     """A daemon config file with a wrong key, type or value; the path is the key path."""
+
+
+class LinkUnavailableError(RuntimeError):
+    """A link that cannot be opened at start (a Zenoh client whose router is not there): the
+    message says which and why; `run` exits 1 with it (systemd restarts the unit)."""

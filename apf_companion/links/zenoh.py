@@ -61,7 +61,7 @@ from typing import Any
 import zenoh
 
 from apf_companion.config import Ros2Config, ZenohConfig
-from apf_companion.errors import ConfigError
+from apf_companion.errors import ConfigError, LinkUnavailableError
 
 _DEFAULT = ZenohConfig()
 log = logging.getLogger("apf_companion.zenoh")
@@ -230,11 +230,20 @@ class ZenohLink:
         self._own_state_key = f"{self.prefix}/{vehicle_id}/state"
         self._own_obstacles = f"{self.prefix}/{vehicle_id}/obstacles/"
         self._shared_obstacles = f"{self.prefix}/shared/obstacles/"
-        self.session = zenoh.open(session_config(config))
+        try:
+            self.session = zenoh.open(session_config(config))
+        except zenoh.ZError as error:
+            # A client (or a config file's exit_on_failure) with nobody at its endpoints: said
+            # with the endpoints and the key, not as a traceback.
+            raise LinkUnavailableError(
+                f"zenoh: cannot open the session (zenoh.mode {config.mode}, zenoh.connect "
+                f"{list(config.connect)}): {str(error).split('  at ', 1)[0]}"
+            ) from error
         # connect endpoint -> the link destinations it may show as (its host resolved), and
         # whether a link to it is up: watched so that an unreachable one is said, with its name
         self._endpoints = {endpoint: _endpoint_aliases(endpoint) for endpoint in config.connect}
         self._endpoint_up = dict.fromkeys(config.connect, False)
+        self._said_down: set[str] = set()  # endpoints the log last said were down
         try:
             self._declare()
             self._watch_endpoints()
@@ -256,6 +265,8 @@ class ZenohLink:
             self._link_changed(str(link.dst), up=True, quiet=True)
         with self._lock:
             down = [endpoint for endpoint, up in self._endpoint_up.items() if not up]
+        with self._lock:
+            self._said_down.update(down)
         for endpoint in down:
             log.warning(
                 "zenoh: cannot reach zenoh.connect endpoint %s (nothing answers there yet): "
@@ -270,17 +281,23 @@ class ZenohLink:
         for endpoint, aliases in self._endpoints.items():
             if destination not in aliases:
                 continue
+            # "up" is said only after "cannot reach" or "lost" was (the links of the start,
+            # whichever way they are reported first, are not news)
             with self._lock:
                 changed = self._endpoint_up[endpoint] != up
                 self._endpoint_up[endpoint] = up
-            if changed and not quiet:
-                if up:
-                    log.warning("zenoh: zenoh.connect endpoint %s is up", endpoint)
-                else:
-                    log.warning(
-                        "zenoh: lost the link to zenoh.connect endpoint %s; Zenoh keeps trying",
-                        endpoint,
-                    )
+                news = changed and not quiet and (not up or endpoint in self._said_down)
+                if news and up:
+                    self._said_down.discard(endpoint)
+                elif news:
+                    self._said_down.add(endpoint)
+            if news and up:
+                log.warning("zenoh: zenoh.connect endpoint %s is up", endpoint)
+            elif news:
+                log.warning(
+                    "zenoh: lost the link to zenoh.connect endpoint %s; Zenoh keeps trying",
+                    endpoint,
+                )
 
     def endpoints_up(self) -> dict[str, bool]:
         """Each ``zenoh.connect`` endpoint and whether a link to it is up now."""

@@ -4,14 +4,17 @@ comes up and when it goes (issue 21, item 3), over real Zenoh sessions on loopba
 from __future__ import annotations
 
 import logging
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
 
 from apf_companion.config import ZenohConfig
 from apf_companion.links.zenoh import ZenohLink
-from tests.helpers import free_tcp_port, zenoh_config
+from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 
 
 def wait_for_record(caplog: pytest.LogCaptureFixture, text: str, timeout_s: float = 20.0) -> None:
@@ -55,3 +58,26 @@ def test_a_reachable_endpoint_says_nothing(caplog: pytest.LogCaptureFixture) -> 
     finally:
         router.close()
     assert not [r for r in caplog.records if "zenoh.connect endpoint" in r.getMessage()]
+
+
+def test_a_client_with_no_router_exits_1_saying_so(tmp_path: Path) -> None:
+    """`run` as a Zenoh client whose router is not there: exit 1 with the endpoint and the key,
+    no traceback (systemd's Restart=on-failure tries again)."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    config = tmp_path / "client.yaml"
+    config.write_text(
+        f"vehicle: {{mavlink_url: 'udpin:127.0.0.1:{free_udp_port()}'}}\n"
+        f"zenoh: {{mode: client, connect: ['{endpoint}'], listen: []}}\n",
+        encoding="utf-8",
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "apf_companion", "run", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    assert f"zenoh: cannot open the session (zenoh.mode client, zenoh.connect ['{endpoint}'])" in (
+        done.stderr
+    )

@@ -141,7 +141,7 @@ class MavlinkLink:
         assert self._serial_path is not None
         try:
             _check_serial_device(self._serial_path)
-            conn = mavutil.mavserial(
+            conn = _QuietSerial(
                 self._serial_path,
                 baud=self.cfg.baud,
                 autoreconnect=False,
@@ -607,6 +607,19 @@ class MavlinkLink:
             self._wake_reader()
             return
         self._vehicle.count("sent")
+
+
+class _QuietSerial(mavutil.mavserial):
+    """pymavlink's serial port, but a failed write only marks the port dead (``portdead``):
+    mavserial.write prints "Device ... is dead" on stdout, which under systemd is the journal
+    without a priority; the link logs the loss itself, once, when it notices (`_serial_lost`)."""
+
+    def write(self, buf: Any) -> int:
+        try:
+            return int(self.port.write(bytes(buf)))
+        except Exception:  # pyserial raises SerialException, OSError or its port-closed error
+            self.portdead = True
+            return -1
 
 
 def _message_name(msg_id: int) -> str:
