@@ -295,6 +295,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
+    if (args.zenoh_listen or args.zenoh_connect) and args.sensor_range_m is None:
+        # the stub's Zenoh session is its sensor's: without one, the endpoints would do nothing
+        parser.error(
+            "--zenoh-listen / --zenoh-connect: the stub's Zenoh session is its sensor's; "
+            "give --sensor-range M as well"
+        )
     try:
         options = options_from_args(args)
         sitl = Sitl(options)

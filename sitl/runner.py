@@ -100,11 +100,6 @@ class SitlOptions:
                 or (math.isfinite(self.sensor_range_m) and self.sensor_range_m > 0),
                 "--sensor-range: must be > 0",
             ),
-            (
-                self.sensor_range_m is not None or not (self.zenoh_listen or self.zenoh_connect),
-                "--zenoh-listen / --zenoh-connect: the stub's Zenoh session is its sensor's; "
-                "give --sensor-range M as well",
-            ),
             (math.isfinite(self.rate_hz) and 1 <= self.rate_hz <= 1000, "--rate-hz: 1..1000"),
             (1 <= self.system_id <= 255, "--system-id: 1..255"),
             (

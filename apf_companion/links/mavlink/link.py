@@ -7,8 +7,10 @@ truncated frames, unsigned or badly signed packets) and never stops on bad input
 loop reads immutable snapshots (:meth:`MavlinkLink.state`) and sends without waiting: commands
 return a :class:`CommandHandle` that fills in when the COMMAND_ACK arrives, retransmitted per the
 MAVLink command protocol. On a ``udpin:`` (or ``udp:``) link the one address sent to and believed
-is the vehicle's (``peer``); ``udpout:``, ``tcp:`` and serial links have a fixed destination and
-are left as pymavlink opens them.
+is the vehicle's (``peer``); ``udpout:`` and ``tcp:`` links have a fixed destination and are
+left as pymavlink opens them (it reconnects tcp itself). A serial device is opened here with
+pymavlink's mavserial at ``vehicle.baud``, waited for while it is not there, and closed and
+reopened every SERIAL_REOPEN_S when it goes away (a USB cable pulled).
 
 Owns the connection, the I/O lock pymavlink's parser and packer share, the reader thread and its
 wake pipe. The package's other modules own the parts (``state``: decoding and snapshots;
