@@ -16,6 +16,7 @@ from pathlib import Path
 from types import FrameType
 
 from apf_companion.errors import InputError
+from sitl.autopilot.mission import MISSION_FAULTS
 from sitl.endpoint import LinkError, parse_mavlink_url
 from sitl.runner import Sitl, SitlOptions
 from sitl.sensor import SENSOR_FORMATS, SENSOR_FRAMES, SensorError
@@ -207,6 +208,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="drop each datagram with probability P, both directions (default 0)",
     )
     a(
+        "--mission-fault",
+        choices=MISSION_FAULTS,
+        default=None,
+        help="make mission downloads misbehave, for the companion's tests: lose-item (item 1 "
+        "is never answered), lose-item-once, reorder (each request answered with the next "
+        "item), empty (the list counts 0 items)",
+    )
+    a(
         "--latency-ms",
         type=float,
         default=d.latency_ms,
@@ -277,6 +286,7 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         ekf_delay_s=args.ekf_delay_s,
         packet_loss=args.packet_loss,
         latency_ms=args.latency_ms,
+        mission_fault=args.mission_fault,
         position_noise_m=args.position_noise_m,
         signing_key_file=args.signing_key_file,
         rate_hz=args.rate_hz,

@@ -23,6 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.autopilot import Autopilot, Flavor
+from sitl.autopilot.mission import MISSION_FAULTS, MissionFault, MissionStore
 from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
 from sitl.kinematics import Limits, VehicleState, step
 from sitl.proximity import PROXIMITY_KINDS, ProximityKind, ProximityModel
@@ -62,6 +63,7 @@ class SitlOptions:
     ekf_delay_s: float = 2.0
     packet_loss: float = 0.0
     latency_ms: float = 0.0
+    mission_fault: MissionFault | None = None  # sitl/autopilot/mission.py
     position_noise_m: float = 0.0
     signing_key_file: Path | None = None
     rate_hz: float = 50.0  # simulated physics and log rate
@@ -82,6 +84,10 @@ class SitlOptions:
             (math.isfinite(self.speedup) and self.speedup > 0, "--speedup: must be > 0"),
             (0.0 <= self.packet_loss < 1.0, "--packet-loss: must be in [0, 1)"),
             (math.isfinite(self.latency_ms) and self.latency_ms >= 0, "--latency-ms: >= 0"),
+            (
+                self.mission_fault is None or self.mission_fault in MISSION_FAULTS,
+                "--mission-fault: " + ", ".join(MISSION_FAULTS),
+            ),
             (math.isfinite(self.ekf_delay_s) and self.ekf_delay_s >= 0, "--ekf-delay-s: >= 0"),
             (
                 math.isfinite(self.position_noise_m) and self.position_noise_m >= 0,
@@ -195,6 +201,8 @@ class Sitl:
         self._px4_gains: Px4Gains | None = Px4Gains() if tracking == "px4" else None
         self._px4_control = Px4ControlState()
         self._autopilot = Autopilot(options.flavor, options.ekf_delay_s, options.home[2])
+        # one stored mission for the autopilot, whichever link uploads or downloads it
+        self.mission = MissionStore(options.flavor, options.home, options.mission_fault)
         self._t = 0.0
         self._collision = False
         self._collisions = 0
@@ -239,6 +247,7 @@ class Sitl:
             Home(*opts.home),
             opts.position_noise_m,
             opts.seed,
+            self.mission,
         )
         self._endpoint.proximity = self._proximity
         self._write(

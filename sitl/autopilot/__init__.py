@@ -5,6 +5,8 @@ The modules, bottom to top (each imports only those before it; ``tests/unit/test
 
 - ``protocol``: the MAVLink numbers, both flavours' mode tables and parameter defaults, the
   :class:`Setpoint` and :class:`Event` records;
+- ``mission``: :class:`MissionStore`, the stored mission and the MAVLink mission protocol as
+  each autopilot serves it;
 - ``rules``: :class:`Autopilot`, every rule citing the autopilot source it follows.
 
 Every public name is importable from here, as from the single module this package replaces.

@@ -34,6 +34,12 @@ from sitl.autopilot import (
     Event,
     Setpoint,
 )
+from sitl.autopilot.mission import (
+    MAV_CMD_DO_SET_MISSION_CURRENT,
+    MissionItem,
+    MissionReply,
+    MissionStore,
+)
 from sitl.endpoint.udp import UdpLink
 from sitl.kinematics import VehicleState, attitude
 from sitl.proximity import ProximityModel
@@ -59,6 +65,7 @@ MSG_HOME_POSITION = 242
 MSG_EXTENDED_SYS_STATE = 245
 MSG_HEARTBEAT = 0
 MSG_DISTANCE_SENSOR = 132
+MSG_MISSION_CURRENT = 42
 # SET_MESSAGE_INTERVAL for a message ArduPilot knows but the stub's streams do not send
 # (DISTANCE_SENSOR: the proximity model sends it, on its own schedule, when it is on):
 # ArduPilot maps the id to its ap_message and accepts (GCS_Common.cpp set_message_interval); an
@@ -79,6 +86,9 @@ DEFAULT_RATES_HZ: dict[str, dict[int, float]] = {
         MSG_EXTENDED_SYS_STATE: 0.0,
         MSG_HOME_POSITION: 0.0,
         MSG_GPS_GLOBAL_ORIGIN: 0.0,
+        # MSG_CURRENT_WAYPOINT in the EXTENDED_STATUS stream (GCS_MAVLINK::send_message), at
+        # the status rate
+        MSG_MISSION_CURRENT: 2.0,
     },
     "px4": {
         MSG_SYS_STATUS: 1.0,
@@ -88,6 +98,8 @@ DEFAULT_RATES_HZ: dict[str, dict[int, float]] = {
         MSG_EXTENDED_SYS_STATE: 1.0,
         MSG_HOME_POSITION: 0.5,
         MSG_GPS_GLOBAL_ORIGIN: 0.0,
+        # MavlinkMissionManager::send: MISSION_CURRENT on its slow rate limiter, 1 Hz
+        MSG_MISSION_CURRENT: 1.0,
     },
 }
 _NEEDS_POSITION = frozenset(
@@ -129,9 +141,14 @@ class MavlinkEndpoint:
         home: Home,
         position_noise_m: float = 0.0,
         seed: int = 0,
+        mission: MissionStore | None = None,
     ) -> None:
         self.link = link
         self.autopilot = autopilot
+        # The stored mission, shared by every link of the one autopilot.
+        self.mission = mission or MissionStore(
+            autopilot.flavor, (home.lat_deg, home.lon_deg, home.alt_m)
+        )
         self.proximity: ProximityModel | None = None  # set by the runner
         self.home = home
         self.position_noise_m = position_noise_m
@@ -200,14 +217,8 @@ class MavlinkEndpoint:
             index = names.index(name) if name in names else getattr(msg, "param_index", -1)
             if 0 <= index < len(names):
                 self._send_param(index, addr)
-        elif kind == "MISSION_REQUEST_LIST":
-            # No missions: an empty list, so ground stations finish their connection sequence.
-            self.link.send(
-                self.link.mav.mission_count_encode(
-                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
-                ),
-                addr,
-            )
+        elif kind.startswith("MISSION_"):
+            self._mission(kind, msg, addr, now)
         elif kind == "OBSTACLE_DISTANCE" and self.proximity is not None:
             # ArduPilot with PRX1_TYPE 2 (AP_Proximity_MAV.cpp), PX4 with CP_DIST > 0
             # (CollisionPrevention.cpp): the companion's picture, see sitl/proximity.py
@@ -224,6 +235,79 @@ class MavlinkEndpoint:
             outcome = self.autopilot.setpoint(now, sp, state)
             self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
             self.handled_setpoints.append((now, sp, outcome))
+
+    def _mission(self, kind: str, msg: Any, addr: tuple[str, int], now: float) -> None:
+        """The mission protocol's messages, answered by the store (sitl/autopilot/mission.py)."""
+        store = self.mission
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        mission_type = getattr(msg, "mission_type", 0)
+        replies: list[MissionReply]
+        if kind == "MISSION_COUNT":
+            replies = store.on_count(now, sender, msg.count, mission_type, partner=addr)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            scale = 1 if kind == "MISSION_ITEM_INT" else 1e7  # MISSION_ITEM: degrees as floats
+            item = MissionItem(
+                msg.seq,
+                msg.frame,
+                msg.command,
+                msg.current,
+                msg.autocontinue,
+                msg.param1,
+                msg.param2,
+                msg.param3,
+                msg.param4,
+                round(msg.x * scale),
+                round(msg.y * scale),
+                msg.z,
+                mission_type,
+            )
+            uploads = store.uploads
+            replies = store.on_item(now, sender, item)
+            if store.uploads != uploads:
+                self.autopilot.events.append(
+                    Event(now, "mission_uploaded", {"count": store.count(), "from": list(sender)})
+                )
+        elif kind == "MISSION_REQUEST_LIST":
+            replies = store.on_request_list(sender, mission_type)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            replies = store.on_request_int(sender, msg.seq, mission_type)
+            if kind == "MISSION_REQUEST":
+                # ArduPilot's handle_mission_request and PX4's float mode answer MISSION_ITEM
+                replies = [_as_float_item(r) for r in replies]
+        elif kind == "MISSION_ACK":
+            store.on_ack(sender)
+            replies = []
+        elif kind == "MISSION_CLEAR_ALL":
+            replies = store.on_clear_all(sender, mission_type)
+        elif kind == "MISSION_SET_CURRENT":
+            replies = store.on_set_current(msg.seq)
+        else:
+            return
+        for reply in replies:
+            self._send_mission(reply, addr)
+
+    def _send_mission(self, reply: MissionReply, addr: tuple[str, int] | None) -> None:
+        """A reply to the sender it answers, or to everyone (no ``to``)."""
+        msg = self._encode_mission(reply)
+        self.link.send(msg, None if reply.to is None else addr)  # None: every peer
+
+    def _encode_mission(self, reply: MissionReply) -> Any:
+        mav = self.link.mav
+        f = reply.fields
+        to = reply.to or (0, 0)
+        if reply.kind == "MISSION_COUNT":
+            return mav.mission_count_encode(to[0], to[1], f["count"], f["mission_type"])
+        if reply.kind == "MISSION_REQUEST_INT":
+            return mav.mission_request_int_encode(to[0], to[1], f["seq"], f["mission_type"])
+        if reply.kind == "MISSION_ACK":
+            return mav.mission_ack_encode(to[0], to[1], f["type"], f["mission_type"])
+        if reply.kind == "MISSION_ITEM_INT":
+            return mav.mission_item_int_encode(to[0], to[1], *_item_values(f))
+        if reply.kind == "MISSION_ITEM":
+            return mav.mission_item_encode(to[0], to[1], *_item_values(f))
+        if reply.kind == "MISSION_CURRENT":
+            return mav.mission_current_encode(f["seq"], f["total"])
+        return mav.statustext_encode(f["severity"], f["text"].encode()[:50])
 
     def _send_param(self, index: int, addr: tuple[str, int]) -> None:
         name, value = list(self.params.items())[index]
@@ -272,6 +356,15 @@ class MavlinkEndpoint:
             result = self._request_message(_as_int(params[0]), addr, now, state)
         elif command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = self._request_message(MSG_AUTOPILOT_VERSION, addr, now, state)
+        elif command == MAV_CMD_DO_SET_MISSION_CURRENT:
+            # ArduPilot: GCS_MAVLINK::handle_command_do_set_mission_current (FAILED when
+            # set_current_cmd refuses); PX4: the navigator's VEHICLE_CMD_DO_SET_MISSION_CURRENT
+            # (DENIED out of range). On success MISSION_CURRENT follows, to everyone.
+            if self.mission.set_current(_as_int(params[0])):
+                result = MAV_RESULT_ACCEPTED
+                self._after_ack.append(self._encode_mission(self.mission.mission_current()))
+            else:
+                result = self._unavailable()
         else:
             result = MAV_RESULT_UNSUPPORTED
         self._ack(command, result, msg, addr)
@@ -340,7 +433,10 @@ class MavlinkEndpoint:
     # -- output ------------------------------------------------------------------------------
 
     def send_due(self, now: float, state: VehicleState) -> None:
-        """Every stream whose interval has passed at simulated time ``now``."""
+        """Every stream whose interval has passed at simulated time ``now``, and the mission
+        upload's re-requests and time-out."""
+        for reply in self.mission.update(now):
+            self._send_mission(reply, reply.partner)
         for message_id, interval in self.interval_s.items():
             if math.isinf(interval) or now < self._next_due[message_id]:
                 continue
@@ -405,6 +501,8 @@ class MavlinkEndpoint:
         if message_id == MSG_GPS_GLOBAL_ORIGIN:
             lat7, lon7, alt_mm = self._home_int()
             return mav.gps_global_origin_encode(lat7, lon7, alt_mm)
+        if message_id == MSG_MISSION_CURRENT:
+            return self._encode_mission(self.mission.mission_current())
         if message_id == MSG_EXTENDED_SYS_STATE:
             return mav.extended_sys_state_encode(0, ap.landed_state(state))
         if message_id == MSG_AUTOPILOT_VERSION:
@@ -421,3 +519,19 @@ class MavlinkEndpoint:
             round(self.home.lon_deg * 1e7),
             round(self.home.alt_m * 1000),
         )
+
+
+def _item_values(f: dict[str, Any]) -> list[Any]:
+    return [
+        f["seq"], f["frame"], f["command"], f["current"], f["autocontinue"],
+        f["param1"], f["param2"], f["param3"], f["param4"], f["x"], f["y"], f["z"],
+        f["mission_type"],
+    ]  # fmt: skip
+
+
+def _as_float_item(reply: MissionReply) -> MissionReply:
+    """MISSION_ITEM_INT as MISSION_ITEM (degrees as floats), for a MISSION_REQUEST."""
+    if reply.kind != "MISSION_ITEM_INT":
+        return reply
+    fields = dict(reply.fields, x=reply.fields["x"] / 1e7, y=reply.fields["y"] / 1e7)
+    return MissionReply("MISSION_ITEM", fields, reply.to, reply.partner)

@@ -161,7 +161,7 @@ INNER_ORDERS = {
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
     "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
-    "sitl.autopilot": ("protocol", "rules"),
+    "sitl.autopilot": ("protocol", "mission", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }
 
