@@ -38,7 +38,8 @@ def _url(text: str) -> str:
     try:
         parse_mavlink_url(text)
     except LinkError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--mavlink {text!r}: ")) from None
+        # "--mavlink 'URL': reason" -> "argument --mavlink: 'URL': reason" (which of several)
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--mavlink ")) from None
     return text
 
 
@@ -53,10 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     a(
         "--mavlink",
         type=_url,
-        default=d.mavlink_url,
+        action="append",
         metavar="URL",
         help="udpout:HOST:PORT (send there, answer whoever talks) or udpin:HOST:PORT (listen) "
-        f"(default {d.mavlink_url})",
+        f"(default {d.mavlink_url}); repeatable: one link per URL, like an autopilot's serial "
+        "ports (the companion's and a ground station's), each streaming the telemetry and "
+        "obeying commands; --packet-loss and --latency-ms act on the first",
     )
     a(
         "--flavor",
@@ -252,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def options_from_args(args: argparse.Namespace) -> SitlOptions:
     return SitlOptions(
-        mavlink_url=args.mavlink,
+        mavlink_url=args.mavlink[0] if args.mavlink else SitlOptions().mavlink_url,
+        extra_mavlink_urls=tuple(args.mavlink[1:]) if args.mavlink else (),
         flavor=args.flavor,
         world=args.world,
         home=args.home,
@@ -313,13 +317,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"apf-sitl: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"apf-sitl: error: cannot open {options.mavlink_url}: {exc}", file=sys.stderr)
+        urls = " ".join(options.mavlink_urls)
+        print(f"apf-sitl: error: cannot open {urls}: {exc}", file=sys.stderr)
         return 2
     logging.getLogger("sitl").info(
-        "apf-sitl %s on %s (local port %d), world %s",
+        "apf-sitl %s on %s, world %s",
         options.flavor,
-        options.mavlink_url,
-        sitl.local_port,
+        ", ".join(
+            f"{url} (local port {port})"
+            for url, port in zip(options.mavlink_urls, sitl.local_ports, strict=True)
+        ),
         sitl.world.name,
     )
     while not stop.is_set() and not sitl.wait(0.2):

@@ -1,8 +1,9 @@
 """The stub as a library: `SitlOptions` (every CLI option) and `Sitl`, the running vehicle.
 
-`Sitl.start()` opens the MAVLink socket (and the Zenoh sensor, the log) and runs one thread: the
-fixed-rate simulated loop (receive and answer MAVLink until the tick's wall time, run the
-autopilot and the kinematics, check collisions, log, send the due telemetry, publish the scan).
+`Sitl.start()` opens the MAVLink sockets, one per link (and the Zenoh sensor, the log), and runs
+one thread: the fixed-rate simulated loop (receive and answer MAVLink on every link until the
+tick's wall time, run the autopilot and the kinematics, check collisions, log, send the due
+telemetry on every link, publish the scan).
 `truth()` is a thread-safe copy of the state for tests and the demo. `stop()` ends the loop
 through its normal path and closes everything; `Sitl` is also a context manager.
 """
@@ -23,7 +24,14 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.autopilot import Autopilot, Flavor
-from sitl.endpoint import Home, LinkCounters, MavlinkEndpoint, UdpLink, read_signing_key
+from sitl.endpoint import (
+    Home,
+    LinkCounters,
+    MavlinkEndpoint,
+    UdpLink,
+    poll_links,
+    read_signing_key,
+)
 from sitl.kinematics import Limits, VehicleState, step
 from sitl.proximity import PROXIMITY_KINDS, ProximityKind, ProximityModel
 from sitl.px4_control import Px4ControlState, Px4Gains
@@ -39,6 +47,10 @@ class SitlOptions:
     """Every option of ``apf-sitl`` (CONTRACT section 5), with units in the names."""
 
     mavlink_url: str = "udpout:127.0.0.1:14540"
+    # More links after the first, one per URL (``--mavlink`` repeated), as an autopilot has
+    # several serial ports: each streams the telemetry and answers whoever talks on it, and a
+    # command is obeyed from any of them. The fault injection acts on the first link only.
+    extra_mavlink_urls: tuple[str, ...] = ()
     flavor: Flavor = "ardupilot"
     world: Path | None = None
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m
@@ -74,6 +86,11 @@ class SitlOptions:
     proximity: tuple[ProximityKind, ...] = ()
     proximity_range_m: float = 20.0
     proximity_rate_hz: float = 10.0
+
+    @property
+    def mavlink_urls(self) -> tuple[str, ...]:
+        """Every link's URL, the first (the companion's, with the fault injection) first."""
+        return (self.mavlink_url, *self.extra_mavlink_urls)
 
     def validate(self) -> None:
         """Raise ValueError naming the option when a value cannot be used."""
@@ -184,10 +201,12 @@ class Sitl:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._link: UdpLink | None = None
+        self._link: UdpLink | None = None  # the first link, the companion's
+        self._links: list[UdpLink] = []
         self._sensor: ZenohSensor | None = None
         self._log_file: IO[str] | None = None
-        self._endpoint: MavlinkEndpoint | None = None
+        self._endpoint: MavlinkEndpoint | None = None  # the first link's
+        self._endpoints: list[MavlinkEndpoint] = []
         self._state = VehicleState(position=self.world.start)
         tracking = options.tracking
         if tracking == "auto":
@@ -210,17 +229,23 @@ class Sitl:
     # -- life cycle --------------------------------------------------------------------------
 
     def start(self) -> Sitl:
-        """Open the link (and sensor, log) and start the loop; returns self."""
+        """Open the links (and sensor, log) and start the loop; returns self."""
         opts = self.options
-        self._link = UdpLink(
-            opts.mavlink_url,
-            opts.system_id,
-            opts.packet_loss,
-            opts.latency_ms,
-            opts.seed,
-            self._signing_key,
-        )
         try:
+            for index, url in enumerate(opts.mavlink_urls):
+                first = index == 0
+                self._links.append(
+                    UdpLink(
+                        url,
+                        opts.system_id,
+                        opts.packet_loss if first else 0.0,
+                        opts.latency_ms if first else 0.0,
+                        opts.seed + 7919 * index,
+                        self._signing_key,
+                        link_id=index,
+                    )
+                )
+            self._link = self._links[0]
             if opts.log_path is not None:
                 self._log_file = opts.log_path.open("w", encoding="utf-8")
             if opts.sensor_range_m is not None:
@@ -233,14 +258,18 @@ class Sitl:
         except BaseException:
             self._close()
             raise
-        self._endpoint = MavlinkEndpoint(
-            self._link,
-            self._autopilot,
-            Home(*opts.home),
-            opts.position_noise_m,
-            opts.seed,
-        )
-        self._endpoint.proximity = self._proximity
+        for index, link in enumerate(self._links):
+            endpoint = MavlinkEndpoint(
+                link,
+                self._autopilot,
+                Home(*opts.home),
+                opts.position_noise_m,
+                opts.seed + 7919 * index,
+                link_index=index,
+            )
+            endpoint.proximity = self._proximity
+            self._endpoints.append(endpoint)
+        self._endpoint = self._endpoints[0]
         self._write(
             {
                 "t": 0.0,
@@ -249,6 +278,10 @@ class Sitl:
                 "world": self.world.name,
                 "mavlink": opts.mavlink_url,
                 "port": self._link.local_port,
+                "links": [
+                    {"mavlink": link_url, "port": link.local_port}
+                    for link_url, link in zip(opts.mavlink_urls, self._links, strict=True)
+                ],
             }
         )
         self._thread = threading.Thread(target=self._run, name="apf-sitl", daemon=True)
@@ -274,10 +307,17 @@ class Sitl:
 
     @property
     def local_port(self) -> int:
-        """The UDP port the stub's socket is bound to (useful with ``udpin:127.0.0.1:0``)."""
+        """The UDP port the first link's socket is bound to (useful with ``udpin:127.0.0.1:0``)."""
         if self._link is None:
             raise RuntimeError("not started")
         return self._link.local_port
+
+    @property
+    def local_ports(self) -> tuple[int, ...]:
+        """Every link's bound UDP port, in the order of ``mavlink_urls``."""
+        if self._link is None:
+            raise RuntimeError("not started")
+        return tuple(link.local_port for link in self._links)
 
     def jump(self, offset_m: tuple[float, float, float]) -> None:
         """Shift the vehicle by ``offset_m`` (NED) at the next tick, as an EKF reset moves the
@@ -288,7 +328,7 @@ class Sitl:
     def set_link_faults(
         self, packet_loss: float, latency_ms: float, inbound_loss: float | None = None
     ) -> None:
-        """Change the MAVLink link's fault injection while running (1.0 loses everything);
+        """Change the first MAVLink link's fault injection while running (1.0 loses everything);
         ``inbound_loss``, if given, is the loss of what the stub receives instead (e.g. 0.0 with
         a packet_loss of 1.0: the telemetry goes dark, the companion's commands still arrive)."""
         losses = [packet_loss] if inbound_loss is None else [packet_loss, inbound_loss]
@@ -322,14 +362,14 @@ class Sitl:
 
     def _close(self) -> None:
         with self._lock:
-            link, sensor, log_file = self._link, self._sensor, self._log_file
-            self._link, self._sensor, self._log_file = None, None, None
+            links, sensor, log_file = self._links, self._sensor, self._log_file
+            self._link, self._links, self._sensor, self._log_file = None, [], None, None
         if sensor is not None:
             try:
                 sensor.close()
             except Exception as exc:
                 log.warning("closing the Zenoh session: %s", exc)
-        if link is not None:
+        for link in links:
             link.close()
         if log_file is not None:
             log_file.write(json.dumps({"t": round(self._t, 6), "event": "stop"}) + "\n")
@@ -356,8 +396,17 @@ class Sitl:
             dict(outcomes),
         )
 
+    def _setpoint_outcomes(self) -> dict[str, int]:
+        """What became of the setpoints, summed over the links."""
+        total: dict[str, int] = {}
+        for endpoint in self._endpoints:
+            for outcome, count in endpoint.setpoint_outcomes.items():
+                total[outcome] = total.get(outcome, 0) + count
+        return total
+
     def _proximity_tick(self, t: float, state: VehicleState) -> None:
-        """Stream the autopilot's proximity messages; log its belief when it changes."""
+        """Stream the autopilot's proximity messages on every link; log its belief when it
+        changes."""
         link, model = self._link, self._proximity
         assert link is not None
         believed = [None if d is None else round(d, 2) for d in model.mav.believed(t)]
@@ -370,7 +419,8 @@ class Sitl:
             return
         boot_ms = int(t * 1000) & 0xFFFFFFFF
         for msg in model.messages(link.mav, t, boot_ms, self.world.primitives, state):
-            link.send(msg)
+            for each in self._links:
+                each.send(msg)  # packed again by each link's codec: its own sequence numbers
 
     def _run(self) -> None:
         try:
@@ -385,8 +435,8 @@ class Sitl:
 
     def _loop(self) -> None:
         opts = self.options
-        link, endpoint = self._link, self._endpoint
-        assert link is not None and endpoint is not None
+        link, endpoints = self._link, self._endpoints
+        assert link is not None and endpoints
         dt_s = 1.0 / opts.rate_hz
         wall_dt_s = dt_s / opts.speedup
         sensor_period_s = 1.0 / opts.sensor_rate_hz
@@ -395,16 +445,17 @@ class Sitl:
         rng = np.random.default_rng(opts.seed + 2)
         start_wall = time.monotonic()
         tick = 0
-        endpoint.send_due(0.0, self._state)
+        for endpoint in endpoints:
+            endpoint.send_due(0.0, self._state)
         while not self._stop.is_set():
             deadline = start_wall + (tick + 1) * wall_dt_s
             while True:
-                for msg, addr in link.poll(deadline - time.monotonic()):
+                for index, msg, addr in poll_links(self._links, deadline - time.monotonic()):
                     try:
-                        endpoint.handle(msg, addr, self._t, self._state)
+                        endpoints[index].handle(msg, addr, self._t, self._state)
                     except (ArithmeticError, ValueError, TypeError, struct.error) as exc:
                         # Hostile values must not stop the vehicle: count, log, go on.
-                        link.counters.handler_errors += 1
+                        self._links[index].counters.handler_errors += 1
                         log.warning("%s from %s not handled: %r", msg.get_type(), addr, exc)
                 if time.monotonic() >= deadline or self._stop.is_set():
                     break
@@ -434,11 +485,14 @@ class Sitl:
                     self._collisions += 1
                 entered, left = collision and not self._collision, self._collision and not collision
                 self._collision = collision
-                self._truth = self._snapshot(link.counters, endpoint.setpoint_outcomes)
+                self._truth = self._snapshot(link.counters, self._setpoint_outcomes())
             for ev in events:
                 self._write({"t": round(ev.t, 6), "event": ev.kind, **ev.details})
                 log.info("t=%.2f %s %s", ev.t, ev.kind, ev.details)
-            handled, endpoint.handled_setpoints = endpoint.handled_setpoints, []
+            handled = []
+            for endpoint in endpoints:
+                handled.extend(endpoint.handled_setpoints)
+                endpoint.handled_setpoints = []
             for at, sp, outcome in handled:
                 self._write(
                     {
@@ -476,7 +530,8 @@ class Sitl:
                     "collision": collision,
                 }
             )
-            endpoint.send_due(t, state)
+            for endpoint in endpoints:
+                endpoint.send_due(t, state)
             if t >= next_proximity_t:
                 next_proximity_t = t + 1.0 / opts.proximity_rate_hz
                 self._proximity_tick(t, state)

@@ -207,9 +207,17 @@ class Autopilot:
     def _event(self, now: float, kind: str, **details: Any) -> None:
         self.events.append(Event(now, kind, details))
 
-    def _set_mode(self, now: float, name: str, state: VehicleState, reason: str) -> None:
+    def _set_mode(
+        self,
+        now: float,
+        name: str,
+        state: VehicleState,
+        reason: str,
+        by: dict[str, Any] | None = None,
+    ) -> None:
         if name != self.mode:
-            self._event(now, "mode", previous=self.mode, mode=name, reason=reason)
+            # ``by``: who asked (link, system, component), for a command from a link
+            self._event(now, "mode", previous=self.mode, mode=name, reason=reason, **(by or {}))
         self.mode = name
         self._takeoff_alt_z = None
         self._landing = name in ("LAND", "AUTO.LAND")
@@ -219,8 +227,16 @@ class Autopilot:
         self._target_yaw_rate = None
         self._hold_position = None if state.on_ground else state.position
 
-    def request_mode(self, now: float, name: str | None, state: VehicleState) -> int:
-        """A mode change by name (None: a mode number the flavour does not have) -> MAV_RESULT."""
+    def request_mode(
+        self, now: float, name: str | None, state: VehicleState, by: dict[str, Any] | None = None
+    ) -> int:
+        """A mode change by name (None: a mode number the flavour does not have) -> MAV_RESULT.
+
+        Obeyed from any sender on any link, as both autopilots do: ArduPilot's
+        GCS_MAVLINK::handle_command_do_set_mode / handle_set_mode (libraries/GCS_MAVLink/
+        GCS_Common.cpp) check no sender, and PX4's commander takes VEHICLE_CMD_DO_SET_MODE from
+        every MAVLink instance (src/modules/commander/Commander.cpp handle_command). ``by`` names
+        the sender in the log's ``mode`` event."""
         if name is None:
             return MAV_RESULT_FAILED if self.flavor == "ardupilot" else MAV_RESULT_DENIED
         needs_position = _AP_NEEDS_POSITION if self.flavor == "ardupilot" else _PX4_NEEDS_POSITION
@@ -230,22 +246,34 @@ class Autopilot:
             return MAV_RESULT_TEMPORARILY_REJECTED
         if name == self.mode:
             return MAV_RESULT_ACCEPTED
-        self._set_mode(now, name, state, "command")
+        self._set_mode(now, name, state, "command", by)
         if name == "AUTO.TAKEOFF":
             self._takeoff_alt_z = -MIS_TAKEOFF_ALT_M
         return MAV_RESULT_ACCEPTED
 
     def request_mode_number(
-        self, now: float, base_mode: int, custom_mode: int, state: VehicleState
+        self,
+        now: float,
+        base_mode: int,
+        custom_mode: int,
+        state: VehicleState,
+        by: dict[str, Any] | None = None,
     ) -> int:
         """SET_MODE / MAV_CMD_DO_SET_MODE with base_mode and custom_mode -> MAV_RESULT."""
         if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return MAV_RESULT_UNSUPPORTED
         if self.flavor == "ardupilot":
-            return self.request_mode(now, ARDUCOPTER_MODES.get(custom_mode), state)
-        return self.request_mode(now, px4_mode_name(custom_mode), state)
+            return self.request_mode(now, ARDUCOPTER_MODES.get(custom_mode), state, by)
+        return self.request_mode(now, px4_mode_name(custom_mode), state, by)
 
-    def arm(self, now: float, arm: bool, force: bool, state: VehicleState) -> int:
+    def arm(
+        self,
+        now: float,
+        arm: bool,
+        force: bool,
+        state: VehicleState,
+        by: dict[str, Any] | None = None,
+    ) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM -> MAV_RESULT."""
         if arm:
             if self.armed:
@@ -260,7 +288,7 @@ class Autopilot:
             self.armed = True
             self._armed_at = now
             self._landed_since = now
-            self._event(now, "armed", forced=force)
+            self._event(now, "armed", forced=force, **(by or {}))
             return MAV_RESULT_ACCEPTED
         if not self.armed:
             return MAV_RESULT_ACCEPTED
@@ -304,10 +332,10 @@ class Autopilot:
         self._event(now, "takeoff", altitude_m=altitude_m)
         return MAV_RESULT_ACCEPTED
 
-    def land(self, now: float, state: VehicleState) -> int:
+    def land(self, now: float, state: VehicleState, by: dict[str, Any] | None = None) -> int:
         """MAV_CMD_NAV_LAND -> MAV_RESULT (both switch to their land mode)."""
         name = "LAND" if self.flavor == "ardupilot" else "AUTO.LAND"
-        return self.request_mode(now, name, state)
+        return self.request_mode(now, name, state, by)
 
     # -- setpoints ---------------------------------------------------------------------------
 

@@ -3,8 +3,10 @@
 The modules, bottom to top (each imports only those before it; ``tests/unit/test_layers.py``):
 
 - ``udp``: :class:`UdpLink`, the socket, the codec (with signing), packet loss and latency
-  (both directions, seeded) and the counters of what it dropped; the URL and key-file parsers;
-- ``responder``: :class:`MavlinkEndpoint`, which turns messages into ``Autopilot`` calls,
+  (both directions, seeded) and the counters of what it dropped; ``poll_links``, one wait on
+  several links; the URL and key-file parsers;
+- ``responder``: :class:`MavlinkEndpoint` (one per link, all sharing one ``Autopilot``), which
+  turns messages into ``Autopilot`` calls,
   answers them as the autopilots do and sends the telemetry streams at their rates (simulated
   time, so they scale with ``--speedup``; the link latency is wall-clock, a network's).
 
@@ -19,6 +21,7 @@ from sitl.endpoint.udp import (
     UdpAddress,
     UdpLink,
     parse_mavlink_url,
+    poll_links,
     read_signing_key,
 )
 
@@ -31,5 +34,6 @@ __all__ = [
     "UdpAddress",
     "UdpLink",
     "parse_mavlink_url",
+    "poll_links",
     "read_signing_key",
 ]

@@ -129,8 +129,10 @@ class MavlinkEndpoint:
         home: Home,
         position_noise_m: float = 0.0,
         seed: int = 0,
+        link_index: int = 0,
     ) -> None:
         self.link = link
+        self.link_index = link_index  # which of the stub's links (0: the first --mavlink)
         self.autopilot = autopilot
         self.proximity: ProximityModel | None = None  # set by the runner
         self.home = home
@@ -184,7 +186,9 @@ class MavlinkEndpoint:
                 msg.command, [*params, float(msg.x), float(msg.y), msg.z], msg, addr, now, state
             )
         elif kind == "SET_MODE":
-            result = self.autopilot.request_mode_number(now, msg.base_mode, msg.custom_mode, state)
+            result = self.autopilot.request_mode_number(
+                now, msg.base_mode, msg.custom_mode, state, self._sender(msg)
+            )
             # ArduPilot acks SET_MODE with command = the message id (11); PX4 turns it into
             # VEHICLE_CMD_DO_SET_MODE and acks that.
             command = 11 if self.autopilot.flavor == "ardupilot" else MAV_CMD_DO_SET_MODE
@@ -225,6 +229,10 @@ class MavlinkEndpoint:
             self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
             self.handled_setpoints.append((now, sp, outcome))
 
+    def _sender(self, msg: Any) -> dict[str, Any]:
+        """Who sent ``msg``, for the log: the link and the MAVLink system and component."""
+        return {"link": self.link_index, "sender": [msg.get_srcSystem(), msg.get_srcComponent()]}
+
     def _send_param(self, index: int, addr: tuple[str, int]) -> None:
         name, value = list(self.params.items())[index]
         self.link.send(
@@ -252,18 +260,18 @@ class MavlinkEndpoint:
         ap = self.autopilot
         if command == MAV_CMD_COMPONENT_ARM_DISARM:
             force = _as_int(params[1]) == ARM_FORCE_MAGIC
-            result = ap.arm(now, params[0] >= 0.5, force, state)
+            result = ap.arm(now, params[0] >= 0.5, force, state, self._sender(msg))
         elif command == MAV_CMD_DO_SET_MODE:
             base = _as_int(params[0], 0)
             if ap.flavor == "ardupilot":
                 custom = _as_int(params[1])
             else:
                 custom = (_as_int(params[1], 0) & 0xFF) << 16 | (_as_int(params[2], 0) & 0xFF) << 24
-            result = ap.request_mode_number(now, base, custom, state)
+            result = ap.request_mode_number(now, base, custom, state, self._sender(msg))
         elif command == MAV_CMD_NAV_TAKEOFF:
             result = ap.takeoff(now, params[6], state)
         elif command == MAV_CMD_NAV_LAND:
-            result = ap.land(now, state)
+            result = ap.land(now, state, self._sender(msg))
         elif command == MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(_as_int(params[0]), params[1], now)
         elif command == MAV_CMD_GET_MESSAGE_INTERVAL:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import select
 import socket
 import time
@@ -111,6 +112,7 @@ class UdpLink:
         seed: int = 0,
         signing_key: bytes | None = None,
         clock: Callable[[], float] = time.monotonic,
+        link_id: int = 0,
     ) -> None:
         self.address = parse_mavlink_url(url)
         self.packet_loss = packet_loss
@@ -126,7 +128,7 @@ class UdpLink:
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = 0
+            self.mav.signing.link_id = link_id  # MAVLink 2 signing: one id per link
             self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._fixed_peer: tuple[str, int] | None = None
@@ -191,28 +193,20 @@ class UdpLink:
 
     def poll(self, timeout_s: float) -> list[tuple[Any, tuple[str, int]]]:
         """Messages that arrived (after the injected latency) within ``timeout_s``."""
-        deadline = self._clock() + max(timeout_s, 0.0)
+        return [(m, addr) for _, m, addr in poll_links([self], timeout_s)]
+
+    def _due(self, now: float) -> list[tuple[Any, tuple[str, int]]]:
+        """Send what is due of the outbox; the received messages whose latency has passed."""
+        self._flush()
         out: list[tuple[Any, tuple[str, int]]] = []
-        while True:
-            self._flush()
-            now = self._clock()
-            while self._inbox and self._inbox[0].due_s <= now:
-                item = heapq.heappop(self._inbox)
-                out.extend((m, item.addr) for m in self._decode(item.data, item.addr))
-            if out:
-                return out
-            wait = deadline - now
-            for queue in (self._outbox, self._inbox):
-                if queue:
-                    wait = min(wait, queue[0].due_s - now)
-            if wait <= 0 and now >= deadline:
-                return out
-            try:
-                readable, _, _ = select.select([self.sock], [], [], max(wait, 0.0))
-            except (OSError, ValueError):
-                return out
-            if readable:
-                self._receive_all()
+        while self._inbox and self._inbox[0].due_s <= now:
+            item = heapq.heappop(self._inbox)
+            out.extend((m, item.addr) for m in self._decode(item.data, item.addr))
+        return out
+
+    def _next_due_s(self) -> float:
+        """The clock time of the next delayed datagram (either direction), inf if none."""
+        return min((q[0].due_s for q in (self._outbox, self._inbox) if q), default=math.inf)
 
     def _receive_all(self) -> None:
         while True:
@@ -270,3 +264,28 @@ class UdpLink:
                 del self._peers[oldest]
             self._peers[addr] = self._clock()
         return good
+
+
+def poll_links(links: list[UdpLink], timeout_s: float) -> list[tuple[int, Any, tuple[str, int]]]:
+    """Messages that arrived on any of ``links`` (after each one's injected latency) within
+    ``timeout_s``, as (index of the link, message, sender); returns as soon as there are some.
+
+    One select over every socket, as an autopilot serves all its serial ports in one loop. The
+    links share ``links[0]``'s clock."""
+    clock = links[0]._clock
+    deadline = clock() + max(timeout_s, 0.0)
+    while True:
+        now = clock()
+        out = [(i, m, addr) for i, link in enumerate(links) for m, addr in link._due(now)]
+        if out:
+            return out
+        wait = min([deadline - now, *(link._next_due_s() - now for link in links)])
+        if wait <= 0 and now >= deadline:
+            return out
+        try:
+            readable, _, _ = select.select([link.sock for link in links], [], [], max(wait, 0.0))
+        except (OSError, ValueError):
+            return out
+        for link in links:
+            if link.sock in readable:
+                link._receive_all()
