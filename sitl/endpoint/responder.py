@@ -141,9 +141,11 @@ class MavlinkEndpoint:
         home: Home,
         position_noise_m: float = 0.0,
         seed: int = 0,
+        link_index: int = 0,
         mission: MissionStore | None = None,
     ) -> None:
         self.link = link
+        self.link_index = link_index  # which of the stub's links (0: the first --mavlink)
         self.autopilot = autopilot
         # The stored mission, shared by every link of the one autopilot.
         self.mission = mission or MissionStore(
@@ -201,7 +203,9 @@ class MavlinkEndpoint:
                 msg.command, [*params, float(msg.x), float(msg.y), msg.z], msg, addr, now, state
             )
         elif kind == "SET_MODE":
-            result = self.autopilot.request_mode_number(now, msg.base_mode, msg.custom_mode, state)
+            result = self.autopilot.request_mode_number(
+                now, msg.base_mode, msg.custom_mode, state, self._sender(msg)
+            )
             # ArduPilot acks SET_MODE with command = the message id (11); PX4 turns it into
             # VEHICLE_CMD_DO_SET_MODE and acks that.
             command = 11 if self.autopilot.flavor == "ardupilot" else MAV_CMD_DO_SET_MODE
@@ -236,6 +240,10 @@ class MavlinkEndpoint:
             self.setpoint_outcomes[outcome] = self.setpoint_outcomes.get(outcome, 0) + 1
             self.handled_setpoints.append((now, sp, outcome))
 
+    def _sender(self, msg: Any) -> dict[str, Any]:
+        """Who sent ``msg``, for the log: the link and the MAVLink system and component."""
+        return {"link": self.link_index, "sender": [msg.get_srcSystem(), msg.get_srcComponent()]}
+
     def _mission(self, kind: str, msg: Any, addr: tuple[str, int], now: float) -> None:
         """The mission protocol's messages, answered by the store (sitl/autopilot/mission.py)."""
         store = self.mission
@@ -243,7 +251,8 @@ class MavlinkEndpoint:
         mission_type = getattr(msg, "mission_type", 0)
         replies: list[MissionReply]
         if kind == "MISSION_COUNT":
-            replies = store.on_count(now, sender, msg.count, mission_type, partner=addr)
+            # the partner: where the upload's re-requests go (this link, this address)
+            replies = store.on_count(now, sender, msg.count, mission_type, partner=(self, addr))
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             scale = 1 if kind == "MISSION_ITEM_INT" else 1e7  # MISSION_ITEM: degrees as floats
             item = MissionItem(
@@ -336,18 +345,18 @@ class MavlinkEndpoint:
         ap = self.autopilot
         if command == MAV_CMD_COMPONENT_ARM_DISARM:
             force = _as_int(params[1]) == ARM_FORCE_MAGIC
-            result = ap.arm(now, params[0] >= 0.5, force, state)
+            result = ap.arm(now, params[0] >= 0.5, force, state, self._sender(msg))
         elif command == MAV_CMD_DO_SET_MODE:
             base = _as_int(params[0], 0)
             if ap.flavor == "ardupilot":
                 custom = _as_int(params[1])
             else:
                 custom = (_as_int(params[1], 0) & 0xFF) << 16 | (_as_int(params[2], 0) & 0xFF) << 24
-            result = ap.request_mode_number(now, base, custom, state)
+            result = ap.request_mode_number(now, base, custom, state, self._sender(msg))
         elif command == MAV_CMD_NAV_TAKEOFF:
             result = ap.takeoff(now, params[6], state)
         elif command == MAV_CMD_NAV_LAND:
-            result = ap.land(now, state)
+            result = ap.land(now, state, self._sender(msg))
         elif command == MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(_as_int(params[0]), params[1], now)
         elif command == MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -435,8 +444,13 @@ class MavlinkEndpoint:
     def send_due(self, now: float, state: VehicleState) -> None:
         """Every stream whose interval has passed at simulated time ``now``, and the mission
         upload's re-requests and time-out."""
-        for reply in self.mission.update(now):
-            self._send_mission(reply, reply.partner)
+        if self.link_index == 0:  # the store's timers once, whichever link uploads
+            for reply in self.mission.update(now):
+                if reply.partner is None:
+                    self._send_mission(reply, None)
+                else:
+                    endpoint, addr = reply.partner
+                    endpoint._send_mission(reply, addr)
         for message_id, interval in self.interval_s.items():
             if math.isinf(interval) or now < self._next_due[message_id]:
                 continue
