@@ -138,6 +138,7 @@ GEOMETRY_ORDER = (
 PLANNER_ORDER = ("params", "field", "state", "safe", "stall", "escape", "step")
 
 SERVICE_ORDER = (
+    "plan",
     "settings",
     "records",
     "speed",
