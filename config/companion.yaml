@@ -62,6 +62,11 @@ mission:
   waypoints: []                       # [[x, y, z], ...] flown in order, instead of goal; default []
   goal_tolerance_m: null              # reached within this, m; default (null) planner's tolerance
   takeoff_altitude_m: 5.0             # with auto_arm on the ground, take off to this, m up; default 5.0
+  source: config                      # config: the goal / waypoints above and Zenoh goals; autopilot:
+                                      # the mission stored on the autopilot (uploaded from QGC or
+                                      # Mission Planner), downloaded each time a mission starts:
+                                      # with auto_arm at once, when the pilot switches to GUIDED /
+                                      # OFFBOARD while idle, or on {"mission": "start"}; default config
 
 status:
   rate_hz: 5                          # apf/<vid>/status publication rate, Hz; default 5

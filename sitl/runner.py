@@ -442,6 +442,21 @@ class Sitl:
         finally:
             self._stop.set()
 
+    def _forward(self, index: int, msg: Any) -> None:
+        """A broadcast from another system or component (the companion's HEARTBEAT and
+        STATUSTEXT) goes out on the other links as it came, so a ground station on one port
+        sees the companion on another: ArduPilot's MAVLink_routing::check_and_forward sends a
+        message with no target to every other channel; PX4 forwards on instances with
+        MAV_x_FORWARD on (mavlink_receiver.cpp, Mavlink::forward_message)."""
+        if len(self._links) < 2 or getattr(msg, "target_system", 0) != 0:
+            return
+        if msg.get_srcSystem() == self.options.system_id and msg.get_srcComponent() == 1:
+            return
+        data = bytes(msg.get_msgbuf())
+        for other, link in enumerate(self._links):
+            if other != index:
+                link.send_bytes(data)
+
     def _loop(self) -> None:
         opts = self.options
         link, endpoints = self._link, self._endpoints
@@ -462,6 +477,7 @@ class Sitl:
                 for index, msg, addr in poll_links(self._links, deadline - time.monotonic()):
                     try:
                         endpoints[index].handle(msg, addr, self._t, self._state)
+                        self._forward(index, msg)
                     except (ArithmeticError, ValueError, TypeError, struct.error) as exc:
                         # Hostile values must not stop the vehicle: count, log, go on.
                         self._links[index].counters.handler_errors += 1

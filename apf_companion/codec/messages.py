@@ -18,14 +18,17 @@ import numpy as np
 from apf_companion.codec.obstacles import parse_number, parse_point
 from apf_companion.errors import ReportError
 
-GoalKind = Literal["position", "waypoints", "cancel"]
+GoalKind = Literal["position", "waypoints", "cancel", "global", "waypoints_global", "mission"]
+GOAL_KEYS = ("position", "waypoints", "cancel", "global", "waypoints_global", "mission")
 MAX_WAYPOINTS = 1000  # a goal with more waypoints is rejected (bounded memory)
 MAX_MESSAGE_BYTES = 1024 * 1024  # goal and state payloads larger than this are rejected
 
 
 @dataclass(frozen=True)
 class GoalCommand:
-    """An operator's goal: fly to one position, fly waypoints in order, or cancel (hold)."""
+    """An operator's goal: fly to one position, fly waypoints in order, cancel (hold), the same
+    in latitude, longitude and altitude above home (``global``, ``waypoints_global``: each point
+    ``(lat_deg, lon_deg, alt_m)``), or start the autopilot's stored mission (``mission``)."""
 
     kind: GoalKind
     waypoints: tuple[tuple[float, ...], ...] = ()  # (position,) for kind position; () for cancel
@@ -69,32 +72,44 @@ _DECODER = json.JSONDecoder(parse_constant=_reject_constant)
 
 
 def decode_goal(payload: bytes, max_coordinate_m: float = math.inf) -> GoalCommand:
-    """``{"position": p}``, ``{"waypoints": [p, ...]}`` or ``{"cancel": true}``; exactly one key.
-    A coordinate farther from 0 than ``max_coordinate_m`` (``feeds.max_coordinate_m``) is
-    refused."""
+    """``{"position": p}``, ``{"waypoints": [p, ...]}``, ``{"cancel": true}``,
+    ``{"global": [lat, lon, alt]}``, ``{"waypoints_global": [[lat, lon, alt], ...]}`` or
+    ``{"mission": "start"}``; exactly one key. A local coordinate farther from 0 than
+    ``max_coordinate_m`` (``feeds.max_coordinate_m``) is refused; a global one is checked
+    once it is placed in the local frame (the daemon knows the origin)."""
     obj = _load_object(payload, "goal command")
     keys = set(obj)
-    if len(keys) != 1 or not keys <= {"position", "waypoints", "cancel"}:
-        extra = sorted(keys - {"position", "waypoints", "cancel"})
+    if len(keys) != 1 or not keys <= set(GOAL_KEYS):
+        extra = sorted(keys - set(GOAL_KEYS))
         if extra:
-            raise ReportError(str(extra[0]), "unknown key (position, waypoints or cancel)")
-        raise ReportError("payload", "a goal has exactly one of position, waypoints, cancel")
+            raise ReportError(str(extra[0]), f"unknown key ({', '.join(GOAL_KEYS)})")
+        raise ReportError("payload", f"a goal has exactly one of {', '.join(GOAL_KEYS)}")
     if "cancel" in obj:
         if obj["cancel"] is not True:
             raise ReportError("cancel", "must be true")
         return GoalCommand("cancel", ())
+    if "mission" in obj:
+        if obj["mission"] != "start":
+            raise ReportError("mission", 'must be "start"')
+        return GoalCommand("mission", ())
     if "position" in obj:
         return GoalCommand(
             "position",
             (tuple(parse_point(obj["position"], "position", ReportError, max_coordinate_m)),),
         )
-    items = obj["waypoints"]
+    if "global" in obj:
+        return GoalCommand("global", (_global_point(obj["global"], "global"),))
+    key = "waypoints" if "waypoints" in obj else "waypoints_global"
+    items = obj[key]
     if not isinstance(items, list):
-        raise ReportError("waypoints", f"expected a list of points, got {type(items).__name__}")
+        raise ReportError(key, f"expected a list of points, got {type(items).__name__}")
     if not items:
-        raise ReportError("waypoints", "empty (use cancel to stop)")
+        raise ReportError(key, "empty (use cancel to stop)")
     if len(items) > MAX_WAYPOINTS:
-        raise ReportError("waypoints", f"too many: {len(items)} > limit {MAX_WAYPOINTS}")
+        raise ReportError(key, f"too many: {len(items)} > limit {MAX_WAYPOINTS}")
+    if key == "waypoints_global":
+        geodetic = [_global_point(p, f"{key}[{i}]") for i, p in enumerate(items)]
+        return GoalCommand("waypoints_global", tuple(geodetic))
     points = [
         tuple(parse_point(p, f"waypoints[{i}]", ReportError, max_coordinate_m))
         for i, p in enumerate(items)
@@ -105,15 +120,31 @@ def decode_goal(payload: bytes, max_coordinate_m: float = math.inf) -> GoalComma
     return GoalCommand("waypoints", tuple(points))
 
 
+def _global_point(value: Any, path: str) -> tuple[float, float, float]:
+    """``[lat_deg, lon_deg, alt_m_above_home]``, each a finite number, lat/lon in range."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise ReportError(path, "expected [lat_deg, lon_deg, alt_m_above_home]")
+    lat = parse_number(value[0], f"{path}[0]", ReportError)
+    lon = parse_number(value[1], f"{path}[1]", ReportError)
+    alt = parse_number(value[2], f"{path}[2]", ReportError)
+    if not -90.0 <= lat <= 90.0:
+        raise ReportError(f"{path}[0]", "latitude must be within [-90, 90] degrees")
+    if not -180.0 <= lon <= 180.0:
+        raise ReportError(f"{path}[1]", "longitude must be within [-180, 180] degrees")
+    return (lat, lon, alt)
+
+
 def encode_goal(goal: GoalCommand) -> bytes:
     """The JSON goal command for ``goal``."""
     body: dict[str, Any]
     if goal.kind == "cancel":
         body = {"cancel": True}
-    elif goal.kind == "position":
-        body = {"position": list(goal.waypoints[0])}
+    elif goal.kind == "mission":
+        body = {"mission": "start"}
+    elif goal.kind in ("position", "global"):
+        body = {goal.kind: list(goal.waypoints[0])}
     else:
-        body = {"waypoints": [list(p) for p in goal.waypoints]}
+        body = {goal.kind: [list(p) for p in goal.waypoints]}
     return json.dumps(body, allow_nan=False).encode("utf-8")
 
 

@@ -38,6 +38,9 @@ class ControlConfig:
     geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
 
 
+MISSION_SOURCES = ("config", "autopilot")
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     """Goals from the config (``mission.*``); Zenoh goal commands replace them at run time."""
@@ -46,6 +49,10 @@ class MissionConfig:
     waypoints: tuple[Point, ...] = ()  # flown in order (instead of goal)
     goal_tolerance_m: float | None = None  # reached within this, m; None: the planner's tolerance
     takeoff_altitude_m: float = 5.0  # auto_arm on the ground takes off to this altitude, m up
+    # config: the goals above (and Zenoh's); autopilot: the mission stored on the autopilot,
+    # downloaded each time a mission starts (README "Flying a mission from QGroundControl or
+    # Mission Planner")
+    source: str = "config"
 
 
 @dataclass(frozen=True)
@@ -106,7 +113,9 @@ def _geofence(r: _Reader, data: Any, path: str) -> GeofenceConfig:
 
 def _mission(r: _Reader, data: Any) -> MissionConfig:
     path = "mission"
-    d = r.section(data, path, ("goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m"))
+    d = r.section(
+        data, path, ("goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m", "source")
+    )
     base = MissionConfig()
     goal = None if d.get("goal") is None else r.point(d["goal"], f"{path}.goal")
     waypoints: list[Point] = []
@@ -122,6 +131,9 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
                     waypoints.append(point)
             if goal is not None and raw:
                 r.fail(where, "give mission.goal or mission.waypoints, not both")
+    source = r.choice(d, "source", path, base.source, MISSION_SOURCES)
+    if source == "autopilot" and (goal is not None or waypoints):
+        r.fail(f"{path}.source", "autopilot flies the autopilot's mission: no goal or waypoints")
     return MissionConfig(
         goal=goal,
         waypoints=tuple(waypoints),
@@ -131,6 +143,7 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
         takeoff_altitude_m=r.number(
             d, "takeoff_altitude_m", path, base.takeoff_altitude_m, minimum=0.0, exclusive=True
         ),
+        source=source,
     )
 
 

@@ -60,6 +60,9 @@ class BringUp:
         self._climb_seen = False  # ArduPilot reported MAV_LANDED_STATE_TAKEOFF since then
         self._failures = 0  # since the last successful bring-up or new goal
         self._was_armed = False
+        # the climb's altitude, m above the take-off point: the config's, or the NAV_TAKEOFF of
+        # the autopilot's mission (daemon.mission)
+        self.takeoff_altitude_m = config.mission.takeoff_altitude_m
 
     def new_goal(self) -> None:
         """A new goal is a new try at bringing the vehicle up."""
@@ -107,7 +110,7 @@ class BringUp:
             # gets a setpoint that would have it climb and travel at once (PX4 in OFFBOARD
             # follows whatever it is given the moment it is armed).
             assert vin.position is not None
-            altitude = self.config.mission.takeoff_altitude_m
+            altitude = self.takeoff_altitude_m
             state = service.request_takeoff(state, vin.position, altitude)
             self.takeoff_requested = True
             log.info("take-off to %.1f m planned before the mission", altitude)
@@ -134,7 +137,7 @@ class BringUp:
         ):
             # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
             # setpoint above it that the service streams.
-            altitude = self.config.mission.takeoff_altitude_m
+            altitude = self.takeoff_altitude_m
             self._takeoff_sent = True
             self._send(mav.takeoff(altitude), f"takeoff to {altitude} m")
         return state
@@ -172,7 +175,7 @@ class BringUp:
             return state
         if vs.landed_state == MAV_LANDED_STATE_TAKEOFF:
             self._climb_seen = True
-        altitude_m = self.config.mission.takeoff_altitude_m
+        altitude_m = self.takeoff_altitude_m
         limit_s = CLIMB_TIMEOUT_BASE_S + altitude_m / CLIMB_TIMEOUT_RATE_M_S
         if now_m - self._takeoff_accepted_m > limit_s:
             why = f"the climb to {altitude_m:.1f} m took longer than {limit_s:.0f} s"

@@ -23,6 +23,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -39,6 +40,7 @@ from apf_companion.daemon.inputs import (
     settings_from_config,
     vehicle_input,
 )
+from apf_companion.daemon.mission import AutopilotMission, Goals
 from apf_companion.daemon.proximity import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
@@ -49,6 +51,7 @@ from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.service import Decision, ServiceState, VehicleInput
+from apf_companion.service.plan import global_point
 
 log = logging.getLogger("apf_companion.daemon")
 
@@ -134,6 +137,16 @@ class Daemon:
         self._ground_idle = False  # asked for GROUND_IDLE_RATES_HZ (run asks the full ones)
         self._streaming_since_m: float | None = None
         self.bring_up = BringUp(config, self.settings, self._set_error)
+        self.mission = AutopilotMission(
+            config,
+            Goals(
+                set=lambda points, origin: self._set_waypoints(points, origin, announce=False),
+                cancel=self._cancel_goal,
+                speed=self._mission_speed,
+                refuse=self._refuse_goal,
+                takeoff_altitude=self._mission_takeoff_altitude,
+            ),
+        )
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
         # (obstacles, position) -> their nearest there: reports come faster than positions
         self._nearest_cache: tuple[ObstacleSet, tuple[float, ...], float] | None = None
@@ -303,6 +316,10 @@ class Daemon:
         else:
             self._streaming_since_m = None
         self.bring_up.after_tick(self.state, decision.state)
+        has_goal = self.state.index < len(self.state.waypoints) and not self.state.cancelled
+        self.mission.step(
+            mav, vs, vin, self.settings, not has_goal, decision.state == "reached", now_m
+        )
         self.last_decision = decision
         self.counters.ticks += 1
         if decision.state != previous:
@@ -485,30 +502,91 @@ class Daemon:
             self._set_waypoints(tuple(np.asarray(p, dtype=np.float64) for p in points), "config")
 
     def _goal(self, payload: bytes) -> None:
+        assert self._mav is not None
         try:
             command = decode_goal(payload, self.config.feeds.max_coordinate_m)
         except ReportError as exc:
             self._refuse_goal(f"goal: {exc}")
             return
+        if command.kind == "mission":
+            if not self.mission.enabled:
+                self._refuse_goal("goal: mission: the stored mission is flown only with "
+                                  "mission.source: autopilot")  # fmt: skip
+                return
+            self.mission.start(self._mav, "goal command")
+            return
+        self.mission.cancel()  # the operator's own goal or cancel replaces the mission
+        self._mission_speed(None)
         if command.kind == "cancel":
-            self.state = service.cancel(self.state)
+            self._cancel_goal()
             log.info("goal cancelled by the operator")
+            return
+        if command.kind in ("global", "waypoints_global"):
+            points = self._global_goal(command.kind, command.waypoints)
+            if points is not None:
+                self._set_waypoints(points, "zenoh")
             return
         self._set_waypoints(
             tuple(np.asarray(p, dtype=np.float64) for p in command.waypoints), "zenoh"
         )
 
-    def _set_waypoints(self, waypoints: tuple[np.ndarray, ...], origin: str) -> None:
+    def _global_goal(
+        self, key: str, geodetic: tuple[tuple[float, ...], ...]
+    ) -> tuple[np.ndarray, ...] | None:
+        """Global goals (lat, lon, altitude above home) in the local NED frame, placed about
+        the autopilot's EKF origin as mission items are; refused before the origin and home
+        are known, or beyond feeds.max_coordinate_m from home."""
+        assert self._mav is not None
+        vs = self._mav.state()
+        origin, home = vs.global_origin, vs.home
+        if origin is None or home is None:
+            self._refuse_goal(f"goal: {key}: the autopilot's origin and home are not known yet "
+                              "(GPS_GLOBAL_ORIGIN, HOME_POSITION): refused")  # fmt: skip
+            return None
+        home_ned = global_point(origin, home, home[0], home[1], 0.0, relative=True)
+        limit = self.config.feeds.max_coordinate_m
+        points = []
+        for i, (lat, lon, alt) in enumerate(geodetic):
+            where = key if key == "global" else f"{key}[{i}]"
+            point = global_point(origin, home, lat, lon, alt, relative=True)
+            far = math.dist(point[:2], home_ned[:2])
+            if far > limit:
+                self._refuse_goal(f"goal: {where}: {far:.0f} m from home "
+                                  f"(> feeds.max_coordinate_m {limit:g}): refused")  # fmt: skip
+                return None
+            points.append(np.asarray(point, dtype=np.float64))
+        return tuple(points)
+
+    def _cancel_goal(self) -> None:
+        self.state = service.cancel(self.state)
+
+    def _mission_speed(self, speed_m_s: float | None) -> None:
+        """A mission's DO_CHANGE_SPEED: the leg's speed limit (None: the configured one)."""
+        limit = self.config.control.max_speed_m_s if speed_m_s is None else speed_m_s
+        if limit != self.settings.max_speed_m_s:
+            self.settings = replace(self.settings, max_speed_m_s=limit)
+            log.info("speed limit %.1f m/s", limit)
+
+    def _mission_takeoff_altitude(self, altitude_m: float) -> None:
+        self.bring_up.takeoff_altitude_m = altitude_m
+
+    def _set_waypoints(
+        self, waypoints: tuple[np.ndarray, ...], origin: str, announce: bool = True
+    ) -> str | None:
+        """The one goal acceptance (Zenoh, the config, each leg of the autopilot's mission):
+        None when accepted, else the reason (refused, counted and announced if ``announce``)."""
         obstacles = self.fusion.snapshot(self.clock.wall()).obstacles
         new_state, error = service.set_waypoints(
             self.state, waypoints, obstacles, self.settings.keep_out_m
         )
         if error is not None:
-            self._refuse_goal(f"goal from {origin}: {error}")
-            return
+            if announce:
+                self._refuse_goal(f"goal from {origin}: {error}")
+            return error
         self.state = new_state
         self.bring_up.new_goal()
         log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
+        return None
 
     def _refuse_goal(self, message: str) -> None:
         self.counters.rejected_goals += 1
@@ -563,7 +641,7 @@ class Daemon:
             last_error is None or snapshot.rejected_reports > self._rejected_at_error
         ):
             last_error = snapshot.last_error
-        return status_message(
+        message = status_message(
             vehicle_id=self.config.vehicle.id,
             vs=vs,
             decision=decision,
@@ -574,6 +652,10 @@ class Daemon:
             uptime_s=self.clock.monotonic() - self._started_m,
             now_w=now_w,
         )
+        mission = self.mission.status()
+        if mission is not None:
+            message["mission"] = mission
+        return message
 
     def _kick_watchdog(self, now_m: float) -> None:
         """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""

@@ -151,3 +151,37 @@ class TestState:
         with pytest.raises(ReportError) as info:
             decode_state(json.dumps(obj).encode())
         assert info.value.path == path
+
+
+class TestGlobalGoals:
+    def test_global_and_waypoints_global(self) -> None:
+        """{"global": [lat, lon, alt]} and {"waypoints_global": [...]} decode as given."""
+        one = decode_goal(b'{"global": [47.1, 8.5, 10]}')
+        assert one.kind == "global" and one.waypoints == ((47.1, 8.5, 10.0),)
+        many = decode_goal(b'{"waypoints_global": [[47.1, 8.5, 10], [47.2, 8.6, 12.5]]}')
+        assert many.kind == "waypoints_global" and len(many.waypoints) == 2
+        assert decode_goal(encode_goal(many)) == many
+
+    def test_mission_start(self) -> None:
+        """{"mission": "start"}: the autopilot's stored mission; anything else refused."""
+        assert decode_goal(b'{"mission": "start"}').kind == "mission"
+        with pytest.raises(ReportError, match="mission"):
+            decode_goal(b'{"mission": "go"}')
+
+    @given(
+        st.floats(allow_nan=False, allow_infinity=False).filter(lambda v: abs(v) > 90),
+    )
+    def test_latitude_out_of_range_named(self, lat: float) -> None:
+        """A latitude beyond the poles is refused, naming the field."""
+        payload = json.dumps({"waypoints_global": [[47.0, 8.0, 5.0], [lat, 8.0, 5.0]]})
+        with pytest.raises(ReportError, match=r"waypoints_global\[1\]\[0\]"):
+            decode_goal(payload.encode())
+
+    @pytest.mark.parametrize(
+        "payload",
+        [b'{"global": [47, 8]}', b'{"global": [47, 8, "x"]}', b'{"global": [47, 200, 3]}',
+         b'{"waypoints_global": []}', b'{"global": 5}'],
+    )  # fmt: skip
+    def test_malformed_global_refused(self, payload: bytes) -> None:
+        with pytest.raises(ReportError, match="global"):
+            decode_goal(payload)

@@ -221,6 +221,17 @@ class TestErrors:
         found = errors_of({"mission": {"goal": [1, 1], "waypoints": [[2, 2]]}})
         assert found == ["mission.waypoints: give mission.goal or mission.waypoints, not both"]
 
+    def test_mission_source(self) -> None:
+        """mission.source: config (default) or autopilot; autopilot takes no config goal."""
+        assert parse_config({}).mission.source == "config"
+        assert parse_config({"mission": {"source": "autopilot"}}).mission.source == "autopilot"
+        assert errors_of({"mission": {"source": "qgc"}}) == [
+            "mission.source: must be one of config | autopilot, got 'qgc'"
+        ]
+        assert errors_of({"mission": {"source": "autopilot", "goal": [1, 1]}}) == [
+            "mission.source: autopilot flies the autopilot's mission: no goal or waypoints"
+        ]
+
     def test_vehicle_id_must_be_a_key_chunk(self) -> None:
         """A vehicle id with a / or a wildcard would change the key expressions: refused."""
         assert errors_of({"vehicle": {"id": "a/b"}})[0].startswith("vehicle.id: must be one")

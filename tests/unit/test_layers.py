@@ -151,7 +151,7 @@ SERVICE_ORDER = (
 
 CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "load")
 
-MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "outbound", "state", "link")
+MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "mission", "outbound", "state", "link")
 
 # Packages with an internal order: package -> the order of its modules, bottom to top.
 INNER_ORDERS = {
@@ -161,7 +161,7 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
-    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
+    "apf_companion.daemon": ("inputs", "status", "bringup", "mission", "proximity", "core"),
     "sitl.autopilot": ("protocol", "mission", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }

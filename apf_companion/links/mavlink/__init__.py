@@ -8,6 +8,7 @@ modules, bottom to top (each imports only those before it; ``tests/unit/test_lay
 - ``signing``: the key file, the signing timestamp, our check of signed frames;
 - ``peer``: the one address a ``udpin:`` link sends to and believes;
 - ``commands``: command handles, retransmission and acks (the MAVLink command protocol);
+- ``mission``: a download of the autopilot's mission (the MAVLink mission protocol);
 - ``outbound``: setpoints, heartbeat, OBSTACLE_DISTANCE and STATUSTEXT, checked and encoded;
 - ``state``: the vehicle's telemetry decoded into the state, the counters, the snapshots;
 - ``link``: :class:`MavlinkLink`, the connection and the reader thread that drive the rest.
@@ -39,6 +40,7 @@ from apf_companion.links.mavlink.commands import (
     CommandHandle,
 )
 from apf_companion.links.mavlink.link import PROXIMITY_BACKLOG, PROXIMITY_MESSAGES, MavlinkLink
+from apf_companion.links.mavlink.mission import DownloadedItem, MissionDownload
 from apf_companion.links.mavlink.peer import PeerVerdict
 from apf_companion.links.mavlink.signing import SigningKeyError, load_signing_key
 from apf_companion.links.mavlink.state import LinkCounters, VehicleState
@@ -58,10 +60,12 @@ __all__ = [
     "PROXIMITY_MESSAGES",
     "Address",
     "CommandHandle",
+    "DownloadedItem",
     "Flavor",
     "LinkCounters",
     "LinkError",
     "MavlinkLink",
+    "MissionDownload",
     "PeerVerdict",
     "SigningKeyError",
     "Vec3",

@@ -39,6 +39,7 @@ from apf_companion.errors import ConfigError
 from apf_companion.geometry import FloatArray
 from apf_companion.links.mavlink import outbound
 from apf_companion.links.mavlink.commands import CommandHandle, CommandQueue
+from apf_companion.links.mavlink.mission import MISSION_MESSAGES, MissionDownload, MissionSender
 from apf_companion.links.mavlink.peer import _UdpPeer
 from apf_companion.links.mavlink.signing import Signer, load_signing_key
 from apf_companion.links.mavlink.state import VehicleState, VehicleTracker
@@ -84,6 +85,7 @@ class MavlinkLink:
         self._boot = clock()
         # appended by the reader thread, drained by the daemon (deque ops are atomic)
         self._proximity_in: deque[tuple[float, Any]] = deque(maxlen=PROXIMITY_BACKLOG)
+        self._download: MissionDownload | None = None  # run by the reader thread
 
     # ---- lifetime --------------------------------------------------------------------------
 
@@ -178,7 +180,9 @@ class MavlinkLink:
                 if conn is None:
                     return
                 # Idle, the reader wakes only for input: no polling while nothing is in flight.
-                timeout = _POLL_S if self._commands.in_flight else _IDLE_POLL_S
+                download = self._download
+                busy = self._commands.in_flight or (download is not None and download.active)
+                timeout = _POLL_S if busy else _IDLE_POLL_S
                 readable, _, _ = select.select([conn.fd, self._wake_r], [], [], timeout)
                 if self._wake_r in readable:
                     with contextlib.suppress(BlockingIOError):
@@ -271,6 +275,11 @@ class MavlinkLink:
             self._vehicle_restarted(restarted)
         if kind == "COMMAND_ACK":
             self._on_command_ack(msg, now)
+        elif kind in MISSION_MESSAGES:
+            download = self._download
+            target = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+            if download is not None and target in ((0, 0), self._ids()):
+                download.on_message(kind, msg, now)
 
     def _from_peer(self, msg: Any, kind: str, source: Address | None, now: float) -> bool:
         """Whether a udpin packet from the vehicle's ids comes from the address we talk to,
@@ -314,9 +323,16 @@ class MavlinkLink:
 
     # ---- commands --------------------------------------------------------------------------
 
+    def _ids(self) -> tuple[int, int]:
+        return (self.cfg.system_id, self.cfg.component_id)
+
     def _service_commands(self) -> None:
-        """Retransmit unanswered commands, give up on those out of attempts (reader thread)."""
+        """Retransmit unanswered commands, give up on those out of attempts, and run the mission
+        download's timers (reader thread)."""
         now = self._clock()
+        download = self._download
+        if download is not None:
+            download.service(now)
         with self._io_lock:
             expired = self._commands.service(now)
         for handle in expired:
@@ -406,6 +422,40 @@ class MavlinkLink:
         else:
             params = [0.0] * 7
         return self._command(mavlink.MAV_CMD_NAV_LAND, params)
+
+    def download_mission(self) -> MissionDownload:
+        """Start downloading the autopilot's mission (replacing one in progress); the handle's
+        ``done``, ``items`` and ``error`` fill in from the reader thread (see mission.py)."""
+        system, component = self.cfg.target_system, self.cfg.target_component
+        sender = MissionSender(
+            request_list=lambda: self._send(
+                lambda mav: mav.mission_request_list_encode(system, component, 0)
+            ),
+            request_item=lambda seq: self._send(
+                lambda mav: mav.mission_request_int_encode(system, component, seq, 0)
+            ),
+            ack=lambda result: self._send(
+                lambda mav: mav.mission_ack_encode(system, component, result, 0)
+            ),
+        )
+        download = MissionDownload(sender)
+        self._download = download
+        with self._io_lock:
+            self._wake_reader()
+        return download
+
+    def set_mission_current(self, seq: int) -> CommandHandle:
+        """MAV_CMD_DO_SET_MISSION_CURRENT: the autopilot's current mission item."""
+        return self._command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, [float(seq)])
+
+    def send_mission_set_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT, for an autopilot that refuses the command."""
+        system, component = self.cfg.target_system, self.cfg.target_component
+        self._send(lambda mav: mav.mission_set_current_encode(system, component, seq))
+
+    def request_message(self, message_id: int) -> CommandHandle:
+        """MAV_CMD_REQUEST_MESSAGE: one message now (GPS_GLOBAL_ORIGIN, HOME_POSITION)."""
+        return self._command(mavlink.MAV_CMD_REQUEST_MESSAGE, [float(message_id)])
 
     # ---- streaming (outbound.py checks and encodes) ----------------------------------------
 

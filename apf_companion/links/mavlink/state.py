@@ -62,6 +62,8 @@ class VehicleState:
     pitch_rad: float | None = None  # ATTITUDE.pitch, rad
     attitude_time: float | None = None
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
+    # HOME_POSITION (lat deg, lon deg, alt m AMSL): relative mission altitudes count from it
+    home: tuple[float, float, float] | None = None
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
     landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) as sent
     last_statustext: str | None = None  # the vehicle's last STATUSTEXT
@@ -130,6 +132,7 @@ class VehicleTracker:
         self.pitch_rad: float | None = None
         self.attitude_time: float | None = None
         self.global_origin: tuple[float, float, float] | None = None
+        self.home: tuple[float, float, float] | None = None
         self.landed: bool | None = None
         self.landed_state: int | None = None
         self._last_boot_ms: int | None = None
@@ -156,6 +159,7 @@ class VehicleTracker:
                 pitch_rad=self.pitch_rad,
                 attitude_time=self.attitude_time,
                 global_origin=self.global_origin,
+                home=self.home,
                 landed=self.landed,
                 landed_state=self.landed_state,
                 last_statustext=self.last_statustext,
@@ -263,6 +267,7 @@ class VehicleTracker:
         self.global_origin = _geodetic(msg)
 
     def _on_home_position(self, msg: Any, now: float) -> None:
+        self.home = _geodetic(msg)
         if not self._origin_from_ekf:
             self.global_origin = _geodetic(msg)
 
