@@ -218,3 +218,52 @@ def test_global_goal_is_flown_about_the_origin(tmp_path: Path) -> None:
         r.wait_state("reached", 60.0)
         truth = r.sitl.truth()
     assert math.dist(truth.position, (north, east, -2.5)) < 0.5
+
+
+def test_hand_over_to_guided_starts_the_mission(tmp_path: Path) -> None:
+    """With neither auto_mode nor auto_arm, the pilot flies the vehicle up, then hands it over
+    by switching to GUIDED while the service is idle: the stored mission is downloaded and
+    flown from where the vehicle is."""
+    gcs_port = free_udp_port()
+    extra = {"extra_mavlink_urls": (f"udpin:127.0.0.1:{gcs_port}",)}
+    with rig(tmp_path, sitl_extra=extra) as r:
+        gcs = GroundStation(f"udpout:127.0.0.1:{gcs_port}")
+        try:
+            gcs.wait_heartbeat()
+            items = [item for item in mission_items("ardupilot") if item.command != NAV_TAKEOFF]
+            gcs.upload([_renumber(item, seq) for seq, item in enumerate(items)])
+
+            def command(cmd: int, *params: float) -> None:
+                p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+                gcs.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+                ack = gcs.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+                assert ack is not None and ack.result == 0, (cmd, ack)
+
+            time.sleep(2.0)  # the estimate ready
+            command(176, 1, 4)  # DO_SET_MODE GUIDED
+            command(400, 1)  # arm
+            command(NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT_M)
+            deadline = time.monotonic() + 30
+            while -r.sitl.truth().position[2] < ALT_M - 0.3:
+                assert time.monotonic() < deadline, "the pilot's take-off"
+                time.sleep(0.2)
+            # the companion comes up once the pilot's climb is over (its idle hold in GUIDED
+            # would end ArduCopter's take-off, as a position target does)
+            r.start_daemon_thread(
+                {
+                    "vehicle": {"auto_mode": False, "auto_arm": False},
+                    "mission": {"source": "autopilot"},
+                }
+            )
+            r.wait_state("idle", 20.0)
+            command(176, 1, 5)  # LOITER: the pilot flies
+            time.sleep(1.5)
+            assert "mission" not in (r.status.latest() or {})
+            command(176, 1, 4)  # GUIDED: handed over
+            status = r.wait_status(lambda s: "mission" in s, "the mission started", 20.0)
+            assert status["mission"]["item"] == 1
+            r.wait_status(
+                lambda s: s.get("mission", {}).get("item", 0) >= 3, "the second waypoint", 60.0
+            )
+        finally:
+            gcs.close()

@@ -1,0 +1,157 @@
+"""The operator's mission on the real autopilots (issue 20): uploaded as a ground station does
+(ArduCopter: pymavlink's mission protocol on its SERIAL2, as Mission Planner; PX4: MAVSDK's
+``mission_raw`` plugin, as QGroundControl's protocol), downloaded and flown by the daemon with
+``mission.source: autopilot``: take-off, three waypoints with a wall between the second and the
+third that only the Zenoh feed knows, a speed change, LAND. Judged by the autopilot's own
+position on its ground-station link: each waypoint passed within its acceptance radius in order,
+no collision, the keep-out kept, landed and disarmed at the last one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from apf_companion.geo import ned_to_global
+from sitl.groundstation import GroundStation, waypoint
+from tests.sitl_real.flight import Flight, flight_metrics, real_flight
+from tests.sitl_real.observer import PositionSample
+
+WORLD = Path(__file__).parent / "worlds" / "mission-wall.yaml"
+ALT_M = 3.0
+WAYPOINTS = [(5.0, 0.0, 1.0), (10.0, 0.0, 1.0), (10.0, 10.0, 1.0)]  # north, east, radius m
+NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 21, 22, 178
+FRAME_GLOBAL, FRAME_MISSION, FRAME_RELATIVE = 0, 2, 6
+FLIGHT_S = 240.0
+MSG_GPS_GLOBAL_ORIGIN = 49
+
+
+def mission(origin: tuple[float, float, float], home_item: bool) -> list[Any]:
+    """The planner's mission in lat/lon about the autopilot's origin, altitudes above home."""
+    items: list[Any] = []
+    if home_item:  # Mission Planner's item 0: home (ArduPilot keeps its own there)
+        items.append(waypoint(0, NAV_WAYPOINT, origin[0], origin[1], origin[2], frame=0))
+    items.append(waypoint(0, NAV_TAKEOFF, 0.0, 0.0, ALT_M))
+    for i, (north, east, radius) in enumerate(WAYPOINTS):
+        lat, lon, _ = ned_to_global(origin, (north, east, 0.0))
+        items.append(waypoint(0, NAV_WAYPOINT, lat, lon, ALT_M, (0.0, radius, 0.0, 0.0)))
+        if i == 1:
+            items.append(waypoint(0, DO_CHANGE_SPEED, params=(1.0, 1.5, -1.0, 0.0),
+                                  frame=FRAME_MISSION))  # fmt: skip
+    lat, lon, _ = ned_to_global(origin, (WAYPOINTS[-1][0], WAYPOINTS[-1][1], 0.0))
+    items.append(waypoint(0, NAV_LAND, lat, lon, 0.0))
+    from dataclasses import replace
+
+    return [replace(item, seq=seq) for seq, item in enumerate(items)]
+
+
+def passed_in_order(samples: list[PositionSample]) -> list[float]:
+    """The time each waypoint was first passed (within its radius, at the mission altitude,
+    after the previous one); raises if one never was."""
+    times: list[float] = []
+    index = 0
+    for s in samples:
+        if index == len(WAYPOINTS):
+            break
+        north, east, radius = WAYPOINTS[index]
+        if math.dist(s.position[:2], (north, east)) <= radius and abs(-s.position[2] - ALT_M) < 1:
+            times.append(s.t)
+            index += 1
+    assert index == len(WAYPOINTS), f"waypoints passed: {index} of {len(WAYPOINTS)}"
+    return times
+
+
+def judge(flight: Flight, samples: list[PositionSample], diagnostics: str) -> None:
+    passed_in_order(samples)
+    metrics = flight_metrics(
+        samples, flight.world, WAYPOINTS[-1][:2], ALT_M, flight.radius_m, flight.keep_out_m, 1.0
+    )
+    assert not metrics.collided, (metrics, diagnostics)
+    assert metrics.min_clearance_m >= flight.keep_out_m - 0.1, (metrics, diagnostics)
+    last = samples[-1]
+    assert math.dist(last.position[:2], WAYPOINTS[-1][:2]) < 1.5, (last, diagnostics)
+    assert -last.position[2] < 0.3, (last, diagnostics)
+    assert flight.observer.heartbeats and not flight.observer.heartbeats[-1].armed, diagnostics
+    print(f"mission flown: passed at {passed_in_order(samples)}, {metrics}")
+
+
+def wait_landed(flight: Flight) -> None:
+    deadline = time.monotonic() + FLIGHT_S
+    started = flight.started_m
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        beats = [b for b in flight.observer.heartbeats if b.t > started + 30]
+        if beats and not beats[-1].armed:
+            return
+    raise AssertionError("the vehicle did not land and disarm: " + flight.diagnostics())
+
+
+def test_arducopter_flies_the_mission_planner_upload(tmp_path: Path) -> None:
+    """ArduCopter: a pymavlink ground station on SERIAL2 uploads; the daemon flies it."""
+    with real_flight(
+        tmp_path, "arducopter", WORLD, ALT_M,
+        config_extra={"mission": {"goal": None, "source": "autopilot"}},
+    ) as flight:  # fmt: skip
+        gcs_url = flight.sitl.observer_url.rsplit(":", 1)
+        gcs = GroundStation(f"{gcs_url[0]}:{int(gcs_url[1]) + 1}")  # SERIAL2, TCP 5763 + 10 N
+        try:
+            gcs.wait_heartbeat(30.0)
+            origin = request_origin(gcs)
+            gcs.upload(mission(origin, home_item=True))
+        finally:
+            gcs.close()
+        flight.start_daemon_process()
+        wait_landed(flight)
+        samples = flight.observer.since(flight.started_m)
+        diagnostics = flight.diagnostics()
+    judge(flight, samples, diagnostics)
+
+
+def request_origin(gcs: GroundStation) -> tuple[float, float, float]:
+    """GPS_GLOBAL_ORIGIN, as a ground station shows it (asked with MAV_CMD_REQUEST_MESSAGE)."""
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        gcs.conn.mav.command_long_send(1, 1, 512, 0, MSG_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0)
+        msg = gcs.conn.recv_match(type="GPS_GLOBAL_ORIGIN", blocking=True, timeout=2.0)
+        if msg is not None:
+            return (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+    raise AssertionError("no GPS_GLOBAL_ORIGIN from the autopilot")
+
+
+def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
+    """PX4: MAVSDK's mission_raw (QGroundControl's protocol) uploads; the daemon flies it."""
+    from mavsdk import System
+    from mavsdk.mission_raw import MissionItem
+
+    with real_flight(
+        tmp_path, "px4", WORLD, ALT_M,
+        config_extra={"mission": {"goal": None, "source": "autopilot"}},
+    ) as flight:  # fmt: skip
+        gcs_port = 18570 + flight.sitl.instance
+
+        async def upload() -> None:
+            drone = System(port=50051 + flight.sitl.instance)
+            await drone.connect(system_address=f"udpout://127.0.0.1:{gcs_port}")
+            async for state in drone.core.connection_state():
+                if state.is_connected:
+                    break
+            async for origin_msg in drone.telemetry.home():
+                origin = (origin_msg.latitude_deg, origin_msg.longitude_deg,
+                          origin_msg.absolute_altitude_m)  # fmt: skip
+                break
+            items = [
+                MissionItem(i.seq, i.frame, i.command, 1 if i.seq == 0 else 0, i.autocontinue,
+                            i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z, 0)
+                for i in mission(origin, home_item=False)
+            ]  # fmt: skip
+            await drone.mission_raw.upload_mission(items)
+
+        asyncio.run(asyncio.wait_for(upload(), 90.0))
+        flight.start_daemon_process()
+        wait_landed(flight)
+        samples = flight.observer.since(flight.started_m)
+        diagnostics = flight.diagnostics()
+    judge(flight, samples, diagnostics)
