@@ -109,6 +109,16 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--timeout", type=float, default=240.0, metavar="S", help="give up after this long"
     )
+    demo.add_argument(
+        "--mission",
+        nargs="?",
+        const="bundled",
+        default=None,
+        metavar="FILE",
+        help="fly a lat/lon mission (QGC WPL 110, as Mission Planner and QGroundControl save "
+        "it) uploaded to the stub over MAVLink as a ground station would; without FILE, the "
+        "scenario's bundled config/missions/<scenario>.waypoints",
+    )
     _add_log_level(demo, None)
     demo.set_defaults(handler=cmd_demo)
     return parser
@@ -207,9 +217,21 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """`apf-companion demo`: exit 0 when the goal was reached with no collision."""
-    from apf_companion.demo import run_demo
+    from apf_companion.demo import MISSIONS, run_demo
 
-    result = run_demo(args.scenario, args.out, flavor=args.flavor, timeout_s=args.timeout)
+    mission = None
+    if args.mission is not None:
+        mission = (
+            MISSIONS / f"{Path(args.scenario).stem}.waypoints"
+            if args.mission == "bundled"
+            else Path(args.mission)
+        )
+        if not mission.is_file():
+            print(f"apf-companion demo: --mission: no such file {mission}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    result = run_demo(
+        args.scenario, args.out, flavor=args.flavor, timeout_s=args.timeout, mission=mission
+    )
     return EXIT_OK if result.reached and result.collisions == 0 else EXIT_NOT_REACHED
 
 

@@ -8,6 +8,12 @@ state, the distance to the goal and the nearest obstacle; the summary gives the 
 length, the minimum clearance and the collisions (judged by the stub's world, not by the
 planner); the flight is written to ``OUT/flight.png``, ``OUT/summary.json`` and the stub's
 ``OUT/sitl.jsonl``.
+
+With ``--mission`` the flight is an operator's: a lat/lon mission file (Mission Planner's and
+QGroundControl's ``QGC WPL 110``; bundled: ``config/missions/<scenario>.waypoints``) is uploaded
+to the stub over MAVLink on a ground station's link of its own, as a ground station uploads it,
+and the daemon (``mission.source: autopilot``) downloads and flies it, to the autopilot's LAND
+at the end.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from apf_companion.scenario import Scenario, load_scenario, resolve_scenario
 log = logging.getLogger("apf_companion.demo")
 
 DEFAULT_SCENARIO = "demo-forest"
+MISSIONS = Path(__file__).resolve().parent.parent / "config" / "missions"
 SENSOR_RANGE_M = 10.0
 TAKEOFF_ALTITUDE_M = 3.0
 SAMPLE_PERIOD_S = 0.05  # the truth is sampled this often for the path and the clearance
@@ -73,8 +80,14 @@ def _free_port(kind: int) -> int:
         return int(sock.getsockname()[1])
 
 
-def demo_config(scenario: Scenario, mavlink_port: int, zenoh_endpoint: str) -> Config:
-    """The daemon's config for the demo: everything on loopback, the sensor feed required."""
+def demo_config(
+    scenario: Scenario, mavlink_port: int, zenoh_endpoint: str, mission: bool = False
+) -> Config:
+    """The daemon's config for the demo: everything on loopback, the sensor feed required;
+    with ``mission``, the autopilot's mission instead of the scenario's goal."""
+    goals: dict[str, Any] = (
+        {"source": "autopilot"} if mission else {"goal": [float(v) for v in scenario.goal]}
+    )
     config = parse_config(
         {
             "vehicle": {
@@ -85,10 +98,7 @@ def demo_config(scenario: Scenario, mavlink_port: int, zenoh_endpoint: str) -> C
             },
             "zenoh": {"listen": [], "connect": [zenoh_endpoint]},
             "control": {"rate_hz": 20, "max_speed_m_s": 2.0, "safety_margin_m": 0.5},
-            "mission": {
-                "goal": [float(v) for v in scenario.goal],
-                "takeoff_altitude_m": TAKEOFF_ALTITUDE_M,
-            },
+            "mission": {**goals, "takeoff_altitude_m": TAKEOFF_ALTITUDE_M},
             "feeds": {"default_ttl_s": 1.0, "sources": {"sitl": {"policy": "required"}}},
         }
     )
@@ -102,8 +112,10 @@ def run_demo(
     flavor: str = "ardupilot",
     timeout_s: float = 240.0,
     stream: TextIO = sys.stdout,
+    mission: Path | None = None,
 ) -> DemoResult:
-    """Fly the scenario with the stub, its sensor feed and the daemon; write the outputs."""
+    """Fly the scenario with the stub, its sensor feed and the daemon; write the outputs. With
+    ``mission`` (a mission file), upload it as a ground station and fly it instead."""
     from sitl.runner import Sitl, SitlOptions
 
     path = resolve_scenario(scenario_name)
@@ -120,7 +132,10 @@ def run_demo(
         log_path=out_dir / "sitl.jsonl",
         ekf_delay_s=1.0,
     )
-    config = demo_config(scenario, mavlink_port, endpoint)
+    gcs_port = _free_port(socket.SOCK_DGRAM)
+    if mission is not None:
+        options = replace(options, extra_mavlink_urls=(f"udpin:127.0.0.1:{gcs_port}",))
+    config = demo_config(scenario, mavlink_port, endpoint, mission is not None)
     goal = np.array(
         [scenario.goal[0], scenario.goal[1], -TAKEOFF_ALTITUDE_M]
         if scenario.goal.shape[0] == 2
@@ -133,6 +148,10 @@ def run_demo(
         f"goal {_fmt(goal)}; outputs in {out_dir}/\n"
     )
     with Sitl(options) as sitl:
+        landing: np.ndarray | None = None
+        if mission is not None:
+            landing = _upload(mission, options.flavor, gcs_port, stream)
+            goal = landing
         daemon = Daemon(config)
         errors: list[BaseException] = []
 
@@ -166,7 +185,10 @@ def run_demo(
                     line = _progress(now - started, decision.state, truth, goal)
                     stream.write(("\r" + line + "   ") if interactive else line + "\n")
                     stream.flush()
-                if decision.state == "reached" and truth.armed:
+                if landing is None and decision.state == "reached" and truth.armed:
+                    break
+                if landing is not None and not truth.armed and truth.mode in _LAND_MODES:
+                    final_state = "landed"
                     break
         finally:
             daemon.stop_event.set()
@@ -182,7 +204,8 @@ def run_demo(
     result = DemoResult(
         scenario=scenario.name,
         flavor=options.flavor,
-        reached=final_state == "reached",
+        reached=final_state == "reached"
+        or (final_state == "landed" and math.dist(truth.position[:2], goal[:2]) < 1.5),
         final_state=final_state,
         time_s=elapsed,
         path_length_m=float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else 0.0,
@@ -200,6 +223,33 @@ def run_demo(
         f"setpoints sent {result.setpoints_sent}\n"
     )
     return result
+
+
+_LAND_MODES = ("LAND", "AUTO.LAND")
+
+
+def _upload(path: Path, flavor: str, port: int, stream: TextIO) -> np.ndarray:
+    """Upload the mission file to the stub as a ground station; the local NED point of its last
+    NAV_LAND (where the flight should end)."""
+    from apf_companion.geo import global_to_ned
+    from sitl.groundstation import GroundStation, load_waypoints
+    from sitl.runner import SitlOptions
+
+    items = load_waypoints(str(path), home_item=flavor == "ardupilot")
+    lands = [i for i in items if i.command == 21]
+    if not lands:
+        raise InputError(str(path), "the mission has no NAV_LAND to end it")
+    gcs = GroundStation(f"udpout:127.0.0.1:{port}")
+    try:
+        gcs.wait_heartbeat()
+        gcs.upload(items)
+    finally:
+        gcs.close()
+    stream.write(f"mission: {len(items)} items from {path} uploaded over MAVLink\n")
+    home = SitlOptions().home
+    last = lands[-1]
+    north, east, _ = global_to_ned(home, (last.x / 1e7, last.y / 1e7, home[2]))
+    return np.array([north, east, 0.0])
 
 
 def _write_plot(scenario: Scenario, result: DemoResult, path: Path, stream: TextIO) -> None:

@@ -14,7 +14,7 @@ import time
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil
+from pymavlink import mavutil, mavwp
 
 from sitl.autopilot.mission import MissionItem
 
@@ -41,6 +41,22 @@ def waypoint(
     return MissionItem(
         seq, frame, command, 0, 1, *params, round(lat_deg * 1e7), round(lon_deg * 1e7), alt_m
     )
+
+
+def load_waypoints(path: str, home_item: bool) -> list[MissionItem]:
+    """A mission file as Mission Planner and QGroundControl save it (``QGC WPL 110``, read by
+    pymavlink's MAVWPLoader): row 0 is home. ``home_item``: keep it (an ArduPilot upload sends
+    it as item 0); without, the items are numbered from 0 (PX4 has no home item)."""
+    loader = mavwp.MAVWPLoader()
+    loader.load(path)
+    items: list[MissionItem] = []
+    for index in range(0 if home_item else 1, loader.count()):
+        wp = loader.wp(index)
+        params = (wp.param1, wp.param2, wp.param3, wp.param4)
+        x, y = round(wp.x * 1e7), round(wp.y * 1e7)
+        items.append(MissionItem(len(items), wp.frame, wp.command, 0, wp.autocontinue,
+                                 *params, x, y, wp.z))  # fmt: skip
+    return items
 
 
 class GroundStation:

@@ -60,3 +60,35 @@ def test_demo_flies_to_the_goal_and_writes_its_outputs(tmp_path: Path) -> None:
         abs(summary["path_length_m"] - float(np.linalg.norm(np.diff(track, axis=0), axis=1).sum()))
         < 1.0
     )
+
+
+def test_demo_mission_flies_the_bundled_lat_lon_mission(tmp_path: Path) -> None:
+    """`demo --mission`: the bundled demo-forest mission (lat/lon, as Mission Planner saves it)
+    uploaded over MAVLink, flown through the forest and landed at its NAV_LAND by the stub's
+    log: each waypoint passed within its radius in order, no collision, disarmed on the ground."""
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "apf_companion", "demo", "--mission", "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "uploaded over MAVLink" in done.stdout
+    log = [json.loads(line) for line in (out / "sitl.jsonl").read_text().splitlines()]
+    ticks = [t for t in log if "collision" in t and "event" not in t]
+    assert not any(t["collision"] for t in ticks)
+    waypoints = [(14.0, 0.0), (22.0, 8.0)]  # config/missions/demo-forest.waypoints, radius 1 m
+    index = 0
+    for t in ticks:
+        if (
+            index < len(waypoints)
+            and np.hypot(*np.subtract(t["position"][:2], waypoints[index])) <= 1.0
+        ):
+            index += 1
+    assert index == len(waypoints), index
+    last = ticks[-1]
+    assert np.hypot(last["position"][0] - 30.0, last["position"][1] - 2.0) < 1.0, last
+    assert -last["position"][2] < 0.2 and not last["armed"] and last["mode"] == "LAND", last

@@ -122,34 +122,44 @@ def request_origin(gcs: GroundStation) -> tuple[float, float, float]:
 
 
 def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
-    """PX4: MAVSDK's mission_raw (QGroundControl's protocol) uploads; the daemon flies it."""
-    from mavsdk import System
-    from mavsdk.mission_raw import MissionItem
+    """PX4: MAVSDK's mission_raw (QGroundControl's protocol) uploads; the daemon flies it.
+    mavsdk is a dev dependency: missing, the import fails the test. PX4's GCS port answers
+    only the first address it heard (the observer's), so MAVSDK takes the SITL's third MAVLink
+    instance (px4-rc.mavlink: local 14280 + N, sending to 14030 + N), a link of its own as a
+    ground station's telemetry radio is."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     with real_flight(
         tmp_path, "px4", WORLD, ALT_M,
         config_extra={"mission": {"goal": None, "source": "autopilot"}},
     ) as flight:  # fmt: skip
-        gcs_port = 18570 + flight.sitl.instance
+        gcs_port = 14030 + flight.sitl.instance
 
         async def upload() -> None:
-            drone = System(port=50051 + flight.sitl.instance)
-            await drone.connect(system_address=f"udpout://127.0.0.1:{gcs_port}")
-            async for state in drone.core.connection_state():
-                if state.is_connected:
+            config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(config) as sdk:
+                await sdk.add_any_connection(f"udpin://127.0.0.1:{gcs_port}")
+                system = await sdk.first_autopilot(timeout_s=30.0)
+                assert system is not None, "MAVSDK found no autopilot"
+                # where QGroundControl's map puts the vehicle's home: the planner's reference
+                # (PX4's home is where its estimator started, its local frame's origin)
+                async for got in TelemetryAsync(system).subscribe_home():
+                    origin = (got.latitude_deg, got.longitude_deg, got.absolute_altitude_m)
                     break
-            async for origin_msg in drone.telemetry.home():
-                origin = (origin_msg.latitude_deg, origin_msg.longitude_deg,
-                          origin_msg.absolute_altitude_m)  # fmt: skip
-                break
-            items = [
-                MissionItem(i.seq, i.frame, i.command, 1 if i.seq == 0 else 0, i.autocontinue,
-                            i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z, 0)
-                for i in mission(origin, home_item=False)
-            ]  # fmt: skip
-            await drone.mission_raw.upload_mission(items)
+                items = [
+                    MissionItem(
+                        seq=i.seq, frame=i.frame, command=i.command,
+                        current=1 if i.seq == 0 else 0, autocontinue=i.autocontinue,
+                        param1=i.param1, param2=i.param2, param3=i.param3, param4=i.param4,
+                        x=i.x, y=i.y, z=i.z, mission_type=0,
+                    )
+                    for i in mission(origin, home_item=False)
+                ]  # fmt: skip
+                await MissionRawAsync(system).upload_mission(items)
 
-        asyncio.run(asyncio.wait_for(upload(), 90.0))
+        asyncio.run(asyncio.wait_for(upload(), 120.0))
         flight.start_daemon_process()
         wait_landed(flight)
         samples = flight.observer.since(flight.started_m)

@@ -88,7 +88,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
     # (and proximity, pure geometry: its simulated proximity sensor scans like the message)
     "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario", "proximity"}),
-    "demo": frozenset({"errors", "config", "scenario", "plots", "daemon", "sitl"}),
+    "demo": frozenset({"errors", "geo", "config", "scenario", "plots", "daemon", "sitl"}),
     "cli": frozenset(
         {"package", "errors", "logs", "config", "scenario", "simulate", "plots", "daemon", "demo"}
     ),
