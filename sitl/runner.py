@@ -396,6 +396,24 @@ class Sitl:
             dict(outcomes),
         )
 
+    def _forward(self, index: int, msg: Any) -> None:
+        """A message from link ``index`` not addressed to this autopilot alone goes out on every
+        other link as it came (its sender's ids and signature), as both autopilots route
+        between their MAVLink ports: ArduPilot's MAVLink_routing::check_and_forward
+        (libraries/GCS_MAVLink/MAVLink_routing.cpp: broadcasts to every other channel) and PX4's
+        forwarding on the SITL links (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink starts
+        them with -f; src/modules/mavlink/mavlink_main.cpp forward_message). So a ground station
+        sees the companion's STATUSTEXT and heartbeat."""
+        if len(self._links) < 2:
+            return
+        target = getattr(msg, "target_system", 0)
+        if target == self.options.system_id:
+            return
+        data = bytes(msg.get_msgbuf())
+        for other, link in enumerate(self._links):
+            if other != index:
+                link.send_bytes(data)
+
     def _setpoint_outcomes(self) -> dict[str, int]:
         """What became of the setpoints, summed over the links."""
         total: dict[str, int] = {}
@@ -451,6 +469,7 @@ class Sitl:
             deadline = start_wall + (tick + 1) * wall_dt_s
             while True:
                 for index, msg, addr in poll_links(self._links, deadline - time.monotonic()):
+                    self._forward(index, msg)
                     try:
                         endpoints[index].handle(msg, addr, self._t, self._state)
                     except (ArithmeticError, ValueError, TypeError, struct.error) as exc:

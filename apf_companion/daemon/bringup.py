@@ -1,5 +1,8 @@
 """The vehicle bring-up: the control mode, arming and the take-off, only where the config allows
-(vehicle.auto_mode, vehicle.auto_arm), one command in flight at a time.
+(vehicle.auto_mode, vehicle.auto_arm), one command in flight at a time, and only on the ground
+before take-off: in the air the service never changes the autopilot's mode (the pilot's
+authority, service/authority.py), and it never arms but for a mission left to fly (a new goal
+or a mission start: a landing or a disarm after flying ends the mission).
 
 Owns the commands' outcomes, the retries with a growing wait and the giving up, and ArduCopter's
 own climb (followed by EXTENDED_SYS_STATE). It changes the service's state only through the
@@ -83,6 +86,8 @@ class BringUp:
         ``bring-up failed: ...`` until a new goal comes."""
         cfg = self.config.vehicle
         if self._was_armed and not vs.armed:
+            # A disarm before the vehicle left the ground is a failed try (tried again); one
+            # after it flew has ended the mission (service.observe: no take-off point left).
             in_bring_up = self.takeoff_requested and state.takeoff_point is not None
             # Landed and disarmed: the next flight takes off again.
             self.takeoff_requested = self._takeoff_sent = False
@@ -98,8 +103,16 @@ class BringUp:
             return state
         state = self._watch_climb(mav, vs, state, now_m)
         mode = control_mode_of(vs)
-        has_mission = state.index < len(state.waypoints) and not state.cancelled
-        if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
+        flying = state.paused_mode is not None or not on_ground(vs)
+        if (
+            mode is None
+            or not vs.link_ok
+            or not service.has_mission(state)
+            or flying
+            or now_m < self._retry_after_m
+        ):
+            # Nothing to bring up, or no longer on the ground: from take-off on, the mode is the
+            # pilot's to change, and the vehicle is not armed again by us.
             return state
         fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
         if cfg.auto_arm and fresh and not self.takeoff_requested and on_ground(vs):
@@ -111,7 +124,8 @@ class BringUp:
             state = service.request_takeoff(state, vin.position, altitude)
             self.takeoff_requested = True
             log.info("take-off to %.1f m planned before the mission", altitude)
-        if cfg.auto_mode and vs.mode != mode:
+        if cfg.auto_mode and vs.mode != mode and not vs.armed:
+            # Only before arming: a mode the pilot chose once we armed is the pilot's.
             if not fresh:
                 return state  # both refuse GUIDED / OFFBOARD until their position is ready
             if mode == "OFFBOARD" and (

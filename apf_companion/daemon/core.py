@@ -54,6 +54,7 @@ log = logging.getLogger("apf_companion.daemon")
 
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
 SEVERITY_INFO = 6  # MAV_SEVERITY_INFO, for STATUSTEXT (warnings: SEVERITY_WARNING)
+STATUSTEXT_BYTES = 50  # STATUSTEXT.text
 # Telemetry asked of the autopilot (MAVLink message id -> Hz).
 TELEMETRY_RATES_HZ = {
     32: 30.0,  # LOCAL_POSITION_NED: the planner's input
@@ -231,8 +232,8 @@ class Daemon:
     def _final_hold(self) -> None:
         """On stop: one last position-only setpoint where the vehicle can stop, then silence."""
         mav = self._mav
-        if mav is None:
-            return
+        if mav is None or (self.last_decision is not None and self.last_decision.state == "paused"):
+            return  # the pilot has the vehicle: nothing of ours, not even a last hold
         vs = mav.state()
         vin = vehicle_input(vs, control_mode_of(vs))
         point = None
@@ -269,6 +270,10 @@ class Daemon:
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
         self.settings = settings_for(self.settings, vs)
+        if vin.position is not None and vin.heartbeat_age_s <= self.settings.link_timeout_s:
+            # Who has the vehicle, before the bring-up may ask anything (service/authority.py:
+            # idempotent, service.tick applies it again)
+            self.state = service.observe(self.state, vin)
         self.state = self.bring_up.step(mav, vs, vin, self.state, self._streaming_since_m, now_m)
         vin = self.bring_up.climb_input(vs, vin)
         self.last_input = vin
@@ -482,7 +487,9 @@ class Daemon:
         mission = self.config.mission
         points = mission.waypoints or ((mission.goal,) if mission.goal is not None else ())
         if points:
-            self._set_waypoints(tuple(np.asarray(p, dtype=np.float64) for p in points), "config")
+            points_ned = tuple(np.asarray(p, dtype=np.float64) for p in points)
+            # flown only if the first look finds the vehicle on the ground
+            self._set_waypoints(points_ned, "config", at_start=True)
 
     def _goal(self, payload: bytes) -> None:
         try:
@@ -498,10 +505,12 @@ class Daemon:
             tuple(np.asarray(p, dtype=np.float64) for p in command.waypoints), "zenoh"
         )
 
-    def _set_waypoints(self, waypoints: tuple[np.ndarray, ...], origin: str) -> None:
+    def _set_waypoints(
+        self, waypoints: tuple[np.ndarray, ...], origin: str, at_start: bool = False
+    ) -> None:
         obstacles = self.fusion.snapshot(self.clock.wall()).obstacles
         new_state, error = service.set_waypoints(
-            self.state, waypoints, obstacles, self.settings.keep_out_m
+            self.state, waypoints, obstacles, self.settings.keep_out_m, at_start
         )
         if error is not None:
             self._refuse_goal(f"goal from {origin}: {error}")
@@ -522,12 +531,18 @@ class Daemon:
     def _announce(self, previous: str, decision: Decision) -> None:
         """A state change goes to the log, the ground station and systemd's STATUS=."""
         text = decision.state + (f": {decision.reason}" if decision.reason else "")
-        level = logging.WARNING if decision.state in ("holding", "failsafe") else logging.INFO
+        level = (
+            logging.WARNING if decision.state in ("holding", "failsafe", "paused") else logging.INFO
+        )
         log.log(level, "state %s -> %s", previous, text)
         self.notifier.status(text)
         if self._mav is not None and decision.state != "failsafe":
             severity = SEVERITY_WARNING if level == logging.WARNING else SEVERITY_INFO
-            self._mav.statustext(severity, f"APF {text}")
+            line = f"APF {text}"
+            if len(line.encode()) > STATUSTEXT_BYTES and decision.reason:
+                # the reason whole rather than cut ("APF: pilot took over: mode AUTO.LOITER")
+                line = f"APF: {decision.reason}"
+            self._mav.statustext(severity, line)
 
     def _publish(
         self,

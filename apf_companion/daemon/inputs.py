@@ -26,6 +26,17 @@ TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's c
 # leaves room for that spread.
 PX4_REACTION_TIME_S = 1.3
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
+# PX4's AUTO sub-modes by PX4's own names (px4_custom_mode.h, as MAVROS and the stub spell them),
+# where pymavlink's mode_string_v10 drops the "AUTO." (its "LOITER" is PX4's Hold, AUTO.LOITER).
+PX4_AUTO_NAMES = {
+    "MISSION": "AUTO.MISSION",
+    "TAKEOFF": "AUTO.TAKEOFF",
+    "LOITER": "AUTO.LOITER",
+    "RTL": "AUTO.RTL",
+    "LAND": "AUTO.LAND",
+    "RTGS": "AUTO.RTGS",
+    "FOLLOWME": "AUTO.FOLLOW_TARGET",
+}
 
 
 def settings_from_config(config: Config) -> ServiceSettings:
@@ -72,7 +83,17 @@ def vehicle_input(vs: VehicleState, control_mode: str | None) -> VehicleInput:
         yaw_rad=vs.yaw_rad,
         armed=vs.armed,
         in_control_mode=control_mode is not None and vs.mode == control_mode,
+        airborne=vs.armed and not on_ground(vs),
+        mode=mode_name(vs),
     )
+
+
+def mode_name(vs: VehicleState) -> str | None:
+    """The autopilot's mode as the autopilot names it (ArduCopter LOITER, BRAKE; PX4
+    AUTO.LOITER, POSCTL), for the status and the pilot's-authority messages."""
+    if vs.mode is None or vs.flavor != "px4":
+        return vs.mode
+    return PX4_AUTO_NAMES.get(vs.mode, vs.mode)
 
 
 def control_mode_of(vs: VehicleState) -> str | None:
@@ -85,9 +106,12 @@ def control_mode_of(vs: VehicleState) -> str | None:
 
 
 def settings_for(settings: ServiceSettings, vs: VehicleState) -> ServiceSettings:
-    """The settings for the autopilot on the link: PX4 reacts later than ArduPilot."""
-    if vs.flavor == "px4" and settings.reaction_time_s != PX4_REACTION_TIME_S:
-        return replace(settings, reaction_time_s=PX4_REACTION_TIME_S)
+    """The settings for the autopilot on the link: PX4 reacts later than ArduPilot, and takes
+    OFFBOARD back only while setpoints stream (so they stream while the pilot has it)."""
+    if vs.flavor == "px4" and (
+        settings.reaction_time_s != PX4_REACTION_TIME_S or not settings.stream_while_paused
+    ):
+        return replace(settings, reaction_time_s=PX4_REACTION_TIME_S, stream_while_paused=True)
     return settings
 
 

@@ -8,7 +8,9 @@ it):
 - `records`: `VehicleInput`, `Decision`, `ServiceState` and the `State` names;
 - `speed`: the speeds the vehicle can stop from, and the feed-forward target;
 - `hold`: stop points and the latched hold, the tick that sends nothing;
-- `mission`: goals and waypoints, cancel, take-off, bring-up failure, the active goal;
+- `mission`: goals and waypoints, cancel, take-off, bring-up failure, the active goal, the
+  mission's end;
+- `authority`: the pilot's authority (paused, handed back, the mission ended by a landing);
 - `backoff`: the back-away out of the safety margin;
 - `navigate`: the carrot walked ahead of the vehicle and the re-plan after no safe step;
 - `decide`: `tick`, the decision of one tick in its order of states.
@@ -22,11 +24,13 @@ package must not import anything of apf_companion but `errors`, `geo`, `geometry
 # (tests build states with it).
 from dataclasses import replace as replace
 
+from apf_companion.service.authority import has_mission, observe
 from apf_companion.service.decide import tick
 from apf_companion.service.hold import stop_point
 from apf_companion.service.mission import (
     bring_up_failed,
     cancel,
+    end_mission,
     request_takeoff,
     set_waypoints,
     takeoff_done,
@@ -55,7 +59,10 @@ __all__ = [
     "approached",
     "bring_up_failed",
     "cancel",
+    "end_mission",
     "feed_forward_target",
+    "has_mission",
+    "observe",
     "request_takeoff",
     "set_waypoints",
     "speed_limit",

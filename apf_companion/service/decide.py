@@ -11,6 +11,9 @@ section 4). It never sends a motion setpoint computed from data older than its t
 - a stale position, a dead required feed, a cancel, no safe step, a setpoint outside the geofence,
   a goal inside an obstacle -> ``holding``: the setpoint is the stop point latched from the last
   fresh data (where the vehicle can stop at the configured deceleration), never a step forward;
+- the autopilot out of GUIDED / OFFBOARD in the air (the pilot, a ground station, its own
+  failsafe) -> ``paused``: nothing (PX4: the vehicle's own fresh position), the mission kept
+  until control is handed back (`authority`); landing or a disarm after flying ends the mission;
 - a vehicle bring-up that failed for good -> ``holding`` with ``bring-up failed: ...``;
 - a take-off the autopilot flies itself (ArduCopter's MAV_CMD_NAV_TAKEOFF) -> ``navigating``
   with nothing streamed until the climb is done: any SET_POSITION_TARGET_LOCAL_NED in GUIDED
@@ -32,6 +35,7 @@ import numpy as np
 
 from apf_companion.geometry import ObstacleSet
 from apf_companion.planner import PlannerState
+from apf_companion.service.authority import observe, paused_decision
 from apf_companion.service.backoff import _back_away
 from apf_companion.service.hold import _hold, _nothing, _yaw_hold
 from apf_companion.service.mission import _active_goal, _advance, _resolved, takeoff_done
@@ -57,6 +61,10 @@ def tick(
         return _nothing(replace(state, hold_point=None), "failsafe", reason)
     if vehicle.position is None:
         return _nothing(state, "waiting_for_position", "no local position from the autopilot yet")
+    state = observe(state, vehicle)
+    if state.paused_mode is not None:
+        # The pilot has it (service/authority.py): no motion of ours, the mission kept.
+        return paused_decision(state, vehicle, settings)
     if vehicle.position_age_s > settings.position_timeout_s:
         reason = (
             f"stale position: {vehicle.position_age_s:.2f} s old "
@@ -115,7 +123,7 @@ def tick(
             last = _resolved(state.waypoints[-1], position, settings)
             held = state if state.hold_point is not None else replace(state, hold_point=last)
             return _hold(held, "reached", "goal reached", nearest_m, last, settings, latch)
-        return _hold(state, "idle", "no goal", nearest_m, None, settings, latch)
+        return _hold(state, "idle", state.ended or "no goal", nearest_m, None, settings, latch)
 
     if float(np.linalg.norm(goal - position)) <= settings.goal_tolerance_m:
         state = _advance(state)

@@ -22,11 +22,13 @@ def set_waypoints(
     waypoints: tuple[FloatArray, ...],
     obstacles: ObstacleSet,
     keep_out_m: float,
+    at_start: bool = False,
 ) -> tuple[ServiceState, str | None]:
     """Accept a new goal or waypoint list (replacing the old one), or refuse it with a reason.
 
     A waypoint inside an obstacle (closer than ``keep_out_m`` to a surface) refuses the whole
-    command: the vehicle keeps what it was doing.
+    command: the vehicle keeps what it was doing. ``at_start``: the mission loaded at start-up,
+    flown only if the first look finds the vehicle on the ground (service/authority.py).
     """
     if not waypoints:
         return state, "no waypoints given"
@@ -45,6 +47,8 @@ def set_waypoints(
         cancelled=False,
         active_goal=None,
         bring_up_failed=None,  # a new goal is a new try
+        ended=None,
+        await_first_look=at_start,
     )
     return _new_leg(new), None
 
@@ -52,6 +56,22 @@ def set_waypoints(
 def cancel(state: ServiceState) -> ServiceState:
     """Cancel the mission: hold where the vehicle can stop."""
     return replace(state, cancelled=True, hold_point=None)
+
+
+def end_mission(state: ServiceState, why: str) -> ServiceState:
+    """The mission is over (landed or disarmed after flying, or a start in the air): no
+    waypoints, no take-off, ``why`` as the idle reason; nothing arms for it again."""
+    return _new_leg(
+        replace(
+            state,
+            waypoints=(),
+            index=0,
+            active_goal=None,
+            takeoff_point=None,
+            hold_point=None,
+            ended=why,
+        )
+    )
 
 
 def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:

@@ -22,6 +22,7 @@ State = Literal[
     "reached",
     "holding",
     "failsafe",
+    "paused",
 ]
 
 
@@ -41,6 +42,11 @@ class VehicleInput:
     # (ArduCopter's EXTENDED_SYS_STATE went from MAV_LANDED_STATE_TAKEOFF to IN_AIR).
     autopilot_climbs: bool = False
     climb_done: bool = False
+    # Off the ground, as the autopilot says (EXTENDED_SYS_STATE, else the altitude), and the
+    # autopilot's mode by its name (LOITER, BRAKE, AUTO.LOITER, ...): who has the vehicle
+    # (service/authority.py).
+    airborne: bool = False
+    mode: str | None = None
 
 
 @dataclass(frozen=True)
@@ -87,3 +93,14 @@ class ServiceState:
     reason: str | None = None
     last_planner_status: str | None = None
     bring_up_failed: str | None = None  # why mode / arming / take-off failed for good
+    # The pilot's authority (service/authority.py): the autopilot's mode while the pilot has the
+    # vehicle (None: not paused), whether that began as a takeover from us, whether we had it
+    # (our mode, armed) at the last look, whether it flew since it was armed, why the mission
+    # ended (landing, disarm, a start in the air; the idle reason), and whether the waypoints
+    # wait for the first look at the vehicle (a mission loaded at start-up).
+    paused_mode: str | None = None
+    taken_over: bool = False
+    in_charge: bool = False
+    flown: bool = False
+    ended: str | None = None
+    await_first_look: bool = False

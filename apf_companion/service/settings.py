@@ -71,6 +71,10 @@ class ServiceSettings:
     # the stopping distance is v t + v^2 / 2a. 0 for an autopilot that brakes at once; PX4 lags
     # by about 0.3 s (docs/stub-fidelity.md, section PX4), and the daemon sets it for PX4.
     reaction_time_s: float = 0.0
+    # While paused (the pilot has the vehicle), stream the vehicle's own position: PX4 takes
+    # OFFBOARD only while setpoints stream (offboardCheck.cpp), so the hand-back needs them; the
+    # daemon sets it for PX4. ArduPilot is sent nothing.
+    stream_while_paused: bool = False
 
     @property
     def keep_out_m(self) -> float:

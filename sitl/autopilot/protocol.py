@@ -123,6 +123,21 @@ TAKEOFF_REACHED_M = 0.2  # takeoff done within this of the target altitude
 # "aircraft stays in landed state until rotor speed run up has finished", MOT_SPOOL_TIME 0.5 s
 # by default, AP_MotorsMulticopter), then until its throttle ramp lifts it.
 MOT_SPOOL_TIME_S = 0.5
+# PX4's Hold (AUTO.LOITER) of a multicopter holds where it can stop, not where it was when the
+# mode changed: Loiter::set_loiter_position -> setLoiterItemFromCurrentPositionWithBreaking ->
+# Navigator::preproject_stop_point (src/modules/navigator/loiter.cpp, mission_block.cpp,
+# navigator_main.cpp: "otherwise the vehicle will overshoot and go back"), the braking distance
+# math::trajectory::computeBrakingDistanceFromVelocity(v, MPC_JERK_AUTO, MPC_ACC_HOR,
+# 0.6 MPC_JERK_AUTO) = v (v / 2 MPC_ACC_HOR + 0.6) (src/lib/mathlib/math/TrajMath.hpp) along
+# the course over ground; the defaults:
+MPC_ACC_HOR_M_S2 = 3.0
+MPC_JERK_AUTO_M_S3 = 4.0
+# ArduCopter's modes whose climb rate is the pilot's throttle stick: with no RC (a SITL, a bench)
+# the stick reads its minimum, so they descend at the pilot's full descent rate and land
+# (ModeLoiter::run, ModePosHold::run, ModeAltHold::run: get_pilot_desired_climb_rate of the
+# throttle; Mode::get_pilot_speed_dn: PILOT_SPEED_DN 0 means PILOT_SPEED_UP, 250 cm/s).
+_AP_PILOT_CLIMB_MODES = frozenset({"LOITER", "POSHOLD", "ALT_HOLD"})
+PILOT_SPEED_DN_M_S = 2.5
 
 
 def px4_custom_mode(main_mode: int, sub_mode: int) -> int:

@@ -40,6 +40,11 @@ COMMAND_ACKs. Sources of each rule:
   whenever the copter is not landed, so it counts from arming, or from touching down.
 - ArduCopter EXTENDED_SYS_STATE (GCS_MAVLINK_Copter::landed_state): ON_GROUND while landed,
   TAKEOFF while ModeGuided::is_taking_off (the climb not complete), else IN_AIR.
+- ArduCopter's LOITER, POSHOLD and ALT_HOLD take their climb rate from the throttle stick; the
+  stub has no RC, so (as a SITL without RC) the stick is at its minimum and they descend at the
+  pilot's descent rate and land where they are (protocol._AP_PILOT_CLIMB_MODES); BRAKE holds.
+- PX4's Hold (AUTO.LOITER) holds a moving multicopter at its braking stop point
+  (Navigator::preproject_stop_point; protocol.MPC_ACC_HOR_M_S2), not where the mode changed.
 - Both: no arming before the position estimate is ready (ArduPilot "PreArm: EKF not ready",
   PX4 "Preflight Fail: No valid position"), unless forced (param2 = 21196); disarming in the air
   only when forced; PX4 auto-disarms 10 s after arming if still on the ground
@@ -60,6 +65,7 @@ from sitl.autopilot.protocol import (
     _AP_GUIDED_FLAG,
     _AP_NEEDS_POSITION,
     _AP_NOT_ARMABLE,
+    _AP_PILOT_CLIMB_MODES,
     _PX4_MANUAL_MODES,
     _PX4_NEEDS_POSITION,
     ARDUCOPTER_MODES,
@@ -94,6 +100,9 @@ from sitl.autopilot.protocol import (
     MAV_TYPE_QUADROTOR,
     MIS_TAKEOFF_ALT_M,
     MOT_SPOOL_TIME_S,
+    MPC_ACC_HOR_M_S2,
+    MPC_JERK_AUTO_M_S3,
+    PILOT_SPEED_DN_M_S,
     PX4_MODES,
     TAKEOFF_REACHED_M,
     TYPE_MASK_POSITION_IGNORE,
@@ -113,6 +122,19 @@ def _rotate_yaw(vec: Vec3, yaw_rad: float) -> Vec3:
     """A body-axes (heading-rotated) horizontal vector in local NED."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return (c * vec[0] - s * vec[1], s * vec[0] + c * vec[1], vec[2])
+
+
+def _px4_stop_point(state: VehicleState) -> Vec3:
+    """Where PX4's Hold holds a moving multicopter: its braking distance ahead along the course
+    over ground, at the altitude it is at (protocol.MPC_ACC_HOR_M_S2's comment)."""
+    x, y, z = state.position
+    vx, vy = state.velocity[0], state.velocity[1]
+    speed = math.hypot(vx, vy)
+    if speed < 1e-6:
+        return state.position
+    accel_delay_max = 0.6 * MPC_JERK_AUTO_M_S3  # as Navigator::preproject_stop_point passes it
+    distance = speed * (speed / (2.0 * MPC_ACC_HOR_M_S2) + accel_delay_max / MPC_JERK_AUTO_M_S3)
+    return (x + vx / speed * distance, y + vy / speed * distance, z)
 
 
 def _finite(vec: Vec3) -> bool:
@@ -226,6 +248,8 @@ class Autopilot:
         self._target_yaw = None
         self._target_yaw_rate = None
         self._hold_position = None if state.on_ground else state.position
+        if self.flavor == "px4" and name == "AUTO.LOITER" and not state.on_ground:
+            self._hold_position = _px4_stop_point(state)
 
     def request_mode(
         self, now: float, name: str | None, state: VehicleState, by: dict[str, Any] | None = None
@@ -542,4 +566,14 @@ class Autopilot:
                     yaw_rad=self._target_yaw,
                     yaw_rate_rad_s=self._target_yaw_rate,
                 )
+        if self.flavor == "ardupilot" and self.mode in _AP_PILOT_CLIMB_MODES:
+            # No RC: the throttle stick at its minimum, the pilot's full descent rate, down to
+            # the ground where it stands (protocol._AP_PILOT_CLIMB_MODES).
+            if state.on_ground:
+                return Command()
+            x, y, _ = self._hold_position or state.position
+            self._hold_position = (x, y, state.position[2])
+            return Command(
+                position=(x, y, state.position[2]), velocity=(0.0, 0.0, PILOT_SPEED_DN_M_S)
+            )
         return self._hold(state)

@@ -163,7 +163,11 @@ class UdpLink:
 
     def send(self, msg: Any, addr: tuple[str, int] | None = None) -> None:
         """Send to ``addr``, or to every peer (the fixed destination and whoever talked to us)."""
-        data = bytes(msg.pack(self.mav))
+        self.send_bytes(bytes(msg.pack(self.mav)), addr)
+
+    def send_bytes(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
+        """Packed MAVLink (ours, or another component's forwarded as it came) to ``addr`` or to
+        every peer, through this link's fault injection."""
         for peer in [addr] if addr is not None else self.peers():
             if self._lost():
                 self.counters.dropped_out += 1

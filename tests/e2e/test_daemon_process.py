@@ -3,9 +3,10 @@ back, a required obstacle feed going away.
 
 The link-loss story is one flight (module fixture), asserted one behaviour per test: with the
 stub's sensor as a *required* feed, the vehicle flies towards its goal; the stub is killed
-mid-flight (``failsafe``) and restarted, on the ground at its start (the daemon resumes from that
-fresh position and flies to the goal); then the stub is restarted without its sensor, so the
-feed's liveliness token goes away (``holding``, with the reason in the status).
+mid-flight (``failsafe``) and restarted, on the ground at its start and disarmed (the flight is
+over: the daemon does not re-arm by itself; the goal sent again, it flies from that fresh
+position to the goal); then the stub is restarted without its sensor, so the feed's liveliness
+token goes away (``holding``, with the reason in the status).
 """
 
 from __future__ import annotations
@@ -97,6 +98,13 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
         )
         before_kill = r.status.all()
         heard_while_down = r.restart_sitl(DOWN_S)
+        # The autopilot came back on the ground, disarmed: the mission ended with that flight
+        # (nothing re-arms by itself); the operator sends the goal again.
+        r.wait_status(
+            lambda s: s["state"] == "idle" and "mission ended" in (s["reason"] or ""),
+            "the mission ended by the reboot",
+        )
+        r.publish_goal({"position": [*GOAL, -2.0]})
         r.wait_status(
             lambda s: s["state"] == "reached" and s["position"][2] < -1.0,
             "the goal reached again after the restart",
@@ -169,7 +177,10 @@ def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
     seen = next(s for s in back if s["position"] is not None)
     assert np.hypot(seen["position"][0], seen["position"][1]) < 0.3
     assert seen["position"][2] > -0.3
-    first = next(s for s in after_failsafe if s["setpoint"] is not None)
+    # (idle on the ground, the mission ended by the reboot, holds at the start: no flight)
+    first = next(
+        s for s in after_failsafe if s["setpoint"] is not None and s["state"] == "navigating"
+    )
     assert np.hypot(first["position"][0], first["position"][1]) < 0.3
     assert first["position"][2] < -1.0
     # The restarted vehicle's side: every setpoint it got is within a setpoint's lead of where

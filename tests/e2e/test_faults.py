@@ -575,9 +575,10 @@ class Feed:
 def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     """A required feed dies mid-flight: holding as soon as its liveliness token goes (its last
     report had 10 s to live), and by the stub the vehicle stops short of the goal; navigating
-    again when it is back. The stub dies: failsafe, with
-    nothing streamed; it restarts on the ground: the daemon flies on from the fresh position to
-    the goal. No motion setpoint ever came from missing data."""
+    again when it is back. The stub dies: failsafe, with nothing streamed; it restarts on the
+    ground, disarmed: the flight is over and nothing re-arms by itself ("mission ended"); the
+    goal sent again, the daemon flies from the fresh position to it. No motion setpoint ever
+    came from missing data."""
     ticks = TickLog()
     config = {
         "mission": {"goal": [5.0, 0.0]},
@@ -600,6 +601,8 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
             r.wait_state("navigating")
             heard = r.restart_sitl(down_s=LINK_TIMEOUT_S + 1.5)
             restarted_m = time.monotonic()
+            ended = r.wait_state("idle")
+            r.publish_goal({"position": [5.0, 0.0, -2.0]})
             r.wait_state("reached")
             truth = r.sitl.truth()
             log = r.sitl_log()  # the restarted stub's
@@ -616,6 +619,7 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     assert_setpoints_lead_the_vehicle(log)
     assert truth.collisions == 0 and truth.armed and not truth.on_ground
     assert "guard" in lost["reason"] and held_after_s < 3.0
+    assert ended["reason"] == "mission ended: disarmed in mode STABILIZE", ended
     assert float(np.linalg.norm(stopped.velocity)) < 0.1, stopped
     assert np.linalg.norm(np.subtract(stopped.position[:2], [5.0, 0.0])) > 1.0, stopped
     recorded = ticks.all()
@@ -675,43 +679,3 @@ def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> 
     assert_no_motion_from_missing_data(recorded)
     failsafe_ticks = [t for t in recorded if t.state == "failsafe"]
     assert failsafe_ticks and all(t.setpoint is None for t in failsafe_ticks)
-
-
-@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
-def test_daemon_killed_and_started_again(tmp_path: Path, flavor: str) -> None:
-    """SIGKILL mid-flight, a post ahead: ArduPilot holds the last position target, never further
-    than the setpoint's lead from where the vehicle was; PX4 leaves OFFBOARD after its 1 s
-    COM_OF_LOSS_T and stops. Started again, the daemon takes the mission from its config and
-    flies round the post to the goal; the stub records no collision."""
-    goal = [8.0, 0.0]
-    control_mode = "GUIDED" if flavor == "ardupilot" else "OFFBOARD"
-    # The post on the way (in the stub's world, and known to the daemon from its sensor): the
-    # vehicle left by a killed daemon, and the second flight, must both miss it.
-    with rig(tmp_path, WORLDS / "post.yaml", flavor=flavor) as r:
-        r.start_daemon_process({"mission": {"goal": goal}})
-        at_kill = wait_truth(
-            r, lambda t: t.position[0] > 2.0 and t.mode == control_mode, "under way", 60.0
-        )
-        r.kill_daemon_process()
-        if flavor == "px4":
-            left = wait_truth(r, lambda t: t.mode != "OFFBOARD", "PX4 leaving OFFBOARD", 5.0)
-            assert left.t - at_kill.t > 0.8, "PX4 left OFFBOARD before COM_OF_LOSS_T"
-        stopped = wait_truth(r, lambda t: np.linalg.norm(t.velocity) < 0.05, "a stop", 10.0)
-        r.start_daemon_process({"mission": {"goal": goal}})
-        reached = r.wait_state("reached")
-        truth = r.sitl.truth()
-        hit = collisions(r)
-    travelled_m = float(np.linalg.norm(np.subtract(stopped.position, at_kill.position)))
-    # ArduPilot: at most the setpoint's lead (+ 0.5 m: the kill lags `at_kill` by a few ticks).
-    # PX4 follows the last setpoint for COM_OF_LOSS_T (1 s) before it holds where it is then.
-    speed_m_s = float(np.linalg.norm(at_kill.velocity))
-    bound_m = MAX_LEAD_M + 0.5 + (speed_m_s * 1.2 if flavor == "px4" else 0.0)
-    assert travelled_m <= bound_m, (at_kill, stopped)
-    assert np.linalg.norm(np.subtract(stopped.position[:2], goal)) > 2.0  # it did not fly on
-    if flavor == "ardupilot":
-        assert stopped.mode == "GUIDED"
-    else:
-        assert stopped.mode != "OFFBOARD"
-    assert reached["state"] == "reached" and reached["mode"] == control_mode
-    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
-    assert hit == [] and truth.collisions == 0

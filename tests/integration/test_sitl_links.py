@@ -226,3 +226,18 @@ def test_cli_a_bad_second_url_names_it() -> None:
     )
     assert out.returncode == 2
     assert "--mavlink" in out.stderr and "tcp:x:1" in out.stderr
+
+
+def test_broadcasts_are_forwarded_to_the_other_links(ardupilot) -> None:
+    """The companion's STATUSTEXT (a broadcast) reaches the ground station on the other link
+    with the companion's own ids, as the autopilots route between their ports; a command
+    addressed to the autopilot is not forwarded."""
+    _, companion, gcs, _ = ardupilot
+    assert gcs.recv("HEARTBEAT", 5.0) is not None
+    companion.conn.mav.statustext_send(4, b"APF paused: pilot took over")
+    text = gcs.recv("STATUSTEXT", 5.0, lambda m: m.text.startswith("APF"))
+    assert text is not None and text.text == "APF paused: pilot took over"
+    assert (text.get_srcSystem(), text.get_srcComponent()) == (255, 190)
+    gcs.drain()
+    companion.conn.mav.command_long_send(1, 1, CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+    assert gcs.recv("COMMAND_LONG", 1.0) is None

@@ -75,6 +75,7 @@ class Observer:
         self.distances: list[DistanceSample] = []
         self.heartbeats: list[Heartbeat] = []
         self.statustexts: list[tuple[float, str]] = []
+        self.acks: list[tuple[float, int, int]] = []  # (t, command, result) of COMMAND_ACKs
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._conn = mavutil.mavlink_connection(
@@ -138,6 +139,27 @@ class Observer:
                     )
                 elif kind == "STATUSTEXT":
                     self.statustexts.append((t, str(msg.text)))
+                elif kind == "COMMAND_ACK" and msg.get_srcComponent() == 1:
+                    self.acks.append((t, int(msg.command), int(msg.result)))
+
+    def command(self, command: int, *params: float, timeout_s: float = 5.0) -> int | None:
+        """COMMAND_LONG to the autopilot as this ground station (e.g. MAV_CMD_DO_SET_MODE: a
+        pilot's mode switch); the result of its COMMAND_ACK, None if none came."""
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        sent = time.monotonic()
+        self._conn.mav.command_long_send(self.target_system, 1, command, 0, *p)
+        deadline = sent + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                for t, acked, result in self.acks:
+                    if t >= sent and acked == command:
+                        return result
+            time.sleep(0.02)
+        return None
+
+    def heartbeats_since(self, t: float) -> list[Heartbeat]:
+        with self._lock:
+            return [h for h in self.heartbeats if h.t >= t]
 
     def distances_since(self, t: float) -> list[DistanceSample]:
         with self._lock:

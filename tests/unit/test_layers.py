@@ -143,6 +143,7 @@ SERVICE_ORDER = (
     "speed",
     "hold",
     "mission",
+    "authority",
     "backoff",
     "navigate",
     "decide",
