@@ -405,6 +405,24 @@ class Sitl:
             dict(outcomes),
         )
 
+    def _forward(self, index: int, msg: Any) -> None:
+        """A message from link ``index`` not addressed to this autopilot alone goes out on every
+        other link as it came (its sender's ids and signature), as both autopilots route
+        between their MAVLink ports: ArduPilot's MAVLink_routing::check_and_forward
+        (libraries/GCS_MAVLink/MAVLink_routing.cpp: broadcasts to every other channel) and PX4's
+        forwarding on the SITL links (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink starts
+        them with -f; src/modules/mavlink/mavlink_main.cpp forward_message). So a ground station
+        sees the companion's STATUSTEXT and heartbeat."""
+        if len(self._links) < 2:
+            return
+        target = getattr(msg, "target_system", 0)
+        if target == self.options.system_id:
+            return
+        data = bytes(msg.get_msgbuf())
+        for other, link in enumerate(self._links):
+            if other != index:
+                link.send_bytes(data)
+
     def _setpoint_outcomes(self) -> dict[str, int]:
         """What became of the setpoints, summed over the links."""
         total: dict[str, int] = {}
@@ -442,21 +460,6 @@ class Sitl:
         finally:
             self._stop.set()
 
-    def _forward(self, index: int, msg: Any) -> None:
-        """A broadcast from another system or component (the companion's HEARTBEAT and
-        STATUSTEXT) goes out on the other links as it came, so a ground station on one port
-        sees the companion on another: ArduPilot's MAVLink_routing::check_and_forward sends a
-        message with no target to every other channel; PX4 forwards on instances with
-        MAV_x_FORWARD on (mavlink_receiver.cpp, Mavlink::forward_message)."""
-        if len(self._links) < 2 or getattr(msg, "target_system", 0) != 0:
-            return
-        if msg.get_srcSystem() == self.options.system_id and msg.get_srcComponent() == 1:
-            return
-        data = bytes(msg.get_msgbuf())
-        for other, link in enumerate(self._links):
-            if other != index:
-                link.send_bytes(data)
-
     def _loop(self) -> None:
         opts = self.options
         link, endpoints = self._link, self._endpoints
@@ -475,9 +478,9 @@ class Sitl:
             deadline = start_wall + (tick + 1) * wall_dt_s
             while True:
                 for index, msg, addr in poll_links(self._links, deadline - time.monotonic()):
+                    self._forward(index, msg)
                     try:
                         endpoints[index].handle(msg, addr, self._t, self._state)
-                        self._forward(index, msg)
                     except (ArithmeticError, ValueError, TypeError, struct.error) as exc:
                         # Hostile values must not stop the vehicle: count, log, go on.
                         self._links[index].counters.handler_errors += 1

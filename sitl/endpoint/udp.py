@@ -166,7 +166,8 @@ class UdpLink:
         self.send_bytes(bytes(msg.pack(self.mav)), addr)
 
     def send_bytes(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
-        """A packed frame as it is (a message forwarded from another link keeps its sender)."""
+        """Packed MAVLink (ours, or another component's forwarded as it came) to ``addr`` or to
+        every peer, through this link's fault injection."""
         for peer in [addr] if addr is not None else self.peers():
             if self._lost():
                 self.counters.dropped_out += 1

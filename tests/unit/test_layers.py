@@ -144,6 +144,7 @@ SERVICE_ORDER = (
     "speed",
     "hold",
     "mission",
+    "authority",
     "backoff",
     "navigate",
     "decide",
