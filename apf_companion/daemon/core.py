@@ -127,6 +127,7 @@ class Daemon:
         self._last_error: str | None = None
         self._rejected_at_error = 0  # the fusion's rejected_reports when last_error was set
         self._on_tick = on_tick
+        self._goal_origin = "config"  # where the goal in force came from (the status's mission)
         self._mav: MavlinkLink | None = None
         self._zenoh: ZenohLink | None = None
         self._started_m = 0.0
@@ -595,6 +596,7 @@ class Daemon:
                 self._refuse_goal(f"goal from {origin}: {error}")
             return error
         self.state = new_state
+        self._goal_origin = origin
         self.bring_up.new_goal()
         log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
         return None
@@ -670,6 +672,11 @@ class Daemon:
             now_w=now_w,
         )
         mission = self.mission.status()
+        if mission is None and service.has_mission(self.state) and self.state.waypoints:
+            # the config's or Zenoh's waypoints: the item flown to (0-based) of how many
+            source = "zenoh" if self._goal_origin == "zenoh" else "config"
+            count = len(self.state.waypoints)
+            mission = {"source": source, "item": min(self.state.index, count - 1), "count": count}
         if mission is not None:
             message["mission"] = mission
         return message

@@ -215,6 +215,7 @@ def test_global_goal_is_flown_about_the_origin(tmp_path: Path) -> None:
                 break
             assert time.monotonic() < deadline, f"global goal never accepted: {status}"
         assert status["goal"] == pytest.approx([north, east, -2.5], abs=0.05)
+        assert status["mission"] == {"source": "zenoh", "item": 0, "count": 1}
         r.wait_state("reached", 60.0)
         truth = r.sitl.truth()
     assert math.dist(truth.position, (north, east, -2.5)) < 0.5
