@@ -323,9 +323,8 @@ class Daemon:
             self._streaming_since_m = None
         self.bring_up.after_tick(self.state, decision.state)
         has_goal = self.state.index < len(self.state.waypoints) and not self.state.cancelled
-        self.mission.step(
-            mav, vs, vin, self.settings, not has_goal, decision.state == "reached", now_m
-        )
+        ended = self.state.ended if not self.state.waypoints else None
+        self.mission.step(mav, vs, vin, self.settings, not has_goal, decision.state, ended, now_m)
         self.last_decision = decision
         self.counters.ticks += 1
         if decision.state != previous:

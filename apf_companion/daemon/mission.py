@@ -122,13 +122,18 @@ class AutopilotMission:
         vin: VehicleInput,
         settings: ServiceSettings,
         idle: bool,
-        reached: bool,
+        decision_state: str,
+        ended: str | None,
         now_m: float,
     ) -> None:
         """One tick: the triggers, the download, the legs. ``idle``: the service has no goal;
-        ``reached``: the service's last decision was ``reached``."""
+        ``decision_state``: the service's last decision; ``ended``: why the service ended the
+        mission (landed or disarmed after flying: service/authority.py), None while it goes on.
+        While ``paused`` (the pilot has the vehicle) no leg is judged or begun, and nothing is
+        asked of the autopilot; a hand-back flies on with the same leg."""
         if not self.enabled:
             return
+        reached = decision_state == "reached"
         mode, control = vs.mode, control_mode_of(vs)
         handed_over = (
             control is not None
@@ -143,6 +148,13 @@ class AutopilotMission:
         elif handed_over and idle and self.phase == "idle" and vs.armed and not on_ground(vs):
             self.start(mav, f"handed over: mode {mode}")
         self._check_current(mav)
+        if self.phase in ("flying", "holding") and ended is not None:
+            log.info("the autopilot's mission ended: %s", ended)
+            self.phase = "idle"
+            self._plan = None
+            return
+        if decision_state == "paused" and self.phase in ("flying", "holding"):
+            return
         if self.phase == "downloading":
             self._downloaded(mav, vs, now_m)
         if self.phase == "origin":

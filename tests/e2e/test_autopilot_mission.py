@@ -268,3 +268,47 @@ def test_hand_over_to_guided_starts_the_mission(tmp_path: Path) -> None:
             )
         finally:
             gcs.close()
+
+
+def test_pilot_takes_over_mid_mission_and_hands_back(tmp_path: Path) -> None:
+    """Mid-mission a ground station switches to BRAKE: paused, the leg and the autopilot's item
+    kept, no leg begun while the pilot has it; back to GUIDED, the mission flies on to its LAND."""
+    gcs_port = free_udp_port()
+    world = world_file(tmp_path, "wall", [WALL], goal=(8.0, 9.0))
+    extra = {"extra_mavlink_urls": (f"udpin:127.0.0.1:{gcs_port}",)}
+    with rig(tmp_path, world=world, sitl_extra=extra) as r:
+        gcs = GroundStation(f"udpout:127.0.0.1:{gcs_port}")
+        try:
+            gcs.wait_heartbeat()
+            gcs.upload(mission_items("ardupilot"))
+            r.start_daemon_thread({"mission": {"source": "autopilot"}})
+            r.wait_status(
+                lambda s: s.get("mission", {}).get("item") == 4, "on the way to item 4", 90.0
+            )
+            gcs.conn.mav.command_long_send(1, 1, 176, 0, 1, 17, 0, 0, 0, 0, 0)  # BRAKE
+            paused = r.wait_status(lambda s: s["state"] == "paused", "paused", 10.0)
+            assert paused["mission"]["item"] == 4
+            time.sleep(4.0)
+            still = r.status.latest()
+            assert still is not None and still["state"] == "paused"
+            assert still["mission"]["item"] == 4
+            gcs.conn.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)  # GUIDED
+            deadline = time.monotonic() + FLIGHT_TIMEOUT_S
+            while time.monotonic() < deadline:
+                gcs.hello()
+                time.sleep(0.5)
+                truth = r.sitl.truth()
+                if not truth.armed and truth.mode == "LAND":
+                    break
+            r.stop_daemon()
+            r.sitl.stop()
+            log = r.sitl_log()
+        finally:
+            gcs.close()
+    assert passes_in_order(log, WAYPOINTS)
+    assert not any(line.get("event") == "collision" for line in log)
+    last = [line for line in log if "position" in line][-1]
+    assert (
+        last["armed"] is False
+        and math.hypot(last["position"][0] - 8, last["position"][1] - 9) < 1.5
+    )
