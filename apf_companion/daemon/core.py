@@ -144,6 +144,7 @@ class Daemon:
             Goals(
                 set=lambda points, origin: self._set_waypoints(points, origin, announce=False),
                 cancel=self._cancel_goal,
+                end=self._end_mission,
                 speed=self._mission_speed,
                 refuse=self._refuse_goal,
                 takeoff_altitude=self._mission_takeoff_altitude,
@@ -566,6 +567,9 @@ class Daemon:
 
     def _cancel_goal(self) -> None:
         self.state = service.cancel(self.state)
+
+    def _end_mission(self, why: str) -> None:
+        self.state = service.end_mission(self.state, why)
 
     def _mission_speed(self, speed_m_s: float | None) -> None:
         """A mission's DO_CHANGE_SPEED: the leg's speed limit (None: the configured one)."""

@@ -54,12 +54,14 @@ Phase = Literal["idle", "downloading", "origin", "flying", "holding", "landing"]
 class Goals:
     """What the mission may do to the daemon's goal: ``set`` a leg's point through the goal
     acceptance (the refusal's message, or None when accepted), ``cancel`` (hold where the
-    vehicle can stop), ``speed`` (the leg's limit, None: the configured one), ``refuse`` (a
-    refused mission: counted, last_error, STATUSTEXT) and ``takeoff_altitude`` (the bring-up's
-    climb, m above home)."""
+    vehicle can stop), ``end`` (the mission over, saying why: the autopilot lands it),
+    ``speed`` (the leg's limit, None: the configured one), ``refuse`` (a refused mission:
+    counted, last_error, STATUSTEXT) and ``takeoff_altitude`` (the bring-up's climb, m above
+    home)."""
 
     set: Callable[[tuple[np.ndarray, ...], str], str | None]
     cancel: Callable[[], None]
+    end: Callable[[str], None]
     speed: Callable[[float | None], None]
     refuse: Callable[[str], None]
     takeoff_altitude: Callable[[float], None]
@@ -291,7 +293,7 @@ class AutopilotMission:
             return
         if leg.lands:
             self.phase = "landing"
-            self._goals.cancel()
+            self._goals.end(f"mission item {leg.seq}: landing")
             mav.land()
             self._say(mav, SEVERITY_INFO, f"mission item {leg.seq}: landing")
             return

@@ -73,7 +73,11 @@ def judge(flight: Flight, samples: list[PositionSample], diagnostics: str) -> No
     assert metrics.min_clearance_m >= flight.keep_out_m - 0.1, (metrics, diagnostics)
     last = samples[-1]
     assert math.dist(last.position[:2], WAYPOINTS[-1][:2]) < 1.5, (last, diagnostics)
-    assert -last.position[2] < 0.3, (last, diagnostics)
+    # on the ground by the autopilot's own estimate: where it stood before the flight (PX4's
+    # estimate of the ground drifts by some decimetres over a flight), and disarmed (both
+    # disarm on their land detector: "Disarmed by landing")
+    ground_z = flight.observer.since(0.0)[0].position[2]
+    assert abs(last.position[2] - ground_z) < 0.6, (last, ground_z, diagnostics)
     assert flight.observer.heartbeats and not flight.observer.heartbeats[-1].armed, diagnostics
     print(f"mission flown: passed at {passed_in_order(samples)}, {metrics}")
 
