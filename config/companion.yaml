@@ -72,6 +72,11 @@ mission:
   # NED z is down: 5 m up is z = -5. A landing is the autopilot's LAND, never a goal at the ground.
   min_altitude_m: 1.0                 # m above home; default 1.0
   max_distance_m: 1000.0              # m from home; default 1000
+  source: config                      # config: the goal / waypoints above and Zenoh goals; autopilot:
+                                      # the mission stored on the autopilot (uploaded from QGC or
+                                      # Mission Planner), downloaded each time a mission starts:
+                                      # with auto_arm at once, when the pilot switches to GUIDED /
+                                      # OFFBOARD while idle, or on {"mission": "start"}; default config
 
 status:
   rate_hz: 5                          # apf/<vid>/status publication rate, Hz; default 5

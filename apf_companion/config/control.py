@@ -39,6 +39,9 @@ class ControlConfig:
     geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
 
 
+MISSION_SOURCES = ("config", "autopilot")
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     """Goals from the config (``mission.*``); Zenoh goal commands replace them at run time."""
@@ -49,6 +52,10 @@ class MissionConfig:
     takeoff_altitude_m: float = 5.0  # auto_arm on the ground takes off to this altitude, m up
     min_altitude_m: float = 1.0  # no goal or waypoint lower than this above home, m
     max_distance_m: float = 1000.0  # nor farther than this from home (horizontally), m
+    # config: the goals above (and Zenoh's); autopilot: the mission stored on the autopilot,
+    # downloaded each time a mission starts (README "Flying a mission from QGroundControl or
+    # Mission Planner")
+    source: str = "config"
 
     @property
     def limits(self) -> GoalLimits:
@@ -162,7 +169,7 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
     path = "mission"
     keys = (
         "goal", "waypoints", "goal_tolerance_m", "takeoff_altitude_m", "min_altitude_m",
-        "max_distance_m",
+        "max_distance_m", "source",
     )  # fmt: skip
     d = r.section(data, path, keys)
     base = MissionConfig()
@@ -182,6 +189,9 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
                     named.append((f"{where}[{index}]", point))
             if goal is not None and raw:
                 r.fail(where, "give mission.goal or mission.waypoints, not both")
+    source = r.choice(d, "source", path, base.source, MISSION_SOURCES)
+    if source == "autopilot" and (goal is not None or waypoints):
+        r.fail(f"{path}.source", "autopilot flies the autopilot's mission: no goal or waypoints")
     mission = MissionConfig(
         goal=goal,
         waypoints=tuple(waypoints),
@@ -195,6 +205,7 @@ def _mission(r: _Reader, data: Any) -> MissionConfig:
         max_distance_m=r.number(
             d, "max_distance_m", path, base.max_distance_m, minimum=0.0, exclusive=True
         ),
+        source=source,
     )
     # The config's own goals under the limits every goal meets, home taken at the local origin
     # (where the vehicle is known to be before it reports HOME_POSITION; the daemon checks them

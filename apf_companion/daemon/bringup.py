@@ -1,5 +1,8 @@
 """The vehicle bring-up: the control mode, arming and the take-off, only where the config allows
-(vehicle.auto_mode, vehicle.auto_arm), one command in flight at a time.
+(vehicle.auto_mode, vehicle.auto_arm), one command in flight at a time, and only on the ground
+before take-off: in the air the service never changes the autopilot's mode (the pilot's
+authority, service/authority.py), and it never arms but for a mission left to fly (a new goal
+or a mission start: a landing or a disarm after flying ends the mission).
 
 Owns the commands' outcomes, the retries with a growing wait and the giving up, and ArduCopter's
 own climb (followed by EXTENDED_SYS_STATE). It changes the service's state only through the
@@ -60,6 +63,9 @@ class BringUp:
         self._climb_seen = False  # ArduPilot reported MAV_LANDED_STATE_TAKEOFF since then
         self._failures = 0  # since the last successful bring-up or new goal
         self._was_armed = False
+        # the climb's altitude, m above the take-off point: the config's, or the NAV_TAKEOFF of
+        # the autopilot's mission (daemon.mission)
+        self.takeoff_altitude_m = config.mission.takeoff_altitude_m
 
     def new_goal(self) -> None:
         """A new goal is a new try at bringing the vehicle up."""
@@ -83,6 +89,8 @@ class BringUp:
         ``bring-up failed: ...`` until a new goal comes."""
         cfg = self.config.vehicle
         if self._was_armed and not vs.armed:
+            # A disarm before the vehicle left the ground is a failed try (tried again); one
+            # after it flew has ended the mission (service.observe: no take-off point left).
             in_bring_up = self.takeoff_requested and state.takeoff_point is not None
             # Landed and disarmed: the next flight takes off again.
             self.takeoff_requested = self._takeoff_sent = False
@@ -98,8 +106,16 @@ class BringUp:
             return state
         state = self._watch_climb(mav, vs, state, now_m)
         mode = control_mode_of(vs)
-        has_mission = state.index < len(state.waypoints) and not state.cancelled
-        if mode is None or not vs.link_ok or not has_mission or now_m < self._retry_after_m:
+        flying = state.paused_mode is not None or not on_ground(vs)
+        if (
+            mode is None
+            or not vs.link_ok
+            or not service.has_mission(state)
+            or flying
+            or now_m < self._retry_after_m
+        ):
+            # Nothing to bring up, or no longer on the ground: from take-off on, the mode is the
+            # pilot's to change, and the vehicle is not armed again by us.
             return state
         fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
         if cfg.auto_arm and fresh and not self.takeoff_requested and on_ground(vs):
@@ -107,11 +123,12 @@ class BringUp:
             # gets a setpoint that would have it climb and travel at once (PX4 in OFFBOARD
             # follows whatever it is given the moment it is armed).
             assert vin.position is not None
-            altitude = self.config.mission.takeoff_altitude_m
+            altitude = self.takeoff_altitude_m
             state = service.request_takeoff(state, vin.position, altitude)
             self.takeoff_requested = True
             log.info("take-off to %.1f m planned before the mission", altitude)
-        if cfg.auto_mode and vs.mode != mode:
+        if cfg.auto_mode and vs.mode != mode and not vs.armed:
+            # Only before arming: a mode the pilot chose once we armed is the pilot's.
             if not fresh:
                 return state  # both refuse GUIDED / OFFBOARD until their position is ready
             if mode == "OFFBOARD" and (
@@ -134,7 +151,7 @@ class BringUp:
         ):
             # ArduCopter climbs only on MAV_CMD_NAV_TAKEOFF; PX4 climbs in OFFBOARD on the
             # setpoint above it that the service streams.
-            altitude = self.config.mission.takeoff_altitude_m
+            altitude = self.takeoff_altitude_m
             self._takeoff_sent = True
             self._send(mav.takeoff(altitude), f"takeoff to {altitude} m")
         return state
@@ -172,7 +189,7 @@ class BringUp:
             return state
         if vs.landed_state == MAV_LANDED_STATE_TAKEOFF:
             self._climb_seen = True
-        altitude_m = self.config.mission.takeoff_altitude_m
+        altitude_m = self.takeoff_altitude_m
         limit_s = CLIMB_TIMEOUT_BASE_S + altitude_m / CLIMB_TIMEOUT_RATE_M_S
         if now_m - self._takeoff_accepted_m > limit_s:
             why = f"the climb to {altitude_m:.1f} m took longer than {limit_s:.0f} s"

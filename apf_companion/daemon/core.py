@@ -23,6 +23,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -39,6 +40,7 @@ from apf_companion.daemon.inputs import (
     settings_from_config,
     vehicle_input,
 )
+from apf_companion.daemon.mission import AutopilotMission, Goals
 from apf_companion.daemon.proximity import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
@@ -49,11 +51,13 @@ from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.service import Decision, ServiceState, VehicleInput
+from apf_companion.service.plan import global_point
 
 log = logging.getLogger("apf_companion.daemon")
 
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat, as every component sends it
 SEVERITY_INFO = 6  # MAV_SEVERITY_INFO, for STATUSTEXT (warnings: SEVERITY_WARNING)
+STATUSTEXT_BYTES = 50  # STATUSTEXT.text
 # Telemetry asked of the autopilot (MAVLink message id -> Hz).
 TELEMETRY_RATES_HZ = {
     32: 30.0,  # LOCAL_POSITION_NED: the planner's input
@@ -141,6 +145,7 @@ class Daemon:
         self._rejected_seen = 0
         self._fusion_error_at_w: float | None = None
         self._on_tick = on_tick
+        self._goal_origin = "config"  # where the goal in force came from (the status's mission)
         self._mav: MavlinkLink | None = None
         self._zenoh: ZenohLink | None = None
         self._started_m = 0.0
@@ -154,6 +159,17 @@ class Daemon:
         self._no_vehicle_said = False
         self._streaming_since_m: float | None = None
         self.bring_up = BringUp(config, self.settings, self._set_error)
+        self.mission = AutopilotMission(
+            config,
+            Goals(
+                set=lambda points, origin: self._set_waypoints(points, origin, announce=False),
+                cancel=self._cancel_goal,
+                end=self._end_mission,
+                speed=self._mission_speed,
+                refuse=self._refuse_goal,
+                takeoff_altitude=self._mission_takeoff_altitude,
+            ),
+        )
         self._snapshot: Snapshot | None = None  # the picture the last tick planned on
         # (obstacles, position) -> their nearest there: reports come faster than positions
         self._nearest_cache: tuple[ObstacleSet, tuple[float, ...], float] | None = None
@@ -248,8 +264,8 @@ class Daemon:
     def _final_hold(self) -> None:
         """On stop: one last position-only setpoint where the vehicle can stop, then silence."""
         mav = self._mav
-        if mav is None:
-            return
+        if mav is None or (self.last_decision is not None and self.last_decision.state == "paused"):
+            return  # the pilot has the vehicle: nothing of ours, not even a last hold
         vs = mav.state()
         vin = vehicle_input(vs, control_mode_of(vs))
         point = None
@@ -287,6 +303,10 @@ class Daemon:
         mode = control_mode_of(vs)
         vin = vehicle_input(vs, mode)
         self.settings = settings_for(self.settings, vs)
+        if vin.position is not None and vin.heartbeat_age_s <= self.settings.link_timeout_s:
+            # Who has the vehicle, before the bring-up may ask anything (service/authority.py:
+            # idempotent, service.tick applies it again)
+            self.state = service.observe(self.state, vin)
         self.state = self.bring_up.step(mav, vs, vin, self.state, self._streaming_since_m, now_m)
         vin = self.bring_up.climb_input(vs, vin)
         self.last_input = vin
@@ -321,6 +341,9 @@ class Daemon:
         else:
             self._streaming_since_m = None
         self.bring_up.after_tick(self.state, decision.state)
+        has_goal = self.state.index < len(self.state.waypoints) and not self.state.cancelled
+        ended = self.state.ended if not self.state.waypoints else None
+        self.mission.step(mav, vs, vin, self.settings, not has_goal, decision.state, ended, now_m)
         self.last_decision = decision
         self.counters.ticks += 1
         if decision.state != previous:
@@ -529,23 +552,91 @@ class Daemon:
         mission = self.config.mission
         points = mission.waypoints or ((mission.goal,) if mission.goal is not None else ())
         if points:
-            self._set_waypoints(tuple(np.asarray(p, dtype=np.float64) for p in points), "config")
+            points_ned = tuple(np.asarray(p, dtype=np.float64) for p in points)
+            # flown only if the first look finds the vehicle on the ground
+            self._set_waypoints(points_ned, "config", at_start=True)
 
     def _goal(self, payload: bytes) -> None:
+        assert self._mav is not None
         try:
             command = decode_goal(payload, self.config.feeds.max_coordinate_m)
         except ReportError as exc:
             self._refuse_goal(f"goal: {exc}")
             return
+        if command.kind == "mission":
+            if not self.mission.enabled:
+                self._refuse_goal("goal: mission: the stored mission is flown only with "
+                                  "mission.source: autopilot")  # fmt: skip
+                return
+            self.mission.start(self._mav, "goal command")
+            return
+        self.mission.cancel()  # the operator's own goal or cancel replaces the mission
+        self._mission_speed(None)
         if command.kind == "cancel":
-            self.state = service.cancel(self.state)
+            self._cancel_goal()
             log.info("goal cancelled by the operator")
+            return
+        if command.kind in ("global", "waypoints_global"):
+            points = self._global_goal(command.kind, command.waypoints)
+            if points is not None:
+                self._set_waypoints(points, "zenoh")
             return
         self._set_waypoints(
             tuple(np.asarray(p, dtype=np.float64) for p in command.waypoints), "zenoh"
         )
 
-    def _set_waypoints(self, waypoints: tuple[np.ndarray, ...], origin: str) -> None:
+    def _global_goal(
+        self, key: str, geodetic: tuple[tuple[float, ...], ...]
+    ) -> tuple[np.ndarray, ...] | None:
+        """Global goals (lat, lon, altitude above home) in the local NED frame, placed about
+        the autopilot's EKF origin as mission items are; refused before the origin and home
+        are known, or beyond feeds.max_coordinate_m from home."""
+        assert self._mav is not None
+        vs = self._mav.state()
+        origin, home = vs.global_origin, vs.home
+        if origin is None or home is None:
+            self._refuse_goal(f"goal: {key}: the autopilot's origin and home are not known yet "
+                              "(GPS_GLOBAL_ORIGIN, HOME_POSITION): refused")  # fmt: skip
+            return None
+        home_ned = global_point(origin, home, home[0], home[1], 0.0, relative=True)
+        limit = self.config.feeds.max_coordinate_m
+        points = []
+        for i, (lat, lon, alt) in enumerate(geodetic):
+            where = key if key == "global" else f"{key}[{i}]"
+            point = global_point(origin, home, lat, lon, alt, relative=True)
+            far = math.dist(point[:2], home_ned[:2])
+            if far > limit:
+                self._refuse_goal(f"goal: {where}: {far:.0f} m from home "
+                                  f"(> feeds.max_coordinate_m {limit:g}): refused")  # fmt: skip
+                return None
+            points.append(np.asarray(point, dtype=np.float64))
+        return tuple(points)
+
+    def _cancel_goal(self) -> None:
+        self.state = service.cancel(self.state)
+
+    def _end_mission(self, why: str) -> None:
+        self.state = service.end_mission(self.state, why)
+
+    def _mission_speed(self, speed_m_s: float | None) -> None:
+        """A mission's DO_CHANGE_SPEED: the leg's speed limit (None: the configured one)."""
+        limit = self.config.control.max_speed_m_s if speed_m_s is None else speed_m_s
+        if limit != self.settings.max_speed_m_s:
+            self.settings = replace(self.settings, max_speed_m_s=limit)
+            log.info("speed limit %.1f m/s", limit)
+
+    def _mission_takeoff_altitude(self, altitude_m: float) -> None:
+        self.bring_up.takeoff_altitude_m = altitude_m
+
+    def _set_waypoints(
+        self,
+        waypoints: tuple[np.ndarray, ...],
+        origin: str,
+        at_start: bool = False,
+        announce: bool = True,
+    ) -> str | None:
+        """The one goal acceptance (Zenoh, the config, each leg of the autopilot's mission):
+        None when accepted, else the reason (refused, counted and announced if ``announce``)."""
         obstacles = self.fusion.snapshot(self.clock.wall()).obstacles
         # Home: HOME_POSITION once the autopilot has said it, else the local origin (where the
         # EKF started, normally where the vehicle was switched on; README "Goal limits").
@@ -558,13 +649,17 @@ class Daemon:
             limits=self.settings.goal_limits,
             home=None if home is None else np.asarray(home, dtype=np.float64),
             flat_altitude_m=self.settings.takeoff_altitude_m,
+            at_start=at_start,
         )
         if error is not None:
-            self._refuse_goal(f"goal from {origin}: {error}")
-            return
+            if announce:
+                self._refuse_goal(f"goal from {origin}: {error}")
+            return error
         self.state = new_state
+        self._goal_origin = origin
         self.bring_up.new_goal()
         log.info("new goal from %s: %s", origin, ", ".join(_fmt(w) for w in waypoints))
+        return None
 
     def _refuse_goal(self, message: str) -> None:
         self.counters.rejected_goals += 1
@@ -578,12 +673,18 @@ class Daemon:
     def _announce(self, previous: str, decision: Decision) -> None:
         """A state change goes to the log, the ground station and systemd's STATUS=."""
         text = decision.state + (f": {decision.reason}" if decision.reason else "")
-        level = logging.WARNING if decision.state in ("holding", "failsafe") else logging.INFO
+        level = (
+            logging.WARNING if decision.state in ("holding", "failsafe", "paused") else logging.INFO
+        )
         log.log(level, "state %s -> %s", previous, text)
         self.notifier.status(text)
         if self._mav is not None and decision.state != "failsafe":
             severity = SEVERITY_WARNING if level == logging.WARNING else SEVERITY_INFO
-            self._mav.statustext(severity, f"APF {text}")
+            line = f"APF {text}"
+            if len(line.encode()) > STATUSTEXT_BYTES and decision.reason:
+                # the reason whole rather than cut ("APF: pilot took over: mode AUTO.LOITER")
+                line = f"APF: {decision.reason}"
+            self._mav.statustext(severity, line)
 
     def _publish(
         self,
@@ -626,7 +727,7 @@ class Daemon:
             last_error = snapshot.last_error
             error_at = self._fusion_error_at_w
         age = None if last_error is None or error_at is None else max(0.0, now_w - error_at)
-        return status_message(
+        message = status_message(
             last_error_age_s=age,
             vehicle_id=self.config.vehicle.id,
             vs=vs,
@@ -638,6 +739,15 @@ class Daemon:
             uptime_s=self.clock.monotonic() - self._started_m,
             now_w=now_w,
         )
+        mission = self.mission.status()
+        if mission is None and service.has_mission(self.state) and self.state.waypoints:
+            # the config's or Zenoh's waypoints: the item flown to (0-based) of how many
+            source = "zenoh" if self._goal_origin == "zenoh" else "config"
+            count = len(self.state.waypoints)
+            mission = {"source": source, "item": min(self.state.index, count - 1), "count": count}
+        if mission is not None:
+            message["mission"] = mission
+        return message
 
     def _kick_watchdog(self, now_m: float) -> None:
         """WATCHDOG=1 from the control loop only, so a stuck loop is restarted by systemd."""

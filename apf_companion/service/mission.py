@@ -23,17 +23,20 @@ def set_waypoints(
     waypoints: tuple[FloatArray, ...],
     obstacles: ObstacleSet,
     keep_out_m: float,
+    at_start: bool = False,
     limits: GoalLimits = DEFAULT_GOAL_LIMITS,
     home: FloatArray | None = None,
     flat_altitude_m: float | None = None,
 ) -> tuple[ServiceState, str | None]:
     """Accept a new goal or waypoint list (replacing the old one), or refuse it with a reason.
 
-    Every goal and waypoint, from the config or from Zenoh, passes here. A waypoint lower than
-    ``limits.min_altitude_m`` above ``home`` or farther than ``limits.max_distance_m`` from it
-    (local NED; None: the local origin; a 2-D one judged at ``flat_altitude_m``, the altitude
-    it is flown at), or inside an obstacle (closer than ``keep_out_m`` to a surface), refuses
-    the whole command: the vehicle keeps what it was doing (holds, if it had no goal).
+    Every goal and waypoint, from the config, from Zenoh or a leg of the autopilot's mission,
+    passes here. A waypoint lower than ``limits.min_altitude_m`` above ``home`` or farther than
+    ``limits.max_distance_m`` from it (local NED; None: the local origin; a 2-D one judged at
+    ``flat_altitude_m``, the altitude it is flown at), or inside an obstacle (closer than
+    ``keep_out_m`` to a surface), refuses the whole command: the vehicle keeps what it was doing
+    (holds, if it had no goal). ``at_start``: the mission loaded at start-up, flown only if the
+    first look finds the vehicle on the ground (service/authority.py).
     """
     if not waypoints:
         return state, "no waypoints given"
@@ -57,6 +60,8 @@ def set_waypoints(
         cancelled=False,
         active_goal=None,
         bring_up_failed=None,  # a new goal is a new try
+        ended=None,
+        await_first_look=at_start,
     )
     return _new_leg(new), None
 
@@ -64,6 +69,22 @@ def set_waypoints(
 def cancel(state: ServiceState) -> ServiceState:
     """Cancel the mission: hold where the vehicle can stop."""
     return replace(state, cancelled=True, hold_point=None)
+
+
+def end_mission(state: ServiceState, why: str) -> ServiceState:
+    """The mission is over (landed or disarmed after flying, or a start in the air): no
+    waypoints, no take-off, ``why`` as the idle reason; nothing arms for it again."""
+    return _new_leg(
+        replace(
+            state,
+            waypoints=(),
+            index=0,
+            active_goal=None,
+            takeoff_point=None,
+            hold_point=None,
+            ended=why,
+        )
+    )
 
 
 def request_takeoff(state: ServiceState, position: FloatArray, altitude_m: float) -> ServiceState:

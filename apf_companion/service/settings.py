@@ -75,6 +75,10 @@ class ServiceSettings:
     goal_limits: GoalLimits = (
         DEFAULT_GOAL_LIMITS  # mission.min_altitude_m / max_distance_m, from home
     )
+    # While paused (the pilot has the vehicle), stream the vehicle's own position: PX4 takes
+    # OFFBOARD only while setpoints stream (offboardCheck.cpp), so the hand-back needs them; the
+    # daemon sets it for PX4. ArduPilot is sent nothing.
+    stream_while_paused: bool = False
 
     @property
     def keep_out_m(self) -> float:

@@ -40,6 +40,11 @@ COMMAND_ACKs. Sources of each rule:
   whenever the copter is not landed, so it counts from arming, or from touching down.
 - ArduCopter EXTENDED_SYS_STATE (GCS_MAVLINK_Copter::landed_state): ON_GROUND while landed,
   TAKEOFF while ModeGuided::is_taking_off (the climb not complete), else IN_AIR.
+- ArduCopter's LOITER, POSHOLD and ALT_HOLD take their climb rate from the throttle stick; the
+  stub has no RC, so (as a SITL without RC) the stick is at its minimum and they descend at the
+  pilot's descent rate and land where they are (protocol._AP_PILOT_CLIMB_MODES); BRAKE holds.
+- PX4's Hold (AUTO.LOITER) holds a moving multicopter at its braking stop point
+  (Navigator::preproject_stop_point; protocol.MPC_ACC_HOR_M_S2), not where the mode changed.
 - Both: no arming before the position estimate is ready (ArduPilot "PreArm: EKF not ready",
   PX4 "Preflight Fail: No valid position"), unless forced (param2 = 21196); disarming in the air
   only when forced; PX4 auto-disarms 10 s after arming if still on the ground
@@ -60,6 +65,7 @@ from sitl.autopilot.protocol import (
     _AP_GUIDED_FLAG,
     _AP_NEEDS_POSITION,
     _AP_NOT_ARMABLE,
+    _AP_PILOT_CLIMB_MODES,
     _PX4_MANUAL_MODES,
     _PX4_NEEDS_POSITION,
     ARDUCOPTER_MODES,
@@ -94,6 +100,9 @@ from sitl.autopilot.protocol import (
     MAV_TYPE_QUADROTOR,
     MIS_TAKEOFF_ALT_M,
     MOT_SPOOL_TIME_S,
+    MPC_ACC_HOR_M_S2,
+    MPC_JERK_AUTO_M_S3,
+    PILOT_SPEED_DN_M_S,
     PX4_MODES,
     TAKEOFF_REACHED_M,
     TYPE_MASK_POSITION_IGNORE,
@@ -113,6 +122,19 @@ def _rotate_yaw(vec: Vec3, yaw_rad: float) -> Vec3:
     """A body-axes (heading-rotated) horizontal vector in local NED."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return (c * vec[0] - s * vec[1], s * vec[0] + c * vec[1], vec[2])
+
+
+def _px4_stop_point(state: VehicleState) -> Vec3:
+    """Where PX4's Hold holds a moving multicopter: its braking distance ahead along the course
+    over ground, at the altitude it is at (protocol.MPC_ACC_HOR_M_S2's comment)."""
+    x, y, z = state.position
+    vx, vy = state.velocity[0], state.velocity[1]
+    speed = math.hypot(vx, vy)
+    if speed < 1e-6:
+        return state.position
+    accel_delay_max = 0.6 * MPC_JERK_AUTO_M_S3  # as Navigator::preproject_stop_point passes it
+    distance = speed * (speed / (2.0 * MPC_ACC_HOR_M_S2) + accel_delay_max / MPC_JERK_AUTO_M_S3)
+    return (x + vx / speed * distance, y + vy / speed * distance, z)
 
 
 def _finite(vec: Vec3) -> bool:
@@ -207,9 +229,17 @@ class Autopilot:
     def _event(self, now: float, kind: str, **details: Any) -> None:
         self.events.append(Event(now, kind, details))
 
-    def _set_mode(self, now: float, name: str, state: VehicleState, reason: str) -> None:
+    def _set_mode(
+        self,
+        now: float,
+        name: str,
+        state: VehicleState,
+        reason: str,
+        by: dict[str, Any] | None = None,
+    ) -> None:
         if name != self.mode:
-            self._event(now, "mode", previous=self.mode, mode=name, reason=reason)
+            # ``by``: who asked (link, system, component), for a command from a link
+            self._event(now, "mode", previous=self.mode, mode=name, reason=reason, **(by or {}))
         self.mode = name
         self._takeoff_alt_z = None
         self._landing = name in ("LAND", "AUTO.LAND")
@@ -218,9 +248,19 @@ class Autopilot:
         self._target_yaw = None
         self._target_yaw_rate = None
         self._hold_position = None if state.on_ground else state.position
+        if self.flavor == "px4" and name == "AUTO.LOITER" and not state.on_ground:
+            self._hold_position = _px4_stop_point(state)
 
-    def request_mode(self, now: float, name: str | None, state: VehicleState) -> int:
-        """A mode change by name (None: a mode number the flavour does not have) -> MAV_RESULT."""
+    def request_mode(
+        self, now: float, name: str | None, state: VehicleState, by: dict[str, Any] | None = None
+    ) -> int:
+        """A mode change by name (None: a mode number the flavour does not have) -> MAV_RESULT.
+
+        Obeyed from any sender on any link, as both autopilots do: ArduPilot's
+        GCS_MAVLINK::handle_command_do_set_mode / handle_set_mode (libraries/GCS_MAVLink/
+        GCS_Common.cpp) check no sender, and PX4's commander takes VEHICLE_CMD_DO_SET_MODE from
+        every MAVLink instance (src/modules/commander/Commander.cpp handle_command). ``by`` names
+        the sender in the log's ``mode`` event."""
         if name is None:
             return MAV_RESULT_FAILED if self.flavor == "ardupilot" else MAV_RESULT_DENIED
         needs_position = _AP_NEEDS_POSITION if self.flavor == "ardupilot" else _PX4_NEEDS_POSITION
@@ -230,22 +270,34 @@ class Autopilot:
             return MAV_RESULT_TEMPORARILY_REJECTED
         if name == self.mode:
             return MAV_RESULT_ACCEPTED
-        self._set_mode(now, name, state, "command")
+        self._set_mode(now, name, state, "command", by)
         if name == "AUTO.TAKEOFF":
             self._takeoff_alt_z = -MIS_TAKEOFF_ALT_M
         return MAV_RESULT_ACCEPTED
 
     def request_mode_number(
-        self, now: float, base_mode: int, custom_mode: int, state: VehicleState
+        self,
+        now: float,
+        base_mode: int,
+        custom_mode: int,
+        state: VehicleState,
+        by: dict[str, Any] | None = None,
     ) -> int:
         """SET_MODE / MAV_CMD_DO_SET_MODE with base_mode and custom_mode -> MAV_RESULT."""
         if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return MAV_RESULT_UNSUPPORTED
         if self.flavor == "ardupilot":
-            return self.request_mode(now, ARDUCOPTER_MODES.get(custom_mode), state)
-        return self.request_mode(now, px4_mode_name(custom_mode), state)
+            return self.request_mode(now, ARDUCOPTER_MODES.get(custom_mode), state, by)
+        return self.request_mode(now, px4_mode_name(custom_mode), state, by)
 
-    def arm(self, now: float, arm: bool, force: bool, state: VehicleState) -> int:
+    def arm(
+        self,
+        now: float,
+        arm: bool,
+        force: bool,
+        state: VehicleState,
+        by: dict[str, Any] | None = None,
+    ) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM -> MAV_RESULT."""
         if arm:
             if self.armed:
@@ -260,7 +312,7 @@ class Autopilot:
             self.armed = True
             self._armed_at = now
             self._landed_since = now
-            self._event(now, "armed", forced=force)
+            self._event(now, "armed", forced=force, **(by or {}))
             return MAV_RESULT_ACCEPTED
         if not self.armed:
             return MAV_RESULT_ACCEPTED
@@ -304,10 +356,10 @@ class Autopilot:
         self._event(now, "takeoff", altitude_m=altitude_m)
         return MAV_RESULT_ACCEPTED
 
-    def land(self, now: float, state: VehicleState) -> int:
+    def land(self, now: float, state: VehicleState, by: dict[str, Any] | None = None) -> int:
         """MAV_CMD_NAV_LAND -> MAV_RESULT (both switch to their land mode)."""
         name = "LAND" if self.flavor == "ardupilot" else "AUTO.LAND"
-        return self.request_mode(now, name, state)
+        return self.request_mode(now, name, state, by)
 
     # -- setpoints ---------------------------------------------------------------------------
 
@@ -514,4 +566,14 @@ class Autopilot:
                     yaw_rad=self._target_yaw,
                     yaw_rate_rad_s=self._target_yaw_rate,
                 )
+        if self.flavor == "ardupilot" and self.mode in _AP_PILOT_CLIMB_MODES:
+            # No RC: the throttle stick at its minimum, the pilot's full descent rate, down to
+            # the ground where it stands (protocol._AP_PILOT_CLIMB_MODES).
+            if state.on_ground:
+                return Command()
+            x, y, _ = self._hold_position or state.position
+            self._hold_position = (x, y, state.position[2])
+            return Command(
+                position=(x, y, state.position[2]), velocity=(0.0, 0.0, PILOT_SPEED_DN_M_S)
+            )
         return self._hold(state)

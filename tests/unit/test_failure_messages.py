@@ -59,4 +59,8 @@ def test_a_goals_unknown_key_is_named_once(key: str) -> None:
     with pytest.raises(ReportError) as caught:
         decode_goal(f'{{"{key}": [1, 2, -3]}}'.encode())
     message = f"goal: {caught.value}"  # as the daemon says it
-    assert message == f"goal: payload: unknown key '{key}' (position, waypoints or cancel)"
+    assert (
+        message
+        == f"goal: payload: unknown key '{key}' "
+        + "(position, waypoints, cancel, global, waypoints_global, mission)"
+    )

@@ -88,7 +88,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
     # (and proximity, pure geometry: its simulated proximity sensor scans like the message)
     "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario", "proximity"}),
-    "demo": frozenset({"errors", "config", "scenario", "plots", "daemon", "sitl"}),
+    "demo": frozenset({"errors", "geo", "config", "scenario", "plots", "daemon", "sitl"}),
     "cli": frozenset(
         {"package", "errors", "logs", "config", "scenario", "simulate", "plots", "daemon", "demo"}
     ),
@@ -138,11 +138,13 @@ GEOMETRY_ORDER = (
 PLANNER_ORDER = ("params", "field", "state", "safe", "stall", "escape", "step")
 
 SERVICE_ORDER = (
+    "plan",
     "settings",
     "records",
     "speed",
     "hold",
     "mission",
+    "authority",
     "backoff",
     "navigate",
     "decide",
@@ -150,7 +152,7 @@ SERVICE_ORDER = (
 
 CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "load")
 
-MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "outbound", "state", "link")
+MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "mission", "outbound", "state", "link")
 
 # Packages with an internal order: package -> the order of its modules, bottom to top.
 INNER_ORDERS = {
@@ -160,8 +162,16 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
-    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core", "check_link"),
-    "sitl.autopilot": ("protocol", "rules"),
+    "apf_companion.daemon": (
+        "inputs",
+        "status",
+        "bringup",
+        "mission",
+        "proximity",
+        "core",
+        "check_link",
+    ),
+    "sitl.autopilot": ("protocol", "mission", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }
 

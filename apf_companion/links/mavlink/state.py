@@ -63,6 +63,8 @@ class VehicleState:
     attitude_time: float | None = None
     global_origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
     home_ned: Vec3 | None = None  # HOME_POSITION x, y, z: home in the local NED frame, m
+    # HOME_POSITION (lat deg, lon deg, alt m AMSL): relative mission altitudes count from it
+    home: tuple[float, float, float] | None = None
     landed: bool | None = None  # EXTENDED_SYS_STATE; None when the vehicle does not say
     landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) as sent
     last_statustext: str | None = None  # the vehicle's last STATUSTEXT
@@ -136,6 +138,7 @@ class VehicleTracker:
         self.attitude_time: float | None = None
         self.global_origin: tuple[float, float, float] | None = None
         self.home_ned: Vec3 | None = None
+        self.home: tuple[float, float, float] | None = None
         self.landed: bool | None = None
         self.landed_state: int | None = None
         self._last_boot_ms: int | None = None
@@ -163,6 +166,7 @@ class VehicleTracker:
                 attitude_time=self.attitude_time,
                 global_origin=self.global_origin,
                 home_ned=self.home_ned,
+                home=self.home,
                 landed=self.landed,
                 landed_state=self.landed_state,
                 last_statustext=self.last_statustext,
@@ -279,6 +283,7 @@ class VehicleTracker:
         home = (float(msg.x), float(msg.y), float(msg.z))
         if all(math.isfinite(v) for v in home):
             self.home_ned = home
+        self.home = _geodetic(msg)
         if not self._origin_from_ekf:
             self.global_origin = _geodetic(msg)
 
