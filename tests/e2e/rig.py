@@ -297,6 +297,21 @@ class Rig:
             self.status.event.clear()
             self.status.event.wait(min(remaining, 0.5))
 
+    def next_status(self, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
+        """The first status published after this call (not the last one already received)."""
+        with self.status.lock:
+            seen = len(self.status.messages)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self.status.lock:
+                if len(self.status.messages) > seen:
+                    return self.status.messages[seen]
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AssertionError(f"no status within {timeout_s} s")
+            self.status.event.clear()
+            self.status.event.wait(min(remaining, 0.5))
+
     def wait_state(self, state: str, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
         return self.wait_status(lambda s: s["state"] == state, f"state {state}", timeout_s)
 

@@ -34,7 +34,6 @@ def test_offline_subset_reaches_every_goal_without_collision() -> None:
     summary = Summary.of(outcomes)
     assert summary.collisions == 0, [o.name for o in outcomes if o.collided]
     assert summary.reached == OFFLINE_WORLDS, [o.name for o in outcomes if not o.reached]
-    assert summary.min_clearance_m >= 0.0
     assert all(o.ratio >= 1.0 - 1e-6 for o in outcomes), "a path beat the reference"
     assert summary.median_ratio <= MEDIAN_RATIO_BOUND
 

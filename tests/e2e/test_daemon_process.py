@@ -24,10 +24,11 @@ import numpy as np
 import pytest
 
 from sitl.runner import Truth
-from tests.e2e.rig import MASK_IGNORE_VELOCITY, REPO, NotifySocket, rig
+from tests.e2e.rig import MASK_IGNORE_VELOCITY, REPO, NotifySocket, is_motion, rig
 
 WORLDS = Path(__file__).parent / "worlds"
 GOAL = [4.0, 0.0]
+POST_X_M = 1.5  # the yard's post, on the way (tests/e2e/worlds/yard.yaml)
 KILLED_AT_X_M = 2.5  # killed this far north: farther from the start than a setpoint leads
 LINK_TIMEOUT_S = 1.5  # vehicle.link_timeout_s of the rig's config
 POSITION_TIMEOUT_S = 0.5  # control.position_timeout_s of the rig's config
@@ -82,6 +83,7 @@ class Outage:
     resumed_log: list[dict[str, Any]]  # the restarted stub's log
     feed_hold: dict[str, Any]  # the status that reported the hold for the lost feed
     feed_hold_later: dict[str, Any]  # a status a second later
+    held_log: list[dict[str, Any]]  # the log of the stub restarted without its sensor, then
     exit_code: int
     output: list[str]
 
@@ -120,6 +122,7 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
         time.sleep(1.0)
         feed_hold_later = r.status.latest()
         assert feed_hold_later is not None
+        held_log = r.sitl_log()
         assert r.process is not None
         r.process.send_signal(signal.SIGTERM)
         exit_code = r.wait_process()
@@ -131,6 +134,7 @@ def outage(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outage]:
             resumed_log=resumed_log,
             feed_hold=feed_hold,
             feed_hold_later=feed_hold_later,
+            held_log=held_log,
             exit_code=exit_code,
             output=list(r.process_output),
         )
@@ -184,7 +188,10 @@ def test_restarted_stub_resumes_from_a_fresh_position(outage: Outage) -> None:
     assert np.hypot(*setpoints[0]["target"][:2]) < MAX_LEAD_M + 0.2
     truth = outage.after_resume
     assert np.hypot(truth.position[0] - GOAL[0], truth.position[1] - GOAL[1]) < 0.6
-    assert truth.collisions == 0
+    # it passed the post on the way, and the stub's world saw no collision on any tick
+    xs = [t["position"][0] for t in ticks]
+    assert min(xs) < POST_X_M - 1.0 and max(xs) > POST_X_M + 2.0, (min(xs), max(xs))
+    assert not any(t["collision"] for t in ticks) and truth.collisions == 0
     assert any(e.get("event") == "takeoff" for e in outage.resumed_log)
 
 
@@ -197,6 +204,12 @@ def test_lost_required_feed_holds_with_the_reason(outage: Outage) -> None:
     assert "sitl" not in outage.feed_hold_later["sources"] or (
         outage.feed_hold_later["sources"]["sitl"]["count"] == 0
     )
+    # The vehicle's side: the stub restarted without its sensor got no motion setpoint at all
+    # and stayed where it started (horizontally), although its goal is 4 m away.
+    ticks = [t for t in outage.held_log if "position" in t and "event" not in t]
+    setpoints = [e for e in outage.held_log if e.get("event") == "setpoint"]
+    assert ticks and not [e for e in setpoints if is_motion(e)], setpoints
+    assert max(np.hypot(t["position"][0], t["position"][1]) for t in ticks) < 0.3
 
 
 def test_sigterm_after_the_faults_exits_0(outage: Outage) -> None:

@@ -58,9 +58,22 @@ def assert_no_motion_from_missing_data(
 
 
 def collisions(r: Rig) -> list[dict[str, Any]]:
-    log = r.sitl_log()
+    return collisions_in(r.sitl_log())
+
+
+def collisions_in(log: list[dict[str, Any]]) -> list[dict[str, Any]]:
     assert any("collision" in line for line in log), "the stub logged no ticks"
     return [line for line in log if line.get("collision") or line.get("event") == "collision"]
+
+
+POST = (4.0, 0.2)  # tests/e2e/worlds/post.yaml's post
+
+
+def assert_passed_the_post(log: list[dict[str, Any]], post: tuple[float, float] = POST) -> None:
+    """By the stub's log: the vehicle went from short of the post to beyond it (north), so the
+    flight's collision check had an obstacle to miss."""
+    xs = [t["position"][0] for t in stub_ticks(log)]
+    assert min(xs) < post[0] - 1.0 and max(xs) > post[0] + 1.0, (min(xs), max(xs))
 
 
 def tick_at(ticks: list[dict[str, Any]], t: float) -> dict[str, Any]:
@@ -170,7 +183,8 @@ def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> N
     Judged by the stub's log of what it was sent."""
     goal = [8.0, 0.0]
     config = {"mission": {"goal": goal}, "vehicle": {"link_timeout_s": 3.0}}
-    with rig(tmp_path) as r:
+    # The post on the way (known to the daemon from the stub's sensor): the flight must pass it.
+    with rig(tmp_path, WORLDS / "post.yaml") as r:
         r.start_daemon_thread(config)
         wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
         r.sitl.set_link_faults(1.0, 0.0, inbound_loss=0.0)
@@ -179,6 +193,7 @@ def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> N
         r.sitl.set_link_faults(0.0, 0.0)
         r.wait_state("reached")
         truth = r.sitl.truth()
+        hit = collisions(r)
         log = r.sitl_log()
     setpoints = [e for e in log if e.get("event") == "setpoint"]
     # The daemon's position goes stale POSITION_TIMEOUT_S after the last telemetry; a tick and
@@ -190,7 +205,9 @@ def test_telemetry_blackout_stops_the_stream_at_the_vehicle(tmp_path: Path) -> N
     travelled = [np.linalg.norm(np.subtract(t["position"], dark.position)) for t in in_blackout]
     assert in_blackout and max(travelled) <= MAX_LEAD_M + 0.5
     assert_setpoints_lead_the_vehicle(log, since_t=back.t + 0.2)
-    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6 and truth.collisions == 0
+    assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
+    assert_passed_the_post(log)
+    assert hit == [] and truth.collisions == 0
 
 
 def garbage_datagrams(rng: np.random.Generator) -> tuple[list[bytes], int, int]:
@@ -301,7 +318,7 @@ def test_coordinates_out_of_range_are_refused_and_the_loop_goes_on(tmp_path: Pat
         since = r.sitl.truth()
         wait_truth(r, lambda t: t.t > since.t + 1.0, "a second of the stub's clock")
         until = r.sitl.truth()
-        held = r.wait_status(lambda s: True, "a status")
+        held = r.next_status()
         log = r.sitl_log()
     assert "map: obstacles[1].points[1][0]" in rejected["last_error"]
     assert "max_coordinate_m" in rejected["last_error"]
@@ -525,7 +542,7 @@ def test_jumps_in_position_and_clocks_and_a_goal_inside_an_obstacle(tmp_path: Pa
         refused = r.wait_status(lambda s: s["rejected_goals"] > 0, "the refusal")
         refused_m = time.monotonic()
         time.sleep(1.0)
-        held = r.wait_status(lambda s: True, "a status")
+        held = r.next_status()
         near = wait_truth(r, lambda t: np.linalg.norm(np.subtract(t.position, goal)) < 0.3, "hold")
         hit = collisions(r)
         log = r.sitl_log()
@@ -583,7 +600,13 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
         "mission": {"goal": [5.0, 0.0]},
         "feeds": {"sources": {"guard": {"policy": "required"}}},
     }
-    with rig(tmp_path) as r:
+    # A post on the way, beyond where the hold stops the vehicle: the flight after the stub's
+    # restart must pass it (known to the daemon from the stub's sensor).
+    post = (3.5, 0.2)
+    world = world_file(
+        tmp_path, "post", [Primitive("sphere", np.array([post]), radius=0.4)], goal=(5.0, 0.0)
+    )
+    with rig(tmp_path, world) as r:
         feed = Feed(r.router_endpoint, "guard")
         try:
             r.start_daemon_thread(config, on_tick=ticks.record)
@@ -614,7 +637,9 @@ def test_deaths_of_a_required_feed_and_of_the_stub(tmp_path: Path) -> None:
     ]
     assert late == [], late
     assert_setpoints_lead_the_vehicle(log)
-    assert truth.collisions == 0 and truth.armed and not truth.on_ground
+    assert_passed_the_post(log, post)
+    assert collisions_in(log) == [] and truth.collisions == 0
+    assert truth.armed and not truth.on_ground
     assert "guard" in lost["reason"] and held_after_s < 3.0
     assert float(np.linalg.norm(stopped.velocity)) < 0.1, stopped
     assert np.linalg.norm(np.subtract(stopped.position[:2], [5.0, 0.0])) > 1.0, stopped
@@ -638,7 +663,8 @@ def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> 
     with no new arming or take-off, to the goal. Judged by the stub; the ticks second it."""
     ticks = TickLog()
     goal = [8.0, 0.0]
-    with rig(tmp_path) as r:
+    # The post on the way (known to the daemon from the stub's sensor): the flight must pass it.
+    with rig(tmp_path, WORLDS / "post.yaml") as r:
         r.start_daemon_thread({"mission": {"goal": goal}}, on_tick=ticks.record)
         wait_truth(r, lambda t: t.position[0] > 2.0 and t.mode == "GUIDED", "under way", 60.0)
         r.sitl.set_link_faults(1.0, 0.0)
@@ -670,7 +696,9 @@ def test_airborne_link_blackout_longer_than_the_link_timeout(tmp_path: Path) -> 
     assert_setpoints_lead_the_vehicle(log, since_t=back.t)
     assert any(e["event"] == "setpoint" and e["outcome"] == "followed" for e in after)
     assert np.linalg.norm(np.subtract(truth.position[:2], goal)) < 0.6
-    assert truth.collisions == 0 and truth.armed and truth.mode == "GUIDED"
+    assert_passed_the_post(log)
+    assert collisions_in(log) == [] and truth.collisions == 0
+    assert truth.armed and truth.mode == "GUIDED"
     recorded = ticks.all()
     assert_no_motion_from_missing_data(recorded)
     failsafe_ticks = [t for t in recorded if t.state == "failsafe"]

@@ -6,6 +6,7 @@ deterministic closed-loop test is tests/unit/test_px4_closed_loop.py.)"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +29,14 @@ def _closest(tmp_path: Path) -> float:
     with rig(tmp_path, WALL, flavor="px4", sitl_extra={"max_speed_m_s": 12.0}) as r:
         r.start_daemon_thread(CONFIG)
         r.wait_state("reached", timeout_s=90.0)
+        truth = r.sitl.truth()
         log = r.sitl_log()
-    ticks = [line for line in log if "position" in line]
+    ticks = [line for line in log if "position" in line and "event" not in line]
     assert not any(line["collision"] for line in ticks)
+    # "reached" by the vehicle, not by the daemon's word: the stub is at the goal, beyond the
+    # wall, so the whole way round it was flown (and judged) before the clearance is taken.
+    goal = CONFIG["mission"]["goal"]
+    assert math.hypot(truth.position[0] - goal[0], truth.position[1] - goal[1]) < 0.6, truth
     return min(world.clearance(tuple(line["position"])) for line in ticks)
 
 

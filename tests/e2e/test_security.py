@@ -101,7 +101,7 @@ def test_signed_link_flies_and_ignores_forged_packets(tmp_path: Path) -> None:
             time.sleep(0.04)
         time.sleep(1.0)  # long enough for a forged LAND or position target to show
         truth = r.sitl.truth()
-        after = r.wait_status(lambda s: True, "a status")
+        after = r.next_status()
         during = r.status.all()[start:]
         window = [t for t in r.sitl_log() if "position" in t and t["t"] >= truth_before.t]
     # The forged target is 10 m east and the forged commands land or disarm: none of that shows.

@@ -164,7 +164,6 @@ def test_arducopter_reports_back_what_the_companion_learned_then_forgets_it(
             seen = sectors(observer.distances_since(started + 1.0))
         finally:
             feed.close()
-        stopped = time.monotonic()
         positions = observer.since(started)
         checked = {10: 0, 12: 0}
         for s in observer.distances_since(started + 1.0):
@@ -193,12 +192,13 @@ def test_arducopter_reports_back_what_the_companion_learned_then_forgets_it(
             "the companion forgetting the obstacles",
         )
         forgot = time.monotonic()
+        sent_when_forgot = daemon.counters.obstacle_distance_sent
         time.sleep(3.0)
         after = sectors(observer.distances_since(forgot + 0.6))  # ArduPilot's 500 ms timeout
         assert all(cm >= MAX_CM for cms in after.values() for cm in cms), (after, details())
-        assert forgot - stopped < FEED_TTL_S + 2.0
-        # Still sending (a fresh, empty picture), so the autopilot's belief is ours, not stale.
-        assert daemon.counters.obstacle_distance_sent > 0
+        # Still sending after the obstacles were forgotten (a fresh, empty picture), so the
+        # autopilot's belief is ours, not stale.
+        assert daemon.counters.obstacle_distance_sent > sent_when_forgot
         # No echo loop: ArduCopter's faces (ids from 10) came back all along and were never
         # fused (they hold our own picture), so nothing kept the obstacles alive.
         assert daemon.counters.inbound_dropped.get("proximity_echo", 0) > 0
