@@ -14,22 +14,20 @@ import json
 import math
 from pathlib import Path
 
-import pytest
+# A dev dependency (pyproject's dev extra): missing, the import fails the run, never skips it.
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from sitl.runner import Sitl, SitlOptions
 from tests.helpers import free_udp_port
-
-mavsdk = pytest.importorskip("mavsdk.asyncio", reason="mavsdk (the dev extra) is not installed")
 
 TARGET_NED = (4.0, -3.0, -3.0)  # north, east, down (m)
 TIMEOUT_S = 60.0
 
 
 async def _fly(port: int) -> None:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-    from mavsdk.asyncio.plugins.action import ActionAsync
-    from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
     async with Mavsdk(config) as sdk:

@@ -12,11 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+# A dev dependency (pyproject's dev extra): missing, the import fails the run, never skips it.
+from rosbags.typesys import Stores, get_typestore
+
 from apf_companion.codec import ros2
 from apf_companion.errors import ReportError
 
-rosbags_typesys = pytest.importorskip("rosbags.typesys")
-STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
 
 
