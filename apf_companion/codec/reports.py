@@ -6,7 +6,9 @@ Two encodings are understood:
   publisher sends when it sets no encoding, e.g. ``z_put``) and ``text/plain`` / ``text/json`` are
   read as JSON too.
 - ``application/octet-stream``: a binary point cloud, little-endian float32 ``x, y, z`` triples,
-  with the JSON metadata ``{"frame", "stamp", "ttl"}`` (all optional) in the Zenoh attachment.
+  with the JSON metadata ``{"frame", "stamp", "ttl", "crc32"}`` (all optional) in the Zenoh
+  attachment; ``crc32``, the CRC-32 of the payload bytes (zlib's), is checked when present, so a
+  payload damaged or spliced on the way (it keeps a valid length) is rejected whole.
 
 Every malformed input is rejected whole with a `ReportError` whose path names the field.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -40,7 +43,7 @@ JSON_ENCODINGS = frozenset(
 BINARY_ENCODINGS = frozenset({"application/octet-stream"})
 
 _REPORT_KEYS = frozenset({"frame", "stamp", "ttl", "obstacles"})
-_META_KEYS = frozenset({"frame", "stamp", "ttl"})
+_META_KEYS = frozenset({"frame", "stamp", "ttl", "crc32"})
 _POINT_BYTES = 12  # three little-endian float32
 _CLOUD_DTYPE = np.dtype("<f4")
 
@@ -104,7 +107,8 @@ def encode_cloud(
     stamp: float | None = None,
     ttl: float | None = None,
 ) -> tuple[bytes, bytes]:
-    """A binary cloud: (payload of little-endian float32 xyz, attachment of JSON metadata)."""
+    """A binary cloud: (payload of little-endian float32 xyz, attachment of JSON metadata with
+    the payload's CRC-32)."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"a binary cloud is (N, 3), got shape {pts.shape}")
@@ -114,6 +118,7 @@ def encode_cloud(
     if ttl is not None:
         meta["ttl"] = ttl
     payload = np.ascontiguousarray(pts, dtype=_CLOUD_DTYPE).tobytes()
+    meta["crc32"] = zlib.crc32(payload)
     return payload, json.dumps(meta, allow_nan=False).encode("utf-8")
 
 
@@ -301,6 +306,19 @@ def _fast_cloud(item: Any, limits: ReportLimits) -> Primitive | None:
     return Primitive("cloud", pts, 0.0)
 
 
+def _check_crc32(given: Any, payload: bytes) -> None:
+    """``attachment.crc32`` must be the payload's CRC-32 (zlib's, an unsigned 32-bit integer)."""
+    if type(given) is not int or not 0 <= given <= 0xFFFFFFFF:
+        raise ReportError("attachment.crc32", f"must be an integer in [0, 2**32), got {given!r}")
+    actual = zlib.crc32(payload)
+    if actual != given:
+        raise ReportError(
+            "attachment.crc32",
+            f"{given} does not match the payload's CRC-32 {actual} ({len(payload)} bytes): "
+            "damaged or spliced on the way",
+        )
+
+
 def _decode_cloud(
     payload: bytes, attachment: bytes | None, now: float, limits: ReportLimits
 ) -> ObstacleReport:
@@ -311,8 +329,10 @@ def _decode_cloud(
             raise ReportError("attachment", f"expected a JSON object, got {type(meta).__name__}")
         for key in meta:
             if key not in _META_KEYS:
-                raise ReportError(f"attachment.{key}", "unknown key (frame, stamp, ttl)")
+                raise ReportError(f"attachment.{key}", "unknown key (frame, stamp, ttl, crc32)")
     frame, stamp, ttl = _header(meta, "attachment", now, limits)
+    if "crc32" in meta:
+        _check_crc32(meta["crc32"], payload)
     if len(payload) % _POINT_BYTES:
         raise ReportError(
             "payload", f"binary cloud length {len(payload)} is not a multiple of 12 (float32 xyz)"

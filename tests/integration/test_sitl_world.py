@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -145,6 +146,7 @@ def test_sensor_binary_cloud(tmp_path: Path) -> None:
         assert listener.got.wait(10.0)
         payload, encoding, attachment = listener.samples[-1]
         assert encoding == "application/octet-stream" and attachment is not None
+        assert json.loads(attachment)["crc32"] == zlib.crc32(payload)  # the stub sends it
         report = decode_report(payload, encoding, attachment, time.time(), ReportLimits())
         assert report.count > 10 and report.frame == "local_ned"
     finally:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 from typing import Any
 
 import numpy as np
@@ -291,9 +292,48 @@ class TestBinaryCloud:
         with pytest.raises(ReportError, match="too many points"):
             decode_report(b"\0" * 12 * 11, BIN, None, NOW, ReportLimits(max_points=10))
 
+    def test_encoded_with_the_payloads_crc32(self) -> None:
+        """encode_cloud's attachment holds the payload's CRC-32, as zlib computes it."""
+        payload, attachment = encode_cloud(np.ones((4, 3)), stamp=NOW, ttl=1.0)
+        assert json.loads(attachment)["crc32"] == zlib.crc32(payload)
+
+    @given(
+        st.lists(st.tuples(*[st.floats(-1e3, 1e3, width=32)] * 3), min_size=1, max_size=50),
+        st.data(),
+    )
+    def test_a_payload_that_does_not_match_its_crc32_is_rejected(
+        self, points: list[tuple[float, float, float]], data: st.DataObject
+    ) -> None:
+        """The cloud as sent decodes; the same cloud with any bit flipped, cut short by whole
+        points, or run on into other bytes (a splice keeps a valid length) is rejected whole,
+        naming attachment.crc32."""
+        payload, attachment = encode_cloud(np.array(points), stamp=NOW, ttl=1.0)
+        assert decode_report(payload, BIN, attachment, NOW, LIMITS).count == len(points)
+        bit = data.draw(st.integers(0, 8 * len(payload) - 1))
+        flipped = bytearray(payload)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        cut = data.draw(st.integers(0, len(points) - 1))
+        extra = data.draw(st.binary(min_size=12, max_size=120).filter(lambda b: len(b) % 12 == 0))
+        for damaged in (bytes(flipped), payload[: 12 * cut], payload[:-12] + extra):
+            if zlib.crc32(damaged) == zlib.crc32(payload):
+                continue  # a collision: 2**-32 for bytes not of the kinds CRC-32 always finds
+            with pytest.raises(ReportError, match="does not match") as info:
+                decode_report(damaged, BIN, attachment, NOW, LIMITS)
+            assert info.value.path == "attachment.crc32"
+
+    def test_without_crc32_is_accepted(self) -> None:
+        """crc32 is optional: metadata without it is checked as before."""
+        report = decode_report(b"\0" * 24, BIN, b'{"ttl": 1.0}', NOW, LIMITS)
+        assert report.count == 2 and report.ttl == 1.0
+
     @pytest.mark.parametrize(
         ("attachment", "path"),
         [
+            (b'{"crc32": -1}', "attachment.crc32"),
+            (b'{"crc32": 4294967296}', "attachment.crc32"),
+            (b'{"crc32": 1.5}', "attachment.crc32"),
+            (b'{"crc32": true}', "attachment.crc32"),
+            (b'{"crc32": "0"}', "attachment.crc32"),
             (b'{"frame": "enu"}', "attachment.frame"),
             (b'{"ttl": -1}', "attachment.ttl"),
             (b'{"colour": 1}', "attachment.colour"),

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_companion.codec.reports import ObstacleReport, encode_report
+from apf_companion.codec.reports import ObstacleReport, encode_cloud, encode_report
 from apf_companion.config import FeedsConfig, SourceConfig
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
@@ -105,6 +105,19 @@ class TestReports:
         snap = f.snapshot(T)
         assert snap.rejected_reports == 1 and snap.obstacle_count == 1
         assert snap.last_error is not None and "obstacles[0].type" in snap.last_error
+
+    def test_spliced_binary_cloud_rejected_and_counted(self) -> None:
+        """A binary cloud whose payload does not match its crc32 (the tail of one payload run on
+        into the next: a valid length) is rejected whole and counted; the cloud before it stays
+        in force."""
+        f = Fusion(FeedsConfig(), 1.0)
+        good, attachment = encode_cloud(np.array([[1.0, 0.0, -2.0], [1.1, 0.0, -2.0]]), stamp=T)
+        assert f.ingest("lidar", good, "application/octet-stream", attachment, T)
+        spliced = good[:12] + np.array([[50.0, 50.0, -2.0]], "<f4").tobytes()
+        assert not f.ingest("lidar", spliced, "application/octet-stream", attachment, T)
+        snap = f.snapshot(T)
+        assert snap.rejected_reports == 1 and snap.sources["lidar"].count == 2
+        assert snap.last_error is not None and "attachment.crc32" in snap.last_error
 
     def test_ingest_decodes_and_accepts(self) -> None:
         """ingest() takes raw JSON bytes into the snapshot."""
