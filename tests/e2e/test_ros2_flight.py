@@ -254,14 +254,18 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
             r.wait_state("reached")
             r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
             replans, ticks = daemon.counters.replans, daemon.counters.ticks
-            time.sleep(3.0)
+            # 60 periods of scans at twice the control rate, counted, however long they take
+            deadline = time.monotonic() + 60.0
+            while daemon.counters.ticks - ticks < 60:
+                assert time.monotonic() < deadline, "the loop made no 60 ticks in a minute"
+                time.sleep(0.05)
             rescanned = daemon.counters.replans - replans, daemon.counters.ticks - ticks
             replans = daemon.counters.replans
             nearer.set()
-            deadline = time.monotonic() + 5.0
+            deadline = time.monotonic() + 30.0
             while daemon.counters.replans == replans and time.monotonic() < deadline:
                 time.sleep(0.01)
             answered = daemon.counters.replans - replans
     # ~120 scans in ~60 periods: the noise alone earned a tick in 17 of 77 (a 1 cm rule)
-    assert rescanned[1] > 30 and rescanned[0] <= 2, rescanned
+    assert rescanned[1] >= 60 and rescanned[0] <= 2, rescanned
     assert answered >= 1
