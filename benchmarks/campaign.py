@@ -24,7 +24,6 @@ path-length ratio <= 1.25. Exit status 1 when a target is missed.
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
 import sys
 import tempfile
@@ -244,12 +243,9 @@ class Outcome:
 
 
 def path_clearance_m(world: World, track: FloatArray) -> float:
-    """The smallest body-to-surface distance along a track of positions (every leg checked)."""
-    index = world.obstacles
-    if len(track) < 2:
-        return index.distance(track[0]) - world.robot_radius_m if len(track) else math.inf
-    worst = min(index.segment_clearance(a, b) for a, b in itertools.pairwise(track))
-    return float(worst) - world.robot_radius_m
+    """The smallest body-to-surface distance along a track of positions (every leg checked, by
+    the stub's own geometry: sitl.measure)."""
+    return world.track_clearance(track) - world.robot_radius_m
 
 
 def fly_offline(world: CampaignWorld) -> Outcome:

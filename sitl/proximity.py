@@ -38,8 +38,8 @@ from typing import Any, Literal
 import numpy as np
 
 from apf_companion.geometry import Primitive
-from apf_companion.proximity import obstacle_distance
 from sitl.kinematics import VehicleState
+from sitl.measure import Scanner
 
 ProximityKind = Literal["rangefinder", "ring"]
 PROXIMITY_KINDS: tuple[ProximityKind, ...] = ("rangefinder", "ring")
@@ -118,13 +118,17 @@ class ProximityModel:
     system_id: int = 1
     mav: MavProximity = field(default_factory=MavProximity)
     _ever_valid: set[int] = field(default_factory=set)
+    _scanner: tuple[tuple[Primitive, ...], Scanner] | None = None  # the world's, cut once
 
     def sensed_cm(self, primitives: tuple[Primitive, ...], state: VehicleState) -> tuple[int, ...]:
         """The vehicle's own 72 x 5-degree scan of the world (cm, max + 1 where nothing),
-        in the horizontal plane through it: an ideal scanning sensor at its altitude."""
-        return obstacle_distance(
-            primitives, np.asarray(state.position), state.yaw_rad, 0.0, SENSOR_MIN_M, self.range_m
-        ).distances_cm
+        in the horizontal plane through it: an ideal scanning sensor at its altitude, measured
+        by the stub's own geometry (sitl.measure), not the product's OBSTACLE_DISTANCE code."""
+        if self._scanner is None or self._scanner[0] is not primitives:
+            self._scanner = (primitives, Scanner.of(primitives))
+        return self._scanner[1].scan_cm(
+            np.asarray(state.position), state.yaw_rad, 0.0, SENSOR_MIN_M, self.range_m
+        )
 
     def messages(
         self, mav: Any, t: float, boot_ms: int, primitives: tuple[Primitive, ...], state: Any

@@ -1,11 +1,13 @@
 """The stub's world: a scenario file's obstacles in the local NED frame, and collision checks.
 
-Pure (after loading the file): the runner asks `World.clearance` every simulated tick.
+Pure (after loading the file): the runner asks `World.clearance` every simulated tick. The
+judge's distances are the stub's own (`sitl.measure`), never the product's geometry; the
+product's index is kept only for what the stub's sensor reports (`within`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ import numpy as np
 from apf_companion.geometry import ObstacleSet, Primitive
 from apf_companion.scenario import load_scenario
 from sitl.kinematics import Vec3
+from sitl.measure import Measure
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,11 +30,20 @@ class World:
     start: Vec3
     robot_radius_m: float
     primitives: tuple[Primitive, ...]
-    obstacles: ObstacleSet
+    obstacles: ObstacleSet  # the product's index: the sensor's view only, never the judge's
+    measure: Measure = field(init=False)  # the judge's own geometry, of ``primitives``
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "measure", Measure.of(self.primitives))
 
     def clearance(self, position: Vec3) -> float:
-        """Signed distance from the vehicle centre to the nearest obstacle surface (inf if none)."""
-        return float(self.obstacles.distance(np.asarray(position, dtype=np.float64)))
+        """Signed distance from the vehicle centre to the nearest obstacle surface (inf if none),
+        by the stub's own geometry."""
+        return self.measure.clearance(np.asarray(position, dtype=np.float64))
+
+    def track_clearance(self, track: np.ndarray) -> float:
+        """The least clearance along a track of positions (every leg, sampled: sitl.measure)."""
+        return self.measure.track_clearance(track)
 
     def collides(self, clearance_m: float) -> bool:
         """A collision: the vehicle's body (radius ``robot_radius_m``) reaches a surface."""

@@ -85,9 +85,9 @@ ALLOWED: dict[str, frozenset[str]] = {
             "proximity_in",
         }
     ),
-    # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon.
-    # (and proximity, pure geometry: its simulated proximity sensor scans like the message)
-    "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario", "proximity"}),
+    # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon
+    # (nor the product's proximity: the judge measures with its own geometry, sitl/measure.py).
+    "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario"}),
     "demo": frozenset({"errors", "config", "scenario", "plots", "daemon", "sitl"}),
     "cli": frozenset(
         {"package", "errors", "logs", "config", "scenario", "simulate", "plots", "daemon", "demo"}
