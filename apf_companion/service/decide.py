@@ -35,7 +35,7 @@ from apf_companion.planner import PlannerState
 from apf_companion.service.backoff import _back_away
 from apf_companion.service.hold import _hold, _nothing, _yaw_hold
 from apf_companion.service.mission import _active_goal, _advance, _resolved, takeoff_done
-from apf_companion.service.navigate import _navigate
+from apf_companion.service.navigate import _navigate, arrived
 from apf_companion.service.records import Decision, ServiceState, State, VehicleInput
 from apf_companion.service.settings import ServiceSettings
 
@@ -118,12 +118,15 @@ def tick(
         return _hold(state, "idle", "no goal", nearest_m, None, settings, latch)
 
     if float(np.linalg.norm(goal - position)) <= settings.goal_tolerance_m:
-        state = _advance(state)
-        state, next_goal = _active_goal(state, position, settings)
-        if next_goal is None:
-            held = replace(state, hold_point=goal.copy(), hold_yaw_rad=_yaw_hold(state, latch))
+        # A waypoint on the way is passed through; the last one is reached only once the
+        # vehicle has arrived (slow enough to stop within the tolerance: `arrived`).
+        passed = _advance(state)
+        passed, next_goal = _active_goal(passed, position, settings)
+        if next_goal is not None:
+            state, goal = passed, next_goal
+        elif arrived(position, vehicle.velocity, goal, settings):
+            held = replace(passed, hold_point=goal.copy(), hold_yaw_rad=_yaw_hold(passed, latch))
             return _hold(held, "reached", "goal reached", nearest_m, goal, settings, None)
-        goal = next_goal
 
     if state.backoff_to_m is not None:
         # The back-off goes no farther than from the keep-out to its clearance: between two

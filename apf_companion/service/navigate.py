@@ -31,6 +31,25 @@ _MAX_LOOKAHEAD_STEPS = 40
 REPLAN_WAYS = ("a fresh plan", "a back-off", "the other side")
 
 
+def arrived(
+    position: FloatArray, velocity: FloatArray | None, goal: FloatArray, settings: ServiceSettings
+) -> bool:
+    """The vehicle is at ``goal``: within the goal tolerance, and slow enough that where it
+    stops is within it too: its distance to the goal plus the distance it covers before it
+    stands (v t, t the autopilot's reaction time, then v^2 / 2a at the top acceleration) is
+    within the tolerance. A vehicle that only passes through the tolerance (PX4, lagging its
+    setpoints, overshot the goal by ~0.5 m after `reached`) has not arrived. An unknown
+    velocity is taken as stopped (the autopilot streams no LOCAL_POSITION_NED velocity)."""
+    to_goal_m = float(np.linalg.norm(goal - position))
+    if to_goal_m > settings.goal_tolerance_m:
+        return False
+    if velocity is None:
+        return True
+    speed = float(np.linalg.norm(velocity))
+    stopping_m = speed * settings.reaction_time_s + speed * speed / (2.0 * settings.max_accel_m_s2)
+    return to_goal_m + stopping_m <= settings.goal_tolerance_m
+
+
 def _replan(
     state: ServiceState,
     position: FloatArray,

@@ -31,6 +31,7 @@ from apf_companion.service import (
     stoppable_speed,
     tick,
 )
+from apf_companion.service.navigate import arrived
 
 ALT = -5.0  # z of the flights below: 5 m up
 EMPTY = ObstacleSet.empty()
@@ -384,6 +385,44 @@ class TestReached:
         d, _ = run(vehicle(position=(10.2, 0.0, ALT), velocity=(0.1, 0.0, 0.0)), s)
         assert d.state == "reached"
         assert_hold_at(d, vec(*goal))
+
+    def test_passing_through_the_tolerance_at_speed_is_not_reached(self) -> None:
+        """Inside the tolerance but too fast to stop within it (PX4 lagging its setpoints
+        overshot so): still navigating, to the goal; reached once it has slowed down."""
+        goal = (10.0, 0.0, ALT)
+        tol = SETTINGS.goal_tolerance_m
+        d, s = run(
+            vehicle(position=(10.0 - tol / 2, 0.0, ALT), velocity=(2.0, 0.0, 0.0)), with_goal(goal)
+        )
+        assert d.state == "navigating" and d.goal is not None
+        np.testing.assert_allclose(d.goal, vec(*goal))
+        d, _ = run(vehicle(position=(10.0 - tol / 2, 0.0, ALT), velocity=(0.05, 0.0, 0.0)), s)
+        assert d.state == "reached"
+        assert_hold_at(d, vec(*goal))
+
+    @given(
+        st.floats(0.0, 1.0),
+        st.floats(0.0, 5.0),
+        st.floats(0.0, 0.5),
+        st.floats(0.5, 6.0),
+    )
+    def test_arrived_is_within_the_tolerance_and_stoppable_inside_it(
+        self, to_goal_m: float, speed: float, reaction_s: float, accel: float
+    ) -> None:
+        """`arrived`: within the tolerance, and the stop (v t + v^2 / 2a) ends within it."""
+        cfg = make_settings(reaction_time_s=reaction_s, max_accel_m_s2=accel)
+        goal = vec(0.0, 0.0, ALT)
+        position = vec(to_goal_m, 0.0, ALT)
+        velocity = vec(0.0, speed, 0.0)
+        stopping = speed * reaction_s + speed**2 / (2.0 * accel)
+        assume(abs(to_goal_m + stopping - cfg.goal_tolerance_m) > 1e-9)  # not on the edge
+        assume(abs(to_goal_m - cfg.goal_tolerance_m) > 1e-9)
+        expected = to_goal_m + stopping <= cfg.goal_tolerance_m
+        assert arrived(position, velocity, goal, cfg) == expected
+        assert arrived(position, None, goal, cfg) == (to_goal_m <= cfg.goal_tolerance_m)
+        assert arrived(position, vec(0.0, 0.0, 0.0), goal, cfg) == (
+            to_goal_m <= cfg.goal_tolerance_m
+        )
 
     def test_reached_waypoint_moves_on_to_the_next(self) -> None:
         """Reaching a waypoint that is not the last one navigates to the next in the same tick."""
