@@ -7,7 +7,7 @@ SIGTERM/SIGINT set the stop event, the loop sends one last hold setpoint, stops 
 the sessions and `run` returns 0. Every decision about what to send is `service.tick`'s; the
 bring-up (mode, arming, take-off) is `daemon.bringup`'s, the status message `daemon.status`'s.
 The one module of the package that opens links; nothing of ours imports it but the CLI, the
-demo and the package's `__init__`. MAVLink proximity in and out is `daemon.proximity`'s.
+demo and the package's `__init__`. MAVLink proximity in and out is `proximity.bridge`'s.
 
 Why it is over 500 lines: the loop, its tick, the ingest of what Zenoh delivered and the goals
 all read and write the same few things (the links, the fusion, the service's state, the last
@@ -39,7 +39,6 @@ from apf_companion.daemon.inputs import (
     settings_from_config,
     vehicle_input,
 )
-from apf_companion.daemon.proximity import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
@@ -48,6 +47,7 @@ from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
+from apf_companion.proximity.bridge import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.service import Decision, ServiceState, VehicleInput
 
 log = logging.getLogger("apf_companion.daemon")

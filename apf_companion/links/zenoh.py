@@ -34,7 +34,7 @@ The traps of zenoh-python 1.x, and how this module keeps out of each:
 - *A peer that closes its session while its link to us is backed up can deliver one sample
   whose payload runs on into the next batch* (zenoh 1.x cuts the closing link's write in
   progress and then writes the rest of its queue on the same stream; the sample is so on
-  arrival, in the callback: benchmarks/zenoh_payload_check.py). Nothing here can tell it from a
+  arrival, in the callback: experiments/zenoh_payload_check.py). Nothing here can tell it from a
   payload sent so: the decoder judges it like any report (a JSON one so spliced holds the
   batch's binary header, so it is rejected whole as not UTF-8 or not JSON, named and counted).
 - *Samples sent before a subscription has propagated are lost*: nothing here relies on the first

@@ -467,7 +467,7 @@ def start_flood(endpoint: str, key: str, rate_hz: float, seconds: float) -> subp
     daemon has FLOOD_LAST, when the flood's link is idle. zenoh 1.x cuts a write in progress at
     close and then writes the rest of its queue on the same stream, so a session closed while
     its link is backed up delivers one sample whose payload runs on into the next batch's header
-    (benchmarks/zenoh_payload_check.py; zenoh's io/zenoh-transport/src/unicast/universal/link.rs,
+    (experiments/zenoh_payload_check.py; zenoh's io/zenoh-transport/src/unicast/universal/link.rs,
     `write_loop`: `run_until_cancelled`, then "Drain the transmission pipeline")."""
     return subprocess.Popen(
         [

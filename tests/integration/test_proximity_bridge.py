@@ -1,4 +1,4 @@
-"""The proximity echo rule (daemon/proximity.py `ProximityBridge.ingest`), fast: a real
+"""The proximity echo rule (proximity/bridge.py `ProximityBridge.ingest`), fast: a real
 MavlinkLink on loopback, a pymavlink autopilot, the real fusion. While we send OBSTACLE_DISTANCE
 (and for ECHO_HOLD_S after) the autopilot's merged proximity holds our own picture: ArduPilot's
 DISTANCE_SENSOR faces (ids from 10) and its OBSTACLE_DISTANCE are dropped as echoes, its own
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from apf_companion.config import parse_config
-from apf_companion.daemon.proximity import ECHO_HOLD_S, ProximityBridge
 from apf_companion.fusion import Fusion
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
+from apf_companion.proximity.bridge import ECHO_HOLD_S, ProximityBridge
 from tests.helpers import free_udp_port
 from tests.integration.test_mavlink_link import Peer, make_link, wait_for
 

@@ -41,7 +41,8 @@ UNITS = {
     "apf_companion.plots": "plots",
     "apf_companion.service": "service",
     "apf_companion.proximity": "proximity",
-    "apf_companion.proximity_in": "proximity_in",
+    "apf_companion.proximity.inbound": "proximity_in",
+    "apf_companion.proximity.bridge": "proximity_bridge",
     "apf_companion.links": "links",
     "apf_companion.daemon": "daemon",
     "apf_companion.demo": "demo",
@@ -68,7 +69,11 @@ ALLOWED: dict[str, frozenset[str]] = {
     # OBSTACLE_DISTANCE from the fused primitives: geometry only.
     "proximity": frozenset({"errors", "geometry"}),
     # DISTANCE_SENSOR / OBSTACLE_DISTANCE -> the mavlink source's report
-    "proximity_in": frozenset({"errors", "geometry", "codec"}),
+    "proximity_in": frozenset({"errors", "geometry", "codec", "proximity"}),
+    # the daemon's side of both: between the link and the fusion, never zenoh nor the loop
+    "proximity_bridge": frozenset(
+        {"errors", "geometry", "config", "fusion", "links", "proximity", "proximity_in"}
+    ),
     "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
     "daemon": frozenset(
         {
@@ -83,6 +88,7 @@ ALLOWED: dict[str, frozenset[str]] = {
             "links",
             "proximity",
             "proximity_in",
+            "proximity_bridge",
         }
     ),
     # The vehicle stub: the obstacle model, scenario files and the report codec, never the daemon
@@ -160,7 +166,8 @@ INNER_ORDERS = {
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
-    "apf_companion.daemon": ("inputs", "status", "bringup", "proximity", "core"),
+    "apf_companion.daemon": ("inputs", "status", "bringup", "core"),
+    "apf_companion.proximity": ("out", "inbound", "bridge"),
     "sitl.autopilot": ("protocol", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }

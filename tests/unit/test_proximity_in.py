@@ -1,5 +1,5 @@
-"""The autopilot's sensors in (apf_companion.proximity_in): validation of every field, directions,
-the clock mapping, and the combined report."""
+"""The autopilot's sensors in (apf_companion.proximity.inbound): validation of every field,
+directions, the clock mapping, and the combined report."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from apf_companion.errors import ReportError
-from apf_companion.proximity_in import (
+from apf_companion.proximity.inbound import (
     BootClock,
     Readings,
     distance_sensor,

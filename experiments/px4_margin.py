@@ -6,8 +6,8 @@ LOCAL_POSITION_NED on its GCS link). ``--reaction-time`` overrides the daemon's 
 (0 is the daemon before issue 12's fix): docs/stub-fidelity.md's reaction-time table comes from
 this script; benchmarks/fidelity.py is the fidelity table of every backend.
 
-    APF_PX4_SITL=../shared/peers/px4 .venv/bin/python benchmarks/px4_margin.py --missions wall
-    .venv/bin/python benchmarks/px4_margin.py --backend stub --reaction-time 0
+    APF_PX4_SITL=../shared/peers/px4 .venv/bin/python experiments/px4_margin.py --missions wall
+    .venv/bin/python experiments/px4_margin.py --backend stub --reaction-time 0
 """
 
 from __future__ import annotations

@@ -12,19 +12,9 @@ rig's (a router, the subscriber a peer that listens; the publisher reaches it di
 gossip tells it where), ``direct`` has no router, ``client`` makes the subscriber a client of
 the router (all of it through the router).
 
-What it showed with zenoh-python 1.10.2 on a 2-core machine (2026-12-17): ONE sample in a run
-whose payload is its own first bytes followed by the next batch's length (2 bytes,
-little-endian), a FRAME header and sequence number, the next message's header and the start of
-its payload; 0.2-1.7 s after the flood ended, as the publisher's session closed; already so on
-arrival in the callback, before any code of ours could touch it. ``direct``: copy 7 runs of 8,
-link 3 of 4 (``store`` sees it only when it is the sample kept last); ``router``: 3 of 6. With
-``--linger 2`` (the backlog read before the close): 0 of 12; ``client``: 0 of 5. zenoh's TX task
-(io/zenoh-transport/src/unicast/universal/link.rs, `write_loop`) is stopped at close by
-`run_until_cancelled`, which can cut a `send_batch` inside its `write_all` when the reader is
-slow, and then writes the rest of the queue on the same stream ("Drain the transmission
-pipeline"): the reader takes the cut batch's missing bytes from what comes next.
+What it showed, and why: docs/experiments.md.
 
-    .venv/bin/python benchmarks/zenoh_payload_check.py --mode copy --topology direct --runs 3
+    .venv/bin/python experiments/zenoh_payload_check.py --mode copy --topology direct --runs 3
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ DISTANCE_SENSOR / OBSTACLE_DISTANCE in, as the fusion's source ``mavlink``, with
 (never fuse our own picture back).
 
 Owns the time of the last message out, the sector map kept between messages, the senders' boot
-clocks and the readings in force. The sectors are `apf_companion.proximity`'s, the readings
-`apf_companion.proximity_in`'s; this module only moves them between the link and the fusion.
+clocks and the readings in force. The sectors are `proximity.out`'s, the readings
+`proximity.inbound`'s; this module only moves them between the link and the fusion.
 Must not import zenoh or the loop (`daemon.core`).
 """
 
@@ -17,12 +17,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from apf_companion import proximity_in
 from apf_companion.config import Config
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
-from apf_companion.proximity import MAVLINK_SOURCE, SectorMap
+from apf_companion.proximity import inbound as proximity_in
+from apf_companion.proximity.out import MAVLINK_SOURCE, SectorMap
 
 log = logging.getLogger("apf_companion.daemon")
 
