@@ -16,11 +16,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/apf-companion demo --out demo-out
 
+# Flights run in real time and mostly wait: TEST_WORKERS pytest-xdist workers fly them side by
+# side (tests/helpers.py gives each worker ports of its own); a module's shared flight stays on
+# one worker (xdist_group). TEST_WORKERS=0 runs the suite in this process, one test at a time.
+TEST_WORKERS ?= 4
+
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(TEST_WORKERS) --dist loadgroup
 
 # The real-autopilot tier (tests/sitl_real): needs APF_ARDUCOPTER_SITL and/or APF_PX4_SITL (README,
 # "Real autopilots"); without them its tests skip and say how to get the binaries.

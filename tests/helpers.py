@@ -1,25 +1,49 @@
 """Shared test helpers: free loopback ports and Zenoh configs on explicit loopback endpoints.
 
-Tests never bind the conventional ports (14550, 14540, 5760, 7447): the OS picks free ones.
+Tests never bind the conventional ports (14550, 14540, 5760, 7447). Each pytest-xdist worker
+(`make test` runs the suite on several) takes its ports from a range of its own below the
+kernel's ephemeral range (32768-60999 on Linux), so that two workers never pick the same port
+between one's check and its bind, and nothing that binds port 0 (Zenoh's ``tcp/...:0``
+listeners, client sockets) is ever handed one of them.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
+import os
 import socket
 from typing import Any
 
 CONVENTIONAL_PORTS = frozenset({14550, 14540, 5760, 7447})
+PORT_BASE = 20000  # the first worker's first port
+PORTS_PER_WORKER = 1000  # 12 workers fit below 32768
+
+
+def _worker_index() -> int:
+    """This process's pytest-xdist worker number (``gw3`` -> 3), 0 outside xdist."""
+    name = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return int(name[2:]) if name.startswith("gw") and name[2:].isdigit() else 0
+
+
+_FIRST = PORT_BASE + (_worker_index() % 12) * PORTS_PER_WORKER
+_NEXT = itertools.count()
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    """A port on 127.0.0.1 that is free now (UDP by default), never a conventional one."""
-    while True:
+    """A port on 127.0.0.1 that is free now (UDP by default), from this worker's range, taken
+    in turn (so a port just given out is not given again soon); never a conventional one."""
+    for _ in range(PORTS_PER_WORKER):
+        port = _FIRST + next(_NEXT) % PORTS_PER_WORKER
+        if port in CONVENTIONAL_PORTS:
+            continue
         with socket.socket(socket.AF_INET, kind) as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = int(sock.getsockname()[1])
-        if port not in CONVENTIONAL_PORTS:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue  # in use (or a TCP port still in TIME_WAIT): the next one
             return port
+    raise RuntimeError(f"no free port in {_FIRST}..{_FIRST + PORTS_PER_WORKER - 1}")
 
 
 def free_udp_port() -> int:

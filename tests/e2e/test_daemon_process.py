@@ -26,6 +26,10 @@ import pytest
 from sitl.runner import Truth
 from tests.e2e.rig import MASK_IGNORE_VELOCITY, REPO, NotifySocket, is_motion, rig
 
+# The module's tests share one flight (a module fixture): pytest-xdist keeps them on one
+# worker.
+pytestmark = pytest.mark.xdist_group("outage-flight")
+
 WORLDS = Path(__file__).parent / "worlds"
 GOAL = [4.0, 0.0]
 POST_X_M = 1.5  # the yard's post, on the way (tests/e2e/worlds/yard.yaml)

@@ -23,6 +23,10 @@ import pytest
 from sitl.runner import Truth
 from tests.e2e.rig import NotifySocket, is_hold, rig
 
+# The module's tests share one flight (a module fixture): pytest-xdist keeps them on one
+# worker.
+pytestmark = pytest.mark.xdist_group("mission-flight")
+
 WAYPOINTS = ([2.0, 0.0], [2.0, 2.0])
 ALTITUDE_M = 2.0  # the rig's takeoff altitude: 2-D waypoints are flown there
 FIRST_GOAL = [9.0, 2.0, -ALTITUDE_M]  # replaced before the vehicle gets there

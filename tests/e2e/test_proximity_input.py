@@ -67,7 +67,8 @@ def test_bad_fields_rejected_named_and_counted_good_ones_fused(tmp_path: Any) ->
         assert abs(nearest - 3.0) < 0.2, nearest
         status = r.wait_status(lambda s: s["rejected_reports"] >= len(BAD), "the count")
         assert status["last_error"].startswith(BAD[-1][1]), status["last_error"]
-        assert daemon.counters.ticks > ticks  # the loop ran on
+        # the loop runs on (waited for: on a fast run the status came within one period)
+        wait_until(lambda: daemon.counters.ticks > ticks, "a tick after the rejections")
         # a downward rangefinder is the ground: ignored and counted, not an obstacle
         r.sitl.inject(lambda m: m.distance_sensor_encode(0, 20, 2000, 150, 0, 2, 25, 0), 158)
         wait_until(

@@ -13,6 +13,9 @@ from hypothesis import strategies as st
 from sitl.endpoint import Home, LinkError, UdpLink, parse_mavlink_url, read_signing_key
 from tests.helpers import free_udp_port
 
+# The module's tests share a module fixture: pytest-xdist keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("sitl-endpoint")
+
 
 class TestUrl:
     @pytest.mark.parametrize(
