@@ -297,6 +297,21 @@ class Rig:
             self.status.event.clear()
             self.status.event.wait(min(remaining, 0.5))
 
+    def next_status(self, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
+        """The first status published after this call (not the last one already received)."""
+        with self.status.lock:
+            seen = len(self.status.messages)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self.status.lock:
+                if len(self.status.messages) > seen:
+                    return self.status.messages[seen]
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AssertionError(f"no status within {timeout_s} s")
+            self.status.event.clear()
+            self.status.event.wait(min(remaining, 0.5))
+
     def wait_state(self, state: str, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
         return self.wait_status(lambda s: s["state"] == state, f"state {state}", timeout_s)
 
@@ -452,7 +467,7 @@ def start_flood(endpoint: str, key: str, rate_hz: float, seconds: float) -> subp
     daemon has FLOOD_LAST, when the flood's link is idle. zenoh 1.x cuts a write in progress at
     close and then writes the rest of its queue on the same stream, so a session closed while
     its link is backed up delivers one sample whose payload runs on into the next batch's header
-    (benchmarks/zenoh_payload_check.py; zenoh's io/zenoh-transport/src/unicast/universal/link.rs,
+    (experiments/zenoh_payload_check.py; zenoh's io/zenoh-transport/src/unicast/universal/link.rs,
     `write_loop`: `run_until_cancelled`, then "Drain the transmission pipeline")."""
     return subprocess.Popen(
         [
