@@ -17,6 +17,7 @@ import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerKind, PlannerState, plan_step
+from apf_companion.route import RouteKeeper, aim, default_cell_m, keep
 from apf_companion.scenario import Scenario
 
 # Subtracted from the carried lower bound on clearance at each step (see `run`): far more than the
@@ -49,6 +50,11 @@ class SimResult:
     u_att: FloatArray
     u_rep: FloatArray
     statuses: tuple[str, ...]
+    # The global route (planner.route on): its corner points (K, d) from the start to the goal,
+    # or None (route off, or no route: ``route_note`` says why).
+    route: FloatArray | None = None
+    route_length_m: float | None = None
+    route_note: str | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``--json`` object (CONTRACT section 2, plus ``status``); inf clearance is null."""
@@ -63,6 +69,16 @@ class SimResult:
             "stuck_events": self.stuck_events,
             "final_distance": self.final_distance,
             "status": self.status,
+            "route": self._route_summary(),
+        }
+
+    def _route_summary(self) -> dict[str, Any] | None:
+        if self.route is None:
+            return None if self.route_note is None else {"note": self.route_note}
+        return {
+            "length_m": self.route_length_m,
+            "waypoints": self.route.tolist(),
+            "note": self.route_note,
         }
 
 
@@ -95,8 +111,25 @@ def run(
     floor = min_clearance
     status = "moving"
     steps = 0
+    keeper: RouteKeeper | None = None
+    aim_at = goal
+    if params.route:
+        keeper = keep(
+            None, position, goal, world, params.robot_radius_m, 0.0, default_cell_m(params.g0)
+        )
+        if keeper.planned.enclosed:
+            return _enclosed(scenario, params.kind, position, goal, world, keeper)
+        arrive_m = 2.0 * max(params.tolerance, params.step)
     while True:
-        result = plan_step(position, goal, world, params, state)
+        if keeper is not None:
+            target = keeper.target
+            aim_at, keeper = aim(keeper, position, world, params.robot_radius_m, arrive_m)
+            if keeper.target != target:
+                # A new sub-goal: the stall window's progress was measured to the old one.
+                state = PlannerState.initial()._replace(
+                    stuck_events=state.stuck_events, last_heading=state.last_heading
+                )
+        result = plan_step(position, aim_at, world, params, state)
         # What np.linalg.norm computes for a float vector (the root of x.dot(x)), to the bit,
         # without its dispatch (which costs more than the product here).
         f_att.append(math.sqrt(result.f_att.dot(result.f_att)))
@@ -141,6 +174,49 @@ def run(
         u_att=np.asarray(u_att),
         u_rep=np.asarray(u_rep),
         statuses=tuple(statuses),
+        **_route_fields(keeper),
+    )
+
+
+def _route_fields(keeper: RouteKeeper | None) -> dict[str, Any]:
+    if keeper is None:
+        return {}
+    route = keeper.route
+    if route is None:
+        return {"route_note": keeper.planned.reason}
+    return {"route": route.points, "route_length_m": route.length_m}
+
+
+def _enclosed(
+    scenario: Scenario,
+    kind: PlannerKind,
+    position: FloatArray,
+    goal: FloatArray,
+    world: ObstacleSet,
+    keeper: RouteKeeper,
+) -> SimResult:
+    """A goal no route reaches: no step is taken (the daemon holds likewise)."""
+    offset = goal - position
+    clearance = float(world.distance(position))
+    empty = np.zeros(0)
+    return SimResult(
+        scenario=scenario.name,
+        planner=kind,
+        status="enclosed",
+        reached=False,
+        steps=0,
+        path_length=0.0,
+        min_clearance=clearance,
+        collided=bool(clearance < scenario.robot_radius),
+        stuck_events=0,
+        final_distance=float(np.sqrt(offset @ offset)),
+        positions=position[None, :].copy(),
+        f_att=empty,
+        f_rep=empty,
+        u_att=empty,
+        u_rep=empty,
+        statuses=(),
+        **_route_fields(keeper),
     )
 
 

@@ -30,6 +30,7 @@ _PLANNER_KEYS = (
     "goal_tolerance",
     "escape",
     "max_steps",
+    "route",
 )
 
 
@@ -52,6 +53,9 @@ class PlannerParams:
     goal_tolerance: float | None = None  # reached when distance to goal <= this, m; None: step
     escape: bool = True  # leave local minima (ours, beyond the paper); False reproduces the paper
     max_steps: int = 10000  # simulate gives up after this many steps
+    # The global route over the known map hands the APF its sub-goals (the route package; not
+    # read by the planner itself); False flies the APF straight at the goal, as before issue 23.
+    route: bool = True
     # No step comes closer than this to an obstacle surface, and the field's rho is measured from
     # it (the keep-out); set from robot_radius, not a file key.
     robot_radius_m: float = 0.0
@@ -93,7 +97,7 @@ class PlannerParams:
                 if value not in ("apf", "modified"):
                     raise error(where, f"must be 'apf' or 'modified', got {value!r}")
                 values[key] = value
-            elif key == "escape":
+            elif key in ("escape", "route"):
                 if not isinstance(value, bool):
                     raise error(where, f"must be true or false, got {value!r}")
                 values[key] = value

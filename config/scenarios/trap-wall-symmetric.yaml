@@ -8,5 +8,7 @@ planner:               # scale-consistent default gains: z = k_s g0^(4 - m)
   kind: modified
   g0: 1.0
   step: 0.1
+  route: false           # the trap for the APF and its escape to get out of (with the route
+                         # on, the route goes round it: benchmarks/route_campaign.py)
 obstacles:
   - {type: segment, a: [5.0, -3.0], b: [5.0, 3.0]}

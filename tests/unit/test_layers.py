@@ -33,6 +33,7 @@ UNITS = {
     "apf_companion.memory": "memory",
     "apf_companion.geometry": "geometry",
     "apf_companion.planner": "planner",
+    "apf_companion.route": "route",
     "apf_companion.config": "config",
     "apf_companion.codec": "codec",
     "apf_companion.fusion": "fusion",
@@ -58,13 +59,17 @@ ALLOWED: dict[str, frozenset[str]] = {
     "memory": frozenset({"errors", "geometry", "config", "codec"}),
     "geometry": frozenset({"errors"}),
     "planner": frozenset({"errors", "geometry"}),
+    # The global layer over the fused map (issue 23): the APF's sub-goals, from geometry alone.
+    "route": frozenset({"errors", "geometry"}),
     "config": frozenset({"errors", "geometry", "planner"}),
     "codec": frozenset({"errors", "geometry", "config"}),
     "fusion": frozenset({"errors", "geometry", "config", "codec", "frames", "memory"}),
     "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
-    "simulate": frozenset({"errors", "geometry", "planner", "scenario"}),
-    "plots": frozenset({"errors", "geometry", "planner", "scenario", "simulate"}),
-    "service": frozenset({"errors", "geo", "geometry", "planner", "config", "codec", "fusion"}),
+    "simulate": frozenset({"errors", "geometry", "planner", "route", "scenario"}),
+    "plots": frozenset({"errors", "geometry", "planner", "route", "scenario", "simulate"}),
+    "service": frozenset(
+        {"errors", "geo", "geometry", "planner", "route", "config", "codec", "fusion"}
+    ),
     # OBSTACLE_DISTANCE from the fused primitives: geometry only.
     "proximity": frozenset({"errors", "geometry"}),
     # DISTANCE_SENSOR / OBSTACLE_DISTANCE -> the mavlink source's report
@@ -76,6 +81,7 @@ ALLOWED: dict[str, frozenset[str]] = {
             "geo",
             "geometry",
             "planner",
+            "route",
             "config",
             "codec",
             "fusion",
@@ -96,7 +102,7 @@ ALLOWED: dict[str, frozenset[str]] = {
 }
 
 PURE = (
-    "frames", "geometry", "planner", "config", "codec", "fusion", "scenario", "simulate",
+    "frames", "geometry", "planner", "route", "config", "codec", "fusion", "scenario", "simulate",
     "service", "proximity", "proximity_in",
 )  # fmt: skip
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
@@ -137,6 +143,8 @@ GEOMETRY_ORDER = (
 
 PLANNER_ORDER = ("params", "field", "state", "safe", "stall", "escape", "step")
 
+ROUTE_ORDER = ("raster", "search", "plan", "follow")
+
 SERVICE_ORDER = (
     "settings",
     "records",
@@ -156,6 +164,7 @@ MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "outbound", "state", "li
 INNER_ORDERS = {
     "apf_companion.geometry": GEOMETRY_ORDER,
     "apf_companion.planner": PLANNER_ORDER,
+    "apf_companion.route": ROUTE_ORDER,
     "apf_companion.service": SERVICE_ORDER,
     "apf_companion.config": CONFIG_ORDER,
     "apf_companion.links.mavlink": MAVLINK_ORDER,

@@ -187,10 +187,11 @@ class TestCli:
         assert "no-such-scenario" in capsys.readouterr().err
 
     def test_not_reached_exits_1(self, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-        """A run that ends short of the goal (a wall across the line, escape off) exits 1."""
+        """A run that ends short of the goal (a wall across the line, escape and route off)
+        exits 1."""
         path = small_scenario(
             tmp_path,
-            planner={"g0": 0.5, "step": 0.1, "escape": False},
+            planner={"g0": 0.5, "step": 0.1, "escape": False, "route": False},
             obstacles=[{"type": "segment", "a": [1.5, -2.0], "b": [1.5, 2.4]}],
         )
         assert main(["simulate", str(path), "--json"]) == 1

@@ -1,0 +1,139 @@
+"""Keeping a route while the map changes, and the sub-goal it hands the APF (pure, time a
+parameter): `RouteKeeper`, `keep`, `aim`.
+
+When to plan (Nav2's rule: a global planner replans at a bounded rate or when its path is
+blocked):
+
+- a new goal, or no plan yet: at once;
+- a new map (another snapshot object) on which the rest of the route (from the point it aims at
+  on) no longer keeps the keep-out: at once;
+- a new map otherwise, or no route on the last map: at most once per ``period_s`` (a map that
+  opened a shorter way is taken up within a period; a route that stays clear is not redone every
+  tick of a moving sensor's feed).
+
+The sub-goal (`aim`): the route's next corner, or a later one as soon as it is in sight from the
+walker with the keep-out kept (one segment check per call at the most, and a corner within
+``arrive_m`` counts as passed). The APF still does all the avoiding; the corner only tells it
+which way round.
+
+Imports `plan` of the package; of apf_companion `geometry`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.route.plan import MAX_CELL_M, Planned, Route, plan_route
+
+# The least time between two plans that no blocked route asks for, s.
+REPLAN_PERIOD_S = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class RouteKeeper:
+    """The route in force and what it was planned on: the goal, the map (the snapshot object),
+    the time, the corner aimed at (an index into ``planned.route.points``)."""
+
+    goal: FloatArray
+    planned: Planned
+    planned_on: ObstacleSet
+    planned_at: float
+    checked_on: ObstacleSet  # the last map the route was found clear on
+    target: int = 1
+    plans: int = 1
+
+    @property
+    def route(self) -> Route | None:
+        return self.planned.route
+
+    def age_s(self, now: float) -> float:
+        return max(now - self.planned_at, 0.0)
+
+    def remaining_m(self, position: FloatArray) -> float:
+        """The route's length from ``position`` through the corner aimed at to the goal."""
+        route = self.planned.route
+        if route is None:
+            return math.inf
+        pts = route.points[self.target :]
+        first = float(np.linalg.norm(pts[0] - position))
+        return first + float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def _plan(
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    cell_m: float,
+    now: float,
+    plans: int,
+) -> RouteKeeper:
+    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m)
+    return RouteKeeper(goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1)
+
+
+def _blocked(keeper: RouteKeeper, obstacles: ObstacleSet, keep_out_m: float) -> bool:
+    route = keeper.planned.route
+    if route is None:
+        return False
+    # The legs from the corner passed last on: the walker's own line to its corner bends round
+    # what the APF avoids, and is no sign of a new wall.
+    pts = route.points[keeper.target - 1 :]
+    return not all(obstacles.segment_clear(a, b, keep_out_m) for a, b in itertools.pairwise(pts))
+
+
+def keep(
+    keeper: RouteKeeper | None,
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    now: float,
+    cell_m: float = MAX_CELL_M,
+    period_s: float = REPLAN_PERIOD_S,
+) -> RouteKeeper:
+    """The route for this tick: the one in force, or a new plan by the rules of the module."""
+    plans = 0 if keeper is None else keeper.plans
+    if keeper is None or not np.array_equal(keeper.goal, goal):
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, now, plans)
+    if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
+        return keeper
+    due = now - keeper.planned_at >= period_s
+    if due or _blocked(keeper, obstacles, keep_out_m):
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, now, plans)
+    return replace(keeper, checked_on=obstacles)
+
+
+def aim(
+    keeper: RouteKeeper,
+    walker: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    arrive_m: float,
+) -> tuple[FloatArray, RouteKeeper]:
+    """The sub-goal for a walker at ``walker`` and the keeper with its corner moved on: the
+    corner aimed at, or the next one once it is in sight (or the aimed one within ``arrive_m``).
+    Without a route, the goal."""
+    route = keeper.planned.route
+    if route is None:
+        return keeper.goal, keeper
+    last = route.points.shape[0] - 1
+    target = keeper.target
+    while target < last:
+        here = route.points[target]
+        offset = here - walker
+        if float(offset @ offset) <= arrive_m * arrive_m:
+            target += 1
+            continue
+        if obstacles.segment_clear(walker, route.points[target + 1], keep_out_m):
+            target += 1
+        break
+    if target != keeper.target:
+        keeper = replace(keeper, target=target)
+    point = keeper.goal if target >= last else route.points[target]
+    return point, keeper

@@ -1,0 +1,236 @@
+"""One route over the known map: `plan_route(start, goal, obstacles, keep_out_m) -> Planned`.
+
+Owns the whole of one plan: the straight line when it keeps the keep-out (most goals: no grid at
+all), else the raster about the known map, start and goal (`raster`), the distances to the goal
+(`search`), the ends joined to the grid, and the cell path smoothed by line of sight on the
+obstacles themselves (`ObstacleSet.segment_clear`, exact), so a route is a few corner points.
+
+Every leg of a route keeps ``keep_out_m + cell / 4`` from every known surface (the grid's edges by
+the raster's threshold, the ends and shortcuts checked exactly). Unknown space is free: the map is
+what has been seen. "No route" comes in two kinds: ``enclosed`` (the goal cannot be reached through
+the known map even with every cell kept whose centre is outside the keep-out: the vehicle should
+hold and say so) and not (the vehicle or the goal within the keep-out, or a gap only the grid
+cannot resolve: the APF's escape is the last resort).
+
+Imports `raster` and `search` of the package; of apf_companion `geometry`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_companion.geometry import FloatArray, ObstacleSet
+from apf_companion.route.raster import Raster, rasterise
+from apf_companion.route.search import cell_path, distances_to
+
+# The finest cell, m: a 2.6 m door keeps 0.8 m of free cells for a 0.75 m planner keep-out.
+MAX_CELL_M = 0.2
+# Cells of one raster at the most (a 100 x 100 m map at 0.2 m); a larger map takes larger cells.
+MAX_CELLS = 250_000
+# Free space kept round the known map and the ends, m, so that a route can go round everything.
+BORDER_M = 2.0
+_SQRT2 = math.sqrt(2.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Route:
+    """Corner points from where it was planned to the goal, (K, d) with K >= 2, and its length."""
+
+    points: FloatArray
+    length_m: float
+    cell_m: float  # the raster's cell (0 for the straight line, which needs none)
+
+
+@dataclass(frozen=True, eq=False)
+class Planned:
+    """One plan's outcome: a route, or None with the reason and whether the goal is enclosed."""
+
+    route: Route | None
+    reason: str | None = None
+    enclosed: bool = False
+
+
+def default_cell_m(g0_m: float) -> float:
+    """The raster's cell for a planner of influence distance ``g0_m``: a quarter of it, 0.2 m at
+    the most (the paper's small scenarios are centimetres across)."""
+    return min(MAX_CELL_M, 0.25 * g0_m)
+
+
+def _line(points: list[FloatArray], cell_m: float) -> Route:
+    arr = np.asarray(points, dtype=np.float64)
+    legs = np.linalg.norm(np.diff(arr, axis=0), axis=1)
+    return Route(arr, float(legs.sum()), cell_m)
+
+
+def _join(
+    raster: Raster,
+    point: FloatArray,
+    obstacles: ObstacleSet,
+    clearance_m: float,
+    reach_cells: int,
+    finite: np.ndarray | None = None,
+) -> tuple[int, int] | None:
+    """The free cell nearest to ``point`` (within ``reach_cells``) whose centre it sees with
+    ``clearance_m`` kept, and (with ``finite``) from which the goal is reachable."""
+    ci, cj = raster.cell_of(point[:2])
+    candidates: list[tuple[float, int, int]] = []
+    for i in range(ci - reach_cells, ci + reach_cells + 1):
+        for j in range(cj - reach_cells, cj + reach_cells + 1):
+            if not raster.inside(i, j) or raster.blocked[i, j]:
+                continue
+            if finite is not None and not finite[i, j]:
+                continue
+            offset = raster.centre(i, j) - point[:2]
+            candidates.append((float(offset @ offset), i, j))
+    candidates.sort()
+    for _, i, j in candidates:
+        if obstacles.segment_clear(point, _lift(raster.centre(i, j), point), clearance_m):
+            return (i, j)
+    return None
+
+
+def _lift(xy: FloatArray, like: FloatArray) -> FloatArray:
+    """``xy`` at the altitude of ``like`` (when ``like`` is 3-D)."""
+    if like.shape[0] == 2:
+        return xy
+    return np.array([xy[0], xy[1], like[2]], dtype=np.float64)
+
+
+def _smooth(
+    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float
+) -> list[FloatArray]:
+    """Line-of-sight shortcuts: from each kept point the farthest later point it sees, found by
+    galloping then halving (a few segment checks per kept point, not one per cell)."""
+    out = [points[0]]
+    anchor = 0
+    last = len(points) - 1
+    while anchor < last:
+        good = anchor + 1
+        bad = None
+        step = 2
+        while True:
+            probe = anchor + step
+            if probe > last:
+                probe = last
+            if probe <= good:
+                break
+            if obstacles.segment_clear(points[anchor], points[probe], clearance_m):
+                good = probe
+                if probe == last:
+                    break
+                step *= 2
+            else:
+                bad = probe
+                break
+        if bad is not None:
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                if obstacles.segment_clear(points[anchor], points[mid], clearance_m):
+                    good = mid
+                else:
+                    bad = mid
+        out.append(points[good])
+        anchor = good
+    return out
+
+
+def _window(
+    start: FloatArray, goal: FloatArray, obstacles: ObstacleSet, cell_m: float
+) -> tuple[FloatArray, tuple[int, int], float]:
+    """The raster's corner, shape and cell: the known map, start and goal, with a free border."""
+    ends = np.vstack([start[:2], goal[:2]])
+    lo = ends.min(axis=0)
+    hi = ends.max(axis=0)
+    bounds = obstacles.bounds
+    if bounds is not None:
+        lo = np.minimum(lo, bounds[0][:2])
+        hi = np.maximum(hi, bounds[1][:2])
+    lo = lo - BORDER_M
+    hi = hi + BORDER_M
+    extent = hi - lo
+    cell = max(cell_m, math.sqrt(float(extent[0] * extent[1]) / MAX_CELLS))
+    shape = (max(math.ceil(extent[0] / cell), 1), max(math.ceil(extent[1] / cell), 1))
+    return lo, shape, cell
+
+
+def plan_route(
+    start: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    cell_m: float = MAX_CELL_M,
+) -> Planned:
+    """The shortest route from ``start`` to ``goal`` that keeps ``keep_out_m`` (and a quarter
+    cell) from every surface of ``obstacles``, unknown space free (see the module docstring).
+
+    In 3-D the route lies in the horizontal plane, over the altitude band between start and
+    goal (`raster.rasterise`), its points' altitudes taken along it from start to goal."""
+    start = np.asarray(start, dtype=np.float64)
+    goal = np.asarray(goal, dtype=np.float64)
+    if obstacles.segment_clear(start, goal, keep_out_m):
+        return Planned(_line([start, goal], 0.0))
+    origin, shape, cell = _window(start, goal, obstacles, cell_m)
+    clearance = keep_out_m + 0.25 * cell
+    band = None
+    if start.shape[0] == 3:
+        band = (min(float(start[2]), float(goal[2])), max(float(start[2]), float(goal[2])))
+    raster = rasterise(
+        obstacles.primitives, origin, shape, cell, clearance + 0.5 * _SQRT2 * cell, band
+    )
+    reach = math.ceil((clearance + cell) / cell) + 1
+    goal_cell = _join(raster, goal, obstacles, clearance, reach)
+    if goal_cell is None:
+        return Planned(None, "the goal lies within the keep-out of a known obstacle")
+    dist, pred = distances_to(raster, goal_cell)
+    if _join(raster, start, obstacles, clearance, reach) is None:
+        return Planned(None, "the vehicle lies within the keep-out of a known obstacle")
+    start_cell = _join(raster, start, obstacles, clearance, reach, np.isfinite(dist))
+    if start_cell is None:
+        return _no_way(start, goal, obstacles, keep_out_m, raster)
+    cells = cell_path(pred, start_cell)
+    points = [start] + [_lift(raster.centre(i, j), start) for i, j in cells] + [goal]
+    smooth = _smooth(points, obstacles, clearance)
+    if start.shape[0] == 3:
+        smooth = _altitudes(smooth, float(start[2]), float(goal[2]))
+    return Planned(_line(smooth, cell))
+
+
+def _altitudes(points: list[FloatArray], z_start: float, z_goal: float) -> list[FloatArray]:
+    """The route's altitude taken evenly along its horizontal length, from start to goal."""
+    xy = np.asarray([p[:2] for p in points])
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    total = float(along[-1])
+    out = []
+    for p, s in zip(xy, along.tolist(), strict=True):
+        z = z_goal if total == 0.0 else z_start + (z_goal - z_start) * s / total
+        out.append(np.array([p[0], p[1], z], dtype=np.float64))
+    return out
+
+
+def _no_way(
+    start: FloatArray, goal: FloatArray, obstacles: ObstacleSet, keep_out_m: float, raster: Raster
+) -> Planned:
+    """No route on the conservative raster: enclosed if none either with only the cells whose
+    centre lies within the keep-out blocked (a gap narrower than that passes nothing)."""
+    cell = raster.cell_m
+    band = None
+    if start.shape[0] == 3:
+        band = (min(float(start[2]), float(goal[2])), max(float(start[2]), float(goal[2])))
+    # rasterise adds a quarter cell to the threshold (its samples' spacing): take it off, so
+    # that only centres truly within the keep-out are blocked.
+    loose = rasterise(
+        obstacles.primitives, raster.origin, raster.shape, cell, keep_out_m - 0.25 * cell, band
+    )
+    gi, gj = loose.cell_of(goal[:2])
+    si, sj = loose.cell_of(start[:2])
+    if not (loose.inside(gi, gj) and loose.inside(si, sj)):
+        return Planned(None, "no route at the route's resolution")
+    if loose.blocked[gi, gj] or loose.blocked[si, sj]:
+        return Planned(None, "no route at the route's resolution")
+    dist, _ = distances_to(loose, (gi, gj))
+    if math.isfinite(float(dist[si, sj])):
+        return Planned(None, f"no route with {cell:.2f} m cells (a gap the grid cannot resolve)")
+    return Planned(None, "the goal is enclosed: no way to it through the known map", True)
