@@ -279,6 +279,7 @@ class Daemon:
             snapshot.hold_reason if snapshot.held else None,
             self.state,
             self.settings,
+            now_m,
         )
         if decision.setpoint is not None:
             # ArduCopter moves a position+velocity target on by its velocity until GUID_TIMEOUT
@@ -573,6 +574,7 @@ class Daemon:
             counters=self.counters,
             uptime_s=self.clock.monotonic() - self._started_m,
             now_w=now_w,
+            now_m=self.clock.monotonic(),
         )
 
     def _kick_watchdog(self, now_m: float) -> None:

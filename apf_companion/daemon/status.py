@@ -12,6 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from apf_companion.fusion import Snapshot
 from apf_companion.links.mavlink import VehicleState
 from apf_companion.service import Decision, ServiceState
@@ -43,9 +45,11 @@ def status_message(
     counters: Counters,
     uptime_s: float,
     now_w: float,
+    now_m: float = math.nan,
 ) -> dict[str, Any]:
     """The status of CONTRACT section 4. ``last_error`` is the most recent error, the
-    daemon's own or the fusion's (the caller decides which)."""
+    daemon's own or the fusion's (the caller decides which); ``now_m`` (the monotonic clock the
+    service's tick was given) ages the route."""
     sources = {
         name: {"age": src.age_at(now_w), "count": src.count, "policy": src.policy}
         for name, src in snapshot.sources.items()
@@ -75,6 +79,7 @@ def status_message(
         "planner_status": decision.planner_status,
         "dropped": _summed(snapshot.dropped, counters.inbound_dropped),
         "dropped_ticks": counters.dropped_ticks,
+        "route": _route(decision, state, now_m),
         "link": {
             "heartbeat_age": vs.heartbeat_age_s,
             "other_source": vs.counters.other_source,
@@ -86,6 +91,23 @@ def status_message(
             "unsent": vs.counters.unsent,
             "address_moves": vs.counters.address_moves,
         },
+    }
+
+
+def _route(decision: Decision, state: ServiceState, now_m: float) -> dict[str, Any] | None:
+    """``route: {"length_m", "waypoints", "age_s"}`` (CONTRACT section 4) while a route to the
+    decision's goal is in force, and ``note``: why there is none (``length_m`` null, no
+    waypoints). None with the route off, or no goal."""
+    keeper = state.route
+    if keeper is None or decision.goal is None or not np.array_equal(keeper.goal, decision.goal):
+        return None
+    route = keeper.route
+    age = keeper.age_s(now_m)
+    return {
+        "length_m": None if route is None else route.length_m,
+        "waypoints": [] if route is None else route.points.tolist(),
+        "age_s": age if math.isfinite(age) else None,
+        "note": keeper.planned.reason,
     }
 
 

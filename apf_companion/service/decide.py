@@ -9,8 +9,9 @@ section 4). It never sends a motion setpoint computed from data older than its t
   vehicle can stop within);
 - no position yet -> ``waiting_for_position`` (nothing streamed);
 - a stale position, a dead required feed, a cancel, no safe step, a setpoint outside the geofence,
-  a goal inside an obstacle -> ``holding``: the setpoint is the stop point latched from the last
-  fresh data (where the vehicle can stop at the configured deceleration), never a step forward;
+  a goal inside an obstacle, a goal no route reaches through the known map -> ``holding``: the
+  setpoint is the stop point latched from the last fresh data (where the vehicle can stop at the
+  configured deceleration), never a step forward;
 - a vehicle bring-up that failed for good -> ``holding`` with ``bring-up failed: ...``;
 - a take-off the autopilot flies itself (ArduCopter's MAV_CMD_NAV_TAKEOFF) -> ``navigating``
   with nothing streamed until the climb is done: any SET_POSITION_TARGET_LOCAL_NED in GUIDED
@@ -37,6 +38,7 @@ from apf_companion.service.hold import _hold, _nothing, _yaw_hold
 from apf_companion.service.mission import _active_goal, _advance, _resolved, takeoff_done
 from apf_companion.service.navigate import _navigate
 from apf_companion.service.records import Decision, ServiceState, State, VehicleInput
+from apf_companion.service.routing import _keep_route
 from apf_companion.service.settings import ServiceSettings
 
 
@@ -46,9 +48,11 @@ def tick(
     feeds_hold_reason: str | None,
     state: ServiceState,
     settings: ServiceSettings,
+    now: float = 0.0,
 ) -> tuple[Decision, ServiceState]:
     """One decision from the freshest inputs. ``feeds_hold_reason`` is set when a required feed is
-    dead or silent (the fusion's held snapshot)."""
+    dead or silent (the fusion's held snapshot); ``now`` (the daemon's monotonic clock, s) times
+    the route's replans and its age."""
     if math.isinf(vehicle.heartbeat_age_s):
         return _nothing(state, "waiting_for_vehicle", "no heartbeat from the autopilot yet")
     if vehicle.heartbeat_age_s > settings.link_timeout_s:
@@ -143,4 +147,9 @@ def tick(
                 return decision, replace(backing[1], reason=reason)
         # Out at the clearance (or no farther to go): plan afresh from here.
         state = replace(state, backoff_to_m=None, planner=PlannerState.initial(), carrot=None)
+    state, enclosed = _keep_route(
+        state, position, vehicle, obstacles, nearest_m, goal, settings, now
+    )
+    if enclosed is not None:
+        return enclosed
     return _navigate(state, position, vehicle, obstacles, nearest_m, goal, settings)

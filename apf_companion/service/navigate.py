@@ -4,7 +4,8 @@ stop from, and the re-plan after "no safe step" (a fresh plan, a back-off, the o
 The two are one module because they call each other: a re-plan flies its way through
 `_navigate`, and `_navigate` re-plans when the planner finds no step.
 
-Imports every service module but `decide`; of apf_companion `geometry` and `planner`.
+Imports every service module but `decide`; of apf_companion `geometry` and `planner`. The
+carrot walks to the route's sub-goal (`routing._aim`) where the route is on.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from apf_companion.planner import PlannerState, follow_from, plan_step, restarte
 from apf_companion.service.backoff import _back_away
 from apf_companion.service.hold import _hold, _yaw_hold
 from apf_companion.service.records import Decision, ServiceState, VehicleInput
+from apf_companion.service.routing import _aim
 from apf_companion.service.settings import ServiceSettings
 from apf_companion.service.speed import approach_speed_limit, approached
 
@@ -143,10 +145,13 @@ def _navigate(
     else:
         planner = state.planner
     status = "moving"
+    # The route's sub-goal for the carrot (the goal itself with the route off or none found).
+    route = state.route if params.route else None
+    aim_at, route, planner = _aim(route, carrot, goal, obstacles, planner, settings)
     for _ in range(_MAX_LOOKAHEAD_STEPS):
         if float(np.linalg.norm(carrot - position)) >= reach_m or status == "reached":
             break
-        nxt = plan_step(carrot, goal, obstacles, params, planner)
+        nxt = plan_step(carrot, aim_at, obstacles, params, planner)
         if nxt.status in ("blocked", "stalled"):
             status = nxt.status
             break
@@ -154,6 +159,7 @@ def _navigate(
         if obstacles.segment_clearance(position, nxt.setpoint) < settings.keep_out_m:
             break
         carrot, planner, status = nxt.setpoint, nxt.state, nxt.status
+        aim_at, route, planner = _aim(route, carrot, goal, obstacles, planner, settings)
 
     entered_stall = status in ("stalled", "escaping") and state.last_planner_status not in (
         "stalled",
@@ -165,6 +171,7 @@ def _navigate(
         planner=planner,
         stuck_events=state.stuck_events + (1 if entered_stall else 0),
         last_planner_status=status,
+        route=route if params.route else state.route,
     )
     offset = carrot - position
     distance_m = float(np.linalg.norm(offset))

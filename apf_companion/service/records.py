@@ -1,8 +1,8 @@
 """The records a tick reads and writes: `VehicleInput` (the vehicle as the link saw it),
 `Decision` (what to send and why), `ServiceState` (memory between ticks) and the `State` names.
 
-Imports nothing of the service package; of apf_companion only `geometry` and `planner` (the
-planner's state, which the service keeps).
+Imports nothing of the service package; of apf_companion only `geometry`, `planner` (the
+planner's state, which the service keeps) and `route` (the route kept, likewise).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Literal
 
 from apf_companion.geometry import FloatArray
 from apf_companion.planner import PlannerState
+from apf_companion.route import RouteKeeper
 
 State = Literal[
     "waiting_for_vehicle",
@@ -87,3 +88,4 @@ class ServiceState:
     reason: str | None = None
     last_planner_status: str | None = None
     bring_up_failed: str | None = None  # why mode / arming / take-off failed for good
+    route: RouteKeeper | None = None  # the global route in force (planner.route on)

@@ -152,6 +152,7 @@ SERVICE_ORDER = (
     "hold",
     "mission",
     "backoff",
+    "routing",
     "navigate",
     "decide",
 )

@@ -48,6 +48,9 @@ ISSUE_WORLD = (
     Primitive("sphere", np.array([[13.5, 2.5]]), 0.7),
 )
 ISSUE_GOAL = np.array([18.0, 1.0])
+# The APF's own re-planning, the route's last resort (issue 23): the tests that build a dead-end
+# planner state fly with the route off, since the route's first plan replaces that state.
+NO_ROUTE = service.replace(SETTINGS, planner=service.replace(SETTINGS.planner, route=False))
 # Campaign layouts (benchmarks/hold_campaign.py) that held for good before the fix, PX4 flavour.
 HELD_SEEDS = (2, 5, 7)
 
@@ -173,7 +176,7 @@ def test_a_dead_end_planner_state_is_replanned_at_once() -> None:
     world = ObstacleSet.build([ISSUE_WORLD[0]], cell_size_m=1.0)
     x = np.array([4.64, 1.51, ALT])
     goal = np.array([18.0, 1.0, ALT])
-    decision, state = service.tick(_at(x), world, None, _blocked_state(x, goal, world), SETTINGS)
+    decision, state = service.tick(_at(x), world, None, _blocked_state(x, goal, world), NO_ROUTE)
     assert decision.state == "navigating" and decision.velocity is not None
     assert decision.reason == f"re-planning after no safe step: {REPLAN_WAYS[0]}"
     assert state.replans == 1
@@ -189,11 +192,11 @@ def test_every_way_tried_holds_and_says_so() -> None:
     tried = service.replace(
         _blocked_state(x, goal, world), replans=len(REPLAN_WAYS), replan_from_m=to_goal_m
     )
-    decision, _ = service.tick(_at(x), world, None, tried, SETTINGS)
+    decision, _ = service.tick(_at(x), world, None, tried, NO_ROUTE)
     assert decision.state == "holding" and decision.velocity is None
     assert decision.reason == "no safe step: every way tried (" + ", ".join(REPLAN_WAYS) + ")"
     progressed = service.replace(tried, replan_from_m=to_goal_m + 2.0 * SETTINGS.planner.g0)
-    decision, state = service.tick(_at(x), world, None, progressed, SETTINGS)
+    decision, state = service.tick(_at(x), world, None, progressed, NO_ROUTE)
     assert decision.state == "navigating" and state.replans == 1
 
 
@@ -220,7 +223,7 @@ def test_the_back_off_moves_away_then_plans_afresh() -> None:
     clear_to_m = SETTINGS.planner.robot_radius_m + SETTINGS.planner.g0
     backed = 0
     for _ in range(200):
-        decision, state = service.tick(_at(x), world, None, state, SETTINGS)
+        decision, state = service.tick(_at(x), world, None, state, NO_ROUTE)
         if "backing away" not in str(decision.reason):
             break
         assert decision.velocity is not None and decision.velocity[0] < 0.0
