@@ -81,6 +81,11 @@ def _draw_path(ax: Any, scenario: Scenario, result: SimResult) -> None:
         _draw_obstacle(ax, primitive)
     xy = result.positions[:, :2]
     ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:blue", linewidth=1.2, label="path")
+    if result.route is not None:
+        corners = result.route[:, :2]
+        label = f"route ({result.route_length_m:.1f} m)"
+        ax.plot(corners[:, 0], corners[:, 1], "--o", color="tab:orange", linewidth=1.0,
+                markersize=3, label=label)  # fmt: skip
     ax.plot(*scenario.start[:2], "s", color="tab:green", label="start")
     ax.plot(*scenario.goal[:2], "*", color="tab:red", markersize=12, label="goal")
     ax.set_xlabel("x (north), m")

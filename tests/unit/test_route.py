@@ -288,3 +288,27 @@ class TestStatus:
         off = replace(SETTINGS, planner=replace(SETTINGS.planner, route=False))
         decision, daemon.state = service.tick(_at(x), world, None, state, off, 97.5)
         assert daemon.status(flying(), decision, snapshot, 1_765_500_000.0)["route"] is None
+
+
+class TestPlot:
+    def test_the_path_view_draws_the_route_beside_the_flown_path(self) -> None:
+        """`simulate --plot`: the path view has the route's corners as a line of its own."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from apf_companion.plots import _draw_path
+
+        scenario = load_scenario(SCENARIO_DIR / "route-office.yaml")
+        result = run(scenario)
+        assert result.route is not None
+        fig, ax = plt.subplots()
+        try:
+            _draw_path(ax, scenario, result)
+            lines = {line.get_label(): line for line in ax.get_lines()}
+            route = next(line for label, line in lines.items() if label.startswith("route"))
+            assert np.allclose(np.asarray(route.get_xydata()), result.route[:, :2])
+            assert "path" in lines
+        finally:
+            plt.close(fig)
