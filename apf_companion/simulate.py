@@ -17,7 +17,7 @@ import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerKind, PlannerState, plan_step
-from apf_companion.route import RouteKeeper, aim, default_cell_m, keep
+from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep
 from apf_companion.scenario import Scenario
 
 # Subtracted from the carried lower bound on clearance at each step (see `run`): far more than the
@@ -115,7 +115,14 @@ def run(
     aim_at = goal
     if params.route:
         keeper = keep(
-            None, position, goal, world, params.robot_radius_m, 0.0, default_cell_m(params.g0)
+            None,
+            position,
+            goal,
+            world,
+            params.robot_radius_m,
+            0.0,
+            default_cell_m(params.g0),
+            ease_m=ease_clearance_m(params.robot_radius_m, params.g0),
         )
         if keeper.planned.enclosed:
             return _enclosed(scenario, params.kind, position, goal, world, keeper)

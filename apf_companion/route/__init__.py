@@ -22,6 +22,7 @@ from apf_companion.route.plan import (
     Planned,
     Route,
     default_cell_m,
+    ease_clearance_m,
     plan_route,
 )
 from apf_companion.route.raster import Raster, rasterise
@@ -36,6 +37,7 @@ __all__ = [
     "RouteKeeper",
     "aim",
     "default_cell_m",
+    "ease_clearance_m",
     "keep",
     "plan_route",
     "rasterise",

@@ -70,10 +70,11 @@ def _plan(
     obstacles: ObstacleSet,
     keep_out_m: float,
     cell_m: float,
+    ease_m: float,
     now: float,
     plans: int,
 ) -> RouteKeeper:
-    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m)
+    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m)
     return RouteKeeper(goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1)
 
 
@@ -96,16 +97,18 @@ def keep(
     now: float,
     cell_m: float = MAX_CELL_M,
     period_s: float = REPLAN_PERIOD_S,
+    ease_m: float = 0.0,
 ) -> RouteKeeper:
-    """The route for this tick: the one in force, or a new plan by the rules of the module."""
+    """The route for this tick: the one in force, or a new plan by the rules of the module
+    (``cell_m`` and ``ease_m`` as `plan_route` takes them)."""
     plans = 0 if keeper is None else keeper.plans
     if keeper is None or not np.array_equal(keeper.goal, goal):
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, now, plans)
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return keeper
     due = now - keeper.planned_at >= period_s
     if due or _blocked(keeper, obstacles, keep_out_m):
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, now, plans)
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
     return replace(keeper, checked_on=obstacles)
 
 

@@ -59,6 +59,12 @@ def default_cell_m(g0_m: float) -> float:
     return min(MAX_CELL_M, 0.25 * g0_m)
 
 
+def ease_clearance_m(keep_out_m: float, g0_m: float) -> float:
+    """The clearance a route's corners are eased out towards: half the APF's influence distance
+    beyond its keep-out (where its repulsion has fallen to a ninth of its value at a quarter)."""
+    return keep_out_m + 0.5 * g0_m
+
+
 def _line(points: list[FloatArray], cell_m: float) -> Route:
     arr = np.asarray(points, dtype=np.float64)
     legs = np.linalg.norm(np.diff(arr, axis=0), axis=1)
@@ -76,19 +82,24 @@ def _join(
     """The free cell nearest to ``point`` (within ``reach_cells``) whose centre it sees with
     ``clearance_m`` kept, and (with ``finite``) from which the goal is reachable."""
     ci, cj = raster.cell_of(point[:2])
-    candidates: list[tuple[float, int, int]] = []
-    for i in range(ci - reach_cells, ci + reach_cells + 1):
-        for j in range(cj - reach_cells, cj + reach_cells + 1):
-            if not raster.inside(i, j) or raster.blocked[i, j]:
-                continue
-            if finite is not None and not finite[i, j]:
-                continue
-            offset = raster.centre(i, j) - point[:2]
-            candidates.append((float(offset @ offset), i, j))
-    candidates.sort()
-    for _, i, j in candidates:
-        if obstacles.segment_clear(point, _lift(raster.centre(i, j), point), clearance_m):
-            return (i, j)
+    nx, ny = raster.shape
+    i0, i1 = max(ci - reach_cells, 0), min(ci + reach_cells + 1, nx)
+    j0, j1 = max(cj - reach_cells, 0), min(cj + reach_cells + 1, ny)
+    if i0 >= i1 or j0 >= j1:
+        return None
+    usable = ~raster.blocked[i0:i1, j0:j1]
+    if finite is not None:
+        usable &= finite[i0:i1, j0:j1]
+    ii, jj = np.nonzero(usable)
+    if ii.shape[0] == 0:
+        return None
+    ii = ii + i0
+    jj = jj + j0
+    centres = raster.origin + (np.stack([ii, jj], axis=1) + 0.5) * raster.cell_m
+    order = np.argsort(((centres - point[:2]) ** 2).sum(axis=1), kind="stable")
+    for k in order.tolist():
+        if obstacles.segment_clear(point, _lift(centres[k], point), clearance_m):
+            return (int(ii[k]), int(jj[k]))
     return None
 
 
@@ -100,10 +111,18 @@ def _lift(xy: FloatArray, like: FloatArray) -> FloatArray:
 
 
 def _smooth(
-    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float
+    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float, raster: Raster
 ) -> list[FloatArray]:
     """Line-of-sight shortcuts: from each kept point the farthest later point it sees, found by
-    galloping then halving (a few segment checks per kept point, not one per cell)."""
+    galloping then halving (a few segment checks per kept point, not one per cell).
+
+    A line over free cells only keeps the clearance (a free centre keeps the raster's
+    threshold, and every point of a cell lies within half its diagonal of the centre), so the
+    raster answers first; the obstacles themselves (exact) only where it finds a blocked cell."""
+
+    def sees(a: FloatArray, b: FloatArray) -> bool:
+        return raster.line_free(a, b) or obstacles.segment_clear(a, b, clearance_m)
+
     out = [points[0]]
     anchor = 0
     last = len(points) - 1
@@ -112,12 +131,10 @@ def _smooth(
         bad = None
         step = 2
         while True:
-            probe = anchor + step
-            if probe > last:
-                probe = last
+            probe = min(anchor + step, last)
             if probe <= good:
                 break
-            if obstacles.segment_clear(points[anchor], points[probe], clearance_m):
+            if sees(points[anchor], points[probe]):
                 good = probe
                 if probe == last:
                     break
@@ -128,12 +145,48 @@ def _smooth(
         if bad is not None:
             while bad - good > 1:
                 mid = (good + bad) // 2
-                if obstacles.segment_clear(points[anchor], points[mid], clearance_m):
+                if sees(points[anchor], points[mid]):
                     good = mid
                 else:
                     bad = mid
         out.append(points[good])
         anchor = good
+    return out
+
+
+def _ease(
+    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float, want_m: float
+) -> list[FloatArray]:
+    """Each corner moved straight away from its nearest surface, towards ``want_m`` of
+    clearance, as far as its two legs stay clear and it gains clearance (halving the move until
+    they do, three times at the most). A taut route grazes its corners at the keep-out, where
+    the APF's field is strong and its walker slow to arrive; eased, a door's corner moves towards
+    the door's middle and a wall end's corner away from it."""
+    out = list(points)
+    for k in range(1, len(out) - 1):
+        corner = out[k]
+        here_m = obstacles.distance(corner)
+        if not here_m < want_m:
+            continue
+        near = obstacles.query(corner, here_m + 1e-6)
+        if len(near) == 0:
+            continue
+        normal = np.array(near.normals[int(np.argmin(near.distances))], dtype=np.float64)
+        normal[2:] = 0.0  # in the horizontal plane, at the corner's altitude
+        size = float(np.linalg.norm(normal))
+        if size == 0.0:
+            continue
+        move = (want_m - here_m) * normal / size
+        for _ in range(3):
+            moved = corner + move
+            if (
+                obstacles.distance(moved) > here_m
+                and obstacles.segment_clear(out[k - 1], moved, clearance_m)
+                and obstacles.segment_clear(moved, out[k + 1], clearance_m)
+            ):
+                out[k] = moved
+                break
+            move = 0.5 * move
     return out
 
 
@@ -162,10 +215,13 @@ def plan_route(
     obstacles: ObstacleSet,
     keep_out_m: float,
     cell_m: float = MAX_CELL_M,
+    ease_m: float = 0.0,
 ) -> Planned:
     """The shortest route from ``start`` to ``goal`` that keeps ``keep_out_m`` (and a quarter
     cell) from every surface of ``obstacles``, unknown space free (see the module docstring).
 
+    ``ease_m``: the clearance the corners are eased out towards (`_ease`), where there is room;
+    the APF's influence distance g0 beyond the keep-out is what the service and `simulate` ask.
     In 3-D the route lies in the horizontal plane, over the altitude band between start and
     goal (`raster.rasterise`), its points' altitudes taken along it from start to goal."""
     start = np.asarray(start, dtype=np.float64)
@@ -192,7 +248,7 @@ def plan_route(
         return _no_way(start, goal, obstacles, keep_out_m, raster)
     cells = cell_path(pred, start_cell)
     points = [start] + [_lift(raster.centre(i, j), start) for i, j in cells] + [goal]
-    smooth = _smooth(points, obstacles, clearance)
+    smooth = _ease(_smooth(points, obstacles, clearance, raster), obstacles, clearance, ease_m)
     if start.shape[0] == 3:
         smooth = _altitudes(smooth, float(start[2]), float(goal[2]))
     return Planned(_line(smooth, cell))

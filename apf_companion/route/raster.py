@@ -1,11 +1,11 @@
 """The known map as a grid of blocked and free cells at one altitude band (pure numpy, no I/O).
 
-Owns `Raster` and `rasterise`: every primitive (CONTRACT section 3) is turned into surface
-samples no farther apart than half a cell, and each sample blocks the cells whose centre lies
-within its inflation radius plus the threshold (a polygon's footprint is also filled). A sample is
-at most a quarter cell from any point of the surface it stands for, so the samples' reach is the
-threshold plus a quarter cell: a cell whose centre comes closer than the threshold to a surface is
-always blocked; a free cell's centre keeps the threshold (conservative, never optimistic).
+Owns `Raster` and `rasterise`: a cell is blocked when its centre lies within the threshold of a
+surface (inflation radius included; a polygon's footprint is filled too), so a free cell's centre
+keeps the threshold. Segments, polylines and polygon edges are cut into pieces of at most 1 m,
+each measured exactly (point-segment distance) over a window of cells about it; points, spheres
+and cloud points block the cells within their reach (vectorised over the points, one pass per
+cell offset).
 
 3-D primitives are cut at the flight's altitude band [z_lo, z_hi] (ALGORITHM.md has no 3-D rule
 for routes; DESIGN.md, "Route"): a sample dz above or below the band reaches
@@ -26,8 +26,11 @@ import numpy.typing as npt
 from apf_companion.geometry import FloatArray, Primitive
 
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 # Samples stamped at once: bounds the (samples x offsets) arrays to a few megabytes.
 _CHUNK = 4096
+# Segments are cut into pieces of at most this, m, each blocking the cells of a small window.
+_PIECE_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +55,24 @@ class Raster:
 
     def centre(self, i: int, j: int) -> FloatArray:
         return self.origin + (np.array([i, j], dtype=np.float64) + 0.5) * self.cell_m
+
+    def line_free(self, a: FloatArray, b: FloatArray) -> bool:
+        """Whether every cell the segment a -> b passes through is free (its points sampled
+        a quarter cell apart, each with the cells of its own and of the next sample's corner: the
+        supercover of the line). Cells outside the raster count as blocked."""
+        pa = np.asarray(a[:2], dtype=np.float64)
+        pb = np.asarray(b[:2], dtype=np.float64)
+        count = max(math.ceil(float(np.linalg.norm(pb - pa)) / (0.25 * self.cell_m)), 1)
+        t = np.linspace(0.0, 1.0, count + 1)[:, None]
+        pts = pa + (pb - pa) * t
+        cells = np.floor((pts - self.origin) / self.cell_m).astype(np.int64)
+        # A step between two samples may cut a corner: take both cells beside it too.
+        i = np.concatenate([cells[:, 0], cells[1:, 0], cells[:-1, 0]])
+        j = np.concatenate([cells[:, 1], cells[:-1, 1], cells[1:, 1]])
+        nx, ny = self.shape
+        if i.min() < 0 or j.min() < 0 or i.max() >= nx or j.max() >= ny:
+            return False
+        return not bool(self.blocked[i, j].any())
 
     def inside(self, i: int, j: int) -> bool:
         nx, ny = self.shape
@@ -128,6 +149,64 @@ def _stamp(
             blocked[ci[hit], cj[hit]] = True
 
 
+def _edges(primitive: Primitive) -> tuple[FloatArray, FloatArray]:
+    """The primitive's segments as start and end points (a polygon's edges, closed)."""
+    pts = primitive.points
+    if primitive.kind == "polygon":
+        pts = np.vstack([pts, pts[:1]])
+    return pts[:-1], pts[1:]
+
+
+def _pieces(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Segments a[k] -> b[k] cut into pieces of at most ``_PIECE_M``: their starts, ends and
+    the segment each piece belongs to."""
+    counts = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / _PIECE_M).astype(np.int64), 1)
+    seg = np.repeat(np.arange(a.shape[0]), counts)
+    starts = np.cumsum(counts) - counts
+    k = np.arange(int(counts.sum())) - np.repeat(starts, counts)
+    n = counts[seg]
+    d = b[seg] - a[seg]
+    return a[seg] + d * (k / n)[:, None], a[seg] + d * ((k + 1) / n)[:, None], seg
+
+
+def _stamp_pieces(
+    blocked: BoolArray,
+    origin: FloatArray,
+    cell_m: float,
+    a: FloatArray,
+    b: FloatArray,
+    reach: FloatArray,
+) -> None:
+    """Block every cell whose centre lies within ``reach[k]`` of the piece a[k] -> b[k]
+    (exact point-segment distances over a window of cells about each piece, vectorised)."""
+    nx, ny = blocked.shape
+    lo = np.minimum(a, b)
+    spans = np.ceil((_PIECE_M + 2.0 * reach) / cell_m).astype(np.int64) + 2
+    for span in np.unique(spans).tolist():
+        chosen = np.flatnonzero(spans == span)
+        offsets = np.arange(span)
+        grid_i, grid_j = np.meshgrid(offsets, offsets, indexing="ij")
+        di = grid_i.ravel()
+        dj = grid_j.ravel()
+        for first in range(0, chosen.shape[0], _CHUNK // 4):
+            k = chosen[first : first + _CHUNK // 4]
+            corner = np.floor((lo[k] - reach[k][:, None] - origin) / cell_m).astype(np.int64)
+            ci = corner[:, 0][:, None] + di[None, :]
+            cj = corner[:, 1][:, None] + dj[None, :]
+            px = origin[0] + (ci + 0.5) * cell_m - a[k, 0][:, None]
+            py = origin[1] + (cj + 0.5) * cell_m - a[k, 1][:, None]
+            dx = (b[k, 0] - a[k, 0])[:, None]
+            dy = (b[k, 1] - a[k, 1])[:, None]
+            dd = dx * dx + dy * dy
+            t = np.clip((px * dx + py * dy) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+            ex = px - t * dx
+            ey = py - t * dy
+            hit = (ex * ex + ey * ey < (reach[k] ** 2)[:, None]) & (
+                (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
+            )
+            blocked[ci[hit], cj[hit]] = True
+
+
 def rasterise(
     primitives: tuple[Primitive, ...] | list[Primitive],
     origin: FloatArray,
@@ -142,27 +221,40 @@ def rasterise(
     2-D flight, where a 3-D primitive counts by its horizontal projection (as geometry does for
     a 2-D query)."""
     blocked = np.zeros(shape, dtype=bool)
-    spacing = 0.5 * cell_m
-    reach_extra = threshold_m + 0.25 * cell_m
     xy_parts: list[FloatArray] = []
     reach_parts: list[FloatArray] = []
+    a_parts: list[FloatArray] = []
+    b_parts: list[FloatArray] = []
+    piece_reach: list[FloatArray] = []
     for primitive in primitives:
-        samples = _samples(primitive, spacing)
-        full = primitive.radius + reach_extra
+        full = primitive.radius + threshold_m
+        pointlike = primitive.kind in ("point", "sphere", "cloud") or primitive.points.shape[0] == 1
         if primitive.dim == 3 and band is not None:
+            if pointlike:
+                samples = primitive.points
+            else:
+                # A 3-D piece's distance to the band is no planar one: sampled half a cell apart,
+                # each sample standing for a quarter cell of the piece either side.
+                samples = _samples(primitive, 0.5 * cell_m)
+                full += 0.25 * cell_m
             z = samples[:, 2]
             dz = np.maximum(np.maximum(band[0] - z, z - band[1]), 0.0)
             keep = dz < full
-            reach = np.sqrt(full * full - dz[keep] ** 2)
-            xy = samples[keep, :2]
+            xy_parts.append(samples[keep, :2])
+            reach_parts.append(np.sqrt(full * full - dz[keep] ** 2))
+        elif pointlike:
+            xy_parts.append(primitive.points[:, :2])
+            reach_parts.append(np.full(primitive.points.shape[0], full))
         else:
-            xy = samples[:, :2]
-            reach = np.full(xy.shape[0], full)
-        if xy.shape[0]:
-            xy_parts.append(xy)
-            reach_parts.append(reach)
+            a, b = _edges(primitive)
+            a_parts.append(a[:, :2])
+            b_parts.append(b[:, :2])
+            piece_reach.append(np.full(a.shape[0], full))
         if primitive.kind == "polygon":
             _fill_polygon(blocked, origin, cell_m, primitive.points)
     if xy_parts:
         _stamp(blocked, origin, cell_m, np.vstack(xy_parts), np.concatenate(reach_parts))
+    if a_parts:
+        a, b, seg = _pieces(np.vstack(a_parts), np.vstack(b_parts))
+        _stamp_pieces(blocked, origin, cell_m, a, b, np.concatenate(piece_reach)[seg])
     return Raster(np.asarray(origin, dtype=np.float64), float(cell_m), blocked)

@@ -15,7 +15,7 @@ from dataclasses import replace
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerState
-from apf_companion.route import RouteKeeper, aim, default_cell_m, keep
+from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep
 from apf_companion.service.hold import _hold
 from apf_companion.service.records import Decision, ServiceState, VehicleInput
 from apf_companion.service.settings import ServiceSettings
@@ -44,6 +44,7 @@ def _keep_route(
         params.robot_radius_m,
         now,
         default_cell_m(params.g0),
+        ease_m=ease_clearance_m(params.robot_radius_m, params.g0),
     )
     if state.route is not None and keeper.plans != state.route.plans:
         # A new plan: the carrot and the planner's memory were walking to the old one's corner.
