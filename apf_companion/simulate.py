@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
-from apf_companion.planner import PlannerKind, PlannerState, plan_step
-from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep
+from apf_companion.planner import PlannerKind, PlannerParams, PlannerState, plan_step
+from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep, lead_m
 from apf_companion.scenario import Scenario
 
 # Subtracted from the carried lower bound on clearance at each step (see `run`): far more than the
@@ -113,6 +113,7 @@ def run(
     steps = 0
     keeper: RouteKeeper | None = None
     aim_at = goal
+    corner_params = params
     if params.route:
         keeper = keep(
             None,
@@ -126,25 +127,32 @@ def run(
         )
         if keeper.planned.enclosed:
             return _enclosed(scenario, params.kind, position, goal, world, keeper)
-        arrive_m = 2.0 * max(params.tolerance, params.step)
+        corner_params = corner_planner(params)
+        # A corner is passed within a step of it, or once the next is in sight with the
+        # shortcut's clearance: the walker then flies the leg beyond straight.
+        arrive_m = params.step
+        sight_m = corner_params.goal_line_clearance_m or params.robot_radius_m
     while True:
         if keeper is not None:
-            target = keeper.target
-            aim_at, keeper = aim(keeper, position, world, params.robot_radius_m, arrive_m)
-            if keeper.target != target:
+            renewals = keeper.renewals
+            aim_at, keeper = aim(keeper, position, world, sight_m, arrive_m, lead_m(params.g0))
+            if keeper.renewals != renewals:
                 # A new sub-goal: the stall window's progress was measured to the old one.
                 state = PlannerState.initial()._replace(
                     stuck_events=state.stuck_events, last_heading=state.last_heading
                 )
-        result = plan_step(position, aim_at, world, params, state)
+        at_corner = keeper is not None and aim_at is not keeper.goal
+        result = plan_step(position, aim_at, world, corner_params if at_corner else params, state)
         # What np.linalg.norm computes for a float vector (the root of x.dot(x)), to the bit,
         # without its dispatch (which costs more than the product here).
         f_att.append(math.sqrt(result.f_att.dot(result.f_att)))
         f_rep.append(math.sqrt(result.f_rep.dot(result.f_rep)))
         u_att.append(result.u_att)
         u_rep.append(result.u_rep)
-        statuses.append(result.status)
         status = result.status
+        if at_corner and status == "reached":
+            status = "moving"  # a corner of the route, not the goal: walk on to the next
+        statuses.append(status)
         moved = result.setpoint - position
         length = math.sqrt(moved @ moved)
         at_goal = status == "reached" and length == 0.0
@@ -183,6 +191,14 @@ def run(
         statuses=tuple(statuses),
         **_route_fields(keeper),
     )
+
+
+def corner_planner(params: PlannerParams) -> PlannerParams:
+    """The planner's parameters while its goal is one of the route's corners: the goal-line
+    shortcut asks of the line to it the route's own clearance (the keep-out and a quarter cell),
+    which the route checked on every leg, so the walker flies a free leg straight."""
+    clearance = params.robot_radius_m + 0.25 * default_cell_m(params.g0)
+    return replace(params, goal_line_clearance_m=clearance)
 
 
 def _route_fields(keeper: RouteKeeper | None) -> dict[str, Any]:

@@ -19,14 +19,17 @@ written apart from the product's route), and beside it the visibility graph of
 Exit status 1 when a target is missed.
 
     .venv/bin/python benchmarks/route_campaign.py [--stub] [--worlds NAME ...] [--no-off]
+    .venv/bin/python benchmarks/route_campaign.py --cpu route-office-large
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from apf_companion.geometry import FloatArray
 from apf_companion.scenario import SCENARIO_DIR, Scenario, load_scenario
 from apf_companion.simulate import run
 from benchmarks.grid_reference import grid_shortest_m
@@ -70,6 +74,7 @@ class Flight:
     shortest_m: float  # the independent grid search's
     visibility_m: float  # the visibility graph's
     detail: str
+    track: FloatArray | None = None  # the stub's logged positions (x, y), for a plot
 
     @property
     def ratio(self) -> float:
@@ -101,9 +106,19 @@ def fly_offline(name: str, route: bool, refs: tuple[float, float] | None = None)
     )
 
 
-def fly_stub(name: str, tmp: Path, route: bool = True, flavor: str = "ardupilot") -> Flight:
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, s (/proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def fly_stub(
+    name: str, tmp: Path, route: bool = True, flavor: str = "ardupilot", cpu: bool = False
+) -> Flight:
     """The world flown by the stub and the daemon (the e2e rig), the map learnt from the stub's
-    8 m sensor; judged by the stub's log."""
+    8 m sensor; judged by the stub's log. With ``cpu`` the daemon runs as its own process
+    (`apf-companion run`) and the detail gives its CPU from the first navigating status to
+    reached (utime + stime over wall time, 100 % = one core) and its dropped ticks."""
     from tests.e2e.rig import rig  # zenoh and pymavlink: only for these flights
 
     scenario = load_scenario(SCENARIO_DIR / f"{name}.yaml")
@@ -117,7 +132,8 @@ def fly_stub(name: str, tmp: Path, route: bool = True, flavor: str = "ardupilot"
         tmp, SCENARIO_DIR / f"{name}.yaml", flavor=flavor,
         sitl_extra={"sensor_range_m": STUB_SENSOR_RANGE_M},
     ) as r:  # fmt: skip
-        r.start_daemon_thread(
+        start = r.start_daemon_process if cpu else r.start_daemon_thread
+        start(
             {
                 "vehicle": {"radius_m": BODY_RADIUS_M},
                 "planner": {
@@ -130,9 +146,22 @@ def fly_stub(name: str, tmp: Path, route: bool = True, flavor: str = "ardupilot"
                 "mission": {"goal": goal},
             }
         )
+        cpu_note = ""
         try:
+            if cpu:
+                assert r.process is not None
+                r.wait_state("navigating", 60.0)
+                cpu0, t0 = _cpu_s(r.process.pid), time.monotonic()
             r.wait_state("reached", timeout_s)
             reached = True
+            if cpu:
+                used = _cpu_s(r.process.pid) - cpu0
+                wall = time.monotonic() - t0
+                dropped = (r.status.latest() or {}).get("dropped_ticks")
+                cpu_note = (
+                    f", daemon CPU {100.0 * used / wall:.1f} % over {wall:.0f} s, "
+                    f"dropped ticks {dropped}"
+                )
         except AssertionError:
             last = r.status.latest() or {}
             detail = f"{last.get('state')}: {last.get('reason')}"
@@ -152,7 +181,8 @@ def fly_stub(name: str, tmp: Path, route: bool = True, flavor: str = "ardupilot"
         path_m,
         grid,
         vis,
-        detail or f"reached, {at_goal:.2f} m from the goal",
+        detail or f"reached, {at_goal:.2f} m from the goal{cpu_note}",
+        track,
     )
 
 
@@ -205,7 +235,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--stub", action="store_true", help="also fly the stub (real time)")
     parser.add_argument("--worlds", nargs="*", default=None, help="route-* scenario names")
     parser.add_argument("--no-off", action="store_true", help="skip the offline runs without")
+    parser.add_argument(
+        "--cpu",
+        metavar="WORLD",
+        help="fly WORLD on the stub with the route and without, the daemon as a process, and "
+        "print its CPU (nothing else is run)",
+    )
     args = parser.parse_args(argv)
+    if args.cpu:
+        with tempfile.TemporaryDirectory() as tmp:
+            pair = [
+                fly_stub(args.cpu, Path(tmp) / f"r{on}", route=on, cpu=True) for on in (True, False)
+            ]
+        print(table(pair))
+        return 0
     names = tuple(args.worlds) if args.worlds else WORLDS
     routed: list[Flight] = []
     plain: list[Flight] = []

@@ -43,6 +43,11 @@ planner:                              # as in scenario files; every key optional
   step: 0.1                           # step length, m; default 0.1
   goal_tolerance: null                # planner's reached distance, m; default (null) step
   escape: true                        # leave local minima; default true
+  # route: a global route over the fused map (obstacles grown by the planner's keep-out, unseen
+  # space free) hands the APF its sub-goals: which way round, through which door; replanned when
+  # the map blocks it, at most once a second otherwise. A goal no route reaches holds ("goal
+  # unreachable"). false: the APF flies straight at the goal as before (README, "The route").
+  route: true                         # default true
   max_steps: 10000                    # offline runs give up after this many steps; default 10000
 
 control:

@@ -59,6 +59,11 @@ class PlannerParams:
     # No step comes closer than this to an obstacle surface, and the field's rho is measured from
     # it (the keep-out); set from robot_radius, not a file key.
     robot_radius_m: float = 0.0
+    # The clearance the goal-line shortcut (and the escape's side probe) asks of a line, m; None:
+    # robot_radius_m and a quarter of the standoff's margin. Not a file key: the route sets it
+    # while the goal is one of its corners, to which it has checked a line that keeps the
+    # keep-out (a quarter of the standoff's margin does not fit through a door).
+    goal_line_clearance_m: float | None = None
 
     @property
     def z_effective(self) -> float:

@@ -91,7 +91,10 @@ def _safe_step(
 
 
 def _free_margin(params: PlannerParams) -> float:
-    """The clearance a line needs to count as free: a quarter of the standoff's margin."""
+    """The clearance a line needs to count as free: a quarter of the standoff's margin (or the
+    route's, while the goal is one of its corners: `PlannerParams.goal_line_clearance_m`)."""
+    if params.goal_line_clearance_m is not None:
+        return params.goal_line_clearance_m
     rr = params.robot_radius_m
     return rr + 0.25 * (_standoff(params) - rr)
 

@@ -15,7 +15,7 @@ listed before it):
 `simulate` and the service use the same functions. Of apf_companion only `geometry` is imported.
 """
 
-from apf_companion.route.follow import REPLAN_PERIOD_S, RouteKeeper, aim, keep
+from apf_companion.route.follow import RENEW_M, REPLAN_PERIOD_S, RouteKeeper, aim, keep, lead_m
 from apf_companion.route.plan import (
     MAX_CELL_M,
     MAX_CELLS,
@@ -30,6 +30,7 @@ from apf_companion.route.raster import Raster, rasterise
 __all__ = [
     "MAX_CELLS",
     "MAX_CELL_M",
+    "RENEW_M",
     "REPLAN_PERIOD_S",
     "Planned",
     "Raster",
@@ -39,6 +40,7 @@ __all__ = [
     "default_cell_m",
     "ease_clearance_m",
     "keep",
+    "lead_m",
     "plan_route",
     "rasterise",
 ]

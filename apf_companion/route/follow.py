@@ -32,6 +32,8 @@ from apf_companion.route.plan import MAX_CELL_M, Planned, Route, plan_route
 
 # The least time between two plans that no blocked route asks for, s.
 REPLAN_PERIOD_S = 1.0
+# The APF's memory is renewed when its sliding sub-goal has moved this far along a leg, m.
+RENEW_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +48,10 @@ class RouteKeeper:
     checked_on: ObstacleSet  # the last map the route was found clear on
     target: int = 1
     plans: int = 1
+    # How far along the aimed corner's leg the sub-goal was when the APF's memory was last
+    # renewed (m), and how often it has been renewed: the caller renews it when this changes.
+    renewed_at_m: float = 0.0
+    renewals: int = 0
 
     @property
     def route(self) -> Route | None:
@@ -62,6 +68,12 @@ class RouteKeeper:
         pts = route.points[self.target :]
         first = float(np.linalg.norm(pts[0] - position))
         return first + float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def lead_m(g0_m: float) -> float:
+    """How far ahead of the walker the sub-goal slides along a leg: twice the APF's influence
+    distance, so a wall within its reach repels as the walker nears the sub-goal, not the goal."""
+    return 2.0 * g0_m
 
 
 def _plan(
@@ -118,10 +130,19 @@ def aim(
     obstacles: ObstacleSet,
     keep_out_m: float,
     arrive_m: float,
+    ahead_m: float | None = None,
 ) -> tuple[FloatArray, RouteKeeper]:
     """The sub-goal for a walker at ``walker`` and the keeper with its corner moved on: the
     corner aimed at, or the next one once it is in sight (or the aimed one within ``arrive_m``).
-    Without a route, the goal."""
+    Without a route, the goal.
+
+    With ``ahead_m`` the sub-goal is at most that far along the aimed corner's leg beyond the
+    walker's foot on it (the corner itself when nearer). The modified APF's repulsion grows
+    with the square of the distance to its goal: a door on the way to a corner 11 m off repels
+    the walker 30 times as hard as one 2 m off, and it stalls in front of it. The keeper's
+    ``renewals`` count goes up when the corner moves on or the sub-goal has slid ``RENEW_M``:
+    the caller renews the APF's memory then (its stall window measures progress to a fixed
+    point; a walker stuck in place does not slide the sub-goal, so its stall is still seen)."""
     route = keeper.planned.route
     if route is None:
         return keeper.goal, keeper
@@ -136,7 +157,26 @@ def aim(
         if obstacles.segment_clear(walker, route.points[target + 1], keep_out_m):
             target += 1
         break
-    if target != keeper.target:
-        keeper = replace(keeper, target=target)
-    point = keeper.goal if target >= last else route.points[target]
-    return point, keeper
+    pts = route.points
+    if ahead_m is None or last == 1:
+        # No sliding on the straight line to the goal: the APF flies it as without a route.
+        if target != keeper.target:
+            keeper = replace(keeper, target=target, renewals=keeper.renewals + 1)
+        point = keeper.goal if target >= last else pts[target]
+        return point, keeper
+    # The point ahead_m beyond the walker's foot on the aimed corner's leg, at most the corner.
+    a, b = pts[target - 1], pts[target]
+    leg = b - a
+    length = math.sqrt(float(leg @ leg))
+    foot = 0.0 if length == 0.0 else min(max(float((walker - a) @ leg) / length, 0.0), length)
+    along = foot + ahead_m
+    renewed = keeper.renewed_at_m
+    renewals = keeper.renewals
+    if target != keeper.target or foot - renewed >= RENEW_M:
+        renewed = foot
+        renewals += 1
+    if target != keeper.target or renewals != keeper.renewals:
+        keeper = replace(keeper, target=target, renewed_at_m=renewed, renewals=renewals)
+    if along >= length:
+        return (keeper.goal if target >= last else pts[target]), keeper
+    return a + (along / length) * leg, keeper

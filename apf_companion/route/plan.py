@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.route.raster import Raster, rasterise
@@ -33,6 +34,8 @@ MAX_CELLS = 250_000
 # Free space kept round the known map and the ends, m, so that a route can go round everything.
 BORDER_M = 2.0
 _SQRT2 = math.sqrt(2.0)
+# A cell with no room beyond the threshold costs 1 + PENALTY times its length (see plan_route).
+PENALTY = 2.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,18 +113,44 @@ def _lift(xy: FloatArray, like: FloatArray) -> FloatArray:
     return np.array([xy[0], xy[1], like[2]], dtype=np.float64)
 
 
+def _room(raster: Raster) -> npt.NDArray[np.float64]:
+    """Each cell's distance to the nearest blocked cell, m (0 on a blocked one): how much room
+    there is beyond the raster's threshold (scipy's exact Euclidean distance transform)."""
+    from scipy.ndimage import distance_transform_edt  # as search's scipy: on the first route
+
+    if not raster.blocked.any():
+        return np.full(raster.shape, math.inf)
+    return np.asarray(distance_transform_edt(~raster.blocked), dtype=np.float64) * raster.cell_m
+
+
 def _smooth(
-    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float, raster: Raster
+    points: list[FloatArray],
+    rooms: list[float],
+    obstacles: ObstacleSet,
+    clearance_m: float,
+    raster: Raster,
+    room: npt.NDArray[np.float64],
+    want_m: float,
 ) -> list[FloatArray]:
     """Line-of-sight shortcuts: from each kept point the farthest later point it sees, found by
-    galloping then halving (a few segment checks per kept point, not one per cell).
+    galloping then halving (a few line checks per kept point, not one per cell).
 
-    A line over free cells only keeps the clearance (a free centre keeps the raster's
-    threshold, and every point of a cell lies within half its diagonal of the centre), so the
-    raster answers first; the obstacles themselves (exact) only where it finds a blocked cell."""
+    A shortcut must cross free cells only (a free centre keeps the raster's threshold, and every
+    point of a cell lies within half its diagonal of it, so the line keeps the clearance), and
+    must leave no less room than the path it cuts leaves (up to ``want_m`` and a cell): a
+    shortcut across a room does not cut a door's corner. ``rooms[k]`` is the room at
+    ``points[k]``. The legs to the ends, whose cells may be blocked, are checked exactly."""
+    slack = raster.cell_m
 
-    def sees(a: FloatArray, b: FloatArray) -> bool:
-        return raster.line_free(a, b) or obstacles.segment_clear(a, b, clearance_m)
+    def sees(ia: int, ib: int) -> bool:
+        a, b = points[ia], points[ib]
+        cells = raster.line_cells(a, b)
+        if cells is not None and not bool(raster.blocked[cells].any()):
+            least = float(room[cells].min())
+            return least >= min(want_m, min(rooms[ia : ib + 1])) - slack
+        # Across a blocked cell (the raster is conservative) only the obstacles can tell; with
+        # room wanted, only for a leg to an end, whose cell may be blocked.
+        return (ib == ia + 1 or want_m == 0.0) and obstacles.segment_clear(a, b, clearance_m)
 
     out = [points[0]]
     anchor = 0
@@ -134,7 +163,7 @@ def _smooth(
             probe = min(anchor + step, last)
             if probe <= good:
                 break
-            if sees(points[anchor], points[probe]):
+            if sees(anchor, probe):
                 good = probe
                 if probe == last:
                     break
@@ -145,7 +174,7 @@ def _smooth(
         if bad is not None:
             while bad - good > 1:
                 mid = (good + bad) // 2
-                if sees(points[anchor], points[mid]):
+                if sees(anchor, mid):
                     good = mid
                 else:
                     bad = mid
@@ -240,7 +269,14 @@ def plan_route(
     goal_cell = _join(raster, goal, obstacles, clearance, reach)
     if goal_cell is None:
         return Planned(None, "the goal lies within the keep-out of a known obstacle")
-    dist, pred = distances_to(raster, goal_cell)
+    room = _room(raster)
+    # Cells with less room than half the way to the eased clearance cost up to three times their
+    # length: where there is room, the path keeps off the walls and meets a door square on.
+    want_m = max(ease_m - clearance, 0.0)
+    penalty = None
+    if want_m > 0.0:
+        penalty = PENALTY * np.clip((want_m - room) / want_m, 0.0, 1.0)
+    dist, pred = distances_to(raster, goal_cell, penalty)
     if _join(raster, start, obstacles, clearance, reach) is None:
         return Planned(None, "the vehicle lies within the keep-out of a known obstacle")
     start_cell = _join(raster, start, obstacles, clearance, reach, np.isfinite(dist))
@@ -248,7 +284,9 @@ def plan_route(
         return _no_way(start, goal, obstacles, keep_out_m, raster)
     cells = cell_path(pred, start_cell)
     points = [start] + [_lift(raster.centre(i, j), start) for i, j in cells] + [goal]
-    smooth = _ease(_smooth(points, obstacles, clearance, raster), obstacles, clearance, ease_m)
+    rooms = [0.0] + [float(room[i, j]) for i, j in cells] + [0.0]
+    smooth = _smooth(points, rooms, obstacles, clearance, raster, room, want_m)
+    smooth = _ease(smooth, obstacles, clearance, ease_m)
     if start.shape[0] == 3:
         smooth = _altitudes(smooth, float(start[2]), float(goal[2]))
     return Planned(_line(smooth, cell))

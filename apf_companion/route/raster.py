@@ -56,10 +56,10 @@ class Raster:
     def centre(self, i: int, j: int) -> FloatArray:
         return self.origin + (np.array([i, j], dtype=np.float64) + 0.5) * self.cell_m
 
-    def line_free(self, a: FloatArray, b: FloatArray) -> bool:
-        """Whether every cell the segment a -> b passes through is free (its points sampled
-        a quarter cell apart, each with the cells of its own and of the next sample's corner: the
-        supercover of the line). Cells outside the raster count as blocked."""
+    def line_cells(self, a: FloatArray, b: FloatArray) -> tuple[IntArray, IntArray] | None:
+        """The cells the segment a -> b passes through (its points sampled a quarter cell
+        apart, each with the cells beside a step that changes both indices: the supercover of
+        the line); None when it leaves the raster."""
         pa = np.asarray(a[:2], dtype=np.float64)
         pb = np.asarray(b[:2], dtype=np.float64)
         count = max(math.ceil(float(np.linalg.norm(pb - pa)) / (0.25 * self.cell_m)), 1)
@@ -71,8 +71,13 @@ class Raster:
         j = np.concatenate([cells[:, 1], cells[:-1, 1], cells[1:, 1]])
         nx, ny = self.shape
         if i.min() < 0 or j.min() < 0 or i.max() >= nx or j.max() >= ny:
-            return False
-        return not bool(self.blocked[i, j].any())
+            return None
+        return i, j
+
+    def line_free(self, a: FloatArray, b: FloatArray) -> bool:
+        """Whether every cell the segment a -> b passes through is free (outside: blocked)."""
+        cells = self.line_cells(a, b)
+        return cells is not None and not bool(self.blocked[cells].any())
 
     def inside(self, i: int, j: int) -> bool:
         nx, ny = self.shape

@@ -31,10 +31,13 @@ _STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
 
 
 def distances_to(
-    raster: Raster, goal_cell: tuple[int, int]
+    raster: Raster, goal_cell: tuple[int, int], penalty: npt.NDArray[np.float64] | None = None
 ) -> tuple[npt.NDArray[np.float64], IntArray]:
-    """Every cell's path length to ``goal_cell`` over free cells (inf where none; m) and its
-    predecessor towards the goal (a flat index, -9999 at the goal and where unreachable)."""
+    """Every cell's path cost to ``goal_cell`` over free cells (inf where none) and its
+    predecessor towards the goal (a flat index, -9999 at the goal and where unreachable).
+
+    An edge costs its length times 1 + the mean ``penalty`` of its two cells (none: its length,
+    m), so a penalty that grows near the walls keeps paths off them where there is room."""
     from scipy.sparse import coo_matrix  # see the module docstring
     from scipy.sparse.csgraph import dijkstra
 
@@ -55,7 +58,11 @@ def distances_to(
         rows.append(src)
         cols.append(dst)
         length = raster.cell_m * (math.sqrt(2.0) if di and dj else 1.0)
-        weights.append(np.full(src.shape[0], length))
+        if penalty is None:
+            weights.append(np.full(src.shape[0], length))
+        else:
+            flat = penalty.ravel()
+            weights.append(length * (1.0 + 0.5 * (flat[src] + flat[dst])))
     graph = coo_matrix(
         (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
         shape=(nx * ny, nx * ny),

@@ -20,7 +20,7 @@ from apf_companion.planner import PlannerState, follow_from, plan_step, restarte
 from apf_companion.service.backoff import _back_away
 from apf_companion.service.hold import _hold, _yaw_hold
 from apf_companion.service.records import Decision, ServiceState, VehicleInput
-from apf_companion.service.routing import _aim
+from apf_companion.service.routing import _aim, _corner_params
 from apf_companion.service.settings import ServiceSettings
 from apf_companion.service.speed import approach_speed_limit, approached
 
@@ -147,11 +147,14 @@ def _navigate(
     status = "moving"
     # The route's sub-goal for the carrot (the goal itself with the route off or none found).
     route = state.route if params.route else None
-    aim_at, route, planner = _aim(route, carrot, goal, obstacles, planner, settings)
+    corner = _corner_params(params)
+    aim_at, route, planner, aim_params = _aim(
+        route, carrot, goal, obstacles, planner, settings, corner
+    )
     for _ in range(_MAX_LOOKAHEAD_STEPS):
         if float(np.linalg.norm(carrot - position)) >= reach_m or status == "reached":
             break
-        nxt = plan_step(carrot, aim_at, obstacles, params, planner)
+        nxt = plan_step(carrot, aim_at, obstacles, aim_params, planner)
         if nxt.status in ("blocked", "stalled"):
             status = nxt.status
             break
@@ -159,7 +162,11 @@ def _navigate(
         if obstacles.segment_clearance(position, nxt.setpoint) < settings.keep_out_m:
             break
         carrot, planner, status = nxt.setpoint, nxt.state, nxt.status
-        aim_at, route, planner = _aim(route, carrot, goal, obstacles, planner, settings)
+        aim_at, route, planner, aim_params = _aim(
+            route, carrot, goal, obstacles, planner, settings, corner
+        )
+        if status == "reached" and aim_at is not goal:
+            status = "moving"  # a corner of the route, not the goal: walk on to the next
 
     entered_stall = status in ("stalled", "escaping") and state.last_planner_status not in (
         "stalled",

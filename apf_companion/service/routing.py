@@ -14,8 +14,15 @@ from __future__ import annotations
 from dataclasses import replace
 
 from apf_companion.geometry import FloatArray, ObstacleSet
-from apf_companion.planner import PlannerState
-from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep
+from apf_companion.planner import PlannerParams, PlannerState
+from apf_companion.route import (
+    RouteKeeper,
+    aim,
+    default_cell_m,
+    ease_clearance_m,
+    keep,
+    lead_m,
+)
 from apf_companion.service.hold import _hold
 from apf_companion.service.records import Decision, ServiceState, VehicleInput
 from apf_companion.service.settings import ServiceSettings
@@ -59,6 +66,14 @@ def _keep_route(
     return state, None
 
 
+def _corner_params(params: PlannerParams) -> PlannerParams:
+    """The planner's parameters while its goal is a corner of the route: the goal-line shortcut
+    asks of the line to it the route's own clearance (the keep-out and a quarter cell), which the
+    route checked on every leg (as `simulate.corner_planner`)."""
+    clearance = params.robot_radius_m + 0.25 * default_cell_m(params.g0)
+    return replace(params, goal_line_clearance_m=clearance)
+
+
 def _fresh(planner: PlannerState) -> PlannerState:
     """A planner state for a new sub-goal: the stall window's progress was measured to the old
     one; the count of stalls and the last heading (reversal damping) go on."""
@@ -74,14 +89,20 @@ def _aim(
     obstacles: ObstacleSet,
     planner: PlannerState,
     settings: ServiceSettings,
-) -> tuple[FloatArray, RouteKeeper | None, PlannerState]:
+    corner_params: PlannerParams,
+) -> tuple[FloatArray, RouteKeeper | None, PlannerState, PlannerParams]:
     """The sub-goal for the carrot at ``walker`` (the goal itself without a route), the keeper
-    with its corner moved on, and the planner state (fresh when the corner moved)."""
-    if keeper is None or keeper.route is None:
-        return goal, keeper, planner
+    with its corner moved on, the planner state (fresh when the corner moved) and the planner's
+    parameters for it (``corner_params`` while it is a corner: `simulate.corner_planner`)."""
     params = settings.planner
-    arrive_m = 2.0 * max(params.tolerance, params.step)
-    point, moved = aim(keeper, walker, obstacles, params.robot_radius_m, arrive_m)
-    if moved.target != keeper.target:
+    if keeper is None or keeper.route is None:
+        return goal, keeper, planner, params
+    # As `simulate`: passed within a step, or once the next corner is in sight with the
+    # shortcut's clearance.
+    sight_m = corner_params.goal_line_clearance_m or params.robot_radius_m
+    point, moved = aim(keeper, walker, obstacles, sight_m, params.step, lead_m(params.g0))
+    if moved.renewals != keeper.renewals:
         planner = _fresh(planner)
-    return point, moved, planner
+    if point is moved.goal:
+        return goal, moved, planner, params
+    return point, moved, planner, corner_params
