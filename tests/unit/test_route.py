@@ -168,6 +168,23 @@ class TestKeep:
         point, _ = aim(keeper, np.array([6.0, -3.5]), world, KEEP_OUT_M, 0.2)
         assert point is goal or np.array_equal(point, keeper.route.points[2])
 
+    def test_the_sub_goal_slides_ahead_on_a_long_leg_and_renews_the_apf(self) -> None:
+        """With ``ahead_m`` the sub-goal is that far beyond the walker's foot on the leg (at most
+        the corner); a slide of a metre renews the APF's memory, a stuck walker renews nothing."""
+        world = ObstacleSet.build([wall((10.0, -2.0), (10.0, 9.0))], cell_size_m=1.0)
+        goal = np.array([20.0, 0.0])
+        keeper = keep(None, np.zeros(2), goal, world, KEEP_OUT_M, now=0.0)
+        assert keeper.route is not None
+        a, b = keeper.route.points[0], keeper.route.points[1]
+        unit = (b - a) / np.linalg.norm(b - a)
+        point, keeper = aim(keeper, a, world, KEEP_OUT_M, 0.1, ahead_m=2.0)
+        assert np.allclose(point, a + 2.0 * unit)
+        renewals = keeper.renewals
+        _, still = aim(keeper, a + 0.5 * unit, world, KEEP_OUT_M, 0.1, ahead_m=2.0)
+        assert still.renewals == renewals
+        point, moved = aim(keeper, a + 1.5 * unit, world, KEEP_OUT_M, 0.1, ahead_m=2.0)
+        assert moved.renewals == renewals + 1 and np.allclose(point, a + 3.5 * unit)
+
 
 def office() -> tuple[Path, float]:
     path = SCENARIO_DIR / "route-office.yaml"
