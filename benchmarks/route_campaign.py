@@ -124,7 +124,8 @@ def fly_stub(
     scenario = load_scenario(SCENARIO_DIR / f"{name}.yaml")
     grid, vis = references(scenario, STUB_KEEP_OUT_M)
     goal = [float(scenario.goal[0]), float(scenario.goal[1])]
-    timeout_s = 60.0 + 4.0 * grid / STUB_SPEED_M_S
+    # The APF alone walks the walls, up to six times the shortest way.
+    timeout_s = 60.0 + (4.0 if route else 12.0) * grid / STUB_SPEED_M_S
     tmp.mkdir(parents=True, exist_ok=True)
     reached = False
     detail = ""

@@ -4,7 +4,8 @@ Worlds drawn here: a square of side L filled with 7 m rooms (2.8 m doors, seeded
 corner room to the opposite one, its walls given as segments (what a map server sends) or as a
 cloud of points 0.1 m apart (what a lidar's fused returns look like); and L x L with N seeded
 random 3 m walls. Each replan is `apf_companion.route.plan_route` from scratch (raster, Dijkstra,
-smoothing) on an `ObstacleSet` built once, as the daemon's snapshot is; the time is the median
+smoothing, easing), with the daemon's keep-out (0.75 m) and default g0 (1.0 m), on an
+`ObstacleSet` built once, as the daemon's snapshot is; the time is the median
 and the worst of ``--repeat`` runs, on this machine's clock. The daemon's tick is 50 ms at 20 Hz:
 a replan there happens at most once a second (`route.REPLAN_PERIOD_S`) or when the route is
 blocked.
@@ -21,9 +22,12 @@ import time
 import numpy as np
 
 from apf_companion.geometry import ObstacleSet, Primitive
-from apf_companion.route import plan_route
+from apf_companion.route import default_cell_m, ease_clearance_m, plan_route
 
 KEEP_OUT_M = 0.75  # the daemon's planner radius for a 0.3 m vehicle with a 0.3 m margin
+G0_M = 1.0  # the daemon's default influence distance: the cell and the corners' easing follow it
+CELL_M = default_cell_m(G0_M)
+EASE_M = ease_clearance_m(KEEP_OUT_M, G0_M)
 ROOM_M = 7.0
 DOOR_M = 2.8
 WALL_R_M = 0.1
@@ -89,12 +93,12 @@ def timed(
     prims: list[Primitive], start: np.ndarray, goal: np.ndarray, repeat: int
 ) -> tuple[float, float, str]:
     world = ObstacleSet.build(prims, cell_size_m=1.0)
-    plan_route(start, goal, world, KEEP_OUT_M)  # scipy's import and the world's caches
+    plan_route(start, goal, world, KEEP_OUT_M, CELL_M, EASE_M)  # scipy's import, the caches
     times = []
     outcome = ""
     for _ in range(repeat):
         began = time.perf_counter()
-        planned = plan_route(start, goal, world, KEEP_OUT_M)
+        planned = plan_route(start, goal, world, KEEP_OUT_M, CELL_M, EASE_M)
         times.append(time.perf_counter() - began)
         route = planned.route
         outcome = (
