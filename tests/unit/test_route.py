@@ -329,3 +329,23 @@ class TestPlot:
             assert "path" in lines
         finally:
             plt.close(fig)
+
+
+class TestKey:
+    def test_planner_route_is_a_key_of_the_config_and_of_scenario_files(self) -> None:
+        """``planner.route`` (default true) in the daemon's config and scenario files; a value
+        that is not a bool is refused with its key path."""
+        import pytest
+
+        from apf_companion.config import ConfigErrors
+        from apf_companion.errors import ScenarioError
+        from apf_companion.scenario import parse_scenario
+
+        assert parse_config({"vehicle": {}}).planner.route is True
+        assert parse_config({"planner": {"route": False}}).planner.route is False
+        with pytest.raises(ConfigErrors, match=r"planner\.route"):
+            parse_config({"planner": {"route": "yes"}})
+        doc = {"start": [0, 0], "goal": [1, 0], "planner": {"route": False}}
+        assert parse_scenario(doc, Path(".")).planner.route is False
+        with pytest.raises(ScenarioError, match=r"planner\.route"):
+            parse_scenario({**doc, "planner": {"route": 1}}, Path("."))
