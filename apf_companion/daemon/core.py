@@ -27,7 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from apf_companion import service
+from apf_companion import route, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.codec.reports import JSON_ENCODINGS, nearest_bound
 from apf_companion.config import Config
@@ -177,6 +177,8 @@ class Daemon:
             if self.config.proximity.from_autopilot:
                 rates.update(PROXIMITY_RATES_HZ)
             mav.request_intervals(rates)
+            if self.config.planner.route:
+                route.warm_up()  # scipy, before the loop: the first route must not be late
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
             log.info(

@@ -26,6 +26,7 @@ from apf_companion.route.plan import (
     plan_route,
 )
 from apf_companion.route.raster import Raster, rasterise
+from apf_companion.route.search import warm_up
 
 __all__ = [
     "MAX_CELLS",
@@ -43,4 +44,5 @@ __all__ = [
     "lead_m",
     "plan_route",
     "rasterise",
+    "warm_up",
 ]

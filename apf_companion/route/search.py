@@ -30,6 +30,14 @@ IntArray = npt.NDArray[np.int64]
 _STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
 
 
+def warm_up() -> None:
+    """Import what a route's grid search needs (scipy's csgraph and ndimage), so that the first
+    route of a process does not pay for it (0.15 s warm, 0.5 s cold): the daemon calls this before
+    it starts its control loop, where that import would make ticks late."""
+    import scipy.ndimage
+    import scipy.sparse.csgraph  # noqa: F401
+
+
 def distances_to(
     raster: Raster, goal_cell: tuple[int, int], penalty: npt.NDArray[np.float64] | None = None
 ) -> tuple[npt.NDArray[np.float64], IntArray]:
