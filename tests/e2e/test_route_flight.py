@@ -30,8 +30,9 @@ def test_the_large_office_is_flown_through_its_doors_within_1_6_of_the_shortest(
 
 @pytest.mark.slow
 def test_an_enclosed_goal_is_said_so_and_the_vehicle_holds(tmp_path: Path) -> None:
-    """A goal inside a closed room: within a second of the room coming into view the status
-    says the goal is unreachable and the vehicle holds; it never circles the room (the stub's
+    """A goal inside a closed room: within a second of the goal coming into force (after the
+    take-off) with the room in view, the status says the goal is unreachable and the vehicle
+    holds; it never circles the room (the stub's
     log shows it stay where it stopped)."""
     with rig(tmp_path, WORLDS / "closed-room.yaml") as r:
         r.start_daemon_thread(
@@ -42,7 +43,13 @@ def test_an_enclosed_goal_is_said_so_and_the_vehicle_holds(tmp_path: Path) -> No
                 "mission": {"goal": [6.0, 0.0]},
             }
         )
-        seen = r.wait_status(lambda s: s["obstacle_count"] > 0, "the room in view", 60.0)
+        # The take-off first (to the config's altitude); then the goal is in force, the room in
+        # view, and the verdict must come within a second.
+        seen = r.wait_status(
+            lambda s: s["obstacle_count"] > 0 and s["goal"] is not None,
+            "the room in view with the goal in force",
+            60.0,
+        )
         held = r.wait_status(
             lambda s: s["state"] == "holding" and "goal unreachable" in str(s["reason"]),
             "the unreachable hold",
