@@ -30,11 +30,14 @@ DT = 0.01
 
 
 def _settings(reaction_time_s: float) -> ServiceSettings:
-    """The config file's defaults (radius 0.5 m + margin 0.5 m, 2 m/s, 2 m/s^2, its planner)."""
+    """The config file's defaults (radius 0.5 m + margin 0.5 m, 2 m/s, 2 m/s^2, its planner,
+    the route off)."""
     config = parse_config(
         {
             "vehicle": {"radius_m": 0.5},
-            "planner": {"g0": 1.0, "step": 0.1, "goal_tolerance": 0.3},
+            # The route off (issue 23): this is the APF's approach into the wall, where the
+            # lag shows; the route would go round the wall's end at its eased clearance.
+            "planner": {"g0": 1.0, "step": 0.1, "goal_tolerance": 0.3, "route": False},
             "control": {"safety_margin_m": 0.5, "max_speed_m_s": 2.0, "max_accel_m_s2": 2.0},
         }
     )
