@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
-from apf_companion.planner import PlannerKind, PlannerState, plan_step
+from apf_companion.planner import PlannerKind, PlannerParams, PlannerState, plan_step
+from apf_companion.route import RouteKeeper, aim, default_cell_m, ease_clearance_m, keep, lead_m
 from apf_companion.scenario import Scenario
 
 # Subtracted from the carried lower bound on clearance at each step (see `run`): far more than the
@@ -49,6 +50,11 @@ class SimResult:
     u_att: FloatArray
     u_rep: FloatArray
     statuses: tuple[str, ...]
+    # The global route (planner.route on): its corner points (K, d) from the start to the goal,
+    # or None (route off, or no route: ``route_note`` says why).
+    route: FloatArray | None = None
+    route_length_m: float | None = None
+    route_note: str | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``--json`` object (docs/interfaces.md, plus ``status``); inf clearance is null."""
@@ -63,6 +69,16 @@ class SimResult:
             "stuck_events": self.stuck_events,
             "final_distance": self.final_distance,
             "status": self.status,
+            "route": self._route_summary(),
+        }
+
+    def _route_summary(self) -> dict[str, Any] | None:
+        if self.route is None:
+            return None if self.route_note is None else {"note": self.route_note}
+        return {
+            "length_m": self.route_length_m,
+            "waypoints": self.route.tolist(),
+            "note": self.route_note,
         }
 
 
@@ -95,16 +111,48 @@ def run(
     floor = min_clearance
     status = "moving"
     steps = 0
+    keeper: RouteKeeper | None = None
+    aim_at = goal
+    corner_params = params
+    if params.route:
+        keeper = keep(
+            None,
+            position,
+            goal,
+            world,
+            params.robot_radius_m,
+            0.0,
+            default_cell_m(params.g0),
+            ease_m=ease_clearance_m(params.robot_radius_m, params.g0),
+        )
+        if keeper.planned.enclosed:
+            return _enclosed(scenario, params.kind, position, goal, world, keeper)
+        corner_params = corner_planner(params)
+        # A corner is passed within a step of it, or once the next is in sight with the
+        # shortcut's clearance: the walker then flies the leg beyond straight.
+        arrive_m = params.step
+        sight_m = corner_params.goal_line_clearance_m or params.robot_radius_m
     while True:
-        result = plan_step(position, goal, world, params, state)
+        if keeper is not None:
+            renewals = keeper.renewals
+            aim_at, keeper = aim(keeper, position, world, sight_m, arrive_m, lead_m(params.g0))
+            if keeper.renewals != renewals:
+                # A new sub-goal: the stall window's progress was measured to the old one.
+                state = PlannerState.initial()._replace(
+                    stuck_events=state.stuck_events, last_heading=state.last_heading
+                )
+        at_corner = keeper is not None and aim_at is not keeper.goal
+        result = plan_step(position, aim_at, world, corner_params if at_corner else params, state)
         # What np.linalg.norm computes for a float vector (the root of x.dot(x)), to the bit,
         # without its dispatch (which costs more than the product here).
         f_att.append(math.sqrt(result.f_att.dot(result.f_att)))
         f_rep.append(math.sqrt(result.f_rep.dot(result.f_rep)))
         u_att.append(result.u_att)
         u_rep.append(result.u_rep)
-        statuses.append(result.status)
         status = result.status
+        if at_corner and status == "reached":
+            status = "moving"  # a corner of the route, not the goal: walk on to the next
+        statuses.append(status)
         moved = result.setpoint - position
         length = math.sqrt(moved @ moved)
         at_goal = status == "reached" and length == 0.0
@@ -141,6 +189,57 @@ def run(
         u_att=np.asarray(u_att),
         u_rep=np.asarray(u_rep),
         statuses=tuple(statuses),
+        **_route_fields(keeper),
+    )
+
+
+def corner_planner(params: PlannerParams) -> PlannerParams:
+    """The planner's parameters while its goal is one of the route's corners: the goal-line
+    shortcut asks of the line to it the route's own clearance (the keep-out and a quarter cell),
+    which the route checked on every leg, so the walker flies a free leg straight."""
+    clearance = params.robot_radius_m + 0.25 * default_cell_m(params.g0)
+    return replace(params, goal_line_clearance_m=clearance)
+
+
+def _route_fields(keeper: RouteKeeper | None) -> dict[str, Any]:
+    if keeper is None:
+        return {}
+    route = keeper.route
+    if route is None:
+        return {"route_note": keeper.planned.reason}
+    return {"route": route.points, "route_length_m": route.length_m}
+
+
+def _enclosed(
+    scenario: Scenario,
+    kind: PlannerKind,
+    position: FloatArray,
+    goal: FloatArray,
+    world: ObstacleSet,
+    keeper: RouteKeeper,
+) -> SimResult:
+    """A goal no route reaches: no step is taken (the daemon holds likewise)."""
+    offset = goal - position
+    clearance = float(world.distance(position))
+    empty = np.zeros(0)
+    return SimResult(
+        scenario=scenario.name,
+        planner=kind,
+        status="enclosed",
+        reached=False,
+        steps=0,
+        path_length=0.0,
+        min_clearance=clearance,
+        collided=bool(clearance < scenario.robot_radius),
+        stuck_events=0,
+        final_distance=float(np.sqrt(offset @ offset)),
+        positions=position[None, :].copy(),
+        f_att=empty,
+        f_rep=empty,
+        u_att=empty,
+        u_rep=empty,
+        statuses=(),
+        **_route_fields(keeper),
     )
 
 

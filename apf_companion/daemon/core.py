@@ -28,7 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from apf_companion import service
+from apf_companion import route, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.codec.reports import JSON_ENCODINGS, nearest_bound
 from apf_companion.config import Config
@@ -210,6 +210,8 @@ class Daemon:
             zenoh_link.urgent = self._urgent
             self._started_m = self.clock.monotonic()
             self._load_mission()
+            if self.config.planner.route:
+                route.warm_up()  # scipy, before the loop: the first route must not be late
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
             log.info(
@@ -317,6 +319,7 @@ class Daemon:
             snapshot.hold_reason if snapshot.held else None,
             self.state,
             self.settings,
+            now_m,
         )
         if decision.setpoint is not None:
             # ArduCopter moves a position+velocity target on by its velocity until GUID_TIMEOUT
@@ -738,6 +741,7 @@ class Daemon:
             counters=self.counters,
             uptime_s=self.clock.monotonic() - self._started_m,
             now_w=now_w,
+            now_m=self.clock.monotonic(),
         )
         mission = self.mission.status()
         if mission is None and service.has_mission(self.state) and self.state.waypoints:
