@@ -21,7 +21,9 @@ COMMAND_ACKs. Sources of each rule:
   Hold (AUTO.LOITER where the vehicle is), what a vehicle without RC needs (docs/
   stub-fidelity.md, section PX4, has what the default 0 does on the real SITL). Only
   MAV_FRAME_LOCAL_NED and MAV_FRAME_BODY_NED. Commander answers a refused mode change or arming
-  with VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED, an unknown mode with DENIED.
+  with VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED, an unknown mode with DENIED. The fallback is a
+  failsafe: when setpoints stream again PX4 returns to OFFBOARD by itself, unless a mode was
+  asked for meanwhile (the user's intended mode, commander's _user_intended_mode).
 - PX4's position controller lags its setpoints: the PX4 flavour flies `sitl.px4_control`.
 - PX4 MAV_CMD_NAV_TAKEOFF param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT 2.5 m above home); the
   vehicle goes to AUTO.TAKEOFF, then AUTO.LOITER at the altitude. ArduCopter's param7 is the
@@ -168,6 +170,8 @@ class Autopilot:
         self._takeoff_at = 0.0
         self._last_setpoint: float | None = None
         self._landing = False
+        # PX4: Hold is the offboard-loss fallback, OFFBOARD still the user's intended mode
+        self._offboard_fallback = False
 
     # -- observation -------------------------------------------------------------------------
 
@@ -268,6 +272,9 @@ class Autopilot:
             return self._refused()
         if name == "OFFBOARD" and not self.offboard_stream_ok(now):
             return MAV_RESULT_TEMPORARILY_REJECTED
+        # A mode the user asks for is the user's intended mode from now on (PX4's commander:
+        # _user_intended_mode), whatever failsafe fallback was in force.
+        self._offboard_fallback = False
         if name == self.mode:
             return MAV_RESULT_ACCEPTED
         self._set_mode(now, name, state, "command", by)
@@ -323,6 +330,7 @@ class Autopilot:
 
     def _disarm(self, now: float, reason: str) -> None:
         self.armed = False
+        self._offboard_fallback = False
         self._takeoff_alt_z = None
         self._event(now, "disarmed", reason=reason)
 
@@ -498,6 +506,21 @@ class Autopilot:
             # failsafe.cpp checkModeFallback: offboard_control_signal_lost -> COM_OBL_RC_ACT.
             self._set_mode(now, "AUTO.LOITER", state, "offboard lost")
             self._event(now, "offboard_lost", failsafe="AUTO.LOITER")
+            self._offboard_fallback = True
+        elif (
+            self._offboard_fallback
+            and self.mode == "AUTO.LOITER"
+            and self.armed
+            and self.offboard_stream_ok(now)
+        ):
+            # The fallback is a failsafe that clears with its condition: once setpoints stream
+            # again PX4 returns to the user's intended mode, OFFBOARD, by itself
+            # (failsafe.cpp checkModeFallback, a local copy of user_intended_mode; framework.cpp
+            # removes the action WhenConditionClears). Measured on the real PX4 SITL: Hold, then
+            # OFFBOARD within a second of the companion's stream coming back after a link cut.
+            # A mode the user chose (a ground station's Hold) is not left (request_mode).
+            self._offboard_fallback = False
+            self._set_mode(now, "OFFBOARD", state, "offboard regained")
         if (
             self.flavor == "ardupilot"
             and self.mode == "GUIDED"

@@ -241,14 +241,15 @@ def test_a_restart_in_the_air_takes_no_control_it_was_not_handed(
 ) -> None:
     """SIGKILL mid-flight, a post ahead: ArduCopter holds the last position target, never
     further than the setpoint's lead from where the vehicle was, and stays in GUIDED; PX4 leaves
-    OFFBOARD after its 1 s COM_OF_LOSS_T for Hold, which stops where it can brake to. Started
-    again in the air, the daemon takes no control it was not handed and does not fly its config
-    goal: ArduCopter (GUIDED) holds where it is ("started in the air: ..."); PX4 (Hold) waits,
-    paused, and changes no mode; handed OFFBOARD by the ground station, it holds. A goal from
-    Zenoh then flies round the post to the goal, with no collision."""
+    OFFBOARD after its 1 s COM_OF_LOSS_T for Hold (its fallback), which stops where it can brake
+    to. Started again in the air, the daemon takes no control it was not handed and does not fly
+    its config goal: it asks no mode; ArduCopter (GUIDED) holds where it is ("started in the
+    air: ..."); PX4 waits paused, streaming the vehicle's own position, and returns to OFFBOARD
+    by itself (its fallback clears with the stream: OFFBOARD was never the user's to leave), to
+    hold there too. A goal from Zenoh then flies round the post to the goal, no collision."""
     goal = [8.0, 0.0]
     control = CONTROL[flavor]
-    with with_gcs(tmp_path, flavor, WORLDS / "post.yaml") as (r, gcs):
+    with with_gcs(tmp_path, flavor, WORLDS / "post.yaml") as (r, _):
         r.start_daemon_process({"mission": {"goal": goal}})
         at_kill = wait_truth(
             r, lambda t: t.position[0] > 2.0 and t.mode == control, "under way", 60.0
@@ -264,14 +265,9 @@ def test_a_restart_in_the_air_takes_no_control_it_was_not_handed(
             15.0,
         )
         r.start_daemon_process({"mission": {"goal": goal}})
-        expected_state = "idle" if flavor == "ardupilot" else "paused"
-        first = r.wait_state(expected_state, timeout_s=20.0)
+        first = r.wait_state("idle", timeout_s=20.0)
         seen = r.sitl.truth()
         waited = wait_truth(r, lambda t: t.t > seen.t + 5.0, "five seconds")
-        if flavor == "px4":
-            assert gcs.set_mode(MODES[flavor][control]) == mavutil.mavlink.MAV_RESULT_ACCEPTED
-            handed = r.wait_state("idle", timeout_s=5.0)
-            assert handed["reason"] == "started in the air: holding until a new goal"
         r.publish_goal({"position": [goal[0], goal[1], -ALTITUDE_M]})
         reached = r.wait_state("reached")
         final = r.sitl.truth()
@@ -287,18 +283,17 @@ def test_a_restart_in_the_air_takes_no_control_it_was_not_handed(
     assert travelled_m <= bound_m, (at_kill, stopped)
     assert math.dist(stopped.position[:2], goal) > 2.0  # it did not fly on
     assert stopped.mode == ("GUIDED" if flavor == "ardupilot" else "AUTO.LOITER")
-    if flavor == "ardupilot":
-        assert first["reason"] == "started in the air: holding until a new goal"
-    else:
-        assert first["reason"] == "waiting for hand-over: mode AUTO.LOITER"
+    assert first["reason"] == "started in the air: holding until a new goal"
+    assert waited.mode == control
+    if flavor == "px4":
+        back = [e for e in log if e.get("event") == "mode" and e["t"] > stopped.t]
+        assert [(e["mode"], e["reason"]) for e in back][:1] == [("OFFBOARD", "offboard regained")]
     # the restarted daemon moved nothing before it was given a goal
     assert math.dist(waited.position, stopped.position) < 0.3, (stopped, waited)
     by_daemon = [e for e in log if e.get("event") == "mode" and e.get("link") == 0]
     assert [e["mode"] for e in by_daemon] == [control]  # the first bring-up's, on the ground
     assert not [e for e in log if e.get("event") == "armed" and e["t"] > stopped.t]
-    assert reached["state"] == "reached" and reached["mode"] == (
-        control if flavor == "ardupilot" else "OFFBOARD"
-    )
+    assert reached["state"] == "reached" and reached["mode"] == control
     assert np.linalg.norm(np.subtract(final.position[:2], goal)) < 0.6
     assert final.collisions == 0
     assert not [e for e in log if e.get("event") == "collision"]

@@ -105,9 +105,10 @@ def test_sigterm_mid_flight_px4_holds_where_it_is(tmp_path: Path) -> None:
 
 def test_companion_link_dies_and_comes_back(tmp_path: Path) -> None:
     """The companion link (PX4 <-> daemon) cut for 5 s mid-flight: PX4 holds where it is (its
-    own failsafe, Hold), the daemon goes to failsafe; the link back, the daemon does not take
-    OFFBOARD again by itself (paused: PX4's failsafe has the vehicle) and streams the vehicle's
-    own position; handed OFFBOARD by the ground station, PX4 reports the goal reached, with no
+    own failsafe, Hold), the daemon goes to failsafe; the link back, the daemon asks no mode
+    (paused: PX4's failsafe has the vehicle) and streams the vehicle's own position, and PX4
+    returns to OFFBOARD by itself (its fallback clears with the stream, OFFBOARD still the
+    user's mode); the daemon resumes from there and PX4 reports the goal reached, with no
     collision."""
     with _wall_flight(tmp_path, relay=True) as flight:
         assert flight.relay is not None
@@ -130,18 +131,20 @@ def test_companion_link_dies_and_comes_back(tmp_path: Path) -> None:
         assert (PX4_MAIN_AUTO, PX4_SUB_LOITER) in [m for _, m in modes], modes
         flight.relay.blackout.clear()
         back = time.monotonic()
-        time.sleep(5.0)
-        status = flight.status.latest()
-        assert status is not None and status["state"] == "paused", status
-        assert status["reason"] == "pilot took over: mode AUTO.LOITER", status
-        beats = _mode_at(flight, back + 1.0)
-        assert beats and all(mode == (PX4_MAIN_AUTO, PX4_SUB_LOITER) for _, mode in beats)
-        offboard = (1, PX4_MAIN_OFFBOARD, 0)
-        assert flight.observer.command(176, *offboard) == 0  # MAV_CMD_DO_SET_MODE, accepted
         flight.wait_goal(90.0)
+        asked = [
+            m
+            for m in flight.relay.messages()
+            if m.t >= back and (m.name == "SET_MODE" or m.command == 176)
+        ]
+        assert asked == [], asked  # PX4 went back to OFFBOARD on its own
+        regained = [t for t, mode in _mode_at(flight, back) if mode == (PX4_MAIN_OFFBOARD, 0)]
+        assert regained and regained[0] - back < 5.0, _mode_at(flight, back)
         summary = flight.metrics(start)
         # No collision; the keep-out is not asserted here: resuming towards the wall's end from
         # where the hold left it, PX4 cut the corner to 0.79 m once (docs/stub-fidelity.md).
         assert not summary.collided, summary
         states = [m["state"] for m in flight.status.all()]
         assert "failsafe" in states, states
+        after = states[states.index("failsafe") :]
+        assert "paused" in after[: after.index("navigating")], after

@@ -69,3 +69,52 @@ def test_px4_hold_stops_at_its_braking_distance_ahead() -> None:
     assert abs(xs[-1] - 3.3) < 0.05, xs[-1]
     assert max(xs) - xs[-1] < 0.05  # no overshoot and go back
     assert abs(-state.position[2] - ALTITUDE_M) < 0.05
+
+
+def _offboard_flight() -> tuple[Autopilot, VehicleState]:
+    from sitl.autopilot import TYPE_MASK_POSITION_ONLY, Setpoint
+
+    ap, state = flying("px4", (0.0, 0.0, 0.0))
+    here = Setpoint(1, TYPE_MASK_POSITION_ONLY, state.position, (0.0, 0.0, 0.0), 0.0, 0.0)
+    assert ap.setpoint(0.0, here, state) == "ignored: not in OFFBOARD"
+    assert ap.request_mode(0.0, "OFFBOARD", state) == MAV_RESULT_ACCEPTED
+    return ap, state
+
+
+def _stream(ap: Autopilot, state: VehicleState, t0: float, t1: float) -> None:
+    from sitl.autopilot import TYPE_MASK_POSITION_ONLY, Setpoint
+
+    here = Setpoint(1, TYPE_MASK_POSITION_ONLY, state.position, (0.0, 0.0, 0.0), 0.0, 0.0)
+    t = t0
+    while t < t1:
+        ap.setpoint(t, here, state)
+        ap.update(t, state)
+        t += 0.05
+
+
+def test_px4_returns_to_offboard_when_the_stream_comes_back_after_its_fallback() -> None:
+    """COM_OF_LOSS_T without setpoints: Hold (the fallback); setpoints again: OFFBOARD, by
+    itself (the user's intended mode was never changed)."""
+    ap, state = _offboard_flight()
+    ap.update(1.5, state)
+    assert ap.mode == "AUTO.LOITER"
+    _stream(ap, state, 2.0, 2.2)
+    assert ap.mode == "OFFBOARD"
+    regained = [
+        e for e in ap.drain_events() if e.kind == "mode" and e.details["mode"] == "OFFBOARD"
+    ]
+    assert regained[-1].details["reason"] == "offboard regained"
+
+
+def test_px4_stays_in_a_hold_the_user_chose_while_setpoints_stream() -> None:
+    """A Hold from a ground station is the user's new intended mode: the companion's stream
+    going on (or coming back) does not take the vehicle back to OFFBOARD."""
+    ap, state = _offboard_flight()
+    ap.update(1.5, state)  # the fallback first, then the user's own Hold on top of it
+    assert ap.request_mode(1.6, "AUTO.LOITER", state) == MAV_RESULT_ACCEPTED
+    _stream(ap, state, 2.0, 12.0)
+    assert ap.mode == "AUTO.LOITER"
+    ap2, state2 = _offboard_flight()
+    assert ap2.request_mode(0.5, "AUTO.LOITER", state2) == MAV_RESULT_ACCEPTED
+    _stream(ap2, state2, 0.5, 10.0)
+    assert ap2.mode == "AUTO.LOITER"
