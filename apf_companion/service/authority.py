@@ -67,8 +67,12 @@ def observe(state: ServiceState, vehicle: VehicleInput) -> ServiceState:
         elif s.paused_mode != mode:
             s = replace(s, paused_mode=mode)
     elif s.paused_mode is not None:
-        # Handed back (our mode again), or on the ground: re-plan from where the vehicle is.
-        s = _new_leg(replace(s, paused_mode=None, taken_over=False, hold_point=None))
+        # Handed back (our mode again), or on the ground: re-plan from where the vehicle is. A
+        # climb the pilot interrupted is over (the vehicle flies; ArduCopter's take-off sub-mode
+        # ended with the mode change): the waypoints come next.
+        s = _new_leg(
+            replace(s, paused_mode=None, taken_over=False, hold_point=None, takeoff_point=None)
+        )
     in_charge = ours and vehicle.armed
     if s.in_charge != in_charge:
         s = replace(s, in_charge=in_charge)
@@ -91,12 +95,14 @@ def paused_decision(
     (PX4) the vehicle's own position, fresh, as a position-only setpoint, so that OFFBOARD can be
     handed back and starts where the pilot left it; a stale position sends nothing."""
     reason = paused_reason(state)
+    goal = state.active_goal  # where the mission goes on from the hand-back (None: not yet)
     fresh = vehicle.position is not None and vehicle.position_age_s <= settings.position_timeout_s
     if not settings.stream_while_paused or not fresh:
-        return _nothing(state, "paused", reason)
+        decision, state = _nothing(state, "paused", reason)
+        return replace(decision, goal=goal), state
     assert vehicle.position is not None
     here = vehicle.position.copy()
     decision = Decision(
-        "paused", reason, here, None, vehicle.yaw_rad, state.last_planner_status, float("inf"), None
+        "paused", reason, here, None, vehicle.yaw_rad, state.last_planner_status, float("inf"), goal
     )
     return decision, _settled(state, "paused", reason)

@@ -71,6 +71,7 @@ class TestTakeover:
         assert (d.state, d.reason) == ("paused", "pilot took over: mode LOITER")
         assert d.setpoint is None and d.velocity is None  # ArduPilot: nothing at all
         assert state.index == 1 and len(state.waypoints) == 2
+        assert d.goal is not None and list(d.goal) == list(GOAL)  # the status shows what is kept
         # the pilot flies on in another mode: still paused, named by the current mode
         d, state = fly(state, flying((7.0, 3.0, ALT), mode="BRAKE"), ticks=5)
         assert (d.state, d.reason, d.setpoint) == ("paused", "pilot took over: mode BRAKE", None)
@@ -118,6 +119,12 @@ class TestTakeover:
         state = mission(GOAL)
         d, _ = fly(state, flying((0.0, 0.0, 0.0), mode="STABILIZE", armed=False))
         assert d.state != "paused"
+
+    def test_a_climb_interrupted_by_the_pilot_is_over_at_the_hand_back(self) -> None:
+        state = replace(mission(GOAL), takeoff_point=vec(0.0, 0.0, ALT))
+        _, state = fly(state, flying((0.0, 0.0, -1.0), mode="LOITER"))
+        d, state = fly(state, flying((0.0, 0.0, -1.5)))
+        assert state.takeoff_point is None and d.goal is not None and d.goal[0] == GOAL[0]
 
 
 class TestEnd:
