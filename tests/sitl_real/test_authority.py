@@ -178,3 +178,33 @@ def test_px4_land_mid_mission_and_nothing_rearms(tmp_path: Path) -> None:
     assert status is not None and status["state"] == "idle", status
     assert (status["reason"] or "").startswith("mission ended:"), status
     assert where is not None and math.dist(where.position[:2], (30.0, 0.0)) > 10.0
+
+
+def test_restarted_in_the_air_it_holds_until_a_goal(tmp_path: Path) -> None:
+    """ArduCopter: the daemon killed mid-mission (SIGKILL), ArduCopter stays in GUIDED on the
+    last target; a daemon started again there flies not its config goal: it holds where the
+    vehicle is ("started in the air: ...") and asks the autopilot nothing; a goal from Zenoh
+    then flies."""
+    with real_flight(tmp_path, "arducopter", WORLD, ALTITUDE_M, relay=True) as flight:
+        flight.start_daemon_process()
+        under_way(flight)
+        flight.kill_daemon_process()
+        killed = time.monotonic()
+        time.sleep(3.0)
+        flight.start_daemon_process()
+        restarted = time.monotonic()
+        first = flight.wait_state("idle", timeout_s=30.0)
+        settled = time.monotonic()
+        time.sleep(8.0)
+        held = flight.observer.since(settled)
+        beats = flight.observer.heartbeats_since(killed)
+        commands = daemon_commands(flight, restarted)
+        flight.publish_goal({"position": [6.0, 6.0, -ALTITUDE_M]})
+        flight.goal = (6.0, 6.0)
+        flight.wait_goal(FLIGHT_S)
+        after_goal = daemon_commands(flight, restarted)
+    assert first["reason"] == "started in the air: holding until a new goal", first
+    assert commands == [] and after_goal == [], (commands, after_goal)
+    assert beats and all(h.custom_mode == ARDU["GUIDED"] and h.armed for h in beats)
+    xs = [s.position[0] for s in held]
+    assert xs and max(xs) - min(xs) < HELD_M, (min(xs), max(xs))
