@@ -43,6 +43,7 @@ LAND_MODE = {"ardupilot": "LAND", "px4": "AUTO.LAND"}
 PAUSE_S = 10.0  # of the stub's clock with the pilot's mode in force
 BRAKE_S = 2.0  # from at most 3 m/s to rest (the rig's 3 m/s^2), and settled
 HELD_M = 0.3  # no farther than this toward the goal once braked
+HEARTBEAT_S = 1.0  # the autopilots' HEARTBEAT period: how late the daemon may see a mode
 
 
 class GroundStation:
@@ -180,15 +181,17 @@ def test_the_pilot_takes_over_mid_mission_and_hands_back(tmp_path: Path, flavor:
     # (a mode event carries the stub's time of the tick before it: <= handed.t)
     assert [(e["mode"], e["link"]) for e in changes] == [(hold, 1), (control, 1)], changes
     assert changes[1]["t"] >= end.t
-    # What the vehicle got while paused.
-    paused_sp = [
-        e for e in log if e.get("event") == "setpoint" and switched.t + 0.3 < e["t"] < handed.t
-    ]
+    # What the vehicle got while paused. The daemon learns the mode from the next HEARTBEAT (1 Hz,
+    # as both autopilots send it): until then its setpoints reach a vehicle that ignores them.
+    seen_s = HEARTBEAT_S + 0.5
+    late = [e for e in log if e.get("event") == "setpoint" and switched.t < e["t"] < handed.t]
+    assert all(e["outcome"].startswith("ignored") for e in late), late[:3]
+    paused_sp = [e for e in late if e["t"] > switched.t + seen_s]
     if flavor == "ardupilot":
         assert paused_sp == []
     else:
         ticks = stub_ticks(log)
-        assert len(paused_sp) > 10 * (PAUSE_S - 1)  # streaming on (20 Hz), PX4's proof of life
+        assert len(paused_sp) > 10 * (PAUSE_S - seen_s)  # streaming on (20 Hz), proof of life
         for sp in paused_sp:
             assert is_hold(sp) and sp["outcome"] == "ignored: not in OFFBOARD", sp
             then = min(ticks, key=lambda t: abs(t["t"] - sp["t"]))

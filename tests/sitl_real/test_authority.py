@@ -84,7 +84,8 @@ def test_arducopter_brake_mid_mission_then_handed_back(tmp_path: Path) -> None:
         targets = [
             m
             for m in flight.relay.messages()
-            if m.name == "SET_POSITION_TARGET_LOCAL_NED" and m.t > switched + 0.5
+            # the daemon sees the mode in ArduCopter's next HEARTBEAT (1 Hz), and stops then
+            if m.name == "SET_POSITION_TARGET_LOCAL_NED" and m.t > switched + 1.5
         ]
         assert targets == [], "ArduCopter got targets while the pilot had it"
         handed = time.monotonic()
