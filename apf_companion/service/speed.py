@@ -42,7 +42,13 @@ def stoppable_speed(room_m: float, accel_m_s2: float, reaction_s: float) -> floa
     if reaction_s <= 0.0:
         return math.sqrt(2.0 * accel_m_s2 * room_m)
     at = accel_m_s2 * reaction_s
-    return math.sqrt(at * at + 2.0 * accel_m_s2 * room_m) - at
+    two_ad = 2.0 * accel_m_s2 * room_m
+    if two_ad <= 0.0:
+        return 0.0
+    # The root as 2ad / (sqrt(at^2 + 2ad) + at), not sqrt(at^2 + 2ad) - at: the difference of
+    # two near-equal roundings came out below zero where at^2 underflows (reaction times near
+    # 1e-160 s, found by hypothesis); this form is never negative and never cancels.
+    return two_ad / (math.sqrt(at * at + two_ad) + at)
 
 
 def speed_limit(clearance_m: float, settings: ServiceSettings) -> float:

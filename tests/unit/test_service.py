@@ -10,7 +10,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
@@ -299,6 +299,7 @@ class TestNavigating:
         st.floats(0.1, 10.0),
         st.floats(0.0, 3.0),
     )
+    @example(room_m=1.0, accel=1.0, reaction_s=1e-212)  # at^2 underflows: was slightly negative
     def test_stoppable_speed_stops_within_the_room(
         self, room_m: float, accel: float, reaction_s: float
     ) -> None:
