@@ -314,11 +314,16 @@ def _to_segment(p: list[float], a: list[float], b: list[float]) -> float:
 def _axis_normals_of(D: FloatArray) -> FloatArray:
     """A unit normal for a query point on an element's axis (direction D per row): horizontal
     and perpendicular to it (x for a point or a vertical element), so it reaches the surface."""
-    length = np.hypot(D[:, 0], D[:, 1])
+    # Scaled by its largest component first: a subnormal direction (a segment 1e-320 m long) has
+    # too few bits for hypot, whose rounded length would leave the quotient far from unit.
+    scale = np.maximum(np.abs(D[:, 0]), np.abs(D[:, 1]))
+    flat = scale > 0
+    dx = D[flat, 0] / scale[flat]
+    dy = D[flat, 1] / scale[flat]
+    length = np.hypot(dx, dy)
     normal = np.zeros(D.shape)
-    flat = length > 0
-    normal[flat, 0] = -D[flat, 1] / length[flat]
-    normal[flat, 1] = D[flat, 0] / length[flat]
+    normal[flat, 0] = -dy / length
+    normal[flat, 1] = dx / length
     normal[~flat, 0] = 1.0
     return normal
 

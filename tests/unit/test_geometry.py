@@ -310,6 +310,13 @@ class TestQuery:
         cell=cell_sizes,
         r=st.sampled_from((0.25, 1.0, 100.0)),
     )
+    # A segment of subnormal length with the query on it: the perpendicular was sqrt(2) long.
+    @example(
+        prims=[Primitive("segment", np.array([[0.0, 0.0], [5e-324, 5e-324]]), 0.0)],
+        p=[0.0, 0.0],
+        cell=0.3,
+        r=0.25,
+    )
     def test_normals_are_unit_and_point_away(
         self, prims: list[Primitive], p: list[float], cell: float, r: float
     ) -> None:
