@@ -55,6 +55,13 @@ _REACH_SLACK_M = 1e-3  # added to max_distance when picking the pieces near the 
 # added each way to a capsule's angular extent (_edge_minima): far above the rounding of a
 # ray's hit test (about 1e-8 rad at a grazing hit), far below an increment
 _ARC_SLACK_RAD = 1e-6
+# a body-frame coordinate nearer than this is zero (`_body`): its square, 1e-200, and the
+# products of three such stay far above the smallest normal double (2.2e-308), m
+_TINY_M = 1e-100
+# a capsule whose centre line passes nearer the vehicle than this times its coordinates' size
+# is tried on every edge ray (`_edge_minima`): the angular rounding, about 2.2e-16 / _CLOSE
+# rad, is then within _ARC_SLACK_RAD
+_CLOSE = 1e-8
 
 
 @dataclass(frozen=True)
@@ -310,7 +317,11 @@ def _body(xy: FloatArray, origin: FloatArray, cos_sin: tuple[float, float]) -> F
     c, s = cos_sin
     dx = xy[:, 0] - origin[0]
     dy = xy[:, 1] - origin[1]
-    return np.stack([dx * c + dy * s, dx * -s + dy * c], axis=1)
+    body = np.stack([dx * c + dy * s, dx * -s + dy * c], axis=1)
+    # Below _TINY_M a coordinate is the vehicle's own: the kernels' products of two or three
+    # coordinates would underflow to zero or lose their bits in subnormals, and decide nonsense.
+    body[np.abs(body) < _TINY_M] = 0.0
+    return body
 
 
 def _message(
@@ -429,6 +440,12 @@ def _edge_minima(
     # edge ray k points at (k - 0.5) increments: the rays of the arc are k0..k1 (mod SECTORS)
     k0 = np.ceil((np.minimum(start, start + sweep) - half) / inc + 0.5).astype(np.intp)
     k1 = np.floor((np.maximum(start, start + sweep) + half) / inc + 0.5).astype(np.intp)
+    # Within rounding of the vehicle (nearer than _CLOSE of its coordinates) the bearings, and
+    # the hit tests' crossings, are noise far above the slack: such a piece tries every ray.
+    close = centre_dist <= _CLOSE * (np.abs(a).max(axis=1) + np.abs(b).max(axis=1))
+    if close.any():
+        k0 = np.where(close, 0, k0)
+        k1 = np.where(close, SECTORS - 1, k1)
     count = np.clip(k1 - k0 + 1, 0, SECTORS)
     piece = np.repeat(np.arange(a.shape[0]), count)
     ray = (np.repeat(k0 - (np.cumsum(count) - count), count) + np.arange(piece.shape[0])) % SECTORS

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.config import ConfigErrors, ProximityConfig, parse_config
@@ -238,6 +238,42 @@ def _scenes(draw: st.DrawFn) -> tuple[list[tuple[Primitive, ...]], list[np.ndarr
 class TestSectorMap:
     @settings(max_examples=150, deadline=None)
     @given(scene=_scenes(), yaw=st.floats(-math.pi, math.pi), band=st.sampled_from([0.0, 1.0]))
+    # Subnormal body-frame coordinates: the kernels' products underflowed, so brute force and
+    # map each read different nonsense; they are the vehicle's own position now.
+    @example(
+        scene=(
+            [(Primitive("segment", np.array([[0.0, 0.0], [0.0, 3.27837412e-308]])),)],
+            [np.array([2.9e-308, 2.9e-308])],
+            10.0,
+        ),
+        yaw=0.0,
+        band=0.0,
+    )
+    # The vehicle 2.4e-16 m from a polygon's vertex: its edges' bearings are rounding noise, far
+    # wider than the pruning's slack, so the map missed rays the brute force hit.
+    @example(
+        scene=(
+            [
+                (
+                    Primitive(
+                        "polygon",
+                        np.array(
+                            [
+                                [5.40302306e-01, 8.41470985e-01],
+                                [5.40302306e-01, 8.41470985e-01],
+                                [1.0, -2.44929360e-16],
+                            ]
+                        ),
+                    ),
+                    Primitive("point", np.array([[0.0, 0.0]])),
+                )
+            ],
+            [np.array([1.0, 0.0])],
+            10.0,
+        ),
+        yaw=0.0,
+        band=0.0,
+    )
     def test_the_same_message_as_cutting_everything_anew(
         self,
         scene: tuple[list[tuple[Primitive, ...]], list[np.ndarray], float],
