@@ -93,8 +93,11 @@ def _polygon_signed(q: FloatArray, edges: FloatArray) -> tuple[FloatArray, Float
         edges[j][:, _PNX : _PNY + 1],
     )
     normal = np.where(inside[:, None], -normal, normal)
-    # Exactly on the boundary the offset is zero; the outward edge normal is the sensible e_OR.
-    on_edge = d == 0
+    # On the boundary the offset is zero or rounding noise (a projection's t = 0.7625000000000001
+    # leaves 2.2e-16 along the edge), its direction meaningless: the outward edge normal is the
+    # sensible e_OR (the scale as the point kernels' in ObstacleSet.query).
+    scale = 1.0 + np.abs(q).sum(axis=1) + np.abs(P0[j]).sum(axis=1)
+    on_edge = d <= 1e-9 * scale
     normal[on_edge] = edges[j[on_edge]][:, _PNX : _PNY + 1]
     nearest = q - dvec
     return np.where(inside, -d, d), nearest, normal

@@ -328,6 +328,14 @@ class TestQuery:
         expected = got.points + got.distances[:, None] * got.normals
         assert expected == pytest.approx(np.tile(p, (len(got), 1)), abs=1e-9)
 
+    def test_on_a_polygon_edge_the_normal_is_the_edges(self) -> None:
+        """A query on an edge, off it by rounding only (2.2e-16 along the edge), gets the edge's
+        outward normal: moving along e_OR leaves the solid behind."""
+        box = Primitive("polygon", np.array([[1.875, 0], [4.375, 0], [4.375, 1], [1.875, 1]]))
+        got = ObstacleSet.build([box], cell_size_m=0.5).query(np.array([2.46875, 1.0]), 1.0)
+        assert got.normals == pytest.approx(np.array([[0.0, 1.0]]))
+        assert got.distances.tolist() == pytest.approx([0.0], abs=1e-12)
+
     def test_one_entry_per_field_primitive(self) -> None:
         """A polyline contributes one entry (its nearest point), not one per segment."""
         wall = Primitive("polyline", np.array([[0, 0], [1, 0], [2, 0], [3, 0]]))

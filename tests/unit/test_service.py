@@ -10,7 +10,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
@@ -652,6 +652,17 @@ class TestProperties:
 
         @PROPERTY_SETTINGS
         @given(world=worlds, goal=positions, position=positions, velocity=velocities)
+        # On a polygon's edge, 2.2e-16 m off by rounding: e_OR ran along the edge, and so did the
+        # back-away, to a setpoint at distance 0.
+        @example(
+            world=obstacles(
+                *[sphere(0.0, 0.0, -2.0, 1.0)] * 5,
+                Primitive("polygon", np.array([[1.875, 0], [4.375, 0], [4.375, 1], [1.875, 1]])),
+            ),
+            goal=(0.0, 0.0, -4.0),
+            position=(2.46875, 1.0, -2.0),
+            velocity=(0.0, 0.0, 0.0),
+        )
         def navigating_setpoint(
             world: ObstacleSet,
             goal: tuple[float, float, float],
