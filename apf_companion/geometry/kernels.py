@@ -93,8 +93,11 @@ def _polygon_signed(q: FloatArray, edges: FloatArray) -> tuple[FloatArray, Float
         edges[j][:, _PNX : _PNY + 1],
     )
     normal = np.where(inside[:, None], -normal, normal)
-    # Exactly on the boundary the offset is zero; the outward edge normal is the sensible e_OR.
-    on_edge = d == 0
+    # On the boundary the offset is zero or rounding noise (a projection's t = 0.7625000000000001
+    # leaves 2.2e-16 along the edge), its direction meaningless: the outward edge normal is the
+    # sensible e_OR (the scale as the point kernels' in ObstacleSet.query).
+    scale = 1.0 + np.abs(q).sum(axis=1) + np.abs(P0[j]).sum(axis=1)
+    on_edge = d <= 1e-9 * scale
     normal[on_edge] = edges[j[on_edge]][:, _PNX : _PNY + 1]
     nearest = q - dvec
     return np.where(inside, -d, d), nearest, normal
@@ -314,11 +317,16 @@ def _to_segment(p: list[float], a: list[float], b: list[float]) -> float:
 def _axis_normals_of(D: FloatArray) -> FloatArray:
     """A unit normal for a query point on an element's axis (direction D per row): horizontal
     and perpendicular to it (x for a point or a vertical element), so it reaches the surface."""
-    length = np.hypot(D[:, 0], D[:, 1])
+    # Scaled by its largest component first: a subnormal direction (a segment 1e-320 m long) has
+    # too few bits for hypot, whose rounded length would leave the quotient far from unit.
+    scale = np.maximum(np.abs(D[:, 0]), np.abs(D[:, 1]))
+    flat = scale > 0
+    dx = D[flat, 0] / scale[flat]
+    dy = D[flat, 1] / scale[flat]
+    length = np.hypot(dx, dy)
     normal = np.zeros(D.shape)
-    flat = length > 0
-    normal[flat, 0] = -D[flat, 1] / length[flat]
-    normal[flat, 1] = D[flat, 0] / length[flat]
+    normal[flat, 0] = -dy / length
+    normal[flat, 1] = dx / length
     normal[~flat, 0] = 1.0
     return normal
 
