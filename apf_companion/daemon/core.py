@@ -619,7 +619,8 @@ class Daemon:
         self.state = service.cancel(self.state)
 
     def _end_mission(self, why: str) -> None:
-        self.state = service.end_mission(self.state, why)
+        """The autopilot's mission handed to the autopilot's own LAND (daemon/mission.py)."""
+        self.state = service.end_mission(self.state, why, to_autopilot=True)
 
     def _mission_speed(self, speed_m_s: float | None) -> None:
         """A mission's DO_CHANGE_SPEED: the leg's speed limit (None: the configured one)."""

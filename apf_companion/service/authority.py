@@ -63,7 +63,8 @@ def observe(state: ServiceState, vehicle: VehicleInput) -> ServiceState:
         s = replace(s, flown=True)
     if airborne and not ours:
         if s.paused_mode is None:
-            s = replace(s, paused_mode=mode, taken_over=s.in_charge, hold_point=None, carrot=None)
+            taken = s.in_charge and not s.handed_to_autopilot
+            s = replace(s, paused_mode=mode, taken_over=taken, hold_point=None, carrot=None)
         elif s.paused_mode != mode:
             s = replace(s, paused_mode=mode)
     elif s.paused_mode is not None:
@@ -85,6 +86,8 @@ def paused_reason(state: ServiceState) -> str:
     STATUSTEXT (50 bytes) with its ``APF: `` prefix."""
     if state.taken_over:
         return f"pilot took over: mode {state.paused_mode}"
+    if state.handed_to_autopilot and state.ended:
+        return f"{state.ended}: mode {state.paused_mode}"  # our own LAND, flown by the autopilot
     return f"waiting for hand-over: mode {state.paused_mode}"
 
 

@@ -61,6 +61,7 @@ def set_waypoints(
         active_goal=None,
         bring_up_failed=None,  # a new goal is a new try
         ended=None,
+        handed_to_autopilot=False,
         await_first_look=at_start,
     )
     return _new_leg(new), None
@@ -71,9 +72,11 @@ def cancel(state: ServiceState) -> ServiceState:
     return replace(state, cancelled=True, hold_point=None)
 
 
-def end_mission(state: ServiceState, why: str) -> ServiceState:
+def end_mission(state: ServiceState, why: str, to_autopilot: bool = False) -> ServiceState:
     """The mission is over (landed or disarmed after flying, or a start in the air): no
-    waypoints, no take-off, ``why`` as the idle reason; nothing arms for it again."""
+    waypoints, no take-off, ``why`` as the idle reason; nothing arms for it again.
+    ``to_autopilot``: the service hands the vehicle to the autopilot's own mode (the mission's
+    LAND), so the mode change that follows is ours, not a pilot's takeover."""
     return _new_leg(
         replace(
             state,
@@ -83,6 +86,7 @@ def end_mission(state: ServiceState, why: str) -> ServiceState:
             takeoff_point=None,
             hold_point=None,
             ended=why,
+            handed_to_autopilot=to_autopilot,
         )
     )
 

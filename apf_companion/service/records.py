@@ -104,5 +104,8 @@ class ServiceState:
     in_charge: bool = False
     flown: bool = False
     ended: str | None = None
+    # The service itself handed the vehicle to the autopilot's own mode (a mission's LAND): the
+    # mode change that follows is not a takeover.
+    handed_to_autopilot: bool = False
     await_first_look: bool = False
     route: RouteKeeper | None = None  # the global route in force (planner.route on)

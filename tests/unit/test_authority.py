@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from apf_companion.service import (
     ServiceState,
     VehicleInput,
+    end_mission,
     has_mission,
     observe,
     set_waypoints,
@@ -153,6 +154,19 @@ class TestEnd:
         _, state = fly(state, flying(ground, armed=True, airborne=False))
         _, state = fly(state, flying(ground, armed=False))
         assert has_mission(state)
+
+    def test_the_missions_own_land_is_not_a_takeover(self) -> None:
+        """A mission that hands the vehicle to the autopilot's LAND (service.end_mission with
+        to_autopilot) sees the mode change that follows as its own: paused, saying the landing,
+        never "pilot took over"; a pilot's switch after a goal is reached still is one."""
+        state = mission(GOAL)
+        _, state = fly(state, flying(GOAL))  # in charge, at the goal
+        landing = end_mission(state, "mission item 4: landing", to_autopilot=True)
+        d, after = fly(landing, flying(GOAL, mode="LAND"))
+        assert (d.state, d.reason) == ("paused", "mission item 4: landing: mode LAND")
+        assert not after.taken_over and d.setpoint is None
+        d, _ = fly(state, flying(GOAL, mode="LOITER"))
+        assert (d.state, d.reason) == ("paused", "pilot took over: mode LOITER")
 
     def test_a_new_goal_after_the_end_is_a_mission_again(self) -> None:
         state = mission(GOAL)
