@@ -381,12 +381,16 @@ class Sitl:
         for link in links:
             link.close()
         if log_file is not None:
-            log_file.write(json.dumps({"t": round(self._t, 6), "event": "stop"}) + "\n")
+            stop = {"t": round(self._t, 6), "wall": round(time.time(), 6), "event": "stop"}
+            log_file.write(json.dumps(stop) + "\n")
             log_file.close()
 
     def _write(self, record: dict[str, Any]) -> None:
         if self._log_file is not None:
-            self._log_file.write(json.dumps(record) + "\n")
+            # `wall` (unix seconds) beside the simulated `t`, so that several stubs' logs compare
+            # on one clock (CONTRACT section 5: a fleet's flights judged together).
+            stamped = {"t": record.get("t"), "wall": round(time.time(), 6), **record}
+            self._log_file.write(json.dumps(stamped) + "\n")
 
     def _snapshot(self, counters: LinkCounters, outcomes: dict[str, int]) -> Truth:
         s = self._state

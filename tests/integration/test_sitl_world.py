@@ -67,8 +67,14 @@ def test_collision_logged_and_flagged(tmp_path: Path) -> None:
     assert 3.6 < hit["position"][0] < 4.0 and hit["clearance"] < 0.3
     flagged = [t for t in ticks if t["collision"]]
     assert flagged and all(3.6 < t["position"][0] < 6.4 for t in flagged)
-    assert set(ticks[0]) == {"t", "position", "velocity", "mode", "armed", "collision"}
+    assert set(ticks[0]) == {"t", "wall", "position", "velocity", "mode", "armed", "collision"}
     assert events[0]["event"] == "start" and events[-1]["event"] == "stop"
+    # every line carries the wall clock beside the simulated one, in order (several stubs' logs
+    # compare on it), and the simulated clock runs at the asked speed-up against it
+    walls = [r["wall"] for r in records]
+    assert walls == sorted(walls) and all(abs(w - time.time()) < 600.0 for w in walls)
+    sim_s, wall_s = ticks[-1]["t"] - ticks[0]["t"], ticks[-1]["wall"] - ticks[0]["wall"]
+    assert wall_s > 0.0 and sim_s / wall_s > 1.0
 
 
 def test_vehicle_starts_at_world_start(tmp_path: Path) -> None:
