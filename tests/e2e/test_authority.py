@@ -180,7 +180,7 @@ def test_the_pilot_takes_over_mid_mission_and_hands_back(tmp_path: Path, flavor:
     changes = [e for e in log if e.get("event") == "mode" and switched.t - 0.5 <= e["t"]]
     # (a mode event carries the stub's time of the tick before it: <= handed.t)
     assert [(e["mode"], e["link"]) for e in changes] == [(hold, 1), (control, 1)], changes
-    assert changes[1]["t"] >= end.t
+    assert changes[1]["t"] >= round(end.t, 6)  # the log rounds its t to the microsecond
     # What the vehicle got while paused. The daemon learns the mode from the next HEARTBEAT (1 Hz,
     # as both autopilots send it): until then its setpoints reach a vehicle that ignores them.
     seen_s = HEARTBEAT_S + 0.5
@@ -188,7 +188,7 @@ def test_the_pilot_takes_over_mid_mission_and_hands_back(tmp_path: Path, flavor:
     assert all(e["outcome"].startswith("ignored") for e in late), late[:3]
     paused_sp = [e for e in late if e["t"] > switched.t + seen_s]
     if flavor == "ardupilot":
-        assert paused_sp == []
+        assert paused_sp == [], (switched.t, [(e["t"], e["outcome"]) for e in paused_sp])
     else:
         ticks = stub_ticks(log)
         assert len(paused_sp) > 10 * (PAUSE_S - seen_s)  # streaming on (20 Hz), proof of life
@@ -197,7 +197,7 @@ def test_the_pilot_takes_over_mid_mission_and_hands_back(tmp_path: Path, flavor:
             then = min(ticks, key=lambda t: abs(t["t"] - sp["t"]))
             assert math.dist(sp["target"], then["position"]) < 0.3, (sp, then)
     # Handed back: the first followed setpoint leads from where the vehicle was then.
-    after = [e for e in log if e.get("event") == "setpoint" and e["t"] >= handed.t]
+    after = [e for e in log if e.get("event") == "setpoint" and e["t"] >= round(handed.t, 6)]
     followed = [e for e in after if e["outcome"] == "followed"]
     assert followed
     lead = math.dist(followed[0]["target"][:2], handed.position[:2])
