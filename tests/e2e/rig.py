@@ -321,6 +321,16 @@ MASK_IGNORE_POSITION = 0x0007
 MASK_IGNORE_VELOCITY = 0x0038
 
 
+def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
+    """The stub's truth once ``predicate`` holds for it (polled every 20 ms), or a failure
+    naming ``what`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate(truth := r.sitl.truth()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}: {truth}"
+        time.sleep(0.02)
+    return truth
+
+
 def is_hold(setpoint_event: dict[str, Any]) -> bool:
     """A logged setpoint that carries a position and no velocity (a hold, whatever its yaw)."""
     mask = int(setpoint_event["type_mask"])

@@ -33,6 +33,7 @@ from tests.e2e.rig import (
     rig,
     send_udp,
     start_flood,
+    wait_truth,
     world_file,
 )
 from tests.helpers import zenoh_config
@@ -110,14 +111,6 @@ def assert_setpoints_followed_at(log: list[dict[str, Any]], from_t: float, at: l
 def sent_to(daemon: Daemon) -> int:
     """Setpoints the daemon has sent to the vehicle."""
     return daemon.counters.setpoints_sent
-
-
-def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not predicate(truth := r.sitl.truth()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}: {truth}"
-        time.sleep(0.02)
-    return truth
 
 
 def test_lossy_slow_link_still_reaches_the_goal(tmp_path: Path) -> None:

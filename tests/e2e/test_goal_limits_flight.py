@@ -4,19 +4,9 @@ own record of its position shows."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
-from typing import Any
 
-from tests.e2e.rig import Rig, rig
-
-
-def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not predicate(truth := r.sitl.truth()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}: {truth}"
-        time.sleep(0.02)
-    return truth
+from tests.e2e.rig import rig, wait_truth
 
 
 def test_a_goal_below_home_or_900_km_away_is_refused_and_the_vehicle_holds(

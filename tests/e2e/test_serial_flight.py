@@ -7,20 +7,11 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from tests.e2e.rig import Rig, rig
+from tests.e2e.rig import rig, wait_truth
 from tests.serial_bridge import SerialBridge
-
-
-def wait_truth(r: Rig, predicate: Any, what: str, timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not predicate(truth := r.sitl.truth()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}: {truth}"
-        time.sleep(0.02)
-    return truth
 
 
 def test_flies_over_serial_and_comes_back_after_the_cable_is_pulled(tmp_path: Path) -> None:
