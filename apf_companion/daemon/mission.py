@@ -284,7 +284,14 @@ class AutopilotMission:
         if self.phase == "flying":
             radius = leg.acceptance_m if leg.acceptance_m is not None else settings.goal_tolerance_m
             distance = float(np.linalg.norm(here - self._goal))
-            if distance > radius and not (reached and leg.acceptance_m is None):
+            if leg.lands:
+                # The autopilot lands where the vehicle is when LAND comes: only once it has
+                # stopped at the point (the service's `reached`: within the tolerance and slow
+                # enough to stop inside it), else it lands where its braking ends (the real
+                # PX4 came down 2.4 m past a LAND point it was told of at 1.7 m/s).
+                if not reached:
+                    return
+            elif distance > radius and not (reached and leg.acceptance_m is None):
                 return
             self._say(mav, SEVERITY_INFO, f"mission item {leg.seq} reached")
             self.phase = "holding"
