@@ -54,7 +54,7 @@ def observe(state: ServiceState, vehicle: VehicleInput) -> ServiceState:
     if s.flown and not vehicle.armed:
         if has_mission(s):
             s = end_mission(s, f"mission ended: disarmed in mode {mode}")
-        s = replace(s, flown=False)
+        s = replace(s, flown=False, handed_to_autopilot=False)  # its LAND is over
     elif s.flown and vehicle.armed and not airborne and not ours and has_mission(s):
         # Landed in the pilot's mode (ArduCopter's LOITER with the throttle at its minimum
         # lands): the mission is over, whatever the autopilot does next.

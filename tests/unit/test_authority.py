@@ -167,6 +167,9 @@ class TestEnd:
         assert not after.taken_over and d.setpoint is None
         d, _ = fly(state, flying(GOAL, mode="LOITER"))
         assert (d.state, d.reason) == ("paused", "pilot took over: mode LOITER")
+        # landed and disarmed: the hand-over to the autopilot is over with it
+        _, down = fly(after, flying(GOAL, mode="LAND", armed=False, airborne=False))
+        assert not down.handed_to_autopilot
 
     def test_a_new_goal_after_the_end_is_a_mission_again(self) -> None:
         state = mission(GOAL)
