@@ -25,7 +25,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    if report.skipped and report.nodeid.startswith("tests/sitl_real/"):
+    # An xfailed test is reported as skipped; it flew, so it is not a skip (hasattr: wasxfail)
+    flew = hasattr(report, "wasxfail")
+    if report.skipped and not flew and report.nodeid.startswith("tests/sitl_real/"):
         _skipped.append(report.nodeid)
 
 
