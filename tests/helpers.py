@@ -13,6 +13,7 @@ import itertools
 import json
 import os
 import socket
+import zlib
 from typing import Any
 
 CONVENTIONAL_PORTS = frozenset({14550, 14540, 5760, 7447})
@@ -27,7 +28,11 @@ def _worker_index() -> int:
 
 
 _FIRST = PORT_BASE + (_worker_index() % 12) * PORTS_PER_WORKER
-_NEXT = itertools.count()
+# Two pytest sessions on one machine (two clones, two developers) would otherwise walk the same
+# ports in step, and one's check could pass just before the other's bind: each session starts
+# at its own place in the range (xdist's run id is one per session, shared by its workers).
+_SESSION = os.environ.get("PYTEST_XDIST_TESTRUNUID") or str(os.getpid())
+_NEXT = itertools.count(zlib.crc32(_SESSION.encode()) % PORTS_PER_WORKER)
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:

@@ -244,10 +244,19 @@ class Readings:
             c, s = math.cos(angle), math.sin(angle)
             pos = np.asarray(position, dtype=np.float64).reshape(-1)
             z0 = float(pos[2]) if pos.shape[0] == 3 else 0.0
-            local = np.empty_like(pts)
+            # A level sensor (every point at the vehicle's height: the horizontal faces,
+            # OBSTACLE_DISTANCE) gives a bearing and a range, never a height: what it sees is
+            # taken to span every altitude (a 2-D cloud), as the autopilots use the same data
+            # in the horizontal plane only (ArduPilot AC_Avoid::adjust_velocity_proximity,
+            # libraries/AC_Avoidance/AC_Avoid.cpp; PX4 CollisionPrevention, horizontal).
+            # Placed at the height it was read at, it would push the vehicle up or down once
+            # the vehicle had climbed past it (a CI flight was pushed down to the ground).
+            level = not bool(np.any(pts[:, 2]))
+            local = np.empty((pts.shape[0], 2 if level else 3))
             local[:, 0] = pos[0] + c * pts[:, 0] - s * pts[:, 1]
             local[:, 1] = pos[1] + s * pts[:, 0] + c * pts[:, 1]
-            local[:, 2] = z0 + pts[:, 2]
+            if not level:
+                local[:, 2] = z0 + pts[:, 2]
             primitives = (Primitive("cloud", local),)
         self._placed[reading.key] = _Placed(primitives, reading.stamp, reading.stamp + self._ttl_s)
         self._changed = True

@@ -16,7 +16,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from apf_companion.errors import ReportError
+from apf_companion.geometry.distance import distance_to
 from apf_companion.proximity.inbound import (
+    MAV_SENSOR_ROTATION_PITCH_90,
     BootClock,
     Readings,
     distance_sensor,
@@ -164,8 +166,9 @@ class TestClockAndReadings:
         report = readings.report(100.6)
         assert report is not None and report.count == 2 and report.ttl == pytest.approx(0.4)
         points = np.concatenate([p.points for p in report.obstacles])
-        assert points[0] == pytest.approx([10.0, 5.0, -3.0], abs=1e-9)
-        assert points[1] == pytest.approx([10.0, -3.0, -3.0], abs=1e-9)
+        # Level sensors: a bearing and a range, no height: 2-D points, spanning every altitude.
+        assert points[0] == pytest.approx([10.0, 5.0], abs=1e-9)
+        assert points[1] == pytest.approx([10.0, -3.0], abs=1e-9)
         assert readings.report(100.7) is None  # nothing changed
         report = readings.report(101.0)  # the first expired
         assert report is not None and report.count == 1
@@ -174,3 +177,26 @@ class TestClockAndReadings:
         readings.add(clear, np.zeros(3), 0.0)
         report = readings.report(101.2)
         assert report is not None and report.count == 0
+
+    def test_a_level_sensor_spans_every_altitude_a_pitched_one_keeps_its_height(self) -> None:
+        """A level ring reading is placed as a 2-D cloud, so a vehicle that has climbed or
+        descended since is pushed sideways only, never up or down; an upward-looking sensor
+        (PITCH_90) sees a height, placed in 3-D above the vehicle."""
+        readings = Readings(ttl_s=1.0)
+        level = distance_sensor(ds(200, 0, sensor_id=0), SENDER, 100.0, False)
+        up = distance_sensor(
+            ds(150, MAV_SENSOR_ROTATION_PITCH_90, sensor_id=1), SENDER, 100.0, False
+        )
+        assert level is not None and up is not None
+        readings.add(level, np.array([0.0, 0.0, -1.7]), 0.0)
+        readings.add(up, np.array([0.0, 0.0, -1.7]), 0.0)
+        report = readings.report(100.1)
+        assert report is not None
+        dims = sorted(p.dim for p in report.obstacles)
+        assert dims == [2, 3]
+        flat = next(p for p in report.obstacles if p.dim == 2)
+        assert flat.points[0] == pytest.approx([2.0, 0.0], abs=1e-9)
+        # The vehicle 0.5 m higher than at the reading: the level obstacle is straight ahead.
+        assert distance_to((flat,), np.array([0.0, 0.0, -2.2])) == pytest.approx(2.0, abs=1e-9)
+        high = next(p for p in report.obstacles if p.dim == 3)
+        assert high.points[0] == pytest.approx([0.0, 0.0, -3.2], abs=1e-9)
