@@ -116,6 +116,18 @@ def test_mission_from_the_ground_station_is_flown_with_avoidance(
     assert last["armed"] is False and last["mode"] in ("LAND", "AUTO.LAND")
     assert math.hypot(last["position"][0] - 8.0, last["position"][1] - 9.0) < 1.5
     assert -last["position"][2] < 0.2
+    # LAND only once the vehicle has stopped at the LAND point (the autopilot lands where LAND
+    # finds it, braking from the speed it has): at the switch, near the point and all but
+    # still (the service's `reached`), and down within half a metre of it
+    switch = next(
+        line
+        for line in log
+        if line.get("event") == "mode" and line["mode"] in ("LAND", "AUTO.LAND")
+    )
+    at = [line for line in log if "position" in line and line["t"] <= switch["t"]][-1]
+    assert math.hypot(at["position"][0] - 8.0, at["position"][1] - 9.0) <= 0.5, at
+    assert math.hypot(*at["velocity"][:2]) < 0.5, at
+    assert math.hypot(last["position"][0] - 8.0, last["position"][1] - 9.0) < 0.5, last
     # what the ground station sees: each waypoint's item reached, the progress in step
     first = 1 if flavor == "ardupilot" else 0
     for seq in (first + 1, first + 3, first + 5):

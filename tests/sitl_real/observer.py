@@ -22,6 +22,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # MAVLINK20 must be set before the import
 
 LOCAL_POSITION_NED = 32
+EXTENDED_SYS_STATE = 245
+EXTENDED_SYS_STATE_HZ = 2.0
+MAV_LANDED_STATE_ON_GROUND = 1
 HEARTBEAT_INTERVAL_S = 1.0
 
 
@@ -76,6 +79,10 @@ class Observer:
         self.heartbeats: list[Heartbeat] = []
         self.statustexts: list[tuple[float, str]] = []
         self.acks: list[tuple[float, int, int]] = []  # (t, command, result) of COMMAND_ACKs
+        # (t, MAV_LANDED_STATE) of EXTENDED_SYS_STATE: the autopilot's own land detector
+        self.landed_states: list[tuple[float, int]] = []
+        # (t, (lat, lon) in degrees, (x, y, z) in the local frame) of HOME_POSITION
+        self.homes: list[tuple[float, tuple[float, float], tuple[float, float, float]]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._conn = mavutil.mavlink_connection(
@@ -85,7 +92,11 @@ class Observer:
         self._thread.start()
 
     def _request_stream(self) -> None:
-        rates = {LOCAL_POSITION_NED: self.rate_hz, **self.extra_rates_hz}
+        rates = {
+            LOCAL_POSITION_NED: self.rate_hz,
+            EXTENDED_SYS_STATE: EXTENDED_SYS_STATE_HZ,
+            **self.extra_rates_hz,
+        }
         for message_id, hz in rates.items():
             self._conn.mav.command_long_send(
                 self.target_system,
@@ -136,6 +147,12 @@ class Observer:
                             int(msg.min_distance),
                             int(msg.max_distance),
                         )
+                    )
+                elif kind == "EXTENDED_SYS_STATE":
+                    self.landed_states.append((t, int(msg.landed_state)))
+                elif kind == "HOME_POSITION":
+                    self.homes.append(
+                        (t, (msg.latitude * 1e-7, msg.longitude * 1e-7), (msg.x, msg.y, msg.z))
                     )
                 elif kind == "STATUSTEXT":
                     self.statustexts.append((t, str(msg.text)))

@@ -15,12 +15,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
-
 from apf_companion.geo import ned_to_global
 from sitl.groundstation import GroundStation, waypoint
 from tests.sitl_real.flight import Flight, flight_metrics, real_flight
-from tests.sitl_real.observer import PositionSample
+from tests.sitl_real.observer import MAV_LANDED_STATE_ON_GROUND, PositionSample
 
 WORLD = Path(__file__).parent / "worlds" / "mission-wall.yaml"
 ALT_M = 3.0
@@ -29,6 +27,8 @@ NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 21, 22, 178
 FRAME_GLOBAL, FRAME_MISSION, FRAME_RELATIVE = 0, 2, 6
 FLIGHT_S = 240.0
 MSG_GPS_GLOBAL_ORIGIN = 49
+MSG_HOME_POSITION = 242
+MAV_CMD_REQUEST_MESSAGE = 512
 
 
 def mission(origin: tuple[float, float, float], home_item: bool) -> list[Any]:
@@ -50,15 +50,19 @@ def mission(origin: tuple[float, float, float], home_item: bool) -> list[Any]:
     return [replace(item, seq=seq) for seq, item in enumerate(items)]
 
 
-def passed_in_order(samples: list[PositionSample]) -> list[float]:
+def passed_in_order(
+    samples: list[PositionSample], offset: tuple[float, float] = (0.0, 0.0)
+) -> list[float]:
     """The time each waypoint was first passed (within its radius, at the mission altitude,
-    after the previous one); raises if one never was."""
+    after the previous one); raises if one never was. ``offset``: the local position of the
+    point the mission was planned about (the waypoints are north-east of it)."""
     times: list[float] = []
     index = 0
     for s in samples:
         if index == len(WAYPOINTS):
             break
         north, east, radius = WAYPOINTS[index]
+        north, east = north + offset[0], east + offset[1]
         if math.dist(s.position[:2], (north, east)) <= radius and abs(-s.position[2] - ALT_M) < 1:
             times.append(s.t)
             index += 1
@@ -66,22 +70,32 @@ def passed_in_order(samples: list[PositionSample]) -> list[float]:
     return times
 
 
-def judge(flight: Flight, samples: list[PositionSample], diagnostics: str) -> None:
-    passed_in_order(samples)
+def judge(
+    flight: Flight,
+    samples: list[PositionSample],
+    diagnostics: str,
+    offset: tuple[float, float] = (0.0, 0.0),
+) -> None:
+    """Judged in the autopilot's local frame; ``offset``: the local position of the point the
+    mission was planned about (ArduCopter: its origin, (0, 0); PX4: its home, which is not its
+    local origin: 1.7 m from it in one CI run, where a judge that took them for one failed a
+    flight that had passed every waypoint's latitude and longitude)."""
+    passed = passed_in_order(samples, offset)
+    last_point = (WAYPOINTS[-1][0] + offset[0], WAYPOINTS[-1][1] + offset[1])
     metrics = flight_metrics(
-        samples, flight.world, WAYPOINTS[-1][:2], ALT_M, flight.radius_m, flight.keep_out_m, 1.0
+        samples, flight.world, last_point, ALT_M, flight.radius_m, flight.keep_out_m, 1.0
     )
     assert not metrics.collided, (metrics, diagnostics)
     assert metrics.min_clearance_m >= flight.keep_out_m - 0.1, (metrics, diagnostics)
     last = samples[-1]
-    assert math.dist(last.position[:2], WAYPOINTS[-1][:2]) < 1.5, (last, diagnostics)
-    # on the ground by the autopilot's own estimate: where it stood before the flight (PX4's
-    # estimate of the ground drifts by some decimetres over a flight), and disarmed (both
-    # disarm on their land detector: "Disarmed by landing")
-    ground_z = flight.observer.since(0.0)[0].position[2]
-    assert abs(last.position[2] - ground_z) < 0.6, (last, ground_z, diagnostics)
+    assert math.dist(last.position[:2], last_point) < 1.5, (last, diagnostics)
+    # landed by the autopilot's own land detector (EXTENDED_SYS_STATE, on the ground at the
+    # end) and disarmed (both disarm on it: "Disarmed by landing"); not by the estimated z:
+    # PX4 SIH's estimate of the ground drifted 0.9-1.4 m on the ground before the flight
+    states = flight.observer.landed_states
+    assert states and states[-1][1] == MAV_LANDED_STATE_ON_GROUND, (states[-5:], diagnostics)
     assert flight.observer.heartbeats and not flight.observer.heartbeats[-1].armed, diagnostics
-    print(f"mission flown: passed at {passed_in_order(samples)}, {metrics}")
+    print(f"mission flown: passed at {passed}, offset {offset}, {metrics}")
 
 
 def wait_landed(flight: Flight) -> None:
@@ -127,12 +141,6 @@ def request_origin(gcs: GroundStation) -> tuple[float, float, float]:
     raise AssertionError("no GPS_GLOBAL_ORIGIN from the autopilot")
 
 
-# Known defect, open in issue 20 (closing note of 2026-12-23): flown with the route on (the
-# default since issue 23), this flight fails now and then on the real PX4: in one CI run the
-# daemon turned for the third waypoint 1.7 m short of the second (acceptance 1.0 m), in another
-# it landed 2.4 m past the LAND point (mended since). It runs every time and reports; a pass
-# is not required until the cause is found. Remove this mark with the fix.
-@pytest.mark.xfail(strict=False, reason="issue 20: intermittent on the real PX4, cause open")
 def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
     """PX4: MAVSDK's mission_raw (QGroundControl's protocol) uploads; the daemon flies it.
     mavsdk is a dev dependency: missing, the import fails the test. PX4's GCS port answers
@@ -160,6 +168,7 @@ def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
                 async for got in TelemetryAsync(system).subscribe_home():
                     origin = (got.latitude_deg, got.longitude_deg, got.absolute_altitude_m)
                     break
+                homes.append(origin)
                 items = [
                     MissionItem(
                         seq=i.seq, frame=i.frame, command=i.command,
@@ -171,9 +180,25 @@ def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
                 ]  # fmt: skip
                 await MissionRawAsync(system).upload_mission(items)
 
+        homes: list[tuple[float, float, float]] = []
         asyncio.run(asyncio.wait_for(upload(), 120.0))
+        offset = home_in_local(flight, homes[0])
         flight.start_daemon_process()
         wait_landed(flight)
         samples = flight.observer.since(flight.started_m)
         diagnostics = flight.diagnostics()
-    judge(flight, samples, diagnostics)
+    judge(flight, samples, diagnostics, offset)
+
+
+def home_in_local(flight: Flight, home: tuple[float, float, float]) -> tuple[float, float]:
+    """Where the autopilot's local frame puts the home the mission was planned about: the x, y
+    of its HOME_POSITION (asked for on the observer's link) with that latitude and longitude."""
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        asked = time.monotonic()
+        flight.observer.command(MAV_CMD_REQUEST_MESSAGE, MSG_HOME_POSITION, timeout_s=2.0)
+        time.sleep(0.5)
+        for t, (lat, lon), (x, y, _) in flight.observer.homes:
+            if t >= asked and abs(lat - home[0]) < 1e-6 and abs(lon - home[1]) < 1e-6:
+                return (x, y)
+    raise AssertionError(f"no HOME_POSITION at {home[:2]} from the autopilot")
