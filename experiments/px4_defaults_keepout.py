@@ -44,11 +44,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--reaction-time", type=float, default=None, metavar="S")
+    parser.add_argument("--turn-allowance", type=float, default=None, metavar="M")
+    parser.add_argument("--no-route", action="store_true", help="planner.route off")
     args = parser.parse_args(argv)
     if args.reaction_time is not None:
         daemon_inputs.PX4_REACTION_TIME_S = args.reaction_time
+    if args.turn_allowance is not None:
+        daemon_inputs.PX4_TURN_ALLOWANCE_M = args.turn_allowance
     logging.basicConfig(level=logging.ERROR)
     extra = shipped()
+    if args.no_route:
+        extra["planner"] = {**extra["planner"], "route": False}
     print(f"config: {extra}")
     clearances = []
     with tempfile.TemporaryDirectory(prefix="px4-keepout-") as tmp:

@@ -25,6 +25,11 @@ TRACKING_ALLOWANCE = 0.5  # of control.safety_margin_m, added to the planner's c
 # setpoint-to-response delay, its velocity loop and the integrator that held the drag). 1.3 s
 # leaves room for that spread.
 PX4_REACTION_TIME_S = 1.3
+# How far inside the straight line to its setpoint PX4 flies while it turns round an obstacle's
+# end, kept beyond the keep-out on that line: at the shipped defaults the real PX4 came 0.10-0.13
+# m inside the keep-out beside a wall's end in five runs of six with none
+# (experiments/px4_defaults_keepout.py, docs/experiments.md).
+PX4_TURN_ALLOWANCE_M = 0.15
 ON_GROUND_ALTITUDE_M = 0.3  # below this (and without EXTENDED_SYS_STATE) the vehicle is landed
 # PX4's AUTO sub-modes by PX4's own names (px4_custom_mode.h, as MAVROS and the stub spell them),
 # where pymavlink's mode_string_v10 drops the "AUTO." (its "LOITER" is PX4's Hold, AUTO.LOITER).
@@ -107,12 +112,20 @@ def control_mode_of(vs: VehicleState) -> str | None:
 
 
 def settings_for(settings: ServiceSettings, vs: VehicleState) -> ServiceSettings:
-    """The settings for the autopilot on the link: PX4 reacts later than ArduPilot, and takes
-    OFFBOARD back only while setpoints stream (so they stream while the pilot has it)."""
+    """The settings for the autopilot on the link: PX4 reacts later than ArduPilot, cuts
+    inside the line to its setpoint in a turn, and takes OFFBOARD back only while setpoints
+    stream (so they stream while the pilot has it)."""
     if vs.flavor == "px4" and (
-        settings.reaction_time_s != PX4_REACTION_TIME_S or not settings.stream_while_paused
+        settings.reaction_time_s != PX4_REACTION_TIME_S
+        or not settings.stream_while_paused
+        or settings.turn_allowance_m != PX4_TURN_ALLOWANCE_M
     ):
-        return replace(settings, reaction_time_s=PX4_REACTION_TIME_S, stream_while_paused=True)
+        return replace(
+            settings,
+            reaction_time_s=PX4_REACTION_TIME_S,
+            stream_while_paused=True,
+            turn_allowance_m=PX4_TURN_ALLOWANCE_M,
+        )
     return settings
 
 

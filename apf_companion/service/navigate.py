@@ -152,11 +152,15 @@ def _navigate(
         # Progress since the last "no safe step": every way may be tried again at the next one.
         state = replace(state, replans=0)
     reach_m = max(params.step, settings.max_speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
+    # The line to the carrot keeps the keep-out and the autopilot's turn allowance beyond it,
+    # or, from a vehicle already inside the allowance, comes no closer than the vehicle is (a
+    # line always starts at the vehicle: it would never pass, and the vehicle never move on).
+    line_m = max(settings.keep_out_m, min(settings.line_clearance_m, nearest_m - 1e-9))
     carrot = state.carrot
     if (
         carrot is None
         or float(np.linalg.norm(carrot - position)) > reach_m + params.step
-        or obstacles.segment_clearance(position, carrot) < settings.keep_out_m
+        or obstacles.segment_clearance(position, carrot) < line_m
     ):
         carrot = position.copy()
         # The walker jumps to the vehicle: not a path its boundary follower walked.
@@ -178,7 +182,7 @@ def _navigate(
             status = nxt.status
             break
         # The vehicle flies straight at the carrot, cutting the planned corners: keep that safe.
-        if obstacles.segment_clearance(position, nxt.setpoint) < settings.keep_out_m:
+        if obstacles.segment_clearance(position, nxt.setpoint) < line_m:
             break
         carrot, planner, status = nxt.setpoint, nxt.state, nxt.status
         aim_at, route, planner, aim_params = _aim(

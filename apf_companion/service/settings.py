@@ -79,8 +79,19 @@ class ServiceSettings:
     # OFFBOARD only while setpoints stream (offboardCheck.cpp), so the hand-back needs them; the
     # daemon sets it for PX4. ArduPilot is sent nothing.
     stream_while_paused: bool = False
+    # How far inside the straight line to the carrot the vehicle may fly while it turns, m: the
+    # line is kept this much beyond the keep-out. 0 for an autopilot that flies the line; PX4
+    # cut inside it by up to 0.13 m rounding a wall's end at the defaults (docs/experiments.md),
+    # and the daemon sets it for PX4.
+    turn_allowance_m: float = 0.0
 
     @property
     def keep_out_m(self) -> float:
         """Distance kept from every obstacle surface: the radius plus the margin."""
         return self.robot_radius_m + self.safety_margin_m
+
+    @property
+    def line_clearance_m(self) -> float:
+        """Distance the straight line from the vehicle to its carrot keeps from every surface:
+        the keep-out plus the autopilot's turn allowance."""
+        return self.keep_out_m + self.turn_allowance_m
