@@ -41,6 +41,7 @@ from apf_companion.daemon.inputs import (
     vehicle_input,
 )
 from apf_companion.daemon.mission import AutopilotMission, Goals
+from apf_companion.daemon.route_thread import RouteThread
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
 from apf_companion.fusion import Fusion, Snapshot
@@ -50,6 +51,7 @@ from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.proximity.bridge import PROXIMITY_RATES_HZ, ProximityBridge
+from apf_companion.route import RouteRequest
 from apf_companion.service import Decision, ServiceState, VehicleInput
 from apf_companion.service.plan import global_point
 
@@ -132,6 +134,12 @@ class Daemon:
         self.notifier = notifier or SystemdNotifier()
         self.stop_event = stop or threading.Event()
         self.settings = settings_from_config(config)
+        # The route is planned on a thread of its own (daemon/route_thread.py): a tick never
+        # waits for a replan.
+        self.route_thread = RouteThread()
+        self._route_submitted: RouteRequest | None = None
+        if config.planner.route:
+            self.settings = replace(self.settings, route_thread=True)
         self.fusion = Fusion(config.feeds, cell_size_m=config.planner.g0)
         self._ros2_topics = {entry.source: entry.topic for entry in config.ros2.topics}
         self.state = ServiceState()
@@ -212,6 +220,7 @@ class Daemon:
             self._load_mission()
             if self.config.planner.route:
                 route.warm_up()  # scipy, before the loop: the first route must not be late
+                self.route_thread.start()
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
             log.info(
@@ -223,6 +232,7 @@ class Daemon:
             try:
                 self._loop()
             finally:
+                self.route_thread.close()
                 self._final_hold()
                 self.notifier.stopping()
                 log.info("stopped after %d ticks", self.counters.ticks)
@@ -313,6 +323,9 @@ class Daemon:
         vin = self.bring_up.climb_input(vs, vin)
         self.last_input = vin
         previous = self.state.state
+        arrived = self.route_thread.take()
+        if arrived is not None:
+            self.state = service.route_arrived(self.state, arrived)
         decision, self.state = service.tick(
             vin,
             snapshot.obstacles,
@@ -321,6 +334,10 @@ class Daemon:
             self.settings,
             now_m,
         )
+        asked = self.state.route_request
+        if asked is not None and asked is not self._route_submitted:
+            self.route_thread.submit(asked)
+            self._route_submitted = asked
         if decision.setpoint is not None:
             # ArduCopter moves a position+velocity target on by its velocity until GUID_TIMEOUT
             # (3 s) after the last message (ModeGuided::posvel_control_run feeds it through

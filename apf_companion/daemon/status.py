@@ -99,8 +99,9 @@ def status_message(
 
 def _route(decision: Decision, state: ServiceState, now_m: float) -> dict[str, Any] | None:
     """``route: {"length_m", "waypoints", "age_s"}`` (CONTRACT section 4) while a route to the
-    decision's goal is in force, and ``note``: why there is none (``length_m`` null, no
-    waypoints). None with the route off, or no goal."""
+    decision's goal is in force, ``note``: why there is none (``length_m`` null, no
+    waypoints), and ``pending``: a replan is being made on the route thread. None with the route
+    off, or no goal, or before the first route to the goal has come."""
     keeper = state.route
     if keeper is None or decision.goal is None or not np.array_equal(keeper.goal, decision.goal):
         return None
@@ -111,6 +112,7 @@ def _route(decision: Decision, state: ServiceState, now_m: float) -> dict[str, A
         "waypoints": [] if route is None else route.points.tolist(),
         "age_s": age if math.isfinite(age) else None,
         "note": keeper.planned.reason,
+        "pending": state.route_request is not None,
     }
 
 

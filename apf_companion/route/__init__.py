@@ -15,7 +15,20 @@ listed before it):
 `simulate` and the service use the same functions. Of apf_companion only `geometry` is imported.
 """
 
-from apf_companion.route.follow import RENEW_M, REPLAN_PERIOD_S, RouteKeeper, aim, keep, lead_m
+from apf_companion.route.follow import (
+    RENEW_M,
+    REPLAN_PERIOD_S,
+    RouteKeeper,
+    RouteRequest,
+    RouteResult,
+    accept,
+    aim,
+    ask,
+    keep,
+    lead_m,
+    plan_for,
+    why_plan,
+)
 from apf_companion.route.plan import (
     MAX_CELL_M,
     MAX_CELLS,
@@ -37,12 +50,18 @@ __all__ = [
     "Raster",
     "Route",
     "RouteKeeper",
+    "RouteRequest",
+    "RouteResult",
+    "accept",
     "aim",
+    "ask",
     "default_cell_m",
     "ease_clearance_m",
     "keep",
     "lead_m",
+    "plan_for",
     "plan_route",
     "rasterise",
     "warm_up",
+    "why_plan",
 ]

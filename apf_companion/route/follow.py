@@ -52,6 +52,7 @@ class RouteKeeper:
     # renewed (m), and how often it has been renewed: the caller renews it when this changes.
     renewed_at_m: float = 0.0
     renewals: int = 0
+    seq: int = 0  # the number of the request it was made for (`ask`; 0: planned in the tick)
 
     @property
     def route(self) -> Route | None:
@@ -100,6 +101,28 @@ def _blocked(keeper: RouteKeeper, obstacles: ObstacleSet, keep_out_m: float) -> 
     return not all(obstacles.segment_clear(a, b, keep_out_m) for a, b in itertools.pairwise(pts))
 
 
+def why_plan(
+    keeper: RouteKeeper | None,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    now: float,
+    period_s: float = REPLAN_PERIOD_S,
+) -> str | None:
+    """Why the route should be planned again on this map, by the rules of the module: ``goal``
+    (a new goal or no plan yet), ``due`` (a new map, a period after the last plan), ``blocked``
+    (a new map on which the rest of the route breaks the keep-out), or None."""
+    if keeper is None or not np.array_equal(keeper.goal, goal):
+        return "goal"
+    if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
+        return None
+    if now - keeper.planned_at >= period_s:
+        return "due"
+    if _blocked(keeper, obstacles, keep_out_m):
+        return "blocked"
+    return None
+
+
 def keep(
     keeper: RouteKeeper | None,
     position: FloatArray,
@@ -114,14 +137,110 @@ def keep(
     """The route for this tick: the one in force, or a new plan by the rules of the module
     (``cell_m`` and ``ease_m`` as `plan_route` takes them)."""
     plans = 0 if keeper is None else keeper.plans
-    if keeper is None or not np.array_equal(keeper.goal, goal):
+    if why_plan(keeper, goal, obstacles, keep_out_m, now, period_s) is not None:
         return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
+    assert keeper is not None
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return keeper
-    due = now - keeper.planned_at >= period_s
-    if due or _blocked(keeper, obstacles, keep_out_m):
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
     return replace(keeper, checked_on=obstacles)
+
+
+@dataclass(frozen=True, eq=False)
+class RouteRequest:
+    """One plan asked for, to be made away from the tick (the daemon's route thread): what
+    `plan_route` takes, the map (the snapshot object) it is to be made on, when it was asked
+    (the tick's clock) and its number (the newest request has the highest)."""
+
+    seq: int
+    start: FloatArray
+    goal: FloatArray
+    obstacles: ObstacleSet
+    asked_at: float
+    keep_out_m: float
+    cell_m: float = MAX_CELL_M
+    ease_m: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class RouteResult:
+    """A plan made for a request."""
+
+    request: RouteRequest
+    planned: Planned
+
+
+def plan_for(request: RouteRequest) -> RouteResult:
+    """The plan a request asks for (what the route thread runs)."""
+    r = request
+    planned = plan_route(r.start, r.goal, r.obstacles, r.keep_out_m, r.cell_m, r.ease_m)
+    return RouteResult(request, planned)
+
+
+def ask(
+    keeper: RouteKeeper | None,
+    asked: RouteRequest | None,
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    now: float,
+    cell_m: float = MAX_CELL_M,
+    period_s: float = REPLAN_PERIOD_S,
+    ease_m: float = 0.0,
+    last_seq: int = 0,
+) -> tuple[RouteKeeper | None, RouteRequest | None]:
+    """`keep`'s rules without the plan: the keeper flown this tick (None when it is another
+    goal's: the APF flies to the goal itself until the new route comes) and the request in
+    flight, a new one (a higher ``seq``) when a plan is wanted. ``asked`` is the request in
+    flight (asked, its result not yet taken), None if there is none; ``last_seq`` the number
+    of the last request made (a new one is numbered above it, above ``asked`` and the keeper).
+
+    One request is in flight at a time for one goal: a wanted plan waits for the result in
+    flight, which `accept` judges on the map of its arrival (so a newer map that blocks it has
+    it discarded and planned again). A new goal asks at once, superseding the request in
+    flight: its result, for another goal, is discarded."""
+    flying = keeper if keeper is not None and np.array_equal(keeper.goal, goal) else None
+    why = why_plan(flying, goal, obstacles, keep_out_m, now, period_s)
+    if why is None:
+        assert flying is not None
+        if obstacles is not flying.planned_on and obstacles is not flying.checked_on:
+            flying = replace(flying, checked_on=obstacles)
+        return flying, asked
+    if asked is not None and np.array_equal(asked.goal, goal):
+        return flying, asked  # planned already: its result is judged when it comes
+    seq = max(last_seq, 0 if asked is None else asked.seq, 0 if keeper is None else keeper.seq)
+    seq += 1
+    request = RouteRequest(
+        seq, position.copy(), goal.copy(), obstacles, now, keep_out_m, cell_m, ease_m
+    )
+    return flying, request
+
+
+def accept(
+    keeper: RouteKeeper | None,
+    result: RouteResult,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+) -> tuple[RouteKeeper | None, str | None]:
+    """The keeper a result arriving now makes (its corner the first), or None with why it is
+    discarded: made for another goal than the one in force; older than the route in force
+    (a lower request number); or a route that the map in force (``obstacles``, newer than the
+    one it was made on) shows blocked. A verdict without a route (enclosed, no route) is taken
+    as it is: the next period plans again on the newer map."""
+    request = result.request
+    if not np.array_equal(request.goal, goal):
+        return None, "made for another goal"
+    if keeper is not None and np.array_equal(keeper.goal, goal) and request.seq <= keeper.seq:
+        return None, "older than the route in force"
+    plans = 0 if keeper is None else keeper.plans
+    made = RouteKeeper(
+        request.goal, result.planned, request.obstacles, request.asked_at, obstacles, 1, plans + 1
+    )
+    made = replace(made, seq=request.seq)
+    if obstacles is not request.obstacles and _blocked(made, obstacles, keep_out_m):
+        return None, "blocked on a newer map"
+    return made, None
 
 
 def aim(

@@ -37,6 +37,7 @@ from apf_companion.service.mission import (
 )
 from apf_companion.service.navigate import REPLAN_WAYS
 from apf_companion.service.records import Decision, ServiceState, State, VehicleInput
+from apf_companion.service.routing import route_arrived
 from apf_companion.service.settings import Geofence, ServiceSettings, YawMode
 from apf_companion.service.speed import (
     approach_speed_limit,
@@ -64,6 +65,7 @@ __all__ = [
     "has_mission",
     "observe",
     "request_takeoff",
+    "route_arrived",
     "set_waypoints",
     "speed_limit",
     "stop_point",

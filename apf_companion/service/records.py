@@ -13,7 +13,7 @@ from typing import Literal
 
 from apf_companion.geometry import FloatArray
 from apf_companion.planner import PlannerState
-from apf_companion.route import RouteKeeper
+from apf_companion.route import RouteKeeper, RouteRequest, RouteResult
 
 State = Literal[
     "waiting_for_vehicle",
@@ -109,3 +109,11 @@ class ServiceState:
     handed_to_autopilot: bool = False
     await_first_look: bool = False
     route: RouteKeeper | None = None  # the global route in force (planner.route on)
+    # With the route planned on the daemon's route thread (`ServiceSettings.route_thread`): the
+    # request in flight (the daemon plans it), the result handed in for the next tick to take,
+    # how many results were discarded (and why the last one was), and the last request's number.
+    route_request: RouteRequest | None = None
+    route_result: RouteResult | None = None
+    route_discarded: int = 0
+    route_discard_reason: str | None = None
+    route_seq: int = 0

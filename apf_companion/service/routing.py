@@ -17,7 +17,10 @@ from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.planner import PlannerParams, PlannerState
 from apf_companion.route import (
     RouteKeeper,
+    RouteResult,
+    accept,
     aim,
+    ask,
     default_cell_m,
     ease_clearance_m,
     keep,
@@ -43,20 +46,41 @@ def _keep_route(
     params = settings.planner
     if not params.route:
         return state, None
-    keeper = keep(
-        state.route,
-        position,
-        goal,
-        obstacles,
-        params.robot_radius_m,
-        now,
-        default_cell_m(params.g0),
-        ease_m=ease_clearance_m(params.robot_radius_m, params.g0),
-    )
-    if state.route is not None and keeper.plans != state.route.plans:
-        # A new plan: the carrot and the planner's memory were walking to the old one's corner.
+    cell_m = default_cell_m(params.g0)
+    ease_m = ease_clearance_m(params.robot_radius_m, params.g0)
+    keeper: RouteKeeper | None
+    if settings.route_thread:
+        keeper, state = _take_route(state, goal, obstacles, params.robot_radius_m)
+        keeper, asked = ask(
+            keeper,
+            state.route_request,
+            position,
+            goal,
+            obstacles,
+            params.robot_radius_m,
+            now,
+            cell_m,
+            ease_m=ease_m,
+            last_seq=state.route_seq,
+        )
+        seq = state.route_seq if asked is None else max(state.route_seq, asked.seq)
+        state = replace(state, route_request=asked, route_seq=seq)
+    else:
+        keeper = keep(
+            state.route, position, goal, obstacles, params.robot_radius_m, now, cell_m,
+            ease_m=ease_m,
+        )  # fmt: skip
+    # A new plan: the carrot and the planner's memory were walking to the old one's corner
+    # (or, on the route thread, to the goal itself while the route was being made).
+    old = state.route
+    if keeper is not None and (
+        (old is not None and keeper.plans != old.plans) or (old is None and settings.route_thread)
+    ):
         state = replace(state, carrot=None, planner=_fresh(state.planner))
     state = replace(state, route=keeper)
+    if keeper is None:
+        # The route thread has not answered for this goal yet: the APF flies to the goal itself.
+        return state, None
     if keeper.planned.enclosed:
         latch = (position, vehicle.velocity, vehicle.yaw_rad)
         reason = f"goal unreachable: {keeper.planned.reason}"
@@ -64,6 +88,34 @@ def _keep_route(
             replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
         )
     return state, None
+
+
+def _take_route(
+    state: ServiceState, goal: FloatArray, obstacles: ObstacleSet, keep_out_m: float
+) -> tuple[RouteKeeper | None, ServiceState]:
+    """The route in force after taking the result the daemon handed in (`route_arrived`), if
+    any: accepted or discarded by `route.accept`, the request it answers no longer in flight."""
+    result = state.route_result
+    if result is None:
+        return state.route, state
+    asked = state.route_request
+    if asked is not None and result.request.seq >= asked.seq:
+        asked = None  # answered
+    state = replace(state, route_result=None, route_request=asked)
+    made, why = accept(state.route, result, goal, obstacles, keep_out_m)
+    if made is None:
+        return state.route, replace(
+            state,
+            route_discarded=state.route_discarded + 1,
+            route_discard_reason=why,
+        )
+    return made, state
+
+
+def route_arrived(state: ServiceState, result: RouteResult) -> ServiceState:
+    """The state with a plan made on the route thread, for the next tick to take or discard
+    (a newer result replaces one not yet taken)."""
+    return replace(state, route_result=result)
 
 
 def _corner_params(params: PlannerParams) -> PlannerParams:

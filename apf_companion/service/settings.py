@@ -79,6 +79,10 @@ class ServiceSettings:
     # OFFBOARD only while setpoints stream (offboardCheck.cpp), so the hand-back needs them; the
     # daemon sets it for PX4. ArduPilot is sent nothing.
     stream_while_paused: bool = False
+    # The route is planned away from the tick (the daemon's route thread): the tick asks for a
+    # plan (`ServiceState.route_request`) and takes the one handed in (`route_arrived`), flying
+    # the last good route, or the goal itself, meanwhile. Off: planned in the tick (`simulate`).
+    route_thread: bool = False
 
     @property
     def keep_out_m(self) -> float:
