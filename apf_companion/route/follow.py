@@ -29,6 +29,7 @@ import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.route.plan import MAX_CELL_M, Planned, Route, plan_route
+from apf_companion.route.raster import fence_clear
 
 # The least time between two plans that no blocked route asks for, s.
 REPLAN_PERIOD_S = 1.0
@@ -86,8 +87,9 @@ def _plan(
     ease_m: float,
     now: float,
     plans: int,
+    fence: FloatArray | None = None,
 ) -> RouteKeeper:
-    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m)
+    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m, fence)
     return RouteKeeper(goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1)
 
 
@@ -133,12 +135,13 @@ def keep(
     cell_m: float = MAX_CELL_M,
     period_s: float = REPLAN_PERIOD_S,
     ease_m: float = 0.0,
+    fence: FloatArray | None = None,
 ) -> RouteKeeper:
     """The route for this tick: the one in force, or a new plan by the rules of the module
-    (``cell_m`` and ``ease_m`` as `plan_route` takes them)."""
+    (``cell_m``, ``ease_m`` and ``fence`` as `plan_route` takes them)."""
     plans = 0 if keeper is None else keeper.plans
     if why_plan(keeper, goal, obstacles, keep_out_m, now, period_s) is not None:
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans, fence)
     assert keeper is not None
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return keeper
@@ -159,6 +162,7 @@ class RouteRequest:
     keep_out_m: float
     cell_m: float = MAX_CELL_M
     ease_m: float = 0.0
+    fence: FloatArray | None = None  # the geofence's polygon (K, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +176,7 @@ class RouteResult:
 def plan_for(request: RouteRequest) -> RouteResult:
     """The plan a request asks for (what the route thread runs)."""
     r = request
-    planned = plan_route(r.start, r.goal, r.obstacles, r.keep_out_m, r.cell_m, r.ease_m)
+    planned = plan_route(r.start, r.goal, r.obstacles, r.keep_out_m, r.cell_m, r.ease_m, r.fence)
     return RouteResult(request, planned)
 
 
@@ -188,6 +192,7 @@ def ask(
     period_s: float = REPLAN_PERIOD_S,
     ease_m: float = 0.0,
     last_seq: int = 0,
+    fence: FloatArray | None = None,
 ) -> tuple[RouteKeeper | None, RouteRequest | None]:
     """`keep`'s rules without the plan: the keeper flown this tick (None when it is another
     goal's: the APF flies to the goal itself until the new route comes) and the request in
@@ -211,7 +216,7 @@ def ask(
     seq = max(last_seq, 0 if asked is None else asked.seq, 0 if keeper is None else keeper.seq)
     seq += 1
     request = RouteRequest(
-        seq, position.copy(), goal.copy(), obstacles, now, keep_out_m, cell_m, ease_m
+        seq, position.copy(), goal.copy(), obstacles, now, keep_out_m, cell_m, ease_m, fence
     )
     return flying, request
 
@@ -250,6 +255,7 @@ def aim(
     keep_out_m: float,
     arrive_m: float,
     ahead_m: float | None = None,
+    fence: FloatArray | None = None,
 ) -> tuple[FloatArray, RouteKeeper]:
     """The sub-goal for a walker at ``walker`` and the keeper with its corner moved on: the
     corner aimed at, or the next one once it is in sight (or the aimed one within ``arrive_m``).
@@ -273,7 +279,8 @@ def aim(
         if float(offset @ offset) <= arrive_m * arrive_m:
             target += 1
             continue
-        if obstacles.segment_clear(walker, route.points[target + 1], keep_out_m):
+        ahead = route.points[target + 1]
+        if obstacles.segment_clear(walker, ahead, keep_out_m) and fence_clear(walker, ahead, fence):
             target += 1
         break
     pts = route.points

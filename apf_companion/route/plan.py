@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from apf_companion.geometry import FloatArray, ObstacleSet
-from apf_companion.route.raster import Raster, rasterise
+from apf_companion.route.raster import Raster, fence_clear, rasterise
 from apf_companion.route.search import cell_path, distances_to
 
 # The finest cell, m: a 2.6 m door keeps 0.8 m of free cells for a 0.75 m planner keep-out.
@@ -81,9 +81,11 @@ def _join(
     clearance_m: float,
     reach_cells: int,
     finite: np.ndarray | None = None,
+    fence: FloatArray | None = None,
 ) -> tuple[int, int] | None:
     """The free cell nearest to ``point`` (within ``reach_cells``) whose centre it sees with
-    ``clearance_m`` kept, and (with ``finite``) from which the goal is reachable."""
+    ``clearance_m`` kept (and inside ``fence``), and (with ``finite``) from which the goal is
+    reachable."""
     ci, cj = raster.cell_of(point[:2])
     nx, ny = raster.shape
     i0, i1 = max(ci - reach_cells, 0), min(ci + reach_cells + 1, nx)
@@ -101,7 +103,10 @@ def _join(
     centres = raster.origin + (np.stack([ii, jj], axis=1) + 0.5) * raster.cell_m
     order = np.argsort(((centres - point[:2]) ** 2).sum(axis=1), kind="stable")
     for k in order.tolist():
-        if obstacles.segment_clear(point, _lift(centres[k], point), clearance_m):
+        centre = _lift(centres[k], point)
+        if obstacles.segment_clear(point, centre, clearance_m) and fence_clear(
+            point, centre, fence
+        ):
             return (int(ii[k]), int(jj[k]))
     return None
 
@@ -131,6 +136,7 @@ def _smooth(
     raster: Raster,
     room: npt.NDArray[np.float64],
     want_m: float,
+    fence: FloatArray | None = None,
 ) -> list[FloatArray]:
     """Line-of-sight shortcuts: from each kept point the farthest later point it sees, found by
     galloping then halving (a few line checks per kept point, not one per cell).
@@ -150,7 +156,11 @@ def _smooth(
             return least >= min(want_m, min(rooms[ia : ib + 1])) - slack
         # Across a blocked cell (the raster is conservative) only the obstacles can tell; with
         # room wanted, only for a leg to an end, whose cell may be blocked.
-        return (ib == ia + 1 or want_m == 0.0) and obstacles.segment_clear(a, b, clearance_m)
+        return (
+            (ib == ia + 1 or want_m == 0.0)
+            and obstacles.segment_clear(a, b, clearance_m)
+            and fence_clear(a, b, fence)
+        )
 
     out = [points[0]]
     anchor = 0
@@ -184,7 +194,11 @@ def _smooth(
 
 
 def _ease(
-    points: list[FloatArray], obstacles: ObstacleSet, clearance_m: float, want_m: float
+    points: list[FloatArray],
+    obstacles: ObstacleSet,
+    clearance_m: float,
+    want_m: float,
+    fence: FloatArray | None = None,
 ) -> list[FloatArray]:
     """Each corner moved straight away from its nearest surface, towards ``want_m`` of
     clearance, as far as its two legs stay clear and it gains clearance (halving the move until
@@ -212,6 +226,8 @@ def _ease(
                 obstacles.distance(moved) > here_m
                 and obstacles.segment_clear(out[k - 1], moved, clearance_m)
                 and obstacles.segment_clear(moved, out[k + 1], clearance_m)
+                and fence_clear(out[k - 1], moved, fence)
+                and fence_clear(moved, out[k + 1], fence)
             ):
                 out[k] = moved
                 break
@@ -245,9 +261,14 @@ def plan_route(
     keep_out_m: float,
     cell_m: float = MAX_CELL_M,
     ease_m: float = 0.0,
+    fence: FloatArray | None = None,
 ) -> Planned:
     """The shortest route from ``start`` to ``goal`` that keeps ``keep_out_m`` (and a quarter
     cell) from every surface of ``obstacles``, unknown space free (see the module docstring).
+
+    ``fence``: the geofence's polygon (K, 2) in x/y; the route stays inside it (the raster's
+    cells outside it and within half a cell's diagonal and a quarter cell of its edges blocked,
+    every leg checked exactly against its edges). A goal outside it has no route.
 
     ``ease_m``: the clearance the corners are eased out towards (`_ease`), where there is room;
     the APF's influence distance g0 beyond the keep-out is what the service and `simulate` ask.
@@ -255,7 +276,9 @@ def plan_route(
     goal (`raster.rasterise`), its points' altitudes taken along it from start to goal."""
     start = np.asarray(start, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
-    if obstacles.segment_clear(start, goal, keep_out_m):
+    if fence is not None and not fence_clear(goal, goal, fence):
+        return Planned(None, "the goal lies outside the geofence")
+    if obstacles.segment_clear(start, goal, keep_out_m) and fence_clear(start, goal, fence):
         return Planned(_line([start, goal], 0.0))
     origin, shape, cell = _window(start, goal, obstacles, cell_m)
     clearance = keep_out_m + 0.25 * cell
@@ -263,10 +286,17 @@ def plan_route(
     if start.shape[0] == 3:
         band = (min(float(start[2]), float(goal[2])), max(float(start[2]), float(goal[2])))
     raster = rasterise(
-        obstacles.primitives, origin, shape, cell, clearance + 0.5 * _SQRT2 * cell, band
+        obstacles.primitives,
+        origin,
+        shape,
+        cell,
+        clearance + 0.5 * _SQRT2 * cell,
+        band,
+        fence,
+        (0.5 * _SQRT2 + 0.25) * cell,
     )
     reach = math.ceil((clearance + cell) / cell) + 1
-    goal_cell = _join(raster, goal, obstacles, clearance, reach)
+    goal_cell = _join(raster, goal, obstacles, clearance, reach, None, fence)
     if goal_cell is None:
         return Planned(None, "the goal lies within the keep-out of a known obstacle")
     room = _room(raster)
@@ -277,16 +307,18 @@ def plan_route(
     if want_m > 0.0:
         penalty = PENALTY * np.clip((want_m - room) / want_m, 0.0, 1.0)
     dist, pred = distances_to(raster, goal_cell, penalty)
-    if _join(raster, start, obstacles, clearance, reach) is None:
+    if _join(raster, start, obstacles, clearance, reach, None, fence) is None:
+        if fence is not None and not fence_clear(start, start, fence):
+            return Planned(None, "the vehicle lies outside the geofence")
         return Planned(None, "the vehicle lies within the keep-out of a known obstacle")
-    start_cell = _join(raster, start, obstacles, clearance, reach, np.isfinite(dist))
+    start_cell = _join(raster, start, obstacles, clearance, reach, np.isfinite(dist), fence)
     if start_cell is None:
-        return _no_way(start, goal, obstacles, keep_out_m, raster)
+        return _no_way(start, goal, obstacles, keep_out_m, raster, fence)
     cells = cell_path(pred, start_cell)
     points = [start] + [_lift(raster.centre(i, j), start) for i, j in cells] + [goal]
     rooms = [0.0] + [float(room[i, j]) for i, j in cells] + [0.0]
-    smooth = _smooth(points, rooms, obstacles, clearance, raster, room, want_m)
-    smooth = _ease(smooth, obstacles, clearance, ease_m)
+    smooth = _smooth(points, rooms, obstacles, clearance, raster, room, want_m, fence)
+    smooth = _ease(smooth, obstacles, clearance, ease_m, fence)
     if start.shape[0] == 3:
         smooth = _altitudes(smooth, float(start[2]), float(goal[2]))
     return Planned(_line(smooth, cell))
@@ -305,10 +337,16 @@ def _altitudes(points: list[FloatArray], z_start: float, z_goal: float) -> list[
 
 
 def _no_way(
-    start: FloatArray, goal: FloatArray, obstacles: ObstacleSet, keep_out_m: float, raster: Raster
+    start: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    raster: Raster,
+    fence: FloatArray | None = None,
 ) -> Planned:
     """No route on the conservative raster: enclosed if none either with only the cells whose
-    centre lies within the keep-out blocked (a gap narrower than that passes nothing)."""
+    centre lies within the keep-out (or outside the geofence) blocked (a gap narrower than that
+    passes nothing)."""
     cell = raster.cell_m
     band = None
     if start.shape[0] == 3:
@@ -316,7 +354,13 @@ def _no_way(
     # rasterise adds a quarter cell to the threshold (its samples' spacing): take it off, so
     # that only centres truly within the keep-out are blocked.
     loose = rasterise(
-        obstacles.primitives, raster.origin, raster.shape, cell, keep_out_m - 0.25 * cell, band
+        obstacles.primitives,
+        raster.origin,
+        raster.shape,
+        cell,
+        keep_out_m - 0.25 * cell,
+        band,
+        fence,
     )
     gi, gj = loose.cell_of(goal[:2])
     si, sj = loose.cell_of(start[:2])
@@ -327,4 +371,5 @@ def _no_way(
     dist, _ = distances_to(loose, (gi, gj))
     if math.isfinite(float(dist[si, sj])):
         return Planned(None, f"no route with {cell:.2f} m cells (a gap the grid cannot resolve)")
-    return Planned(None, "the goal is enclosed: no way to it through the known map", True)
+    where = "the known map" if fence is None else "the known map within the geofence"
+    return Planned(None, f"the goal is enclosed: no way to it through {where}", True)

@@ -7,6 +7,9 @@ each measured exactly (point-segment distance) over a window of cells about it; 
 and cloud points block the cells within their reach (vectorised over the points, one pass per
 cell offset).
 
+The geofence's polygon, when one is configured, blocks every cell outside it (and within a
+margin of its edges: `rasterise`'s ``fence``), so that a route never leaves it.
+
 3-D primitives are cut at the flight's altitude band [z_lo, z_hi] (ALGORITHM.md has no 3-D rule
 for routes; DESIGN.md, "Route"): a sample dz above or below the band reaches
 sqrt((r + t)^2 - dz^2) across, so a mast or a balloon blocks the cells it comes within the
@@ -212,6 +215,70 @@ def _stamp_pieces(
             blocked[ci[hit], cj[hit]] = True
 
 
+def inside_fence(xy: FloatArray, fence: FloatArray) -> npt.NDArray[np.bool_]:
+    """Whether each point of ``xy`` (N, 2) lies inside the polygon ``fence`` (K, 2), by the
+    even-odd rule (as the service's `Geofence`)."""
+    inside = np.zeros(xy.shape[0], dtype=bool)
+    a = fence
+    b = np.roll(fence, -1, axis=0)
+    for (ax, ay), (bx, by) in zip(a.tolist(), b.tolist(), strict=True):
+        if ay == by:
+            continue
+        crosses = (ay > xy[:, 1]) != (by > xy[:, 1])
+        x_at = ax + (xy[:, 1] - ay) * (bx - ax) / (by - ay)
+        inside ^= crosses & (xy[:, 0] < x_at)
+    return inside
+
+
+def fence_clear(a: FloatArray, b: FloatArray, fence: FloatArray | None) -> bool:
+    """Whether the segment a -> b (in x/y) lies inside the polygon ``fence`` (None: no fence):
+    both ends inside and no edge of the fence met."""
+    if fence is None:
+        return True
+    pa = np.asarray(a[:2], dtype=np.float64)
+    pb = np.asarray(b[:2], dtype=np.float64)
+    if not bool(inside_fence(np.vstack([pa, pb]), fence).all()):
+        return False
+    c = fence
+    d = np.roll(fence, -1, axis=0)
+
+    def side(p: FloatArray, q: FloatArray, r: FloatArray) -> FloatArray:
+        return np.asarray(
+            (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
+            - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]),
+            dtype=np.float64,
+        )
+
+    s1 = side(pa, pb, c)
+    s2 = side(pa, pb, d)
+    s3 = side(c, d, pa)
+    s4 = side(c, d, pb)
+    meets = (s1 * s2 <= 0.0) & (s3 * s4 <= 0.0)
+    return not bool(meets.any())
+
+
+def _block_outside(
+    blocked: BoolArray, origin: FloatArray, cell_m: float, fence: FloatArray, margin_m: float
+) -> None:
+    """Block the cells whose centre lies outside ``fence`` or within ``margin_m`` of its edges."""
+    nx, ny = blocked.shape
+    xs = origin[0] + (np.arange(nx) + 0.5) * cell_m
+    ys = origin[1] + (np.arange(ny) + 0.5) * cell_m
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    centres = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    out = ~inside_fence(centres, fence)
+    if margin_m > 0.0:
+        a = fence
+        b = np.roll(fence, -1, axis=0)
+        for pa, pb in zip(a, b, strict=True):
+            d = pb - pa
+            dd = float(d @ d)
+            t = np.clip(((centres - pa) @ d) / (dd if dd > 0.0 else 1.0), 0.0, 1.0)
+            e = centres - pa - t[:, None] * d
+            out |= (e * e).sum(axis=1) < margin_m * margin_m
+    blocked |= out.reshape(nx, ny)
+
+
 def rasterise(
     primitives: tuple[Primitive, ...] | list[Primitive],
     origin: FloatArray,
@@ -219,13 +286,18 @@ def rasterise(
     cell_m: float,
     threshold_m: float,
     band: tuple[float, float] | None = None,
+    fence: FloatArray | None = None,
+    fence_margin_m: float = 0.0,
 ) -> Raster:
     """The cells within ``threshold_m`` of a surface blocked (see the module docstring).
 
     ``band`` is the flight's altitude band (z_lo, z_hi) in the primitives' frame; None for a
     2-D flight, where a 3-D primitive counts by its horizontal projection (as geometry does for
-    a 2-D query)."""
+    a 2-D query). ``fence``: the geofence's polygon (K, 2) in x/y; the cells whose centre lies
+    outside it, or within ``fence_margin_m`` of its edges, are blocked too."""
     blocked = np.zeros(shape, dtype=bool)
+    if fence is not None:
+        _block_outside(blocked, origin, cell_m, fence, fence_margin_m)
     xy_parts: list[FloatArray] = []
     reach_parts: list[FloatArray] = []
     a_parts: list[FloatArray] = []

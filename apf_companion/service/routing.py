@@ -48,6 +48,7 @@ def _keep_route(
         return state, None
     cell_m = default_cell_m(params.g0)
     ease_m = ease_clearance_m(params.robot_radius_m, params.g0)
+    fence = _fence(settings)
     keeper: RouteKeeper | None
     if settings.route_thread:
         keeper, state = _take_route(state, goal, obstacles, params.robot_radius_m)
@@ -62,13 +63,14 @@ def _keep_route(
             cell_m,
             ease_m=ease_m,
             last_seq=state.route_seq,
+            fence=fence,
         )
         seq = state.route_seq if asked is None else max(state.route_seq, asked.seq)
         state = replace(state, route_request=asked, route_seq=seq)
     else:
         keeper = keep(
             state.route, position, goal, obstacles, params.robot_radius_m, now, cell_m,
-            ease_m=ease_m,
+            ease_m=ease_m, fence=fence,
         )  # fmt: skip
     # A new plan: the carrot and the planner's memory were walking to the old one's corner
     # (or, on the route thread, to the goal itself while the route was being made).
@@ -88,6 +90,11 @@ def _keep_route(
             replace(state, carrot=None), "holding", reason, nearest_m, goal, settings, latch
         )
     return state, None
+
+
+def _fence(settings: ServiceSettings) -> FloatArray | None:
+    """The geofence's polygon the route keeps inside (None: no horizontal fence)."""
+    return None if settings.geofence is None else settings.geofence.polygon
 
 
 def _take_route(
@@ -152,7 +159,9 @@ def _aim(
     # As `simulate`: passed within a step, or once the next corner is in sight with the
     # shortcut's clearance.
     sight_m = corner_params.goal_line_clearance_m or params.robot_radius_m
-    point, moved = aim(keeper, walker, obstacles, sight_m, params.step, lead_m(params.g0))
+    point, moved = aim(
+        keeper, walker, obstacles, sight_m, params.step, lead_m(params.g0), _fence(settings)
+    )
     if moved.renewals != keeper.renewals:
         planner = _fresh(planner)
     if point is moved.goal:
