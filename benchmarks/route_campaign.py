@@ -75,6 +75,11 @@ class Flight:
     visibility_m: float  # the visibility graph's
     detail: str
     track: FloatArray | None = None  # the stub's logged positions (x, y), for a plot
+    # The simulated times at which the stub handled the companion's setpoints, from the first
+    # that moved the vehicle on (the stub's log), and the routes the daemon's route thread
+    # made during the flight (an in-thread daemon only; None otherwise).
+    setpoint_t: FloatArray | None = None
+    route_plans: int | None = None
 
     @property
     def ratio(self) -> float:
@@ -167,6 +172,7 @@ def fly_stub(
             last = r.status.latest() or {}
             detail = f"{last.get('state')}: {last.get('reason')}"
         truth = r.sitl.truth()
+        plans = None if cpu or r.daemon is None else r.daemon.route_thread.plans
     log = r.sitl_log()
     ticks = [line for line in log if "position" in line]
     track = np.array([line["position"][:2] for line in ticks]).reshape(-1, 2)
@@ -184,7 +190,17 @@ def fly_stub(
         vis,
         detail or f"reached, {at_goal:.2f} m from the goal{cpu_note}",
         track,
+        _setpoint_times(log),
+        plans,
     )
+
+
+def _setpoint_times(log: list[dict[str, object]]) -> FloatArray:
+    """The simulated times of the setpoints the stub handled, from the first the vehicle
+    followed (the bring-up and the take-off before it left out)."""
+    events = [line for line in log if line.get("event") == "setpoint"]
+    first = next((k for k, e in enumerate(events) if e["outcome"] == "followed"), len(events))
+    return np.array([float(str(line["t"])) for line in events[first:]], dtype=np.float64)
 
 
 def table(flights: Sequence[Flight]) -> str:

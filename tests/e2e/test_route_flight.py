@@ -15,17 +15,35 @@ from tests.e2e.rig import rig
 WORLDS = Path(__file__).resolve().parent / "worlds"
 
 
+# The daemon's control period (20 Hz) and the longest silence between two setpoints the stub
+# may see while the route is replanned: a tick that waited for a replan of the office (tens of
+# ms, more under load) would show as a gap; five periods leave room for a loaded machine.
+PERIOD_S = 0.05
+LONGEST_GAP_S = 5 * PERIOD_S
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 def test_the_large_office_is_flown_through_its_doors_within_1_6_of_the_shortest(
-    tmp_path: Path,
+    tmp_path: Path, flavor: str
 ) -> None:
-    """The 30 x 18 m office, doors of 3 m, a vehicle of 0.3 m with a 0.3 m margin: the goal is
-    reached, the stub saw no collision, and the logged path is within 1.6x the independent grid
-    search's shortest (the APF alone walks the walls for 5.8x offline)."""
-    flight = fly_stub("route-office-large", tmp_path)
+    """The 30 x 18 m office, doors of 3 m, a vehicle of 0.3 m with a 0.3 m margin, on either
+    autopilot's flavour: the goal is reached, the stub saw no collision, and the logged path is
+    within 1.6x the independent grid search's shortest (the APF alone walks the walls for 5.8x
+    offline). The route is replanned on the route thread as the map is learnt (several plans
+    in flight), and the stub's log shows the setpoints coming at the tick rate throughout: no
+    silence of more than a few periods, a setpoint a period on the whole."""
+    flight = fly_stub("route-office-large", tmp_path, flavor=flavor)
     assert flight.reached, flight.detail
     assert not flight.collided
     assert flight.path_m <= STUB_WORST_TARGET * flight.shortest_m, flight
+    assert flight.route_plans is not None and flight.route_plans >= 5, flight.route_plans
+    assert flight.setpoint_t is not None and flight.setpoint_t.shape[0] > 200
+    gaps = np.diff(flight.setpoint_t)
+    assert float(gaps.max()) <= LONGEST_GAP_S, (float(gaps.max()), flight.route_plans)
+    # The rate held: as many setpoints as periods at least, within a fifth (an extra tick for a
+    # report that brought an obstacle closer only adds to them).
+    assert float(gaps.mean()) <= 1.2 * PERIOD_S, float(gaps.mean())
 
 
 @pytest.mark.slow

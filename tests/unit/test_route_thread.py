@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from apf_companion import route, service
@@ -113,6 +113,8 @@ _event = st.sampled_from(["map_wall", "map_walled", "goal", "finish", "time"])
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(_event, min_size=1, max_size=25))
+@example(["map_wall", "map_walled", "finish"])  # planned before the wall across, taken after
+@example(["map_wall", "goal", "finish", "goal", "finish", "finish"])
 def test_the_route_in_force_is_for_the_goal_newest_first_and_clear(events: list[str]) -> None:
     """Over any order of new maps, goal changes and plans finishing (a model of the route
     thread: one plan in hand, a one-place slot, latest wins): the route in force is always for
