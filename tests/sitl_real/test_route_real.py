@@ -1,7 +1,7 @@
 """The global route (issue 23) on a real autopilot: the daemon (its own process, the route on by
-default, planned on its route thread) flies the real ArduCopter SITL from one room to the next
-through a door off the straight line, the map learnt from a feed of the world within 8 m of
-the position the autopilot reports. Judged by ArduCopter's own LOCAL_POSITION_NED on a second
+default, planned on its route thread) flies the real ArduCopter and PX4 SITL from one room to
+the next through a door off the straight line, the map learnt from a feed of the world within 8 m of
+the position the autopilot reports. Judged by the autopilot's own LOCAL_POSITION_NED on a second
 link (the path, the clearance) and by the relay between them (the setpoints' rate), not by the
 daemon's status (which only shows that the route was replanned on the way)."""
 
@@ -10,9 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from benchmarks.grid_reference import grid_shortest_m
-from tests.sitl_real.flight import real_flight
+from tests.sitl_real.flight import Autopilot, real_flight
 
 WORLD = "rooms-door"
 ALTITUDE_M = 3.0
@@ -21,22 +22,23 @@ FEED_RANGE_M = 8.0
 PATH_TARGET = 1.6  # the issue's target for flights with the map learnt on the way
 PERIOD_S = 0.05  # the daemon's 20 Hz
 LONGEST_GAP_S = 5 * PERIOD_S  # as the stub flights' (tests/e2e/test_route_flight.py)
-MAV_CMD_NAV_TAKEOFF = 22
 
 
-def test_arducopter_flies_the_route_through_the_door(tmp_path: Path) -> None:
+@pytest.mark.parametrize("autopilot", ["arducopter", "px4"])
+def test_the_route_is_flown_through_the_door(tmp_path: Path, autopilot: Autopilot) -> None:
     """Reached, no collision, never more than 0.1 m inside the keep-out, the path within 1.6x
     the independent grid search's shortest (with the keep-out of radius + margin), the route
-    replanned as the rooms came into view, and the setpoints after the climb at the tick rate
-    (no gap over five periods)."""
+    replanned as the rooms came into view, and the setpoints once the vehicle is at the take-off
+    altitude at the tick rate (no gap over five periods)."""
     with real_flight(
-        tmp_path, "arducopter", WORLD, ALTITUDE_M, relay=True, feed_range_m=FEED_RANGE_M
+        tmp_path, autopilot, WORLD, ALTITUDE_M, relay=True, feed_range_m=FEED_RANGE_M
     ) as flight:
         flight.start_daemon_process()
         reached = flight.wait_goal(FLIGHT_S)
         metrics = flight.metrics()
         sent = flight.relay.messages()
         statuses = flight.status.all()
+        samples = flight.observer.since(flight.started_m)
         diagnostics = flight.diagnostics()
         assert flight.sigterm_daemon() == 0, diagnostics
     keep_out = flight.keep_out_m
@@ -49,10 +51,12 @@ def test_arducopter_flies_the_route_through_the_door(tmp_path: Path) -> None:
     shapes = {tuple(map(tuple, r["waypoints"][1:])) for r in routes}
     assert any(len(r["waypoints"]) > 2 for r in routes), routes[-1:]  # a way round, not the line
     assert len(shapes) >= 2, "the route was never replanned on the way"
-    # From the first target after NAV_TAKEOFF (ArduCopter flies its climb itself: silence).
-    takeoffs = [m.t for m in sent if m.name == "COMMAND_LONG" and m.command == MAV_CMD_NAV_TAKEOFF]
-    assert len(takeoffs) == 1, diagnostics
-    after = [m.t for m in sent if m.name == "SET_POSITION_TARGET_LOCAL_NED" and m.t > takeoffs[0]]
+    # From the vehicle at the take-off altitude on (ArduCopter flies its climb itself, in
+    # silence; PX4 climbs in OFFBOARD to the streamed point), to the goal.
+    up = next(s.t for s in samples if -s.position[2] > ALTITUDE_M - 0.3)
+    after = [
+        m.t for m in sent if m.name == "SET_POSITION_TARGET_LOCAL_NED" and up <= m.t <= reached.t
+    ]
     assert len(after) > 100, (len(after), diagnostics)
     gaps = np.diff(np.array(after))
     assert float(gaps.max()) <= LONGEST_GAP_S, (float(gaps.max()), diagnostics)
