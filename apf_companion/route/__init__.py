@@ -10,7 +10,9 @@ listed before it):
 - `search`: Dijkstra from the goal over the free cells (scipy's csgraph), the cell path;
 - `plan`: one route (`plan_route`): the straight line, or the grid's path smoothed; the verdicts
   "enclosed" and "no route";
-- `follow`: when to plan again (`keep`) and the sub-goal handed to the APF (`aim`).
+- `follow`: when to plan again (`why_plan`, `keep`), the same rules with the plan made away from
+  the tick (`ask`, `accept`, `plan_for`: the daemon's route thread) and the sub-goal handed to
+  the APF (`aim`).
 
 `simulate` and the service use the same functions. Of apf_companion only `geometry` is imported.
 """

@@ -1,5 +1,5 @@
 """Keeping a route while the map changes, and the sub-goal it hands the APF (pure, time a
-parameter): `RouteKeeper`, `keep`, `aim`.
+parameter): `RouteKeeper`, `keep`, `ask` / `accept`, `aim`.
 
 When to plan (Nav2's rule: a global planner replans at a bounded rate or when its path is
 blocked):
@@ -10,6 +10,11 @@ blocked):
 - a new map otherwise, or no route on the last map: at most once per ``period_s`` (a map that
   opened a shorter way is taken up within a period; a route that stays clear is not redone every
   tick of a moving sensor's feed).
+
+Away from the tick (`ask`, `accept`): the same rules ask for a plan (a `RouteRequest`, one in
+flight for a goal at a time) instead of making it, and a plan that comes (`RouteResult`) is
+judged on the map in force when it comes: discarded when made for another goal, older than the
+route in force, or blocked on that map.
 
 The sub-goal (`aim`): the route's next corner, or a later one as soon as it is in sight from the
 walker with the keep-out kept (one segment check per call at the most, and a corner within

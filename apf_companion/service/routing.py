@@ -3,7 +3,10 @@ the hold when the goal is enclosed, and the sub-goal the carrot walks to.
 
 The route package does the work (`route.keep`, `route.aim`), as it does for `simulate`; this
 module only ties it to the service: the vehicle's position to plan from, the planner's keep-out
-(its robot radius: the vehicle's radius plus the tracking allowance) and the tick's clock.
+(its robot radius: the vehicle's radius plus the tracking allowance), the geofence's polygon
+and the tick's clock. With `ServiceSettings.route_thread` (the daemon) the tick plans nothing:
+it takes the plan handed in (`route_arrived`; `route.accept` keeps or discards it) and asks for
+the next (`route.ask`: `ServiceState.route_request`, which the daemon's route thread plans).
 
 Imports `settings`, `records` and `hold` of the service; of apf_companion `geometry`, `planner`
 and `route`.
