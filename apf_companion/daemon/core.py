@@ -232,8 +232,8 @@ class Daemon:
             try:
                 self._loop()
             finally:
+                self._final_hold()  # first: a plan in hand is not waited for before the hold
                 self.route_thread.close()
-                self._final_hold()
                 self.notifier.stopping()
                 log.info("stopped after %d ticks", self.counters.ticks)
         self._mav = self._zenoh = None
