@@ -10,12 +10,27 @@ listed before it):
 - `search`: Dijkstra from the goal over the free cells (scipy's csgraph), the cell path;
 - `plan`: one route (`plan_route`): the straight line, or the grid's path smoothed; the verdicts
   "enclosed" and "no route";
-- `follow`: when to plan again (`keep`) and the sub-goal handed to the APF (`aim`).
+- `follow`: when to plan again (`why_plan`, `keep`), the same rules with the plan made away from
+  the tick (`ask`, `accept`, `plan_for`: the daemon's route thread) and the sub-goal handed to
+  the APF (`aim`).
 
 `simulate` and the service use the same functions. Of apf_companion only `geometry` is imported.
 """
 
-from apf_companion.route.follow import RENEW_M, REPLAN_PERIOD_S, RouteKeeper, aim, keep, lead_m
+from apf_companion.route.follow import (
+    RENEW_M,
+    REPLAN_PERIOD_S,
+    RouteKeeper,
+    RouteRequest,
+    RouteResult,
+    accept,
+    aim,
+    ask,
+    keep,
+    lead_m,
+    plan_for,
+    why_plan,
+)
 from apf_companion.route.plan import (
     MAX_CELL_M,
     MAX_CELLS,
@@ -37,12 +52,18 @@ __all__ = [
     "Raster",
     "Route",
     "RouteKeeper",
+    "RouteRequest",
+    "RouteResult",
+    "accept",
     "aim",
+    "ask",
     "default_cell_m",
     "ease_clearance_m",
     "keep",
     "lead_m",
+    "plan_for",
     "plan_route",
     "rasterise",
     "warm_up",
+    "why_plan",
 ]

@@ -1,5 +1,5 @@
 """Keeping a route while the map changes, and the sub-goal it hands the APF (pure, time a
-parameter): `RouteKeeper`, `keep`, `aim`.
+parameter): `RouteKeeper`, `keep`, `ask` / `accept`, `aim`.
 
 When to plan (Nav2's rule: a global planner replans at a bounded rate or when its path is
 blocked):
@@ -10,6 +10,11 @@ blocked):
 - a new map otherwise, or no route on the last map: at most once per ``period_s`` (a map that
   opened a shorter way is taken up within a period; a route that stays clear is not redone every
   tick of a moving sensor's feed).
+
+Away from the tick (`ask`, `accept`): the same rules ask for a plan (a `RouteRequest`, one in
+flight for a goal at a time) instead of making it, and a plan that comes (`RouteResult`) is
+judged on the map in force when it comes: discarded when made for another goal, older than the
+route in force, or blocked on that map.
 
 The sub-goal (`aim`): the route's next corner, or a later one as soon as it is in sight from the
 walker with the keep-out kept (one segment check per call at the most, and a corner within
@@ -29,6 +34,7 @@ import numpy as np
 
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.route.plan import MAX_CELL_M, Planned, Route, plan_route
+from apf_companion.route.raster import fence_clear
 
 # The least time between two plans that no blocked route asks for, s.
 REPLAN_PERIOD_S = 1.0
@@ -52,6 +58,7 @@ class RouteKeeper:
     # renewed (m), and how often it has been renewed: the caller renews it when this changes.
     renewed_at_m: float = 0.0
     renewals: int = 0
+    seq: int = 0  # the number of the request it was made for (`ask`; 0: planned in the tick)
 
     @property
     def route(self) -> Route | None:
@@ -85,8 +92,9 @@ def _plan(
     ease_m: float,
     now: float,
     plans: int,
+    fence: FloatArray | None = None,
 ) -> RouteKeeper:
-    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m)
+    planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m, fence)
     return RouteKeeper(goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1)
 
 
@@ -100,6 +108,28 @@ def _blocked(keeper: RouteKeeper, obstacles: ObstacleSet, keep_out_m: float) -> 
     return not all(obstacles.segment_clear(a, b, keep_out_m) for a, b in itertools.pairwise(pts))
 
 
+def why_plan(
+    keeper: RouteKeeper | None,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    now: float,
+    period_s: float = REPLAN_PERIOD_S,
+) -> str | None:
+    """Why the route should be planned again on this map, by the rules of the module: ``goal``
+    (a new goal or no plan yet), ``due`` (a new map, a period after the last plan), ``blocked``
+    (a new map on which the rest of the route breaks the keep-out), or None."""
+    if keeper is None or not np.array_equal(keeper.goal, goal):
+        return "goal"
+    if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
+        return None
+    if now - keeper.planned_at >= period_s:
+        return "due"
+    if _blocked(keeper, obstacles, keep_out_m):
+        return "blocked"
+    return None
+
+
 def keep(
     keeper: RouteKeeper | None,
     position: FloatArray,
@@ -110,18 +140,117 @@ def keep(
     cell_m: float = MAX_CELL_M,
     period_s: float = REPLAN_PERIOD_S,
     ease_m: float = 0.0,
+    fence: FloatArray | None = None,
 ) -> RouteKeeper:
     """The route for this tick: the one in force, or a new plan by the rules of the module
-    (``cell_m`` and ``ease_m`` as `plan_route` takes them)."""
+    (``cell_m``, ``ease_m`` and ``fence`` as `plan_route` takes them)."""
     plans = 0 if keeper is None else keeper.plans
-    if keeper is None or not np.array_equal(keeper.goal, goal):
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
+    if why_plan(keeper, goal, obstacles, keep_out_m, now, period_s) is not None:
+        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans, fence)
+    assert keeper is not None
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return keeper
-    due = now - keeper.planned_at >= period_s
-    if due or _blocked(keeper, obstacles, keep_out_m):
-        return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans)
     return replace(keeper, checked_on=obstacles)
+
+
+@dataclass(frozen=True, eq=False)
+class RouteRequest:
+    """One plan asked for, to be made away from the tick (the daemon's route thread): what
+    `plan_route` takes, the map (the snapshot object) it is to be made on, when it was asked
+    (the tick's clock) and its number (the newest request has the highest)."""
+
+    seq: int
+    start: FloatArray
+    goal: FloatArray
+    obstacles: ObstacleSet
+    asked_at: float
+    keep_out_m: float
+    cell_m: float = MAX_CELL_M
+    ease_m: float = 0.0
+    fence: FloatArray | None = None  # the geofence's polygon (K, 2)
+
+
+@dataclass(frozen=True, eq=False)
+class RouteResult:
+    """A plan made for a request."""
+
+    request: RouteRequest
+    planned: Planned
+
+
+def plan_for(request: RouteRequest) -> RouteResult:
+    """The plan a request asks for (what the route thread runs)."""
+    r = request
+    planned = plan_route(r.start, r.goal, r.obstacles, r.keep_out_m, r.cell_m, r.ease_m, r.fence)
+    return RouteResult(request, planned)
+
+
+def ask(
+    keeper: RouteKeeper | None,
+    asked: RouteRequest | None,
+    position: FloatArray,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+    now: float,
+    cell_m: float = MAX_CELL_M,
+    period_s: float = REPLAN_PERIOD_S,
+    ease_m: float = 0.0,
+    last_seq: int = 0,
+    fence: FloatArray | None = None,
+) -> tuple[RouteKeeper | None, RouteRequest | None]:
+    """`keep`'s rules without the plan: the keeper flown this tick (None when it is another
+    goal's: the APF flies to the goal itself until the new route comes) and the request in
+    flight, a new one (a higher ``seq``) when a plan is wanted. ``asked`` is the request in
+    flight (asked, its result not yet taken), None if there is none; ``last_seq`` the number
+    of the last request made (a new one is numbered above it, above ``asked`` and the keeper).
+
+    One request is in flight at a time for one goal: a wanted plan waits for the result in
+    flight, which `accept` judges on the map of its arrival (so a newer map that blocks it has
+    it discarded and planned again). A new goal asks at once, superseding the request in
+    flight: its result, for another goal, is discarded."""
+    flying = keeper if keeper is not None and np.array_equal(keeper.goal, goal) else None
+    why = why_plan(flying, goal, obstacles, keep_out_m, now, period_s)
+    if why is None:
+        assert flying is not None
+        if obstacles is not flying.planned_on and obstacles is not flying.checked_on:
+            flying = replace(flying, checked_on=obstacles)
+        return flying, asked
+    if asked is not None and np.array_equal(asked.goal, goal):
+        return flying, asked  # planned already: its result is judged when it comes
+    seq = max(last_seq, 0 if asked is None else asked.seq, 0 if keeper is None else keeper.seq)
+    seq += 1
+    request = RouteRequest(
+        seq, position.copy(), goal.copy(), obstacles, now, keep_out_m, cell_m, ease_m, fence
+    )
+    return flying, request
+
+
+def accept(
+    keeper: RouteKeeper | None,
+    result: RouteResult,
+    goal: FloatArray,
+    obstacles: ObstacleSet,
+    keep_out_m: float,
+) -> tuple[RouteKeeper | None, str | None]:
+    """The keeper a result arriving now makes (its corner the first), or None with why it is
+    discarded: made for another goal than the one in force; older than the route in force
+    (a lower request number); or a route that the map in force (``obstacles``, newer than the
+    one it was made on) shows blocked. A verdict without a route (enclosed, no route) is taken
+    as it is: the next period plans again on the newer map."""
+    request = result.request
+    if not np.array_equal(request.goal, goal):
+        return None, "made for another goal"
+    if keeper is not None and np.array_equal(keeper.goal, goal) and request.seq <= keeper.seq:
+        return None, "older than the route in force"
+    plans = 0 if keeper is None else keeper.plans
+    made = RouteKeeper(
+        request.goal, result.planned, request.obstacles, request.asked_at, obstacles, 1, plans + 1
+    )
+    made = replace(made, seq=request.seq)
+    if obstacles is not request.obstacles and _blocked(made, obstacles, keep_out_m):
+        return None, "blocked on a newer map"
+    return made, None
 
 
 def aim(
@@ -131,6 +260,7 @@ def aim(
     keep_out_m: float,
     arrive_m: float,
     ahead_m: float | None = None,
+    fence: FloatArray | None = None,
 ) -> tuple[FloatArray, RouteKeeper]:
     """The sub-goal for a walker at ``walker`` and the keeper with its corner moved on: the
     corner aimed at, or the next one once it is in sight (or the aimed one within ``arrive_m``).
@@ -154,7 +284,8 @@ def aim(
         if float(offset @ offset) <= arrive_m * arrive_m:
             target += 1
             continue
-        if obstacles.segment_clear(walker, route.points[target + 1], keep_out_m):
+        ahead = route.points[target + 1]
+        if obstacles.segment_clear(walker, ahead, keep_out_m) and fence_clear(walker, ahead, fence):
             target += 1
         break
     pts = route.points

@@ -84,6 +84,10 @@ class ServiceSettings:
     # cut inside it by up to 0.13 m rounding a wall's end at the defaults (docs/experiments.md),
     # and the daemon sets it for PX4.
     turn_allowance_m: float = 0.0
+    # The route is planned away from the tick (the daemon's route thread): the tick asks for a
+    # plan (`ServiceState.route_request`) and takes the one handed in (`route_arrived`), flying
+    # the last good route, or the goal itself, meanwhile. Off: planned in the tick (`simulate`).
+    route_thread: bool = False
 
     @property
     def keep_out_m(self) -> float:
