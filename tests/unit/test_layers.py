@@ -33,6 +33,7 @@ UNITS = {
     "apf_companion.memory": "memory",
     "apf_companion.geometry": "geometry",
     "apf_companion.planner": "planner",
+    "apf_companion.fleet": "fleet",
     "apf_companion.route": "route",
     "apf_companion.config": "config",
     "apf_companion.codec": "codec",
@@ -60,16 +61,18 @@ ALLOWED: dict[str, frozenset[str]] = {
     "memory": frozenset({"errors", "geometry", "config", "codec"}),
     "geometry": frozenset({"errors"}),
     "planner": frozenset({"errors", "geometry"}),
+    # The vehicle term (issue 26): reciprocal velocity obstacles, from geometry's types alone.
+    "fleet": frozenset({"errors", "geometry"}),
     # The global layer over the fused map (issue 23): the APF's sub-goals, from geometry alone.
     "route": frozenset({"errors", "geometry"}),
     "config": frozenset({"errors", "geometry", "planner"}),
     "codec": frozenset({"errors", "geometry", "config"}),
-    "fusion": frozenset({"errors", "geometry", "config", "codec", "frames", "memory"}),
+    "fusion": frozenset({"errors", "geometry", "fleet", "config", "codec", "frames", "memory"}),
     "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
     "simulate": frozenset({"errors", "geometry", "planner", "route", "scenario"}),
     "plots": frozenset({"errors", "geometry", "planner", "route", "scenario", "simulate"}),
     "service": frozenset(
-        {"errors", "geo", "geometry", "planner", "route", "config", "codec", "fusion"}
+        {"errors", "geo", "geometry", "planner", "fleet", "route", "config", "codec", "fusion"}
     ),
     # OBSTACLE_DISTANCE from the fused primitives: geometry only.
     "proximity": frozenset({"errors", "geometry"}),
@@ -86,6 +89,7 @@ ALLOWED: dict[str, frozenset[str]] = {
             "geo",
             "geometry",
             "planner",
+            "fleet",
             "route",
             "config",
             "codec",
@@ -108,8 +112,8 @@ ALLOWED: dict[str, frozenset[str]] = {
 }
 
 PURE = (
-    "frames", "geometry", "planner", "route", "config", "codec", "fusion", "scenario", "simulate",
-    "service", "proximity", "proximity_in",
+    "frames", "geometry", "planner", "fleet", "route", "config", "codec", "fusion", "scenario",
+    "simulate", "service", "proximity", "proximity_in",
 )  # fmt: skip
 # No sockets, clocks, threads, processes or logging side effects in pure code (DESIGN.md).
 IMPURE_LIBRARIES = frozenset(
