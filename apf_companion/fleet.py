@@ -13,9 +13,10 @@ The rules, which every vehicle applies the same way (so that what one leaves the
 
 - *Where the other is*: its state message's position moved on by its velocity for the message's
   age (clamped to ``max_age_s``): a vehicle 0.3 s stale at 2 m/s is 0.6 m further on.
-- *Keep-out*: both radii and both margins, ``radius_m + margin_m + other.radius_m +
-  other.margin_m`` between centres, in the horizontal plane, for every vehicle whose altitude
-  is within that keep-out of ours (vertical separation larger than the keep-out is clear).
+- *Keep-out*: both radii and both margins, ``radius_m + other.radius_m + 2 margin_m`` between
+  centres (a fleet shares its config, so the other's margin is ours), in the horizontal plane,
+  for every vehicle whose altitude is within that keep-out of ours (a vertical separation
+  larger than the keep-out is clear).
 - *Reciprocity*: each vehicle of a pair takes its share of the smallest velocity change that
   clears their velocity obstacle; the shares sum to one, ``0.5 + id_share`` for the vehicle of
   the greater id, ``0.5 - id_share`` for the other (ties broken by id, the same on both sides).
@@ -51,8 +52,7 @@ class Neighbour:
     position: FloatArray  # at ``stamp``, m
     velocity: FloatArray  # m/s
     stamp: float  # unix s
-    radius_m: float  # its radius
-    margin_m: float  # its safety margin (the fleet's shared config: ours)
+    radius_m: float  # its radius (feeds.other_vehicle_radius_m)
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,9 @@ class _Line:
 
 
 def keep_out_m(params: FleetParams, other: Neighbour) -> float:
-    """Centre distance two vehicles keep: both radii and both margins."""
-    return params.radius_m + params.margin_m + other.radius_m + other.margin_m
+    """Centre distance two vehicles keep: both radii and both margins (the other's margin is the
+    fleet's shared one, ours: the state message carries none)."""
+    return params.radius_m + other.radius_m + 2.0 * params.margin_m
 
 
 def predicted_position(other: Neighbour, now: float, max_age_s: float) -> FloatArray:

@@ -129,3 +129,10 @@ ros2:
   #    memory_s: null                 # LaserScan / Image on frame: sensor: keep returns in the world
   #                                   #   this long after they leave the view (cleared where the
   #                                   #   sensor sees free space through them), s; default none
+
+fleet:
+  # The other vehicles (their apf/<vid>/state) and how this one gives way to them (README, "A
+  # fleet on Zenoh routers"). Every vehicle of a fleet should run the same fleet keys.
+  members: []                         # vehicle ids whose state is taken; others are ignored and counted (status fleet.ignored_states); default [] (every vehicle)
+  horizon_s: 3.0                      # another vehicle is kept outside both radii and both margins this long ahead, s; default 3.0
+  keep_right_deg: 15.0                # in a conflict the planner's velocity turns right this much, deg (0..45); default 15.0

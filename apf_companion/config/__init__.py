@@ -32,7 +32,7 @@ from apf_companion.config.control import (
     StatusConfig,
     YawPolicy,
 )
-from apf_companion.config.feeds import FeedsConfig, SourceConfig, SourcePolicy
+from apf_companion.config.feeds import FeedsConfig, FleetConfig, SourceConfig, SourcePolicy
 from apf_companion.config.links import SigningConfig, VehicleConfig, ZenohConfig, serial_device
 from apf_companion.config.load import Config, load_config, parse_config
 from apf_companion.config.proximity import ProximityConfig
@@ -53,6 +53,7 @@ __all__ = [
     "ConfigErrors",
     "ControlConfig",
     "FeedsConfig",
+    "FleetConfig",
     "GeofenceConfig",
     "GoalLimits",
     "MissionConfig",

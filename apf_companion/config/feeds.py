@@ -1,5 +1,6 @@
 """The ``feeds`` section: trust in each obstacle source (policy, ttl) and the limits every
-report is held to, its records and its parser.
+report is held to, its records and its parser; the ``fleet`` section (the other vehicles: who
+belongs, and the deconfliction's horizon and keep-right turn).
 
 Imports ``reader`` of the package; no other section (``ros2`` adds its sources' ttl to it).
 """
@@ -76,5 +77,44 @@ def _feeds(r: _Reader, data: Any) -> FeedsConfig:
         max_future_s=r.number(d, "max_future_s", path, base.max_future_s, minimum=0.0),
         max_coordinate_m=r.number(
             d, "max_coordinate_m", path, base.max_coordinate_m, minimum=0.0, exclusive=True
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """The fleet (``fleet.*``): its members and the deconfliction's parameters
+    (`apf_companion.fleet`)."""
+
+    # Vehicle ids whose apf/<vid>/state is taken; () takes every vehicle's. A state of another
+    # vehicle is ignored and counted (status "fleet.ignored_states").
+    members: tuple[str, ...] = ()
+    horizon_s: float = 3.0  # another vehicle is kept outside the keep-out for this long ahead, s
+    keep_right_deg: float = 15.0  # the preferred velocity turns right this much in a conflict
+
+
+def _fleet(r: _Reader, data: Any) -> FleetConfig:
+    path = "fleet"
+    d = r.section(data, path, ("members", "horizon_s", "keep_right_deg"))
+    base = FleetConfig()
+    members: list[str] = []
+    raw = d.get("members")
+    if raw is not None and (isinstance(raw, str) or not isinstance(raw, list)):
+        r.fail(f"{path}.members", f"expected a list of vehicle ids, got {_kind(raw)}")
+    elif raw is not None:
+        for index, item in enumerate(raw):
+            where = f"{path}.members[{index}]"
+            text = r.text(item, where, chunk=True)
+            if text is None:
+                continue
+            if text in members:
+                r.fail(where, f"{text!r} is listed twice")
+                continue
+            members.append(text)
+    return FleetConfig(
+        members=tuple(members),
+        horizon_s=r.number(d, "horizon_s", path, base.horizon_s, minimum=0.0, exclusive=True),
+        keep_right_deg=r.number(
+            d, "keep_right_deg", path, base.keep_right_deg, minimum=0.0, maximum=45.0
         ),
     )

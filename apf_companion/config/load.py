@@ -22,7 +22,7 @@ from apf_companion.config.control import (
     _mission,
     _status,
 )
-from apf_companion.config.feeds import FeedsConfig, _feeds
+from apf_companion.config.feeds import FeedsConfig, FleetConfig, _feeds, _fleet
 from apf_companion.config.links import VehicleConfig, ZenohConfig, _vehicle, _zenoh
 from apf_companion.config.proximity import ProximityConfig, _proximity
 from apf_companion.config.reader import ConfigErrors, _kind, _Reader
@@ -46,6 +46,7 @@ class Config:
     feeds: FeedsConfig = field(default_factory=FeedsConfig)
     proximity: ProximityConfig = field(default_factory=ProximityConfig)
     ros2: Ros2Config = field(default_factory=Ros2Config)
+    fleet: FleetConfig = field(default_factory=FleetConfig)
 
 
 # libyaml's parser under PyYAML's safe constructor where the wheel has it, as for scenarios
@@ -53,6 +54,7 @@ class Config:
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _SECTIONS = (
     "vehicle", "zenoh", "planner", "control", "mission", "status", "feeds", "proximity", "ros2",
+    "fleet",
 )  # fmt: skip
 
 
@@ -144,6 +146,7 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
         feeds=feeds,
         proximity=_proximity(r, data.get("proximity")),
         ros2=ros2,
+        fleet=_fleet(r, data.get("fleet")),
     )
     if r.errors:
         raise ConfigErrors(r.errors)

@@ -231,9 +231,10 @@ class Daemon:
 
     def _loop(self) -> None:
         """Ticks at the control rate; between two, the loop wakes only for what may need an
-        answer at once (a report that `_urgent` cannot clear, another vehicle, a goal, a ROS 2
-        message, a liveliness change): what Zenoh delivered is then fused (decoded, no
-        snapshot: the next tick builds one, once however many reports came), and the first
+        answer at once (a report that `_urgent` cannot clear, a goal, a ROS 2 message, a
+        liveliness change; other vehicles' states wait for the tick): what Zenoh delivered is
+        then fused (decoded, no snapshot: the next tick builds one, once however many reports
+        came), and the first
         report of the period that brings an obstacle closer is answered at once by an extra
         tick. Reports `_urgent` clears wait in the link for the next tick. So a period costs at
         most two snapshot builds and two planner runs whatever the report rate; later closer
@@ -321,6 +322,22 @@ class Daemon:
             self.settings,
             now_m,
         )
+        # The fleet term after the static world's decision (DESIGN.md, "The fleet term").
+        decision = service.give_way(
+            decision,
+            vin,
+            snapshot.vehicles,
+            snapshot.obstacles,
+            self.settings,
+            service.fleet_params(
+                self.config.vehicle.id,
+                self.settings,
+                self.config.fleet,
+                1.0 / self.config.control.rate_hz,
+                self.config.feeds.default_ttl_s,
+            ),
+            now_w,
+        )
         if decision.setpoint is not None:
             # ArduCopter moves a position+velocity target on by its velocity until GUID_TIMEOUT
             # (3 s) after the last message (ModeGuided::posvel_control_run feeds it through
@@ -393,7 +410,7 @@ class Daemon:
 
     def _ingest(self, judge: bool = False) -> bool:
         """Hand what Zenoh delivered to the fusion and the mission. With ``judge``: True when a
-        report (or another vehicle) brought an obstacle closer to the vehicle than the nearest
+        report brought an obstacle closer to the vehicle than the nearest
         of the picture the last tick planned on (worth an immediate replan).
 
         Builds no snapshot: each new report is measured from its own primitives, at the vehicle's
@@ -450,7 +467,9 @@ class Daemon:
             self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
         for goal in inbound.goals:
             self._goal(goal.payload)
-        if not judge or not (changed or inbound.states) or self.last_input is None:
+        # Other vehicles' states never replan at once: the fleet term of the next tick takes them
+        # (extrapolated by their age), at the rate they come.
+        if not judge or not changed or self.last_input is None:
             return False
         # Where the vehicle was at the last tick, the position that picture was planned from:
         # both sides are measured there, and it stays put for the period, so the picture's
@@ -460,7 +479,6 @@ class Daemon:
             return False
         new = min(
             [self.fusion.nearest_report(n, here) + self.fusion.resolution_m(n) for n in changed]
-            + [self.fusion.nearest_vehicle(s.vehicle_id, here) for s in inbound.states]
             + [math.inf]
         )
         return new < self._nearest_at(here) - CLOSER_M
@@ -536,7 +554,16 @@ class Daemon:
         self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw, roll, pitch)
 
     def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
+        """Another vehicle's state into the fusion; a vehicle that ``fleet.members`` does not
+        list is ignored and counted (before decoding: its bytes are not ours to judge)."""
         assert self._mav is not None
+        members = self.config.fleet.members
+        if members and vid not in members:
+            self.counters.ignored_states += 1
+            if self.counters.last_ignored_vehicle != vid:
+                log.warning("state of %s ignored: not a fleet member (fleet.members)", vid)
+            self.counters.last_ignored_vehicle = vid
+            return
         try:
             msg = decode_state(payload)
         except ReportError as exc:
@@ -547,7 +574,9 @@ class Daemon:
             position = np.asarray(global_to_ned(origin, msg.global_position))
         else:
             position = np.asarray(msg.position, dtype=np.float64)
-        self.fusion.other_vehicle(vid, position, msg.stamp)
+        self.fusion.other_vehicle(
+            vid, position, msg.stamp, np.asarray(msg.velocity, dtype=np.float64)
+        )
 
     # --- goals --------------------------------------------------------------------------------
 

@@ -30,6 +30,9 @@ class Counters:
     setpoints_sent: int = 0
     obstacle_distance_sent: int = 0  # OBSTACLE_DISTANCE messages to the autopilot
     rejected_goals: int = 0
+    # apf/<vid>/state of vehicles that fleet.members does not list, ignored (the last such id)
+    ignored_states: int = 0
+    last_ignored_vehicle: str | None = None
     # samples the Zenoh link's latest-wins buffers overwrote or refused before the loop saw them
     inbound_dropped: dict[str, int] = field(default_factory=dict)
 
@@ -83,6 +86,12 @@ def status_message(
         "dropped": _summed(snapshot.dropped, counters.inbound_dropped),
         "dropped_ticks": counters.dropped_ticks,
         "route": _route(decision, state, now_m),
+        "fleet": {
+            "vehicles": sorted(v.vid for v in snapshot.vehicles),
+            "giving_way": decision.reason is not None and decision.reason.startswith("giving way"),
+            "ignored_states": counters.ignored_states,
+            "last_ignored": counters.last_ignored_vehicle,
+        },
         "link": {
             "heartbeat_age": vs.heartbeat_age_s,
             "other_source": vs.counters.other_source,

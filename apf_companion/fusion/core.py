@@ -4,10 +4,12 @@
 expired at stamp + ttl), the source policies (``required`` fails closed: the snapshot is *held*
 while such a source is unheard, expired or dead; ``optional`` fails open: its obstacles just
 expire), liveliness (a token that disappears kills its source at once), a short pose history that
-places ``body_frd`` reports where the vehicle was at their stamp, the other vehicles (moving
-spheres), and the counters of what was rejected or dropped. Time is always a parameter. The pose
-history is `fusion.poses`', the placing of ROS 2 messages `fusion.ros2`'s, the parts the index is
-built from (kept between snapshots) `fusion.parts`'.
+places ``body_frd`` reports where the vehicle was at their stamp, the other vehicles (their last
+position, velocity and stamp: `apf_companion.fleet` deconflicts with them; they are not obstacles
+of the planner's field, DESIGN.md "The fleet term"), and the counters of what was rejected or
+dropped. Time is always a parameter. The pose history is `fusion.poses`', the placing of ROS 2
+messages `fusion.ros2`'s, the parts the index is built from (kept between snapshots)
+`fusion.parts`'.
 
 Memory is bounded whatever the feeds do: at most ``feeds.max_sources`` sources and as many other
 vehicles, each report bounded by the decoder's limits, a fixed-length pose history.
@@ -25,6 +27,7 @@ import numpy as np
 from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
+from apf_companion.fleet import Neighbour
 from apf_companion.fusion.parts import PreparedParts
 from apf_companion.fusion.poses import PoseHistory
 from apf_companion.fusion.ros2 import ROS2_VOXEL_M, Ros2Returns
@@ -61,6 +64,7 @@ class Snapshot:
     held: bool  # a required source is unheard, expired or dead: do not fly on this picture
     hold_reason: str | None
     obstacle_count: int  # primitives over all sources and other vehicles, a cloud its points
+    vehicles: tuple[Neighbour, ...]  # the other vehicles in force (not in ``obstacles``)
     rejected_reports: int  # every report rejected since start
     last_error: str | None
     dropped: Mapping[str, int]  # what the limits refused, by reason
@@ -85,6 +89,7 @@ class _Entry:
 @dataclass(frozen=True, eq=False)
 class _Vehicle:
     position: np.ndarray
+    velocity: np.ndarray
     stamp: float
     expires_at: float
 
@@ -120,6 +125,8 @@ class Fusion:
         self._parts = PreparedParts(cell_size_m)
         # the other vehicles' spheres (_spheres), kept while the vehicles stay
         self._vehicle_spheres: tuple[tuple[_Vehicle, ...], tuple[Primitive, ...]] | None = None
+        self._vehicles_changed = False
+        self._neighbours: tuple[Neighbour, ...] = ()
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -264,9 +271,13 @@ class Fusion:
         FRD about NED) at ``t`` (unix s), in time order (`PoseHistory.record`)."""
         self._poses.record(t, position, yaw_rad, roll_rad, pitch_rad)
 
-    def other_vehicle(self, vid: str, position: np.ndarray, stamp: float) -> None:
-        """Another vehicle at ``position`` (our local NED) at ``stamp``: a sphere of
-        ``feeds.other_vehicle_radius_m`` until stamp + ``feeds.default_ttl_s``."""
+    def other_vehicle(
+        self, vid: str, position: np.ndarray, stamp: float, velocity: np.ndarray | None = None
+    ) -> None:
+        """Another vehicle at ``position`` (our local NED) at ``stamp``, moving at ``velocity``
+        (m/s, NED; None: standing): a `Neighbour` of radius ``feeds.other_vehicle_radius_m``
+        until stamp + ``feeds.default_ttl_s``. It changes the snapshot's ``vehicles``, not its
+        obstacles (no index build, no version bump: the planner's field is the static world's)."""
         if vid not in self._vehicles and len(self._vehicles) >= self._feeds.max_sources:
             self._drop("vehicles")
             return
@@ -282,8 +293,16 @@ class Fusion:
         ):
             self._drop("bad_vehicle_position")
             return
-        self._vehicles[vid] = _Vehicle(pos, stamp, stamp + self._feeds.default_ttl_s)
-        self._changed()
+        vel = np.zeros_like(pos)
+        if velocity is not None:
+            given = np.asarray(velocity, dtype=np.float64).reshape(-1)
+            if given.shape != pos.shape or not np.isfinite(given).all():
+                self._drop("bad_vehicle_velocity")
+                return
+            vel = given.copy()
+        self._vehicles[vid] = _Vehicle(pos, vel, stamp, stamp + self._feeds.default_ttl_s)
+        self._vehicles_changed = True
+        self._counters_changed = True
 
     def source_alive(self, source: str, alive: bool, now: float | None = None) -> None:
         """Liveliness of ``source`` (full name, e.g. ``lidar`` or ``shared/map``): a token that
@@ -352,8 +371,18 @@ class Fusion:
         gone = [vid for vid, v in self._vehicles.items() if v.expires_at <= now]
         for vid in gone:
             del self._vehicles[vid]
-        if expired or gone:
+        if expired:
             self._changed()
+        if gone:
+            self._vehicles_changed = True
+            self._counters_changed = True
+        if self._vehicles_changed:
+            radius = self._feeds.other_vehicle_radius_m
+            self._neighbours = tuple(
+                Neighbour(vid, v.position, v.velocity, v.stamp, radius)
+                for vid, v in sorted(self._vehicles.items())
+            )
+            self._vehicles_changed = False
         held, reason = self._hold(now)
         cached = self._snapshot
         if (
@@ -366,7 +395,7 @@ class Fusion:
             return cached
         if self._obstacles is None or self._obstacles_version != self._version:
             reports = [(name, entry.primitives) for name, entry in self._entries.items()]
-            self._obstacles = ObstacleSet.merge(self._parts.parts(reports, self._spheres()))
+            self._obstacles = ObstacleSet.merge(self._parts.parts(reports, ()))
             self._obstacles_version = self._version
             self._builds += 1
         sources: dict[str, SourceStatus] = {}
@@ -389,6 +418,7 @@ class Fusion:
             held=held,
             hold_reason=reason,
             obstacle_count=count,
+            vehicles=self._neighbours,
             rejected_reports=self._rejected,
             last_error=self._last_error,
             dropped=MappingProxyType(dict(self._dropped)),

@@ -421,7 +421,8 @@ class ZenohLink:
                 self._count("states_vehicles")
                 return
             self._states[vid] = state
-        self._wake()
+        # no wake: the next tick takes the newest state of every vehicle (the fleet term
+        # extrapolates it by its age), so N vehicles at the control rate cost no extra loop
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         where = self._source_of(str(sample.key_expr))

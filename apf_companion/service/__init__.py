@@ -13,11 +13,12 @@ it):
 - `authority`: the pilot's authority (paused, handed back, the mission ended by a landing);
 - `backoff`: the back-away out of the safety margin;
 - `navigate`: the carrot walked ahead of the vehicle and the re-plan after no safe step;
-- `decide`: `tick`, the decision of one tick in its order of states.
+- `decide`: `tick`, the decision of one tick in its order of states;
+- `giveway`: `give_way`, the tick's decision given way to the other vehicles (the fleet term).
 
 The public names are importable from here (``from apf_companion.service import tick``). The
 package must not import anything of apf_companion but `errors`, `geo`, `geometry`, `planner`,
-`config`, `codec` and `fusion`, nor any I/O, clock or thread library.
+`config`, `codec`, `fusion` and `fleet`, nor any I/O, clock or thread library.
 """
 
 # ``service.replace`` is the dataclasses function, as it was when the service was one module
@@ -26,6 +27,7 @@ from dataclasses import replace as replace
 
 from apf_companion.service.authority import has_mission, observe
 from apf_companion.service.decide import tick
+from apf_companion.service.giveway import fleet_params, give_way
 from apf_companion.service.hold import stop_point
 from apf_companion.service.mission import (
     bring_up_failed,
@@ -61,6 +63,8 @@ __all__ = [
     "cancel",
     "end_mission",
     "feed_forward_target",
+    "fleet_params",
+    "give_way",
     "has_mission",
     "observe",
     "request_takeoff",

@@ -405,3 +405,26 @@ def test_mutations_load_or_name_a_real_key_path(data: st.DataObject) -> None:
         for error in raised.errors:
             assert error.path, str(error)
             assert _resolves(document, error.path), f"{error.path!r} not in {document!r}"
+
+
+class TestFleet:
+    def test_members_and_parameters(self) -> None:
+        """fleet.members lists vehicle ids; horizon_s and keep_right_deg set the term."""
+        config = parse_config(
+            {"fleet": {"members": ["v1", "v2"], "horizon_s": 2.0, "keep_right_deg": 10}}
+        )
+        assert config.fleet.members == ("v1", "v2")
+        assert config.fleet.horizon_s == 2.0 and config.fleet.keep_right_deg == 10.0
+        assert parse_config({}).fleet.members == ()  # every vehicle is taken
+
+    def test_bad_members_named_by_path(self) -> None:
+        """A member that is not one key chunk, listed twice, or members not a list: errors
+        naming the key path."""
+        assert any("fleet.members[1]" in e for e in errors_of({"fleet": {"members": ["a", "b/c"]}}))
+        assert any("fleet.members[1]" in e for e in errors_of({"fleet": {"members": ["a", "a"]}}))
+        assert any("fleet.members" in e for e in errors_of({"fleet": {"members": "v1"}}))
+        assert any("fleet.horizon_s" in e for e in errors_of({"fleet": {"horizon_s": 0}}))
+        assert any(
+            "fleet.keep_right_deg" in e for e in errors_of({"fleet": {"keep_right_deg": 90}})
+        )
+        assert any("fleet.speed" in e for e in errors_of({"fleet": {"speed": 1}}))

@@ -29,7 +29,7 @@ def params(vid: str, max_speed: float = 2.0, **kw: float) -> FleetParams:
 def neighbour(
     vid: str, position: list[float], velocity: list[float], stamp: float = 0.0
 ) -> Neighbour:
-    return Neighbour(vid, np.array(position), np.array(velocity), stamp, RADIUS_M, MARGIN_M)
+    return Neighbour(vid, np.array(position), np.array(velocity), stamp, RADIUS_M)
 
 
 def closest_approach(rel_pos: np.ndarray, rel_vel: np.ndarray, horizon_s: float) -> float:
@@ -66,7 +66,7 @@ def fly(
                 continue
             pref = to_goal / dist * min(vmax, math.sqrt(2 * accel * dist))
             others = [
-                Neighbour(f"v{j}", states[j][0], states[j][1], t - latency_s, RADIUS_M, MARGIN_M)
+                Neighbour(f"v{j}", states[j][0], states[j][1], t - latency_s, RADIUS_M)
                 for j in range(n)
                 if j != i
             ]
@@ -116,8 +116,8 @@ class TestRules:
 
     def test_keep_out_is_both_radii_and_both_margins(self) -> None:
         """The keep-out between centres sums our radius and margin and the other's."""
-        other = Neighbour("v2", np.zeros(3), np.zeros(3), 0.0, 0.7, 0.2)
-        assert math.isclose(keep_out_m(params("v1"), other), 0.4 + 0.5 + 0.7 + 0.2)
+        other = Neighbour("v2", np.zeros(3), np.zeros(3), 0.0, 0.7)
+        assert math.isclose(keep_out_m(params("v1"), other), 0.4 + 0.5 + 0.7 + 0.5)
 
     @given(st.text(min_size=1, max_size=8), st.text(min_size=1, max_size=8))
     def test_shares_sum_to_one(self, a: str, b: str) -> None:

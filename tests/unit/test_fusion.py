@@ -346,20 +346,38 @@ class TestBodyFrame:
 
 
 class TestOtherVehicles:
-    def test_sphere_of_configured_radius_that_expires(self) -> None:
-        """Another vehicle is a sphere of other_vehicle_radius_m until stamp + default ttl."""
+    def test_neighbour_of_configured_radius_that_expires(self) -> None:
+        """Another vehicle is a neighbour of other_vehicle_radius_m, with its velocity and
+        stamp, until stamp + default ttl; it is not an obstacle of the planner's field, and
+        it costs no index build nor version bump."""
         f = Fusion(FeedsConfig(other_vehicle_radius_m=2.5, default_ttl_s=1.0), 1.0)
-        f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T)
-        (sphere,) = f.snapshot(T).obstacles.primitives
-        assert sphere.kind == "sphere" and sphere.radius == 2.5
+        version, builds = f.version, f.builds
+        f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T, np.array([1.0, 0.0, 0.0]))
+        snap = f.snapshot(T)
+        (other,) = snap.vehicles
+        assert other.vid == "v2" and other.radius_m == 2.5 and other.stamp == T
+        assert other.velocity.tolist() == [1.0, 0.0, 0.0]
+        assert snap.obstacles.primitives == () and snap.obstacle_count == 1
+        assert f.version == version and f.builds == builds + 1  # the first (empty) build only
         assert f.snapshot(T + 1.0).obstacle_count == 0
+        assert f.snapshot(T + 1.0).vehicles == ()
 
     def test_moves(self) -> None:
-        """A newer state moves the vehicle's sphere."""
+        """A newer state moves the vehicle; the snapshot is a new one."""
         f = Fusion(FeedsConfig(), 1.0)
         f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T)
+        first = f.snapshot(T)
         f.other_vehicle("v2", np.array([6.0, 0.0, -5.0]), T + 0.1)
-        assert centres(f, T + 0.1) == [[6, 0, -5]]
+        second = f.snapshot(T + 0.1)
+        assert second is not first
+        assert [v.position.tolist() for v in second.vehicles] == [[6, 0, -5]]
+
+    def test_bad_velocity_is_dropped(self) -> None:
+        """A velocity of the wrong shape or not finite drops the state, counted."""
+        f = Fusion(FeedsConfig(), 1.0)
+        f.other_vehicle("v2", np.array([5.0, 0.0, -5.0]), T, np.array([math.nan, 0.0, 0.0]))
+        snap = f.snapshot(T)
+        assert snap.vehicles == () and snap.dropped == {"bad_vehicle_velocity": 1}
 
 
 class TestLimits:
@@ -485,12 +503,9 @@ class TestIncrementalSnapshot:
                 for key in [k for k, (_, expires) in table.items() if expires <= now]:
                     del table[key]
             got = f.snapshot(now).obstacles
-            spheres = [
-                Primitive("sphere", np.array([c]), feeds.other_vehicle_radius_m)
-                for c, _ in vehicles.values()
-            ]
-            want = ObstacleSet.build([p for ps, _ in entries.values() for p in ps] + spheres, 1.0)
+            want = ObstacleSet.build([p for ps, _ in entries.values() for p in ps], 1.0)
             assert_same_answers(got, want, probes)
+            assert sorted(v.vid for v in f.snapshot(now).vehicles) == sorted(vehicles)
 
 
 class TestPurity:

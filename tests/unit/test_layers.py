@@ -167,6 +167,7 @@ SERVICE_ORDER = (
     "routing",
     "navigate",
     "decide",
+    "giveway",
 )
 
 CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "load")
