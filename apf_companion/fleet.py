@@ -83,12 +83,17 @@ class Resolution:
     nearest_vid: str | None
 
 
+# The linear programs run on plain float pairs: a handful of lines a tick, where numpy's
+# per-call overhead would cost more than the arithmetic (benchmarks/fleet.py, "cost").
+_V = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class _Line:
-    """A half-plane of admissible velocities: left of ``direction`` through ``point``."""
+    """A half-plane of admissible velocities: left of ``direction`` (unit) through ``point``."""
 
-    point: FloatArray  # (2,)
-    direction: FloatArray  # (2,), unit
+    point: _V
+    direction: _V
 
 
 def keep_out_m(params: FleetParams, other: Neighbour) -> float:
@@ -133,130 +138,144 @@ def resolve(
     vehicle of ``others`` outside the keep-out for ``horizon_s``, given our ``velocity`` now and
     theirs; within ``max_speed_m_s``. Horizontal only: the vertical component of ``preferred``
     is kept. ``others`` at other altitudes (beyond the keep-out) impose nothing."""
-    pos = np.asarray(position, dtype=np.float64)
-    vel_now = np.asarray(velocity, dtype=np.float64)
-    pref = np.asarray(preferred, dtype=np.float64)
+    px, py = float(position[0]), float(position[1])
+    pz = float(position[2]) if len(position) > 2 else None
+    vax, vay = float(velocity[0]), float(velocity[1])
+    pref_xy = (float(preferred[0]), float(preferred[1]))
     lines: list[_Line] = []
-    vids: list[str] = []
+    conflicts: list[str] = []
     nearest_m, nearest_vid = math.inf, None
-    v_a = vel_now[:2]
     for other in others:
-        here = predicted_position(other, now, params.max_age_s)
+        age_s = min(max(now - other.stamp, 0.0), params.max_age_s)
+        ov = other.velocity
+        ox = float(other.position[0]) + float(ov[0]) * age_s
+        oy = float(other.position[1]) + float(ov[1]) * age_s
         combined = keep_out_m(params, other)
-        if pos.shape[0] > 2 and here.shape[0] > 2 and abs(float(here[2] - pos[2])) >= combined:
-            continue
-        rel_pos = here[:2] - pos[:2]
-        distance = float(np.hypot(rel_pos[0], rel_pos[1]))
+        if pz is not None and len(other.position) > 2 and len(ov) > 2:
+            oz = float(other.position[2]) + float(ov[2]) * age_s
+            if abs(oz - pz) >= combined:
+                continue
+        rel_pos = (ox - px, oy - py)
+        distance = math.hypot(*rel_pos)
         if distance < nearest_m:
             nearest_m, nearest_vid = distance, other.vid
-        v_b = np.asarray(other.velocity, dtype=np.float64)[:2]
         side = 1.0 if params.vid > other.vid else -1.0
-        line = _orca_line(rel_pos, v_a - v_b, combined, side, params)
-        if line is None:
+        rel_vel = (vax - float(ov[0]), vay - float(ov[1]))
+        found = _orca_line(rel_pos, rel_vel, combined, side, params)
+        if found is None:
             continue
         u_share = share(params.vid, other.vid, params.id_share)
-        lines.append(_Line(v_a + u_share * line.point, line.direction))
-        vids.append(other.vid)
-    pref_xy = pref[:2].copy()
-    # the vehicles whose half-plane the preferred velocity leaves: they change it
-    conflicts = [
-        vid
-        for vid, ln in zip(vids, lines, strict=True)
-        if _det(ln.direction, ln.point - pref_xy) > 0.0
-    ]
+        line = _Line((vax + u_share * found[0][0], vay + u_share * found[0][1]), found[1])
+        lines.append(line)
+        # the preferred velocity leaves this half-plane: this vehicle changes it
+        if _det(line.direction, _sub(line.point, pref_xy)) > 0.0:
+            conflicts.append(other.vid)
+    out = np.array(preferred, dtype=np.float64)
     if not conflicts:
-        return Resolution(pref.copy(), False, (), False, nearest_m, nearest_vid)
-    if float(np.hypot(*pref_xy)) > _EPS:
-        pref_xy = rotate(pref_xy, params.keep_right_rad)
-    chosen = _solve(lines, params.max_speed_m_s, pref_xy)
+        return Resolution(out, False, (), False, nearest_m, nearest_vid)
+    pref_speed = math.hypot(*pref_xy)
+    aim = _turn(pref_xy, params.keep_right_rad) if pref_speed > _EPS else pref_xy
+    chosen = _solve(lines, params.max_speed_m_s, aim)
     stalled = False
-    pref_speed = float(np.hypot(*pref[:2]))
-    if pref_speed > _EPS and float(np.hypot(*chosen)) < params.stall_fraction * pref_speed:
+    if pref_speed > _EPS and math.hypot(*chosen) < params.stall_fraction * pref_speed:
         stalled = True
-        chosen = _solve(lines, params.max_speed_m_s, rotate(pref[:2], math.pi / 2.0))
-    out = pref.copy()
-    out[:2] = chosen
-    changed = bool(np.linalg.norm(out[:2] - pref[:2]) > 1e-6)
+        chosen = _solve(lines, params.max_speed_m_s, _turn(pref_xy, math.pi / 2.0))
+    changed = math.hypot(chosen[0] - pref_xy[0], chosen[1] - pref_xy[1]) > 1e-6
+    out[0], out[1] = chosen
     return Resolution(out, changed, tuple(conflicts), stalled, nearest_m, nearest_vid)
 
 
-def _solve(lines: list[_Line], max_speed: float, preferred: FloatArray) -> FloatArray:
+def _turn(v: _V, angle_rad: float) -> _V:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1])
+
+
+def _sub(a: _V, b: _V) -> _V:
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def _dot(a: _V, b: _V) -> float:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def _det(a: _V, b: _V) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _along(p: _V, t: float, d: _V) -> _V:
+    return (p[0] + t * d[0], p[1] + t * d[1])
+
+
+def _solve(lines: list[_Line], max_speed: float, preferred: _V) -> _V:
     """RVO2's linearProgram2, then linearProgram3 when the constraints cannot all hold (the
     velocity that violates them least)."""
     fail, result = _lp2(lines, max_speed, preferred, direction_opt=False)
     if fail < len(lines):
         result = _lp3(lines, fail, max_speed, result)
-    speed = float(np.hypot(*result))
+    speed = math.hypot(*result)
     if speed > max_speed:  # rounding in the projected programs: never faster than the limit
-        result = result * (max_speed / speed)
+        result = (result[0] * max_speed / speed, result[1] * max_speed / speed)
     return result
 
 
 def _orca_line(
-    rel_pos: FloatArray, rel_vel: FloatArray, combined: float, side: float, params: FleetParams
-) -> _Line | None:
-    """The whole avoidance ``u`` against one vehicle (RVO2's ORCA line, before the share): the
-    smallest change of our relative velocity that takes it out of the velocity obstacle (or,
-    outside it, to its boundary), as a line through ``u`` along that boundary. None for a
-    vehicle too far to come within the keep-out in the horizon. ``side`` (+1 or -1, by id)
-    parts two vehicles exactly on top of each other at the same velocity."""
-    dist_sq = float(rel_pos @ rel_pos)
+    rel_pos: _V, rel_vel: _V, combined: float, side: float, params: FleetParams
+) -> tuple[_V, _V] | None:
+    """The whole avoidance ``u`` against one vehicle and the direction of its line (RVO2's
+    ORCA line, before the share): the smallest change of our relative velocity that takes it
+    out of the velocity obstacle (or, outside it, to its boundary). None for a vehicle too far
+    to come within the keep-out in the horizon. ``side`` (+1 or -1, by id) parts two vehicles
+    exactly on top of each other at the same velocity."""
+    x, y = rel_pos
+    dist_sq = x * x + y * y
     combined_sq = combined * combined
     inv_h = 1.0 / params.horizon_s
     if dist_sq > combined_sq:
-        reach_m = (2.0 * params.max_speed_m_s + float(np.hypot(*rel_vel))) * params.horizon_s
+        reach_m = (2.0 * params.max_speed_m_s + math.hypot(*rel_vel)) * params.horizon_s
         if math.sqrt(dist_sq) - combined > reach_m:
             return None
-        w = rel_vel - inv_h * rel_pos
-        w_len_sq = float(w @ w)
-        dot1 = float(w @ rel_pos)
+        w = (rel_vel[0] - inv_h * x, rel_vel[1] - inv_h * y)
+        w_len_sq = _dot(w, w)
+        dot1 = _dot(w, rel_pos)
         if dot1 < 0.0 and dot1 * dot1 > combined_sq * w_len_sq:
             # nearest the cut-off circle (the keep-out, scaled to the horizon)
             w_len = math.sqrt(w_len_sq)
-            unit_w = w / w_len
-            direction = np.array([unit_w[1], -unit_w[0]])
-            u = (combined * inv_h - w_len) * unit_w
+            unit_w = (w[0] / w_len, w[1] / w_len)
+            direction = (unit_w[1], -unit_w[0])
+            k = combined * inv_h - w_len
+            return (k * unit_w[0], k * unit_w[1]), direction
+        # nearest a leg of the cone; exactly head-on (det 0) takes the leg that passes to the
+        # right in NED
+        leg = math.sqrt(dist_sq - combined_sq)
+        if _det(rel_pos, w) >= 0.0:
+            direction = ((x * leg - y * combined) / dist_sq, (x * combined + y * leg) / dist_sq)
         else:
-            # nearest a leg of the cone
-            leg = math.sqrt(dist_sq - combined_sq)
-            x, y = float(rel_pos[0]), float(rel_pos[1])
-            # exactly head-on (det 0) takes the leg that passes to the right in NED
-            if _det(rel_pos, w) >= 0.0:
-                direction = np.array([x * leg - y * combined, x * combined + y * leg]) / dist_sq
-            else:
-                direction = -np.array([x * leg + y * combined, -x * combined + y * leg]) / dist_sq
-            u = float(rel_vel @ direction) * direction - rel_vel
-        return _Line(u, direction)
+            direction = (-(x * leg + y * combined) / dist_sq, -(-x * combined + y * leg) / dist_sq)
+        k = _dot(rel_vel, direction)
+        return (k * direction[0] - rel_vel[0], k * direction[1] - rel_vel[1]), direction
     # inside the keep-out already: out of it within one control period
     inv_t = 1.0 / params.period_s
-    w = rel_vel - inv_t * rel_pos
-    w_len = float(np.hypot(*w))
+    w = (rel_vel[0] - inv_t * x, rel_vel[1] - inv_t * y)
+    w_len = math.hypot(*w)
     if w_len < _EPS:
-        w, w_len = np.array([0.0, side]), 1.0
-    unit_w = w / w_len
-    direction = np.array([unit_w[1], -unit_w[0]])
-    u = (combined * inv_t - w_len) * unit_w
-    return _Line(u, direction)
+        w, w_len = (0.0, side), 1.0
+    unit_w = (w[0] / w_len, w[1] / w_len)
+    k = combined * inv_t - w_len
+    return (k * unit_w[0], k * unit_w[1]), (unit_w[1], -unit_w[0])
 
 
-def _det(a: FloatArray, b: FloatArray) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
-
-
-def _lp1(
-    lines: list[_Line], n: int, radius: float, opt: FloatArray, direction_opt: bool
-) -> FloatArray | None:
+def _lp1(lines: list[_Line], n: int, radius: float, opt: _V, direction_opt: bool) -> _V | None:
     """Optimum on line ``n`` within the speed circle and the lines before it (None: none)."""
     line = lines[n]
-    dot = float(line.point @ line.direction)
-    disc = dot * dot + radius * radius - float(line.point @ line.point)
+    dot = _dot(line.point, line.direction)
+    disc = dot * dot + radius * radius - _dot(line.point, line.point)
     if disc < 0.0:
         return None
     root = math.sqrt(disc)
     t_left, t_right = -dot - root, -dot + root
     for i in range(n):
         denominator = _det(line.direction, lines[i].direction)
-        numerator = _det(lines[i].direction, line.point - lines[i].point)
+        numerator = _det(lines[i].direction, _sub(line.point, lines[i].point))
         if abs(denominator) <= _EPS:
             if numerator < 0.0:
                 return None
@@ -269,25 +288,24 @@ def _lp1(
         if t_left > t_right:
             return None
     if direction_opt:
-        t = t_right if float(opt @ line.direction) > 0.0 else t_left
+        t = t_right if _dot(opt, line.direction) > 0.0 else t_left
     else:
-        t = min(max(float(line.direction @ (opt - line.point)), t_left), t_right)
-    return line.point + t * line.direction
+        t = min(max(_dot(line.direction, _sub(opt, line.point)), t_left), t_right)
+    return _along(line.point, t, line.direction)
 
 
-def _lp2(
-    lines: list[_Line], radius: float, opt: FloatArray, direction_opt: bool
-) -> tuple[int, FloatArray]:
+def _lp2(lines: list[_Line], radius: float, opt: _V, direction_opt: bool) -> tuple[int, _V]:
     """The velocity nearest ``opt`` (or farthest along it) within the speed circle and left of
     every line; the index of the first line that cannot be met (len(lines): all met)."""
+    speed = math.hypot(*opt)
     if direction_opt:
-        result = opt * radius
-    elif float(opt @ opt) > radius * radius:
-        result = opt / float(np.hypot(*opt)) * radius
+        result = (opt[0] * radius, opt[1] * radius)
+    elif speed > radius:
+        result = (opt[0] / speed * radius, opt[1] / speed * radius)
     else:
-        result = np.array(opt, dtype=np.float64)
+        result = opt
     for i, line in enumerate(lines):
-        if _det(line.direction, line.point - result) > 0.0:
+        if _det(line.direction, _sub(line.point, result)) > 0.0:
             found = _lp1(lines, i, radius, opt, direction_opt)
             if found is None:
                 return i, result
@@ -295,33 +313,34 @@ def _lp2(
     return len(lines), result
 
 
-def _lp3(lines: list[_Line], begin: int, radius: float, result: FloatArray) -> FloatArray:
+def _lp3(lines: list[_Line], begin: int, radius: float, result: _V) -> _V:
     """The velocity that minimises the largest violation of the lines from ``begin`` on."""
     distance = 0.0
     for i in range(begin, len(lines)):
         line = lines[i]
-        if _det(line.direction, line.point - result) <= distance:
+        if _det(line.direction, _sub(line.point, result)) <= distance:
             continue
         projected: list[_Line] = []
         for j in range(i):
             other = lines[j]
             determinant = _det(line.direction, other.direction)
             if abs(determinant) <= _EPS:
-                if float(line.direction @ other.direction) > 0.0:
+                if _dot(line.direction, other.direction) > 0.0:
                     continue
-                point = 0.5 * (line.point + other.point)
+                point = (
+                    0.5 * (line.point[0] + other.point[0]),
+                    0.5 * (line.point[1] + other.point[1]),
+                )
             else:
-                t = _det(other.direction, line.point - other.point) / determinant
-                point = line.point + t * line.direction
-            direction = other.direction - line.direction
-            norm = float(np.hypot(*direction))
+                t = _det(other.direction, _sub(line.point, other.point)) / determinant
+                point = _along(line.point, t, line.direction)
+            direction = _sub(other.direction, line.direction)
+            norm = math.hypot(*direction)
             if norm < _EPS:
                 continue
-            projected.append(_Line(point, direction / norm))
-        fail, candidate = _lp2(
-            projected, radius, np.array([-line.direction[1], line.direction[0]]), True
-        )
+            projected.append(_Line(point, (direction[0] / norm, direction[1] / norm)))
+        fail, candidate = _lp2(projected, radius, (-line.direction[1], line.direction[0]), True)
         if fail >= len(projected):
             result = candidate
-        distance = _det(line.direction, line.point - result)
+        distance = _det(line.direction, _sub(line.point, result))
     return result

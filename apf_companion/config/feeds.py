@@ -91,11 +91,14 @@ class FleetConfig:
     members: tuple[str, ...] = ()
     horizon_s: float = 3.0  # another vehicle is kept outside the keep-out for this long ahead, s
     keep_right_deg: float = 15.0  # the preferred velocity turns right this much in a conflict
+    # apf/<vid>/state is published at this rate (at most the control rate): receivers move it on
+    # by its velocity for its age, so 10 Hz places a vehicle at 2 m/s within centimetres
+    state_rate_hz: float = 10.0
 
 
 def _fleet(r: _Reader, data: Any) -> FleetConfig:
     path = "fleet"
-    d = r.section(data, path, ("members", "horizon_s", "keep_right_deg"))
+    d = r.section(data, path, ("members", "horizon_s", "keep_right_deg", "state_rate_hz"))
     base = FleetConfig()
     members: list[str] = []
     raw = d.get("members")
@@ -116,5 +119,8 @@ def _fleet(r: _Reader, data: Any) -> FleetConfig:
         horizon_s=r.number(d, "horizon_s", path, base.horizon_s, minimum=0.0, exclusive=True),
         keep_right_deg=r.number(
             d, "keep_right_deg", path, base.keep_right_deg, minimum=0.0, maximum=45.0
+        ),
+        state_rate_hz=r.number(
+            d, "state_rate_hz", path, base.state_rate_hz, minimum=0.0, exclusive=True
         ),
     )

@@ -151,6 +151,7 @@ class Daemon:
         self._started_m = 0.0
         self._last_heartbeat_m = -math.inf
         self._last_status_m = -math.inf
+        self._last_state_m = -math.inf
         self._last_watchdog_m = -math.inf
         self.proximity = ProximityBridge(config, self.fusion, self._drop_inbound)
         self._last_pose_time: float | None = None
@@ -730,7 +731,10 @@ class Daemon:
     ) -> None:
         assert self._zenoh is not None
         fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
-        if fresh:
+        # at fleet.state_rate_hz (a tick's jitter early is on time: the control rate divides it)
+        state_due = now_m - self._last_state_m >= 0.9 / self.config.fleet.state_rate_hz
+        if fresh and state_due:
+            self._last_state_m = now_m
             assert vin.position is not None
             velocity = vin.velocity if vin.velocity is not None else np.zeros(3)
             origin = vs.global_origin

@@ -124,7 +124,6 @@ class Fusion:
         self._builds = 0
         self._parts = PreparedParts(cell_size_m)
         # the other vehicles' spheres (_spheres), kept while the vehicles stay
-        self._vehicle_spheres: tuple[tuple[_Vehicle, ...], tuple[Primitive, ...]] | None = None
         self._vehicles_changed = False
         self._neighbours: tuple[Neighbour, ...] = ()
 
@@ -430,13 +429,13 @@ class Fusion:
 
     def groups_except(self, excluded: frozenset[str]) -> tuple[tuple[Primitive, ...], ...]:
         """The primitives in force (local NED) of every source but ``excluded``, one tuple per
-        source, then the other vehicles as spheres, as of the last `snapshot` (which drops what
-        expired): what the companion passes on to the autopilot (`apf_companion.proximity`).
-        Each tuple is the same object while its source's obstacles (or the vehicles) stay, so
-        the receiver may keep what it derives from one (`proximity.SectorMap`)."""
-        out = [e.primitives for name, e in self._entries.items() if name not in excluded]
-        out.append(self._spheres())
-        return tuple(out)
+        source, as of the last `snapshot` (which drops what expired): what the companion passes
+        on to the autopilot (`apf_companion.proximity`). Each tuple is the same object while its
+        source's obstacles stay, so the receiver may keep what it derives from one
+        (`proximity.SectorMap`). The other vehicles are not among them: the fleet term gives
+        way to them reciprocally, and an autopilot's own avoidance braking for a vehicle that
+        is giving way too would break the reciprocity (DESIGN.md, "The fleet term")."""
+        return tuple(e.primitives for name, e in self._entries.items() if name not in excluded)
 
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
         """The vehicle's position and yaw at ``stamp`` from the pose history (ReportError when
@@ -445,18 +444,6 @@ class Fusion:
         return position, yaw
 
     # --- internals ----------------------------------------------------------------------------
-
-    def _spheres(self) -> tuple[Primitive, ...]:
-        """The other vehicles as spheres, the same tuple while none moved, came or went (the
-        index's part of them and OBSTACLE_DISTANCE's group are kept by its identity)."""
-        vehicles = tuple(self._vehicles.values())
-        if self._vehicle_spheres is None or self._vehicle_spheres[0] != vehicles:
-            radius = self._feeds.other_vehicle_radius_m
-            spheres = tuple(
-                Primitive("sphere", v.position[np.newaxis, :], radius) for v in vehicles
-            )
-            self._vehicle_spheres = (vehicles, spheres)
-        return self._vehicle_spheres[1]
 
     def _changed(self) -> None:
         self._version += 1

@@ -1,12 +1,12 @@
 """The fused obstacles as MAVLink OBSTACLE_DISTANCE (CONTRACT section 6). Pure: no I/O.
 
-Owns `obstacle_distance`: the primitives in force (the Zenoh and ROS sources and the other vehicles,
-never what the autopilot sent us) around the vehicle's position and heading -> the message's
-72 distances. MAVLink common.xml, OBSTACLE_DISTANCE: frame MAV_FRAME_BODY_FRD, ``increment_f`` 5
-degrees, ``angle_offset`` 0, so element i is the direction i x 5 degrees clockwise from the nose;
-distances in cm, ``max_distance + 1`` where nothing is within ``max_distance``, UINT16_MAX only for
-"unknown" (PX4's CollisionPrevention treats unknown as blocked, so it is never sent for free
-space).
+Owns `obstacle_distance`: the primitives in force (the Zenoh and ROS sources; not the other
+vehicles, which the fleet term owns; never what the autopilot sent us) around the vehicle's
+position and heading -> the message's 72 distances. MAVLink common.xml, OBSTACLE_DISTANCE: frame
+MAV_FRAME_BODY_FRD, ``increment_f`` 5 degrees, ``angle_offset`` 0, so element i is the direction i
+x 5 degrees clockwise from the nose; distances in cm, ``max_distance + 1`` where nothing is within
+``max_distance``, UINT16_MAX only for "unknown" (PX4's CollisionPrevention treats unknown as
+blocked, so it is never sent for free space).
 
 Each element is the distance to the nearest surface within +-2.5 degrees of its direction, in the
 horizontal plane through the vehicle, among the obstacles that reach its altitude band (their
@@ -264,8 +264,8 @@ def obstacle_distance(
 
 
 class SectorMap:
-    """`obstacle_distance` for a picture that changes by groups (one source's report, the other
-    vehicles): each group cut once while it is in force (kept by identity) and, from its second
+    """`obstacle_distance` for a picture that changes by groups (one source's report each):
+    each group cut once while it is in force (kept by identity) and, from its second
     message on, a grid over it, so a message costs what lies within max_distance of the vehicle
     rather than the size of the map. Same message as `obstacle_distance`, to the bit."""
 

@@ -75,6 +75,8 @@ class FleetFlight:
     closest_m: float  # the closest two vehicles ever came (centre distance, 3-D)
     closest_pair: tuple[str, str]
     cpu_s: dict[str, float]  # each daemon's CPU seconds over the crossing
+    hover_cpu_s: dict[str, float]  # each daemon's CPU seconds over ``hover_s``, all holding
+    hover_s: float
     crossing_s: float  # goals_at to the last arrival (or the timeout)
     state_messages: dict[str, int]  # apf/<vid>/state samples the router saw over the crossing
     state_bytes: dict[str, int]
@@ -304,8 +306,10 @@ def fly(
     seed: int = 0,
     timeout_s: float = 90.0,
     extra: Mapping[str, Any] | None = None,
+    hover_s: float = 0.0,
 ) -> FleetFlight:
-    """Fly ``n`` vehicles across the circle once; see the module docstring."""
+    """Fly ``n`` vehicles across the circle once; see the module docstring. With ``hover_s``
+    each daemon's CPU is measured that long too while all hold at their start."""
     tmp.mkdir(parents=True, exist_ok=True)
     with fleet(tmp, n, start_rad, seed, extra) as (session, watch, vehicles):
         vids = [v.vid for v in vehicles]
@@ -314,7 +318,10 @@ def fly(
             f"all {n} vehicles holding at their start ({watch.states()})",
             120.0 + 10.0 * n,
         )
+        hover0 = {v.vid: _cpu_s(v.daemon) for v in vehicles if v.daemon is not None}
+        time.sleep(hover_s)
         cpu0 = {v.vid: _cpu_s(v.daemon) for v in vehicles if v.daemon is not None}
+        hover = {vid: cpu0[vid] - hover0[vid] for vid in cpu0}
         with watch.lock:
             watch.counting = True
         goals_at = time.time()
@@ -352,6 +359,8 @@ def fly(
         closest_m=closest,
         closest_pair=(a, b),
         cpu_s=cpu,
+        hover_cpu_s=hover,
+        hover_s=hover_s,
         crossing_s=crossing_s,
         state_messages=messages,
         state_bytes=sizes,

@@ -411,8 +411,16 @@ class TestFleet:
     def test_members_and_parameters(self) -> None:
         """fleet.members lists vehicle ids; horizon_s and keep_right_deg set the term."""
         config = parse_config(
-            {"fleet": {"members": ["v1", "v2"], "horizon_s": 2.0, "keep_right_deg": 10}}
+            {
+                "fleet": {
+                    "members": ["v1", "v2"],
+                    "horizon_s": 2.0,
+                    "keep_right_deg": 10,
+                    "state_rate_hz": 5,
+                }
+            }
         )
+        assert config.fleet.state_rate_hz == 5.0
         assert config.fleet.members == ("v1", "v2")
         assert config.fleet.horizon_s == 2.0 and config.fleet.keep_right_deg == 10.0
         assert parse_config({}).fleet.members == ()  # every vehicle is taken

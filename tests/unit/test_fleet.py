@@ -260,3 +260,18 @@ class TestCrossings:
         starts = [np.array([-10.0, 0.0, -5.0]), np.array([10.0, 0.0, -5.0])]
         reached, closest = fly(starts, [starts[1].copy(), starts[0].copy()])
         assert all(r is not None for r in reached) and closest >= 2 * RADIUS_M
+
+
+class TestAge:
+    def test_a_stale_state_is_where_its_velocity_took_it(self) -> None:
+        """`resolve` places a 0.5 s old state 1 m on at 2 m/s: the same answer as a fresh
+        state there, another answer than the stale position taken as now."""
+        here, pref = np.array([0.0, 0.0, -5.0]), np.array([2.0, 0.0, 0.0])
+        stale = neighbour("v2", [4.0, 0.0, -5.0], [-2.0, 0.0, 0.0], stamp=9.5)
+        fresh = neighbour("v2", [3.0, 0.0, -5.0], [-2.0, 0.0, 0.0], stamp=10.0)
+        as_now = neighbour("v2", [4.0, 0.0, -5.0], [-2.0, 0.0, 0.0], stamp=10.0)
+        got = resolve(here, pref, pref, [stale], 10.0, params("v1")).velocity
+        assert np.allclose(got, resolve(here, pref, pref, [fresh], 10.0, params("v1")).velocity)
+        assert not np.allclose(
+            got, resolve(here, pref, pref, [as_now], 10.0, params("v1")).velocity
+        )
