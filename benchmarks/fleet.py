@@ -9,10 +9,11 @@ defaults otherwise) on a 10 m circle, all sent at once to the opposite point
     .venv/bin/python benchmarks/fleet.py cost        # N = 2..8: each daemon's CPU, state traffic
 
 ``crossings`` prints, per flight, whether every vehicle arrived, the closest pair (>= 0.8 m, both
-radii, is the bar) and the slowest arrival over the time alone (<= 2 is the bar); the time alone
-is a flight of one from the same start. ``cost`` prints, per N, the daemons' CPU over the
-crossing (CPU seconds per second, the mean and the largest of the N) and the state traffic per
-vehicle: messages and bytes a second each vehicle publishes, and what each daemon receives.
+radii, is the bar) and the slowest arrival over the time alone (<= 2 is the bar); the time alone is
+a flight of one from the same start. ``cost`` prints, per N, the daemons' CPU (CPU seconds per
+second of each, the mean of the N) while all hold at their start and over the crossing (and the
+largest), and the state traffic per vehicle: messages and bytes a second each vehicle publishes,
+and what each daemon receives.
 One flight at a time: they run in real time.
 """
 
@@ -91,23 +92,28 @@ def _cost_row(f: FleetFlight) -> tuple[float, float, float, float, float, float]
 
 def cost(tmp: Path) -> bool:
     print(
-        "| vehicles | daemon CPU mean (s/s) | daemon CPU max | state msg/s per vehicle | "
-        "state B/s per vehicle | state msg/s into each daemon | all reached | closest m |"
+        f"| vehicles | daemon CPU holding ({HOVER_S:g} s), mean | daemon CPU crossing, mean | "
+        "crossing, max | state msg/s per vehicle | state B/s per vehicle | "
+        "state msg/s into each daemon | all reached | closest m |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    means: dict[int, float] = {}
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    hover: dict[int, float] = {}
+    crossing: dict[int, float] = {}
     for n in COST_NS:
-        f = fly(tmp / f"cost-{n}", n, math.radians(5.0), n)
-        mean, top, msgs, size, into = _cost_row(f)
-        means[n] = mean
+        f = fly(tmp / f"cost-{n}", n, math.radians(5.0), n, hover_s=HOVER_S)
+        held, mean, top, msgs, size, into = _cost_row(f)
+        hover[n], crossing[n] = held, mean
         print(
-            f"| {n} | {mean:.3f} | {top:.3f} | {msgs:.1f} | {size:.0f} | {into:.0f} | "
-            f"{f.all_arrived} | {f.closest_m:.2f} |",
+            f"| {n} | {held:.3f} | {mean:.3f} | {top:.3f} | {msgs:.1f} | {size:.0f} | "
+            f"{into:.0f} | {f.all_arrived} | {f.closest_m:.2f} |",
             flush=True,
         )
-    ratio = means[6] / means[2]
-    print(f"\nCPU at N = 6 over N = 2: {ratio:.2f} (the bar: <= 1.3)")
-    return ratio <= 1.3
+    ratios = (hover[6] / hover[2], crossing[6] / crossing[2])
+    print(
+        f"\nCPU at N = 6 over N = 2 (CPU seconds per second of each daemon, the mean of them): "
+        f"holding {ratios[0]:.2f}, crossing {ratios[1]:.2f} (the bar: <= 1.3)"
+    )
+    return max(ratios) <= 1.3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -557,7 +557,6 @@ class Daemon:
     def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
         """Another vehicle's state into the fusion; a vehicle that ``fleet.members`` does not
         list is ignored and counted (before decoding: its bytes are not ours to judge)."""
-        assert self._mav is not None
         members = self.config.fleet.members
         if members and vid not in members:
             self.counters.ignored_states += 1
@@ -565,6 +564,7 @@ class Daemon:
                 log.warning("state of %s ignored: not a fleet member (fleet.members)", vid)
             self.counters.last_ignored_vehicle = vid
             return
+        assert self._mav is not None
         try:
             msg = decode_state(payload)
         except ReportError as exc:

@@ -231,3 +231,21 @@ class TestStatus:
         daemon.last_error = "goal from zenoh: waypoint 0 refused"
         status = daemon.status(flying(), navigating(), daemon.fusion.snapshot(T), T)
         assert status["last_error"] == "goal from zenoh: waypoint 0 refused"
+
+
+class TestFleetMembers:
+    def test_a_non_member_state_is_ignored_and_counted(self) -> None:
+        """With fleet.members listed, another vehicle's state is ignored (not in the picture)
+        and counted, with its id; nothing of it is decoded, so a bad one is no rejection."""
+        daemon = Daemon(
+            config(vehicle={"id": "v1"}, fleet={"members": ["v1", "v2"]}),
+            clock=FakeClock(),
+            notifier=SystemdNotifier(environ={}),
+        )
+        payload = json.dumps({"position": [0, 0, -5], "velocity": [0, 0, 0], "stamp": T}).encode()
+        daemon._other_vehicle("intruder", payload, T)
+        daemon._other_vehicle("intruder", b"not json", T)
+        snapshot = daemon.fusion.snapshot(T)
+        assert snapshot.vehicles == () and snapshot.rejected_reports == 0
+        assert daemon.counters.ignored_states == 2
+        assert daemon.counters.last_ignored_vehicle == "intruder"
