@@ -464,8 +464,9 @@ class Daemon:
                     changed.append(entry.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
+        origin = self._mav.state().global_origin if inbound.states else None
         for raw_state in inbound.states:
-            self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w)
+            self._other_vehicle(raw_state.vehicle_id, raw_state.payload, now_w, origin)
         for goal in inbound.goals:
             self._goal(goal.payload)
         # Other vehicles' states never replan at once: the fleet term of the next tick takes them
@@ -554,9 +555,17 @@ class Daemon:
         pitch = vs.pitch_rad if vs.pitch_rad is not None else 0.0
         self.fusion.record_pose(measured_w, np.asarray(vs.position_ned), yaw, roll, pitch)
 
-    def _other_vehicle(self, vid: str, payload: bytes, now_w: float) -> None:
+    def _other_vehicle(
+        self,
+        vid: str,
+        payload: bytes,
+        now_w: float,
+        origin: tuple[float, float, float] | None = None,
+    ) -> None:
         """Another vehicle's state into the fusion; a vehicle that ``fleet.members`` does not
-        list is ignored and counted (before decoding: its bytes are not ours to judge)."""
+        list is ignored and counted (before decoding: its bytes are not ours to judge).
+        ``origin``: our autopilot's GPS_GLOBAL_ORIGIN, read once per drain (None: the
+        message's local position is taken)."""
         members = self.config.fleet.members
         if members and vid not in members:
             self.counters.ignored_states += 1
@@ -564,13 +573,11 @@ class Daemon:
                 log.warning("state of %s ignored: not a fleet member (fleet.members)", vid)
             self.counters.last_ignored_vehicle = vid
             return
-        assert self._mav is not None
         try:
             msg = decode_state(payload)
         except ReportError as exc:
             self.fusion.reject(f"state/{vid}", exc, now_w)
             return
-        origin = self._mav.state().global_origin
         if msg.global_position is not None and origin is not None:
             position = np.asarray(global_to_ned(origin, msg.global_position))
         else:

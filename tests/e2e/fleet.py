@@ -307,9 +307,12 @@ def fly(
     timeout_s: float = 90.0,
     extra: Mapping[str, Any] | None = None,
     hover_s: float = 0.0,
+    intruder: tuple[float, float, float] | None = None,
 ) -> FleetFlight:
     """Fly ``n`` vehicles across the circle once; see the module docstring. With ``hover_s``
-    each daemon's CPU is measured that long too while all hold at their start."""
+    each daemon's CPU is measured that long too while all hold at their start. With
+    ``intruder``, the router's session puts the state of a vehicle ``intruder`` (no fleet
+    member) standing there at 10 Hz over the crossing."""
     tmp.mkdir(parents=True, exist_ok=True)
     with fleet(tmp, n, start_rad, seed, extra) as (session, watch, vehicles):
         vids = [v.vid for v in vehicles]
@@ -327,6 +330,16 @@ def fly(
         goals_at = time.time()
         for v in vehicles:
             session.put(f"apf/{v.vid}/goal", json.dumps({"position": list(v.goal)}))
+        done = threading.Event()
+        if intruder is not None:
+            where = list(intruder)
+
+            def intrude() -> None:
+                while not done.wait(0.1):
+                    state = {"position": where, "velocity": [0.0, 0.0, 0.0], "stamp": time.time()}
+                    session.put("apf/intruder/state", json.dumps(state))
+
+            threading.Thread(target=intrude, name="intruder", daemon=True).start()
         time.sleep(1.0)  # the statuses leave "reached" once the goal is in force
 
         def all_in() -> bool:
@@ -336,6 +349,7 @@ def fly(
         while not all_in() and time.monotonic() < deadline:
             time.sleep(0.1)
         crossing_s = time.time() - goals_at
+        done.set()
         with watch.lock:
             watch.counting = False
             messages, sizes = dict(watch.messages), dict(watch.bytes)
