@@ -136,4 +136,4 @@ fleet:
   members: []                         # vehicle ids whose state is taken; others are ignored and counted (status fleet.ignored_states); default [] (every vehicle)
   horizon_s: 3.0                      # another vehicle is kept outside both radii and both margins this long ahead, s; default 3.0
   keep_right_deg: 15.0                # in a conflict the planner's velocity turns right this much, deg (0..45); default 15.0
-  state_rate_hz: 10.0                 # apf/<vid>/state published at this rate (receivers move it on by its velocity for its age), Hz; default 10.0
+  state_rate_hz: 5.0                  # apf/<vid>/state published at this rate (receivers move it on by its velocity for its age), Hz; default 5.0

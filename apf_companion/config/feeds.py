@@ -92,8 +92,9 @@ class FleetConfig:
     horizon_s: float = 3.0  # another vehicle is kept outside the keep-out for this long ahead, s
     keep_right_deg: float = 15.0  # the preferred velocity turns right this much in a conflict
     # apf/<vid>/state is published at this rate (at most the control rate): receivers move it on
-    # by its velocity for its age, so 10 Hz places a vehicle at 2 m/s within centimetres
-    state_rate_hz: float = 10.0
+    # by its velocity for its age, so 5 Hz places a vehicle at 2 m/s within centimetres (its
+    # acceleration over 0.2 s: 4 cm at 2 m/s^2); each daemon takes N - 1 of them
+    state_rate_hz: float = 5.0
 
 
 def _fleet(r: _Reader, data: Any) -> FleetConfig:
