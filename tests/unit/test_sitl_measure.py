@@ -74,8 +74,10 @@ def test_scan_is_the_products_obstacle_distance(
     """Every element of the stub's scan is the product's OBSTACLE_DISTANCE element, to a cm of
     rounding (a distance on a whole cm floors either way); 'nothing within range' and
     'inside' alike."""
-    # not grazing a surface (within 1e-9 m, where touching or not is rounding's to decide)
-    assume(abs(Measure.of(prims).clearance(np.array(position[:2]))) > 1e-9)
+    # not grazing a surface (within 1e-9 m, where touching or not is rounding's to decide),
+    # judged where the scan is taken: at the vehicle's altitude (a 2-D query would call the
+    # vehicle inside a sphere above it and let a point 1e-108 m from it through)
+    assume(abs(Measure.of(prims).clearance(np.array(position))) > 1e-9)
     min_m, max_m = 0.2, 6.0
     judge = Scanner.of(prims).scan_cm(np.array(position), yaw, 0.0, min_m, max_m)
     product = obstacle_distance(prims, np.array(position), yaw, 0.0, min_m, max_m).distances_cm
