@@ -26,12 +26,15 @@ class _JournalFormatter(logging.Formatter):
 
 def configure(level: str) -> None:
     """Send every logger's records at ``level`` (a name: "debug" ... "critical") and above to
-    stderr, replacing any handler the root logger had."""
+    stderr, replacing any handler the root logger had. Records at INFO and above are made
+    whatever ``level`` says, since the flight recorder keeps them (its own handler)."""
     handler = logging.StreamHandler(sys.stderr)
     if os.environ.get("JOURNAL_STREAM"):
         handler.setFormatter(_JournalFormatter())
     else:
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    threshold = getattr(logging, level.upper())
+    handler.setLevel(threshold)
     root = logging.getLogger()
     root.handlers[:] = [handler]
-    root.setLevel(getattr(logging, level.upper()))
+    root.setLevel(min(threshold, logging.INFO))

@@ -129,3 +129,12 @@ ros2:
   #    memory_s: null                 # LaserScan / Image on frame: sensor: keep returns in the world
   #                                   #   this long after they leave the view (cleared where the
   #                                   #   sensor sees free space through them), s; default none
+
+record:
+  # The flight recorder (docs/recording.md): MCAP files for Foxglove / Lichtblick, and the same
+  # channels live over Foxglove's WebSocket protocol. Off unless dir or live_port is set.
+  dir: null                           # MCAP files go here, flight-<UTC start>.mcap (relative: to this file); default null: no file
+  max_file_mb: 64                     # a file is closed and the next one begun past this size, MB; default 64
+  max_total_mb: 1024                  # the oldest flight*.mcap of dir go past this total, MB (>= max_file_mb); default 1024
+  live_port: 0                        # the live view's TCP port (Foxglove: Open connection, ws://HOST:PORT); 0 = off; default 0
+  live_host: 127.0.0.1                # the address it binds to: loopback unless you name another (README "Recording"); default 127.0.0.1

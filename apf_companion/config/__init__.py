@@ -16,6 +16,7 @@ a section's record beside its parser, since the two change together:
 - ``feeds``: the ``feeds`` section (sources, limits);
 - ``proximity``: the ``proximity`` section;
 - ``ros2``: the ``ros2`` section (topics, mounts), which adds its sources' ttl to ``feeds``;
+- ``record``: the ``record`` section (the flight recorder and its live view);
 - ``load``: :class:`Config`, ``parse_config`` with the rules across sections, ``load_config``.
 
 Every public name is importable from here, as from the single module this package replaces.
@@ -37,6 +38,7 @@ from apf_companion.config.links import SigningConfig, VehicleConfig, ZenohConfig
 from apf_companion.config.load import Config, load_config, parse_config
 from apf_companion.config.proximity import ProximityConfig
 from apf_companion.config.reader import ConfigErrors, Point
+from apf_companion.config.record import RecordConfig
 from apf_companion.config.ros2 import (
     ROS2_TYPES,
     Mount,
@@ -59,6 +61,7 @@ __all__ = [
     "Mount",
     "Point",
     "ProximityConfig",
+    "RecordConfig",
     "Ros2Config",
     "Ros2Frame",
     "Ros2Stamp",

@@ -26,6 +26,7 @@ from apf_companion.config.feeds import FeedsConfig, _feeds
 from apf_companion.config.links import VehicleConfig, ZenohConfig, _vehicle, _zenoh
 from apf_companion.config.proximity import ProximityConfig, _proximity
 from apf_companion.config.reader import ConfigErrors, _kind, _Reader
+from apf_companion.config.record import RecordConfig, _record
 from apf_companion.config.ros2 import Ros2Config, _ros2
 from apf_companion.errors import ConfigError, InputError
 from apf_companion.planner import PlannerParams
@@ -46,6 +47,7 @@ class Config:
     feeds: FeedsConfig = field(default_factory=FeedsConfig)
     proximity: ProximityConfig = field(default_factory=ProximityConfig)
     ros2: Ros2Config = field(default_factory=Ros2Config)
+    record: RecordConfig = field(default_factory=RecordConfig)
 
 
 # libyaml's parser under PyYAML's safe constructor where the wheel has it, as for scenarios
@@ -53,6 +55,7 @@ class Config:
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _SECTIONS = (
     "vehicle", "zenoh", "planner", "control", "mission", "status", "feeds", "proximity", "ros2",
+    "record",
 )  # fmt: skip
 
 
@@ -96,8 +99,8 @@ def _check_stopping_distance(
 
 def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
     """A decoded YAML document -> Config. Relative file names in it (``zenoh.config_file``,
-    ``vehicle.signing.key_file``) are taken relative to ``base_dir`` when given. Raises
-    :class:`ConfigErrors` with every problem found."""
+    ``vehicle.signing.key_file``, ``record.dir``) are taken relative to ``base_dir`` when
+    given. Raises :class:`ConfigErrors` with every problem found."""
     if data is None:
         raise ConfigErrors(
             [ConfigError("", "the config is empty (expected a mapping of sections)")]
@@ -144,6 +147,7 @@ def parse_config(data: Any, base_dir: str | Path | None = None) -> Config:
         feeds=feeds,
         proximity=_proximity(r, data.get("proximity")),
         ros2=ros2,
+        record=_record(r, data.get("record"), base),
     )
     if r.errors:
         raise ConfigErrors(r.errors)

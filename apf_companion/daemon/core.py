@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.proximity.bridge import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.service import Decision, ServiceState, VehicleInput
 from apf_companion.service.plan import global_point
+
+if TYPE_CHECKING:
+    from apf_companion.record.recorder import Recorder
 
 log = logging.getLogger("apf_companion.daemon")
 
@@ -126,6 +129,7 @@ class Daemon:
         notifier: SystemdNotifier | None = None,
         stop: threading.Event | None = None,
         on_tick: Callable[[Daemon, Decision], None] | None = None,
+        record_name: str | None = None,
     ) -> None:
         self.config = config
         self.clock: Clock = clock or SystemClock()
@@ -177,6 +181,19 @@ class Daemon:
         # never changed in place); None: no position yet, every report wakes the loop
         self._screen: tuple[tuple[float, ...], float] | None = None
         self.ready = threading.Event()  # set once the links are up (READY=1)
+        # the flight recorder (record.*; off by default); ``record_name``: its files' base name
+        self.recorder: Recorder | None = None
+        if config.record.enabled:
+            # foxglove-sdk (35 ms to import) only for a daemon that records
+            from apf_companion.record.recorder import Recorder
+
+            self.recorder = Recorder(
+                config.record,
+                vehicle_id=config.vehicle.id,
+                fusion=self.fusion,
+                params=self.settings.planner,
+                name=record_name,
+            )
 
     @property
     def last_error(self) -> str | None:
@@ -208,6 +225,8 @@ class Daemon:
         ):
             self._mav, self._zenoh = mav, zenoh_link
             zenoh_link.urgent = self._urgent
+            if self.recorder is not None:
+                self.recorder.start()
             self._started_m = self.clock.monotonic()
             self._load_mission()
             if self.config.planner.route:
@@ -226,6 +245,8 @@ class Daemon:
                 self._final_hold()
                 self.notifier.stopping()
                 log.info("stopped after %d ticks", self.counters.ticks)
+                if self.recorder is not None:
+                    self.recorder.close()
         self._mav = self._zenoh = None
         return 0
 
@@ -356,7 +377,10 @@ class Daemon:
             self._last_heartbeat_m = now_m
         if self.proximity.send(mav, vs, self.settings.position_timeout_s, now_m, now_w):
             self.counters.obstacle_distance_sent += 1
-        self._publish(vs, vin, decision, snapshot, now_m, now_w)
+        status = self._publish(vs, vin, decision, snapshot, now_m, now_w)
+        if self.recorder is not None:
+            # the recorder's one hook: references handed over, encoded on its own thread
+            self.recorder.tick(now_w, vs, decision, previous, snapshot, self.state, status)
         self._kick_watchdog(now_m)
         self._update_screen(decision)
         if self._on_tick is not None:
@@ -669,6 +693,8 @@ class Daemon:
         self.counters.rejected_goals += 1
         self.last_error = message
         log.warning("%s", message)
+        if self.recorder is not None:
+            self.recorder.rejected(self.clock.wall(), message)
         if self._mav is not None:
             self._mav.statustext(SEVERITY_WARNING, f"APF: {message}")
 
@@ -698,7 +724,8 @@ class Daemon:
         snapshot: Snapshot,
         now_m: float,
         now_w: float,
-    ) -> None:
+    ) -> dict[str, Any] | None:
+        """The state at every tick, the status at its rate (returned when built, else None)."""
         assert self._zenoh is not None
         fresh = vin.position is not None and vin.position_age_s <= self.settings.position_timeout_s
         if fresh:
@@ -712,7 +739,10 @@ class Daemon:
             self._zenoh.publish_state(encode_state(vin.position, velocity, global_position, now_w))
         if now_m - self._last_status_m >= 1.0 / self.config.status.rate_hz:
             self._last_status_m = now_m
-            self._zenoh.publish_status(encode_status(self.status(vs, decision, snapshot, now_w)))
+            message = self.status(vs, decision, snapshot, now_w)
+            self._zenoh.publish_status(encode_status(message))
+            return message
+        return None
 
     def status(
         self, vs: VehicleState, decision: Decision, snapshot: Snapshot, now_w: float
@@ -752,6 +782,8 @@ class Daemon:
             mission = {"source": source, "item": min(self.state.index, count - 1), "count": count}
         if mission is not None:
             message["mission"] = mission
+        if self.recorder is not None:
+            message["recorder"] = self.recorder.status()
         return message
 
     def _kick_watchdog(self, now_m: float) -> None:

@@ -16,6 +16,7 @@ vehicles, each report bounded by the decoder's limits, a fixed-length pose histo
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -30,6 +31,7 @@ from apf_companion.fusion.poses import PoseHistory
 from apf_companion.fusion.ros2 import ROS2_VOXEL_M, Ros2Returns
 from apf_companion.geometry import ObstacleSet, Primitive, distance_to
 
+REJECTIONS_KEPT = 64  # rejections remembered with their reasons (the flight recorder's)
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
 ROS2_RESOLUTION_M = ROS2_VOXEL_M * math.sqrt(3.0)  # a voxel's diagonal (Fusion.resolution_m)
 
@@ -109,6 +111,8 @@ class Fusion:
         self._poses = PoseHistory()
         self._ros2 = Ros2Returns(self.limits)
         self._rejected = 0
+        # the last REJECTIONS_KEPT rejections: (their number since start, time, message)
+        self._rejections: deque[tuple[int, float, str]] = deque(maxlen=REJECTIONS_KEPT)
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
         self._version = 0
@@ -250,7 +254,15 @@ class Fusion:
         """Count a report of ``source`` that could not be used; its previous report stays."""
         self._rejected += 1
         self._last_error = f"{source}: {error}"
+        self._rejections.append((self._rejected, now, self._last_error))
         self._counters_changed = True
+
+    def rejections_after(self, count: int) -> tuple[tuple[int, float, str], ...]:
+        """The rejections numbered above ``count`` (1 for the first since start), oldest first,
+        as far as the last REJECTIONS_KEPT reach: (number, time, "<source>: <reason>")."""
+        if count >= self._rejected:
+            return ()
+        return tuple(r for r in self._rejections if r[0] > count)
 
     def record_pose(
         self,
@@ -406,6 +418,13 @@ class Fusion:
         the receiver may keep what it derives from one (`proximity.SectorMap`)."""
         out = [e.primitives for name, e in self._entries.items() if name not in excluded]
         out.append(self._spheres())
+        return tuple(out)
+
+    def named_groups(self) -> tuple[tuple[str, tuple[Primitive, ...]], ...]:
+        """`groups_except` with nothing excluded, each tuple with its source's name (the other
+        vehicles as ``vehicles``): what the flight recorder draws, by source."""
+        out = [(name, e.primitives) for name, e in self._entries.items()]
+        out.append(("vehicles", self._spheres()))
         return tuple(out)
 
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:

@@ -75,6 +75,13 @@ VALID: dict[str, Any] = {
         "max_distance_m": 20,
         "from_autopilot": False,
     },
+    "record": {
+        "dir": "flights",
+        "max_file_mb": 8,
+        "max_total_mb": 100,
+        "live_port": 8765,
+        "live_host": "127.0.0.1",
+    },
 }
 
 
@@ -405,3 +412,39 @@ def test_mutations_load_or_name_a_real_key_path(data: st.DataObject) -> None:
         for error in raised.errors:
             assert error.path, str(error)
             assert _resolves(document, error.path), f"{error.path!r} not in {document!r}"
+
+
+class TestRecord:
+    def test_off_by_default(self) -> None:
+        """No record section: no file, no live view (the recorder is not even made)."""
+        record = parse_config({"vehicle": {}}).record
+        assert record.dir is None and record.live_port == 0 and not record.enabled
+        assert record.live_host == "127.0.0.1"
+
+    def test_keys_are_read_and_dir_is_relative_to_the_config(self) -> None:
+        """record.dir is taken relative to the config's directory, like the other files."""
+        data = {"record": {"dir": "flights", "max_file_mb": 8, "max_total_mb": 100,
+                           "live_port": 8765, "live_host": "0.0.0.0"}}  # fmt: skip
+        record = parse_config(data, base_dir="/var/lib/apf").record
+        assert str(record.dir) == "/var/lib/apf/flights"
+        assert (record.max_file_mb, record.max_total_mb) == (8.0, 100.0)
+        assert (record.live_port, record.live_host) == (8765, "0.0.0.0")
+        assert record.enabled
+
+    @pytest.mark.parametrize(
+        ("body", "path"),
+        [
+            ({"max_file_mb": 0}, "record.max_file_mb"),
+            ({"max_total_mb": -1}, "record.max_total_mb"),
+            ({"max_file_mb": 64, "max_total_mb": 10}, "record.max_total_mb"),
+            ({"live_port": 70000}, "record.live_port"),
+            ({"live_port": "x"}, "record.live_port"),
+            ({"live_host": "my laptop"}, "record.live_host"),
+            ({"dir": 3}, "record.dir"),
+            ({"rotate": True}, "record.rotate"),
+        ],
+    )
+    def test_bad_values_name_their_key(self, body: dict[str, Any], path: str) -> None:
+        """Each bad record key is an error naming its path."""
+        errors = errors_of({"record": body})
+        assert any(e.startswith(f"{path}:") for e in errors), errors

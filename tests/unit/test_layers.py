@@ -46,6 +46,7 @@ UNITS = {
     "apf_companion.proximity.bridge": "proximity_bridge",
     "apf_companion.links": "links",
     "apf_companion.daemon": "daemon",
+    "apf_companion.record": "record",
     "apf_companion.demo": "demo",
     "sitl": "sitl",
 }
@@ -67,7 +68,9 @@ ALLOWED: dict[str, frozenset[str]] = {
     "fusion": frozenset({"errors", "geometry", "config", "codec", "frames", "memory"}),
     "scenario": frozenset({"errors", "geometry", "planner", "codec"}),
     "simulate": frozenset({"errors", "geometry", "planner", "route", "scenario"}),
-    "plots": frozenset({"errors", "geometry", "planner", "route", "scenario", "simulate"}),
+    "plots": frozenset(
+        {"errors", "geometry", "planner", "route", "scenario", "simulate", "record"}
+    ),
     "service": frozenset(
         {"errors", "geo", "geometry", "planner", "route", "config", "codec", "fusion"}
     ),
@@ -80,8 +83,13 @@ ALLOWED: dict[str, frozenset[str]] = {
         {"errors", "geometry", "config", "fusion", "links", "proximity", "proximity_in"}
     ),
     "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
+    # The flight recorder (issue 24): what a tick had, to Foxglove's messages and MCAP files
+    "record": frozenset(
+        {"errors", "geometry", "planner", "route", "config", "fusion", "service", "links"}
+    ),
     "daemon": frozenset(
         {
+            "record",
             "errors",
             "geo",
             "geometry",
@@ -102,7 +110,18 @@ ALLOWED: dict[str, frozenset[str]] = {
     "sitl": frozenset({"errors", "geo", "geometry", "codec", "scenario"}),
     "demo": frozenset({"errors", "geo", "config", "scenario", "plots", "daemon", "sitl"}),
     "cli": frozenset(
-        {"package", "errors", "logs", "config", "scenario", "simulate", "plots", "daemon", "demo"}
+        {
+            "package",
+            "errors",
+            "logs",
+            "config",
+            "scenario",
+            "simulate",
+            "plots",
+            "daemon",
+            "demo",
+            "record",
+        }
     ),
     "main": frozenset({"cli"}),
 }
@@ -134,6 +153,10 @@ EDGE_LIBRARIES = {
     "pymavlink": ("apf_companion.links.mavlink.wire", "sitl"),
     "zenoh": ("apf_companion.links.zenoh", "sitl"),
     "matplotlib": ("apf_companion.plots",),
+    # the recorder writes with foxglove-sdk and reads with mcap (DESIGN.md, "Recording")
+    "foxglove": ("apf_companion.record",),
+    "mcap": ("apf_companion.record",),
+    "mcap_protobuf": ("apf_companion.record",),
 }
 
 GEOMETRY_ORDER = (
@@ -165,7 +188,7 @@ SERVICE_ORDER = (
     "decide",
 )
 
-CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "load")
+CONFIG_ORDER = ("reader", "links", "control", "feeds", "proximity", "ros2", "record", "load")
 
 MAVLINK_ORDER = ("wire", "signing", "peer", "commands", "mission", "outbound", "state", "link")
 
@@ -180,6 +203,7 @@ INNER_ORDERS = {
     "apf_companion.fusion": ("parts", "poses", "ros2", "core"),
     "apf_companion.daemon": ("inputs", "status", "bringup", "mission", "core", "check_link"),
     "apf_companion.proximity": ("out", "inbound", "bridge"),
+    "apf_companion.record": ("scene", "read", "report", "recorder"),
     "sitl.autopilot": ("protocol", "mission", "rules"),
     "sitl.endpoint": ("udp", "responder"),
 }
