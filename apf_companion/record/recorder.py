@@ -149,6 +149,7 @@ class Recorder:
         params: PlannerParams,
         name: str | None = None,
         queue_size: int = QUEUE_SIZE,
+        flush_period_s: float = FLUSH_PERIOD_S,
     ) -> None:
         self.config = config
         self._vehicle_id = vehicle_id
@@ -156,6 +157,7 @@ class Recorder:
         self._params = params
         # the files' base name: given (the demo's "flight"), else flight-<UTC start>
         self._name = name
+        self._flush_period_s = flush_period_s
         self._queue: queue.Queue[_Tick | _Line | None] = queue.Queue(maxsize=queue_size)
         self._drop_lock = threading.Lock()
         self.dropped = 0  # records the full queue refused
@@ -344,7 +346,8 @@ class Recorder:
     # --- the writer thread -------------------------------------------------------------------
 
     def _run(self) -> None:
-        next_flush = time.monotonic() + FLUSH_PERIOD_S
+        period = self._flush_period_s
+        next_flush = time.monotonic() + period
         while True:
             try:
                 item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
@@ -362,7 +365,7 @@ class Recorder:
                     self.errors += 1
                     self.last_error = f"{type(exc).__name__}: {exc}"
             if time.monotonic() >= next_flush:
-                next_flush = time.monotonic() + FLUSH_PERIOD_S
+                next_flush = time.monotonic() + period
                 self._flush()
         self._close_file()
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -121,3 +122,58 @@ def test_a_stub_flight_recorded_reads_back_as_the_stub_flew_it(
         ("local_ned", "body_frd"),
     ]
     assert data["/planner/field_vectors"] and data["/vehicle/setpoint"]
+
+
+def test_a_daemon_killed_with_sigkill_leaves_a_file_readable_to_its_last_chunk(
+    tmp_path: Path,
+) -> None:
+    """`apf-companion run` recording, SIGKILL mid-flight (no summary, no footer written): the
+    `mcap` reader reads the file in order up to the chunk that was being filled, which is the
+    only thing lost; the poses it holds reach to within the writer's flush period (1 s, plus
+    the queue) of the kill, and are where the stub was."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    from apf_companion.record.recorder import FLUSH_PERIOD_S
+
+    record_dir = tmp_path / "rec"
+    with rig(tmp_path, WORLDS / "post.yaml") as r:
+        r.start_daemon_process(
+            {"mission": {"goal": [8.0, 0.0]}, "record": {"dir": str(record_dir)}}
+        )
+        deadline = time.monotonic() + 60.0
+        while r.sitl.truth().position[0] < 2.5:
+            assert time.monotonic() < deadline, "the flight never got under way"
+            time.sleep(0.05)
+        killed_w = time.time()
+        r.kill_daemon_process()
+        log = r.sitl_log()
+    (path,) = record_dir.glob("flight-*.mcap")
+    poses = []
+    cut = None
+    factory = DecoderFactory()
+    with path.open("rb") as f:
+        reader = NonSeekingReader(f)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic == "/vehicle/pose":
+                    poses.append(
+                        factory.decoder_for(channel.message_encoding, schema)(message.data)
+                    )
+        except McapError as error:
+            cut = error  # the chunk being filled: its length was never written
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        assert f.read(8) == b"\x89MCAP0\r\n"
+        f.seek(size - 8)
+        assert f.read(8) != b"\x89MCAP0\r\n"  # no footer: the kill came before any close
+    assert cut is not None, "a killed recorder's file should end in the chunk it was filling"
+    assert len(poses) > 20
+    last_s = seconds(poses[-1].timestamp)
+    assert killed_w - last_s < FLUSH_PERIOD_S + 1.0, killed_w - last_s
+    walls = np.array([line["wall"] for line in log if "position" in line and "wall" in line])
+    truth = np.array([line["position"] for line in log if "position" in line and "wall" in line])
+    for pose in poses:
+        i = int(np.argmin(np.abs(walls - seconds(pose.timestamp))))
+        p = pose.pose.position
+        assert np.linalg.norm(np.array([p.x, p.y, p.z]) - truth[i]) < 0.25
