@@ -8,6 +8,7 @@ into exit codes:
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -138,6 +139,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_log_level(demo, None)
     demo.set_defaults(handler=cmd_demo)
+
+    report = commands.add_parser(
+        "report",
+        formatter_class=_formatter,
+        help="summarise a recorded flight (MCAP, record.dir)",
+        description="Read a flight the recorder wrote (record.dir; one run's rotated parts may "
+        "be given in order) and print its duration, path length, minimum clearance to what was "
+        "fused, time per state, holds with their reasons and rejected inputs. A file cut short "
+        "by a kill is read up to its last whole chunk. Exit 0, or 2 for a file that is not a "
+        "recorded flight.",
+    )
+    report.add_argument("files", nargs="+", type=Path, metavar="FLIGHT.mcap", help="MCAP files")
+    report.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    report.add_argument(
+        "--plot", metavar="FILE.png", type=Path,
+        help="write the track over the fused obstacles coloured by state, altitude, clearance",
+    )  # fmt: skip
+    _add_log_level(report, None)
+    report.set_defaults(handler=cmd_report)
     return parser
 
 
@@ -180,6 +200,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"final distance {result.final_distance:.3f} m"
         )
     return EXIT_OK if result.reached and not result.collided else EXIT_NOT_REACHED
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """`apf-companion report`: a recorded flight's summary, and its figure with --plot."""
+    from apf_companion.record.read import read_flight
+    from apf_companion.record.report import format_summary, summarize
+
+    if args.plot is not None:
+        from apf_companion import plots
+
+        plots.require_matplotlib()
+    flight = read_flight(args.files)
+    if not math.isfinite(flight.start_s):
+        why = "holds no recorded message"
+        if flight.cut_short:
+            why += " (cut short before its first whole chunk: " + "; ".join(flight.cut_short) + ")"
+        raise InputError(", ".join(str(p) for p in args.files), why)
+    summary = summarize(flight)
+    if args.plot is not None:
+        plots.plot_report(flight, args.plot)
+    if args.json:
+        import json
+
+        print(json.dumps(summary.as_dict()))
+    else:
+        print(format_summary(summary))
+    return EXIT_OK
 
 
 def _load_config(path: Path) -> Config | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
 from apf_companion.planner import PlannerKind, evaluate_field
 from apf_companion.scenario import Scenario
 from apf_companion.simulate import SimResult, build_obstacles
+
+if TYPE_CHECKING:
+    from apf_companion.record.read import Flight
 
 SURFACE_GRID = 90  # grid points per side of the potential surface
 
@@ -205,3 +208,82 @@ def flight_figure(
     ax_alt.grid(True, alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+# The service's states as `report --plot` colours them.
+STATE_COLOURS = {
+    "waiting_for_vehicle": "silver",
+    "waiting_for_position": "silver",
+    "idle": "gray",
+    "navigating": "tab:blue",
+    "reached": "tab:green",
+    "holding": "tab:red",
+    "paused": "tab:purple",
+    "failsafe": "black",
+}
+
+
+def plot_report(flight: Flight, path: Path, title: str = "") -> None:
+    """Write a PNG of a recorded flight (``apf-companion report --plot``), in `plot_flight`'s
+    style: the top view as a map (north up) of the track over every obstacle fused, the track
+    coloured by the service's state and the routes dashed; the altitude and the clearance to
+    the fused obstacles (the status's nearest_obstacle) against time, coloured alike."""
+    require_matplotlib()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from apf_companion.record.report import state_intervals
+
+    fig = plt.figure(figsize=(16, 5))
+    ax_top = fig.add_subplot(1, 3, 1)
+    ax_alt = fig.add_subplot(1, 3, 2)
+    ax_clear = fig.add_subplot(1, 3, 3)
+    fig.suptitle(title or ", ".join(p.name for p in flight.files))
+    for primitive in flight.obstacles:
+        _draw_obstacle(ax_top, primitive, map_view=True)
+    if len(flight.cloud):
+        ax_top.plot(flight.cloud[:, 1], flight.cloud[:, 0], ".", markersize=1.5, color="dimgray")
+    for i, corners in enumerate(flight.routes):
+        ax_top.plot(corners[:, 1], corners[:, 0], "--", color="tab:orange", linewidth=0.8,
+                    alpha=0.6, label="route" if i == 0 else None)  # fmt: skip
+    t0 = flight.start_s
+    times, track = flight.pose_times_s, flight.positions
+    labelled: set[str] = set()
+    for state, a, b, _ in state_intervals(flight):
+        colour = STATE_COLOURS.get(state, "tab:cyan")
+        inside = (times >= a) & (times <= b)
+        # one sample either side, so that the coloured pieces join
+        idx = np.flatnonzero(inside)
+        if idx.size:
+            idx = np.arange(max(idx[0] - 1, 0), min(idx[-1] + 2, len(times)))
+            label = None if state in labelled else state
+            labelled.add(state)
+            ax_top.plot(track[idx, 1], track[idx, 0], "-", color=colour, label=label)
+            ax_alt.plot(times[idx] - t0, -track[idx, 2], "-", color=colour)
+        ax_clear.axvspan(a - t0, b - t0, color=colour, alpha=0.12, linewidth=0)
+    if len(track):
+        ax_top.plot(track[0, 1], track[0, 0], "o", color="tab:green", label="start")
+        ax_top.plot(track[-1, 1], track[-1, 0], "s", color="black", label="end")
+    near = [(s["stamp"] - t0, s["nearest_obstacle"]) for s in flight.statuses
+            if s.get("nearest_obstacle") is not None]  # fmt: skip
+    if near:
+        ts, ds = zip(*near, strict=True)
+        ax_clear.plot(ts, ds, "-", color="black", linewidth=1.0)
+    ax_top.set_xlabel("east (m)  \u2192")
+    ax_top.set_ylabel("north (m)  \u2192")
+    ax_top.set_aspect("equal", adjustable="datalim")
+    ax_top.set_title("top view (north up), by state")
+    ax_top.legend(loc="best", fontsize="small")
+    ax_alt.set_xlabel("time (s)")
+    ax_alt.set_ylabel("altitude above the local origin (m)")
+    ax_alt.set_title("altitude")
+    ax_alt.grid(True, alpha=0.3)
+    ax_clear.set_xlabel("time (s)")
+    ax_clear.set_ylabel("nearest obstacle surface (m)")
+    ax_clear.set_title("clearance to what was fused (states shaded)")
+    ax_clear.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

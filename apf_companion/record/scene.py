@@ -123,7 +123,8 @@ def _entity(
     meta = [
         m.KeyValuePair(key="kind", value=kind),
         m.KeyValuePair(key="source", value=source),
-        m.KeyValuePair(key="radius_m", value=f"{radius:g}"),
+        m.KeyValuePair(key="radius_m", value=repr(radius)),
+        m.KeyValuePair(key="dim", value=str(pts.shape[1])),
     ]
 
     def entity(
