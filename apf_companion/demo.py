@@ -6,8 +6,9 @@ sensor feed in the field: it switches the vehicle to GUIDED/OFFBOARD, arms, take
 to the scenario's goal around obstacles it only learns from the feed. A progress line shows the
 state, the distance to the goal and the nearest obstacle; the summary gives the time, the path
 length, the minimum clearance and the collisions (judged by the stub's world, not by the
-planner); the flight is written to ``OUT/flight.png``, ``OUT/summary.json`` and the stub's
-``OUT/sitl.jsonl``.
+planner); the flight is written to ``OUT/flight.png``, ``OUT/summary.json``, the stub's
+``OUT/sitl.jsonl`` and the daemon's recording ``OUT/flight.mcap`` (open it in Foxglove, or
+``apf-companion report OUT/flight.mcap``).
 
 With ``--mission`` the flight is an operator's: a lat/lon mission file (Mission Planner's and
 QGroundControl's ``QGC WPL 110``; bundled: ``config/missions/<scenario>.waypoints``) is uploaded
@@ -31,7 +32,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from apf_companion.config import Config, parse_config
+from apf_companion.config import Config, RecordConfig, parse_config
 from apf_companion.daemon import Daemon
 from apf_companion.errors import InputError
 from apf_companion.scenario import Scenario, load_scenario, resolve_scenario
@@ -137,6 +138,8 @@ def run_demo(
     if mission is not None:
         options = replace(options, extra_mavlink_urls=(f"udpin:127.0.0.1:{gcs_port}",))
     config = demo_config(scenario, mavlink_port, endpoint, mission is not None)
+    # the daemon's flight recorder on, into OUT/flight.mcap (record_name below)
+    config = replace(config, record=RecordConfig(dir=out_dir))
     goal = np.array(
         [scenario.goal[0], scenario.goal[1], -TAKEOFF_ALTITUDE_M]
         if scenario.goal.shape[0] == 2
@@ -153,7 +156,7 @@ def run_demo(
         if mission is not None:
             landing = _upload(mission, options.flavor, gcs_port, stream)
             goal = landing
-        daemon = Daemon(config)
+        daemon = Daemon(config, record_name="flight")
         errors: list[BaseException] = []
 
         def run_daemon() -> None:
@@ -220,6 +223,7 @@ def run_demo(
     )
     (out_dir / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
     _write_plot(scenario, result, out_dir / "flight.png", stream)
+    stream.write(f"recording: {out_dir / 'flight.mcap'} (apf-companion report, or Foxglove)\n")
     stream.write(
         f"summary: {'reached the goal' if result.reached else 'did NOT reach the goal'} "
         f"({result.final_state}) in {result.time_s:.1f} s, path {result.path_length_m:.1f} m, "

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 REPO = Path(__file__).resolve().parents[2]
 WORLD = Path(__file__).parent / "worlds" / "post.yaml"
@@ -60,6 +62,23 @@ def test_demo_flies_to_the_goal_and_writes_its_outputs(tmp_path: Path) -> None:
         abs(summary["path_length_m"] - float(np.linalg.norm(np.diff(track, axis=0), axis=1).sum()))
         < 1.0
     )
+    # The daemon's recording, read with mcap's own reader: finished (its summary written),
+    # the poses ending at the goal as the stub's log does; the report reads it as reached.
+    with (out / "flight.mcap").open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        assert {"/vehicle/pose", "/obstacles", "/status", "/state", "/log", "/tf"} <= topics
+        f.seek(0)
+        decoded = make_reader(f, decoder_factories=[DecoderFactory()])
+        poses = [m for *_, m in decoded.iter_decoded_messages(topics=["/vehicle/pose"])]
+    end = poses[-1].pose.position
+    assert np.hypot(end.x - last[0], end.y - last[1]) < 0.3, (end, last)
+    report = subprocess.run(
+        [sys.executable, "-m", "apf_companion", "report", str(out / "flight.mcap"), "--json"],
+        cwd=REPO, capture_output=True, text=True, timeout=60, check=True,
+    )  # fmt: skip
+    assert json.loads(report.stdout)["final_state"] == "reached"
 
 
 def test_demo_mission_flies_the_bundled_lat_lon_mission(tmp_path: Path) -> None:
