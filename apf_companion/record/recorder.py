@@ -5,8 +5,8 @@ The control loop calls `Recorder.tick` once a tick with what the tick already ha
 references into a small record and offers it to a bounded queue without waiting (a full queue
 drops the record, counted in the status's ``recorder.dropped``: a slow card costs records, never
 ticks). Log lines at INFO and above are offered the same way by a logging handler. One writer
-thread takes them off, builds Foxglove's messages (`record.scene`), and hands them to
-foxglove-sdk, whose sinks (the MCAP file, the live server) encode and write them.
+thread takes what waits every DRAIN_PERIOD_S, builds Foxglove's messages (`record.scene`), and
+hands them to foxglove-sdk, whose sinks (the MCAP file, the live server) encode and write them.
 
 SIGKILL: every FLUSH_PERIOD_S the writer closes the chunk it is filling and writes it out
 (`MCAPWriter.flush`), so a process killed at any moment leaves a file whose chunks, but for the
@@ -26,9 +26,9 @@ import json
 import logging
 import math
 import os
-import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,11 +50,15 @@ from apf_companion.service import Decision, ServiceState
 log = logging.getLogger("apf_companion.record")
 
 QUEUE_SIZE = 4096  # records waiting for the writer (a tick's and the log's), then dropped
+# The writer takes what waits this often: it is never woken per record (a thread switch per
+# record cost more than the record: docs/benchmarks.md); the live view lags by at most this.
+DRAIN_PERIOD_S = 0.1
 FLUSH_PERIOD_S = 1.0  # the open chunk is closed and written out this often (SIGKILL's loss)
 CHUNK_BYTES = 1 << 20  # a chunk's target uncompressed size; the flush usually closes it first
 OBSTACLE_PERIOD_S = 0.5  # the fused obstacles at most this often (on a change), s
 OBSTACLE_REFRESH_S = 5.0  # and at least this often, so a file opened anywhere shows them, s
 FIELD_PERIOD_S = 0.2  # the planner's field at the vehicle, s
+DISPLAY_PERIOD_S = 1.0  # the fixed map -> local_ned transform, s (and at each file's start)
 MB = 1_000_000
 FILE_GLOB = "flight*.mcap"
 
@@ -158,7 +162,11 @@ class Recorder:
         # the files' base name: given (the demo's "flight"), else flight-<UTC start>
         self._name = name
         self._flush_period_s = flush_period_s
-        self._queue: queue.Queue[_Tick | _Line | None] = queue.Queue(maxsize=queue_size)
+        # appended by the loop and the logging threads, popped by the writer (deque's append
+        # and popleft are atomic); never waited on
+        self._pending: deque[_Tick | _Line] = deque()
+        self._capacity = queue_size
+        self._stop = threading.Event()
         self._drop_lock = threading.Lock()
         self.dropped = 0  # records the full queue refused
         self.written = 0  # records the writer handed to the sinks
@@ -181,6 +189,7 @@ class Recorder:
         self._goals_refused: list[tuple[float, str]] = []
         # writer thread's: the latest of each latched channel, written again into a new file
         self._latched: dict[str, tuple[Any, Any]] = {}
+        self._display_at = -math.inf
 
     # --- life cycle (the daemon's thread) -----------------------------------------------------
 
@@ -242,7 +251,7 @@ class Recorder:
             logging.getLogger("apf_companion").removeHandler(self._handler)
             self._handler = None
         if self._thread is not None:
-            self._queue.put(None)  # after what waits: the writer ends on it
+            self._stop.set()  # the writer takes what waits, then finishes the file
             self._thread.join()
             self._thread = None
         if self._server is not None:
@@ -264,11 +273,13 @@ class Recorder:
     # --- the loop's side: cheap, never waits ----------------------------------------------------
 
     def _offer(self, item: _Tick | _Line) -> None:
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
+        # len then append is not one step: with several producers the queue may pass its
+        # capacity by one record a thread, which bounds it all the same
+        if len(self._pending) >= self._capacity:
             with self._drop_lock:  # the loop's and the logging threads' drops, counted alike
                 self.dropped += 1
+            return
+        self._pending.append(item)
 
     def rejected(self, now_w: float, message: str) -> None:
         """An input the daemon itself refused (a goal), for the next tick's record."""
@@ -346,28 +357,30 @@ class Recorder:
     # --- the writer thread -------------------------------------------------------------------
 
     def _run(self) -> None:
-        period = self._flush_period_s
-        next_flush = time.monotonic() + period
+        next_flush = time.monotonic() + self._flush_period_s
         while True:
-            try:
-                item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
-            except queue.Empty:
-                item = False  # type: ignore[assignment]
-            if item is None:
-                break
-            if item is not False:
-                try:
-                    if isinstance(item, _Line):
-                        self._write_line(item.record)
-                    else:
-                        self._write_tick(item)
-                except Exception as exc:  # a record that cannot be built must not end the thread
-                    self.errors += 1
-                    self.last_error = f"{type(exc).__name__}: {exc}"
+            stopping = self._stop.wait(min(DRAIN_PERIOD_S, self._flush_period_s))
+            self._drain()
             if time.monotonic() >= next_flush:
-                next_flush = time.monotonic() + period
+                next_flush = time.monotonic() + self._flush_period_s
                 self._flush()
+            if stopping:
+                break
         self._close_file()
+
+    def _drain(self) -> None:
+        """Write every record that waits, oldest first."""
+        pending = self._pending
+        while pending:
+            item = pending.popleft()
+            try:
+                if isinstance(item, _Line):
+                    self._write_line(item.record)
+                else:
+                    self._write_tick(item)
+            except Exception as exc:  # a record that cannot be built must not end the thread
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
 
     def _log(self, topic: str, message: Any, t: float, latch: bool = False) -> None:
         ns = int(t * 1e9)
@@ -394,13 +407,19 @@ class Recorder:
     def _write_tick(self, tick: _Tick) -> None:
         t = tick.t
         roll, pitch, yaw = tick.attitude
-        self._log("/tf", scene.transforms(t, tick.position, roll, pitch, yaw), t)
+        attitude = scene.quaternion_ned(roll, pitch, yaw)
+        display = t - self._display_at >= DISPLAY_PERIOD_S
+        if display or tick.position is not None:
+            if display:
+                self._display_at = t
+            self._log("/tf", scene.transforms(t, tick.position, attitude, display), t)
         if tick.position is not None:
-            pose = scene.pose(tick.position_t, tick.position, roll, pitch, yaw)
-            self._log("/vehicle/pose", pose, t)
+            self._log("/vehicle/pose", scene.pose(tick.position_t, tick.position, attitude), t)
         if tick.setpoint is not None:
-            sp_yaw = yaw if tick.setpoint_yaw is None else tick.setpoint_yaw
-            self._log("/vehicle/setpoint", scene.pose(t, tick.setpoint, 0.0, 0.0, sp_yaw), t)
+            heading = scene.quaternion_ned(
+                0.0, 0.0, yaw if tick.setpoint_yaw is None else tick.setpoint_yaw
+            )
+            self._log("/vehicle/setpoint", scene.pose(t, tick.setpoint, heading), t)
         if tick.change is not None:
             before, after, reason = tick.change
             body = {"stamp": t, "from": before, "to": after, "reason": reason,
@@ -458,6 +477,7 @@ class Recorder:
             self._open(self._part + 1)
             for topic, (message, t) in list(self._latched.items()):
                 self._log(topic, message, t)  # the picture in force, at the top of the new file
+            self._display_at = -math.inf  # and the display frame with the next tick
 
     def _close_file(self) -> None:
         if self._writer is not None:

@@ -62,32 +62,35 @@ def quaternion_ned(roll: float, pitch: float, yaw: float) -> m.Quaternion:
     )
 
 
-def pose(t_s: float, position: Vec, roll: float, pitch: float, yaw: float) -> m.PoseInFrame:
+def pose(t_s: float, position: Vec, orientation: m.Quaternion) -> m.PoseInFrame:
     """The vehicle (or a setpoint) in the local NED frame."""
     return m.PoseInFrame(
         timestamp=timestamp(t_s),
         frame_id=LOCAL_FRAME,
         pose=m.Pose(
             position=m.Vector3(x=float(position[0]), y=float(position[1]), z=float(position[2])),
-            orientation=quaternion_ned(roll, pitch, yaw),
+            orientation=orientation,
         ),
     )
 
 
 def transforms(
-    t_s: float, position: Vec | None, roll: float, pitch: float, yaw: float
+    t_s: float, position: Vec | None, orientation: m.Quaternion, with_display: bool
 ) -> m.FrameTransforms:
-    """``map`` -> ``local_ned`` (fixed) and, with a position, ``local_ned`` -> ``body_frd``."""
+    """With ``with_display`` ``map`` -> ``local_ned`` (fixed, so sent only now and then); with
+    a position, ``local_ned`` -> ``body_frd``."""
     ts = timestamp(t_s)
-    items = [
-        m.FrameTransform(
-            timestamp=ts,
-            parent_frame_id=DISPLAY_FRAME,
-            child_frame_id=LOCAL_FRAME,
-            translation=m.Vector3(x=0.0, y=0.0, z=0.0),
-            rotation=NED_IN_ENU,
+    items = []
+    if with_display:
+        items.append(
+            m.FrameTransform(
+                timestamp=ts,
+                parent_frame_id=DISPLAY_FRAME,
+                child_frame_id=LOCAL_FRAME,
+                translation=m.Vector3(x=0.0, y=0.0, z=0.0),
+                rotation=NED_IN_ENU,
+            )
         )
-    ]
     if position is not None:
         items.append(
             m.FrameTransform(
@@ -97,7 +100,7 @@ def transforms(
                 translation=m.Vector3(
                     x=float(position[0]), y=float(position[1]), z=float(position[2])
                 ),
-                rotation=quaternion_ned(roll, pitch, yaw),
+                rotation=orientation,
             )
         )
     return m.FrameTransforms(transforms=items)
@@ -265,20 +268,20 @@ def _arrow(
     origin: Vec, vector: FloatArray, rgba: tuple[float, float, float, float]
 ) -> m.ArrowPrimitive | None:
     """An arrow from ``origin`` along ``vector`` (NED), its length the vector's norm."""
-    v = np.zeros(3)
-    v[: len(vector)] = vector
-    length = float(np.linalg.norm(v))
+    vx, vy = float(vector[0]), float(vector[1])
+    vz = float(vector[2]) if len(vector) > 2 else 0.0
+    length = math.sqrt(vx * vx + vy * vy + vz * vz)
     if not math.isfinite(length) or length < 1e-9:
         return None
-    # an arrow points along its pose's +x: the shortest rotation taking x to v
-    u = v / length
-    axis = np.cross(np.array([1.0, 0.0, 0.0]), u)
-    w = 1.0 + float(u[0])
+    # an arrow points along its pose's +x: the shortest rotation taking x to v, whose axis is
+    # x cross v = (0, -vz, vy) and whose half-angle quaternion is (1 + cos, axis) normalised
+    ux, uy, uz = vx / length, vy / length, vz / length
+    w = 1.0 + ux
     if w < 1e-9:
         q = m.Quaternion(x=0.0, y=0.0, z=1.0, w=0.0)  # straight back: half a turn about z
     else:
-        n = math.sqrt(w * w + float(np.dot(axis, axis)))
-        q = m.Quaternion(x=axis[0] / n, y=axis[1] / n, z=axis[2] / n, w=w / n)
+        n = math.sqrt(w * w + uz * uz + uy * uy)
+        q = m.Quaternion(x=0.0, y=-uz / n, z=uy / n, w=w / n)
     z = float(origin[2]) if len(origin) > 2 else 0.0
     return m.ArrowPrimitive(
         pose=m.Pose(position=m.Vector3(x=float(origin[0]), y=float(origin[1]), z=z), orientation=q),

@@ -116,11 +116,13 @@ def test_a_stub_flight_recorded_reads_back_as_the_stub_flew_it(
     assert any("new goal from config" in line.message for line in lines)
     assert all(line.level >= 2 for line in lines)  # INFO (2) and above
     # The frames: map -> local_ned fixed, local_ned -> body_frd at the pose.
-    tf = data["/tf"][-1][1]
-    assert [(t.parent_frame_id, t.child_frame_id) for t in tf.transforms] == [
-        ("map", "local_ned"),
-        ("local_ned", "body_frd"),
+    pairs = [
+        [(f.parent_frame_id, f.child_frame_id) for f in tf.transforms] for _, tf in data["/tf"]
     ]
+    assert ("local_ned", "body_frd") in pairs[-1]
+    display = [t for (t, _), p in zip(data["/tf"], pairs, strict=True) if ("map", "local_ned") in p]
+    assert len(display) > 5 and float(np.max(np.diff(display))) < 1.5e9  # about once a second
+
     assert data["/planner/field_vectors"] and data["/vehicle/setpoint"]
 
 
