@@ -259,6 +259,12 @@ def cmd_check_config(args: argparse.Namespace) -> int:
         f"zenoh {config.zenoh.mode} prefix {config.zenoh.prefix!r}, planner "
         f"{config.planner.kind}, control {config.control.rate_hz:g} Hz, {goals} goal(s), "
         f"feeds {sources}, signing {'on' if config.vehicle.signing.enabled else 'off'}"
+        + (f", recording to {config.record.dir}" if config.record.dir is not None else "")
+        + (
+            f", live view on {config.record.live_host}:{config.record.live_port}"
+            if config.record.live_port
+            else ""
+        )
     )
     return EXIT_OK
 

@@ -219,22 +219,33 @@ class Recorder:
                 context=ctx,
             )
         if self.config.dir is not None:
-            self.config.dir.mkdir(parents=True, exist_ok=True)
             if self._name is None:
                 self._name = "flight-" + time.strftime("%Y%m%d-%H%M%SZ", time.gmtime())
-            self._open(0)
+            try:
+                self.config.dir.mkdir(parents=True, exist_ok=True)
+                self._open(0)
+            except (OSError, RuntimeError) as error:
+                # a card that cannot be written must not keep the vehicle on the ground: fly,
+                # say so, and keep the live view
+                self.last_error = f"record.dir {self.config.dir}: {error}"
+                log.error("no recording: %s", self.last_error)
         if self.config.live_port:
-            self._server = foxglove.start_server(
-                name=f"apf-companion {self._vehicle_id}",
-                host=self.config.live_host,
-                port=self.config.live_port,
-                context=ctx,
-            )
-            log.info(
-                "live view on ws://%s:%d (Foxglove WebSocket, read-only)",
-                self.config.live_host,
-                self._server.port,
-            )
+            try:
+                self._server = foxglove.start_server(
+                    name=f"apf-companion {self._vehicle_id}",
+                    host=self.config.live_host,
+                    port=self.config.live_port,
+                    context=ctx,
+                )
+            except (OSError, RuntimeError) as error:  # the port taken: fly without the view
+                self.last_error = f"record.live_port {self.config.live_port}: {error}"
+                log.error("no live view: %s", self.last_error)
+            else:
+                log.info(
+                    "live view on ws://%s:%d (Foxglove WebSocket, read-only)",
+                    self.config.live_host,
+                    self._server.port,
+                )
         self._thread = threading.Thread(target=self._run, name="apf-recorder", daemon=True)
         self._thread.start()
         self._handler = _Handler(self)
@@ -268,6 +279,7 @@ class Recorder:
             "errors": self.errors,
             "files_deleted": len(self.deleted),
             "live_port": self.live_port,
+            "last_error": self.last_error,
         }
 
     # --- the loop's side: cheap, never waits ----------------------------------------------------
@@ -363,7 +375,11 @@ class Recorder:
             self._drain()
             if time.monotonic() >= next_flush:
                 next_flush = time.monotonic() + self._flush_period_s
-                self._flush()
+                try:
+                    self._flush()
+                except (OSError, RuntimeError) as error:  # the card gone or full: records drop
+                    self.errors += 1
+                    self.last_error = f"{type(error).__name__}: {error}"
             if stopping:
                 break
         self._close_file()

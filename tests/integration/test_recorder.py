@@ -135,3 +135,23 @@ def test_a_full_queue_drops_records_and_counts_them(tmp_path: Path) -> None:
             if channel.topic == "/vehicle/pose"
         )
     assert poses == 2000 - status["dropped"]
+
+
+def test_a_directory_that_cannot_be_written_does_not_stop_the_daemon(tmp_path: Path) -> None:
+    """record.dir where a file is (or a read-only card): the recorder says why, in the log and
+    the status, and takes ticks as before (a recording is not worth grounding the vehicle)."""
+    blocked = tmp_path / "not-a-dir"
+    blocked.write_text("")
+    fusion = Fusion(FeedsConfig(), cell_size_m=1.0)
+    recorder = Recorder(
+        RecordConfig(dir=blocked / "flights"), vehicle_id="v", fusion=fusion, params=PARAMS
+    )
+    recorder.start()
+    try:
+        vs = VehicleState(now=0.0, position_ned=(0.0, 0.0, -2.0), position_time=0.0)
+        recorder.tick(1.0, vs, decision(), "navigating", fusion.snapshot(1.0), ServiceState(), None)
+    finally:
+        recorder.close()
+    status = recorder.status()
+    assert status["file"] is None
+    assert status["last_error"] is not None and "record.dir" in status["last_error"]
