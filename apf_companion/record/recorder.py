@@ -169,7 +169,7 @@ class Recorder:
         self._stop = threading.Event()
         self._drop_lock = threading.Lock()
         self.dropped = 0  # records the full queue refused
-        self.written = 0  # records the writer handed to the sinks
+        self.written = 0  # messages the writer handed to the sinks (a tick makes several)
         self.errors = 0  # records the writer could not build or write
         self.deleted: list[Path] = []  # files deleted for record.max_total_mb
         self.files: list[Path] = []  # the files of this run, in order

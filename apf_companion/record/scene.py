@@ -33,6 +33,9 @@ CLOUD_RGBA = (0.85, 0.25, 0.2, 1.0)
 ROUTE_RGBA = (0.2, 0.5, 0.95, 1.0)
 ATTRACTION_RGBA = (0.2, 0.75, 0.3, 1.0)
 REPULSION_RGBA = (0.9, 0.3, 0.2, 1.0)
+# The field's arrows are as long as the force's magnitude up to this, m: the repulsion near a
+# surface grows without bound (its true size is in /planner/field_vectors)
+FIELD_ARROW_MAX_M = 3.0
 
 
 def timestamp(t_s: float) -> m.Timestamp:
@@ -276,6 +279,7 @@ def _arrow(
     # an arrow points along its pose's +x: the shortest rotation taking x to v, whose axis is
     # x cross v = (0, -vz, vy) and whose half-angle quaternion is (1 + cos, axis) normalised
     ux, uy, uz = vx / length, vy / length, vz / length
+    length = min(length, FIELD_ARROW_MAX_M)
     w = 1.0 + ux
     if w < 1e-9:
         q = m.Quaternion(x=0.0, y=0.0, z=1.0, w=0.0)  # straight back: half a turn about z
