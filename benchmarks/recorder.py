@@ -7,8 +7,10 @@ and the two libraries the recorder could be built on, on the same records.
    sensor replaces at 10 Hz, in one of two shapes: ``posts`` (12 spheres within the stub's 8 m
    sensor range, as in the demo's forest) or ``cloud`` (a 1,000-point cloud, a lidar's). The
    same loop runs with the recorder off, and the difference of this process's CPU time (every
-   thread's) over the wall time is the recorder's share of a core. Also: the loop thread's
-   time inside `Recorder.tick` (what a tick pays), records dropped, and the file's size.
+   thread's) over the wall time is the recorder's share of a core; so is, directly, the CPU of
+   the recorder's own threads (its writer's, and the loop's inside `Recorder.tick`). Also: the
+   loop thread's time inside `Recorder.tick` (what a tick pays), records dropped, the file's
+   size.
 2. ``--compare``: the records of a 100 s flight built once, then written as fast as possible
    by foxglove-sdk (Foxglove's messages, protobuf, its Rust MCAP writer: what the recorder
    uses) and by the `mcap` package's Python writer with the same messages as JSON under JSON
@@ -17,7 +19,17 @@ and the two libraries the recorder could be built on, on the same records.
    flushes: the mcap writer has no call for it): the CPU per tick, the share of a core at
    20 Hz, and the file's size.
 
+3. ``--daemon``: the whole daemon, `apf-companion run` as a process (benchmarks/loop.py's
+   DaemonBench: a router in this process, the stub with loop.py's world of posts beside the
+   route and its 8 m range sensor at 10 Hz), flying north at the defaults (20 Hz, status at
+   5 Hz) with ``record.dir`` set and without, alternately: the daemon's own CPU over a window
+   of the flight (/proc/<pid>/stat), and the recorder's own threads' CPU over the same window
+   (the status's ``recorder.cpu_s``: its writer thread's CLOCK_THREAD_CPUTIME_ID and the
+   loop's inside `Recorder.tick`), which the machine's other load does not blur as it does the
+   difference of two runs.
+
     .venv/bin/python benchmarks/recorder.py [--seconds 30] [--shape posts|cloud|both] [--compare]
+    .venv/bin/python benchmarks/recorder.py --daemon [--seconds 20] [--repeats 2]
 """
 
 from __future__ import annotations
@@ -27,12 +39,15 @@ import base64
 import json
 import logging
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks.loop, tests, sitl
 
 from apf_companion.config import FeedsConfig, RecordConfig
 from apf_companion.fusion import Fusion
@@ -125,6 +140,9 @@ def paced(shape: str, seconds: float, record: bool, directory: Path) -> dict[str
     result: dict[str, Any] = {"wall_s": wall}
     if recorder is not None:
         recorder.close()
+        # the recorder's own threads' CPU (its writer, the loop inside tick): what the load of
+        # other processes cannot blur, unlike the difference of two runs
+        result["own_pct"] = (recorder.writer_cpu_s + recorder.tick_cpu_s) / wall * 100.0
         size = sum(p.stat().st_size for p in recorder.files)
         result.update(
             dropped=recorder.dropped,
@@ -148,7 +166,8 @@ def run_paced(shape: str, seconds: float) -> None:
     alone = off["cpu_s"] / off["wall_s"] * 100
     both = on["cpu_s"] / on["wall_s"] * 100
     print(
-        f"{shape}: recorder {share:.2f} % of a core (loop alone {alone:.2f} %, "
+        f"{shape}: recorder {on['own_pct']:.2f} % of a core by its own threads' CPU "
+        f"(difference of the runs {share:.2f} %: loop alone {alone:.2f} %, "
         f"with the recorder {both:.2f} %, {seconds:.0f} s at 20 Hz); "
         f"Recorder.tick median {on['tick_median_us']:.0f} us, p99 {on['tick_p99_us']:.0f} us; "
         f"dropped {on['dropped']} of {on['written'] + on['dropped']}; "
@@ -310,12 +329,92 @@ def run_compare(shape: str) -> None:
               f"file {size / 1e6:.2f} MB for {seconds:.0f} s")  # fmt: skip
 
 
+# --- the daemon, flying, with and without the recorder ------------------------------------
+
+
+def _wait_for_stop(stop: Any) -> None:
+    """The bench's feed process: none (the stub's sensor is the feed); waits for the stop."""
+    stop.wait()
+
+
+def daemon_cpu(tmp: Path, record: bool, window_s: float) -> tuple[float, float | None]:
+    """One daemon flying north at the defaults, the recorder on or off: its CPU % of a core
+    over ``window_s`` of the flight, and the recorder's own (its status's ``cpu_s``)."""
+    from benchmarks.loop import SENSOR_RANGE_M, DaemonBench, leg_world
+    from sitl.runner import SitlOptions
+
+    bench = DaemonBench()
+    bench.feeder = bench.ctx.Process(target=_wait_for_stop, args=(bench.stop,))
+    bench.feeder.start()
+    sitl = SitlOptions(
+        mavlink_url=f"udpout:127.0.0.1:{bench.relay_port}",
+        world=leg_world(tmp / "leg.yaml"),
+        sensor_range_m=SENSOR_RANGE_M,
+        zenoh_connect=(bench.endpoint,),
+        zenoh_listen=("tcp/127.0.0.1:0",),
+        ekf_delay_s=0.5,
+        max_speed_m_s=5.0,
+    )
+    config: dict[str, Any] = {"status": {"rate_hz": STATUS_HZ}, "control": {"rate_hz": RATE_HZ}}
+    if record:
+        config["record"] = {"dir": str(tmp / "flights")}
+    try:
+        bench.start(sitl, config, tmp / f"companion-{'on' if record else 'off'}.yaml")
+        bench.wait(lambda s: s["state"] == "idle", "idle")
+        bench.fly()
+        time.sleep(2.0)  # past the take-off's transient
+        before, t0 = bench.latest().get("recorder"), time.monotonic()
+        cpu, _ = bench.proc.measure(window_s)
+        own = None
+        if record:
+            status = bench.latest()
+            after, t1 = status["recorder"], time.monotonic()
+            assert after["file"] is not None, after
+            assert after["dropped"] == 0, after
+            assert before is not None
+            own = (after["cpu_s"] - before["cpu_s"]) / (t1 - t0) * 100.0
+    finally:
+        bench.close()
+    return cpu, own
+
+
+def run_daemon(window_s: float, repeats: int) -> None:
+    offs: list[float] = []
+    ons: list[float] = []
+    owns: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            for record, into in ((False, offs), (True, ons)):
+                run_dir = Path(tmp) / f"{i}-{record}"
+                run_dir.mkdir()
+                cpu, own = daemon_cpu(run_dir, record, window_s)
+                into.append(cpu)
+                if own is not None:
+                    owns.append(own)
+    print(
+        f"the recorder's own threads in the daemon: {statistics.median(owns):.2f} % of a core "
+        f"({', '.join(f'{c:.2f}' for c in owns)})"
+    )
+    print(
+        f"daemon flying at the defaults, {window_s:.0f} s windows x {repeats}: "
+        f"recording off {statistics.median(offs):.2f} % of a core "
+        f"({', '.join(f'{c:.2f}' for c in offs)}), on {statistics.median(ons):.2f} % "
+        f"({', '.join(f'{c:.2f}' for c in ons)}): the recorder "
+        f"{statistics.median(ons) - statistics.median(offs):+.2f} % (medians)"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--shape", choices=("posts", "cloud", "both"), default="both")
     parser.add_argument("--compare", action="store_true", help="the two libraries, offline")
+    parser.add_argument("--daemon", action="store_true", help="the daemon flying, on and off")
+    parser.add_argument("--repeats", type=int, default=2, help="--daemon: runs of each")
     args = parser.parse_args()
+    if args.daemon:
+        run_daemon(args.seconds, args.repeats)
+        return 0
     shapes = ("posts", "cloud") if args.shape == "both" else (args.shape,)
     for shape in shapes:
         if args.compare:

@@ -57,7 +57,7 @@ FLUSH_PERIOD_S = 1.0  # the open chunk is closed and written out this often (SIG
 CHUNK_BYTES = 1 << 20  # a chunk's target uncompressed size; the flush usually closes it first
 OBSTACLE_PERIOD_S = 0.5  # the fused obstacles at most this often (on a change), s
 OBSTACLE_REFRESH_S = 5.0  # and at least this often, so a file opened anywhere shows them, s
-FIELD_PERIOD_S = 0.2  # the planner's field at the vehicle, s
+FIELD_PERIOD_S = 0.5  # the planner's field at the vehicle, s (2 Hz, as the obstacles)
 DISPLAY_PERIOD_S = 1.0  # the fixed map -> local_ned transform, s (and at each file's start)
 MB = 1_000_000
 FILE_GLOB = "flight*.mcap"
@@ -174,6 +174,10 @@ class Recorder:
         self.deleted: list[Path] = []  # files deleted for record.max_total_mb
         self.files: list[Path] = []  # the files of this run, in order
         self.last_error: str | None = None
+        # CPU seconds the recorder has cost (CLOCK_THREAD_CPUTIME_ID): the writer thread's, and
+        # the loop's inside `tick` (docs/benchmarks.md measures the recorder with them)
+        self.writer_cpu_s = 0.0
+        self.tick_cpu_s = 0.0
         self._thread: threading.Thread | None = None
         self._handler: _Handler | None = None
         self._server: Any = None
@@ -280,6 +284,7 @@ class Recorder:
             "files_deleted": len(self.deleted),
             "live_port": self.live_port,
             "last_error": self.last_error,
+            "cpu_s": self.writer_cpu_s + self.tick_cpu_s,
         }
 
     # --- the loop's side: cheap, never waits ----------------------------------------------------
@@ -310,6 +315,20 @@ class Recorder:
         """One tick's record: the new position, the setpoint, a state change, the obstacles
         (when changed, at most every OBSTACLE_PERIOD_S), the route (when changed), the field
         (every FIELD_PERIOD_S), the status (when the tick built one), new rejections."""
+        cpu0 = time.thread_time()
+        self._tick(now_w, vs, decision, previous, snapshot, state, status)
+        self.tick_cpu_s += time.thread_time() - cpu0
+
+    def _tick(
+        self,
+        now_w: float,
+        vs: VehicleState,
+        decision: Decision,
+        previous: str,
+        snapshot: Snapshot,
+        state: ServiceState,
+        status: dict[str, Any] | None,
+    ) -> None:
         position = None
         position_t = now_w
         if vs.position_ned is not None and vs.position_time != self._last_position_time:
@@ -380,9 +399,11 @@ class Recorder:
                 except (OSError, RuntimeError) as error:  # the card gone or full: records drop
                     self.errors += 1
                     self.last_error = f"{type(error).__name__}: {error}"
+            self.writer_cpu_s = time.thread_time()  # this thread's, since it began
             if stopping:
                 break
         self._close_file()
+        self.writer_cpu_s = time.thread_time()
 
     def _drain(self) -> None:
         """Write every record that waits, oldest first."""

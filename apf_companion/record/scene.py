@@ -276,16 +276,16 @@ def _arrow(
     length = math.sqrt(vx * vx + vy * vy + vz * vz)
     if not math.isfinite(length) or length < 1e-9:
         return None
-    # an arrow points along its pose's +x: the shortest rotation taking x to v, whose axis is
-    # x cross v = (0, -vz, vy) and whose half-angle quaternion is (1 + cos, axis) normalised
+    # an arrow points along its pose's +x: the shortest rotation taking x to v is the
+    # quaternion (x . h, x cross h) = (h_x, 0, -h_z, h_y), h the direction of x + v (the
+    # half-way vector); only for v straight back is x + v zero, and then a half turn about z
     ux, uy, uz = vx / length, vy / length, vz / length
     length = min(length, FIELD_ARROW_MAX_M)
-    w = 1.0 + ux
-    if w < 1e-9:
-        q = m.Quaternion(x=0.0, y=0.0, z=1.0, w=0.0)  # straight back: half a turn about z
+    n = math.sqrt((1.0 + ux) ** 2 + uy * uy + uz * uz)
+    if n < 1e-12:
+        q = m.Quaternion(x=0.0, y=0.0, z=1.0, w=0.0)
     else:
-        n = math.sqrt(w * w + uz * uz + uy * uy)
-        q = m.Quaternion(x=0.0, y=-uz / n, z=uy / n, w=w / n)
+        q = m.Quaternion(x=0.0, y=-uz / n, z=uy / n, w=(1.0 + ux) / n)
     z = float(origin[2]) if len(origin) > 2 else 0.0
     return m.ArrowPrimitive(
         pose=m.Pose(position=m.Vector3(x=float(origin[0]), y=float(origin[1]), z=z), orientation=q),
