@@ -36,6 +36,7 @@ REPULSION_RGBA = (0.9, 0.3, 0.2, 1.0)
 # The field's arrows are as long as the force's magnitude up to this, m: the repulsion near a
 # surface grows without bound (its true size is in /planner/field_vectors)
 FIELD_ARROW_MAX_M = 3.0
+FIELD_ARROW_MIN = 1e-9  # a force below this has no direction to draw: no arrow
 
 
 def timestamp(t_s: float) -> m.Timestamp:
@@ -274,7 +275,7 @@ def _arrow(
     vx, vy = float(vector[0]), float(vector[1])
     vz = float(vector[2]) if len(vector) > 2 else 0.0
     length = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if not math.isfinite(length) or length < 1e-9:
+    if not math.isfinite(length) or length < FIELD_ARROW_MIN:
         return None
     # an arrow points along its pose's +x: the shortest rotation taking x to v is the
     # quaternion (x . h, x cross h) = (h_x, 0, -h_z, h_y), h the direction of x + v (the

@@ -47,7 +47,7 @@ class TestArrows:
         norm = float(np.linalg.norm(force))
         update = read(scene.field_scene(1.0, (1.0, 2.0, -3.0), force, np.zeros(3)))
         (entity,) = update.entities
-        if norm < 1e-6:
+        if norm < scene.FIELD_ARROW_MIN:
             assert list(entity.arrows) == []
             return
         (arrow,) = entity.arrows
