@@ -137,3 +137,11 @@ fleet:
   horizon_s: 3.0                      # another vehicle is kept outside both radii and both margins this long ahead, s; default 3.0
   keep_right_deg: 15.0                # in a conflict the planner's velocity turns right this much, deg (0..45); default 15.0
   state_rate_hz: 5.0                  # apf/<vid>/state published at this rate (receivers move it on by its velocity for its age), Hz; default 5.0
+record:
+  # The flight recorder (docs/recording.md): MCAP files for Foxglove / Lichtblick, and the same
+  # channels live over Foxglove's WebSocket protocol. Off unless dir or live_port is set.
+  dir: null                           # MCAP files go here, flight-<UTC start>.mcap (relative: to this file); default null: no file
+  max_file_mb: 64                     # a file is closed and the next one begun past this size, MB; default 64
+  max_total_mb: 1024                  # the oldest flight*.mcap of dir go past this total, MB (>= max_file_mb); default 1024
+  live_port: 0                        # the live view's TCP port (Foxglove: Open connection, ws://HOST:PORT); 0 = off; default 0
+  live_host: 127.0.0.1                # the address it binds to: loopback unless you name another (README "Recording"); default 127.0.0.1

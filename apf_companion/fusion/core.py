@@ -18,6 +18,7 @@ vehicles, each report bounded by the decoder's limits, a fixed-length pose histo
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -33,6 +34,7 @@ from apf_companion.fusion.poses import PoseHistory
 from apf_companion.fusion.ros2 import ROS2_VOXEL_M, Ros2Returns
 from apf_companion.geometry import ObstacleSet, Primitive, distance_to
 
+REJECTIONS_KEPT = 64  # rejections remembered with their reasons (the flight recorder's)
 SHARED_PREFIX = "shared/"  # source names of apf/shared/obstacles/<src> reports
 ROS2_RESOLUTION_M = ROS2_VOXEL_M * math.sqrt(3.0)  # a voxel's diagonal (Fusion.resolution_m)
 
@@ -114,6 +116,8 @@ class Fusion:
         self._poses = PoseHistory()
         self._ros2 = Ros2Returns(self.limits)
         self._rejected = 0
+        # the last REJECTIONS_KEPT rejections: (their number since start, time, message)
+        self._rejections: deque[tuple[int, float, str]] = deque(maxlen=REJECTIONS_KEPT)
         self._last_error: str | None = None
         self._dropped: dict[str, int] = {}
         self._version = 0
@@ -256,7 +260,15 @@ class Fusion:
         """Count a report of ``source`` that could not be used; its previous report stays."""
         self._rejected += 1
         self._last_error = f"{source}: {error}"
+        self._rejections.append((self._rejected, now, self._last_error))
         self._counters_changed = True
+
+    def rejections_after(self, count: int) -> tuple[tuple[int, float, str], ...]:
+        """The rejections numbered above ``count`` (1 for the first since start), oldest first,
+        as far as the last REJECTIONS_KEPT reach: (number, time, "<source>: <reason>")."""
+        if count >= self._rejected:
+            return ()
+        return tuple(r for r in self._rejections if r[0] > count)
 
     def record_pose(
         self,
@@ -436,6 +448,18 @@ class Fusion:
         way to them reciprocally, and an autopilot's own avoidance braking for a vehicle that
         is giving way too would break the reciprocity (DESIGN.md, "The fleet term")."""
         return tuple(e.primitives for name, e in self._entries.items() if name not in excluded)
+
+    def named_groups(self) -> tuple[tuple[str, tuple[Primitive, ...]], ...]:
+        """`groups_except` with nothing excluded, each tuple with its source's name (the other
+        vehicles as ``vehicles``): what the flight recorder draws, by source."""
+        out = [(name, e.primitives) for name, e in self._entries.items()]
+        radius = self._feeds.other_vehicle_radius_m
+        spheres = tuple(
+            Primitive("sphere", v.position.reshape(1, -1), radius)
+            for _, v in sorted(self._vehicles.items())
+        )
+        out.append(("vehicles", spheres))
+        return tuple(out)
 
     def pose_at(self, stamp: float) -> tuple[np.ndarray, float]:
         """The vehicle's position and yaw at ``stamp`` from the pose history (ReportError when
