@@ -1,0 +1,384 @@
+"""Issue 25's table in one run: the daemon's CPU idle, flying with no feed, and over that
+no-feed flight with each sensor feed, beside a bare zenoh-python subscriber of the same report
+stream, and the report-to-setpoint latency of an obstacle coming closer.
+
+Everything on loopback, as in benchmarks/loop.py (whose `DaemonBench` this uses): a Zenoh router
+(this process), the SITL stub (a thread of this process) behind the sniffer, the daemon
+(`apf-companion run`, 20 Hz, the rig's base config) as its own process, and a publisher process.
+The stub's world is loop.py's leg (posts 4 m either side of the route every 10 m, its range
+sensor at 8 m and 10 Hz on Zenoh). The daemon reads three ROS 2 topics: loop.py's LaserScan
+(360 beams at 40 Hz, returns at 25 m over the forward half), and ros2_feeds.py's PointCloud2
+(30,000 points at 10 Hz) and 640 x 480 16UC1 depth image (30 Hz, with its CameraInfo), both
+mounted facing aft as there, so that no feed stands across the route.
+
+Per run (``--repeats`` runs, one daemon each): idle on the ground with no goal; then flying north,
+per shape in turn: no feed (the baseline), the scan, the depth image, the cloud, and loop.py's
+1,000 small reports/s from 10 sources (a fresh stamp in each, each source repeating its
+obstacles). Each shape: a settling time, then a window over which the daemon's CPU is its utime +
+stime from /proc/<pid>/stat over wall time (100 % = one core). Over the same windows a bare
+subscriber process (zenoh-python, connected to the router like the daemon, a Python callback
+that only counts the samples on the report keys) is measured from /proc the same way: its cost
+of the report stream is its CPU in the reports window minus its CPU in the no-feed window. The
+feed rows give the daemon's CPU minus the no-feed window of the same run; the table gives the
+median of the runs and their spread (least-most).
+
+Then one more daemon run (loop.py's `Bench`: an empty world, status at every tick, 1,000 small
+reports/s from 10 sources on): ``--probes`` probe reports each put an obstacle 1.6 m ahead of the
+flying vehicle; the latency is the arrival at the stub of the first setpoint computed with it,
+minus its publication (CLOCK_MONOTONIC, shared by the processes).
+
+    .venv/bin/python benchmarks/budget.py [--repeats N] [--window S] [--probes N] [--profile DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from multiprocessing.connection import Connection
+from multiprocessing.synchronize import Event as EventType
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks import ros2_feeds  # after the path set-up above
+from benchmarks.loop import (
+    SCAN_RANGE_M,
+    SCAN_TOPIC,
+    SCAN_TYPE,
+    SENSOR_RANGE_M,
+    TARGET_FEED,
+    Bench,
+    DaemonBench,
+    ProcStat,
+    feed_payload,
+    leg_world,
+)
+from sitl.runner import SitlOptions
+from tests import ros2_msgs
+from tests.e2e.rig import VID
+from tests.helpers import zenoh_config
+
+CONTROL_HZ = 20.0
+SCAN_HZ = 40.0
+DEPTH = "sensor_msgs/msg/Image"
+CLOUD = "sensor_msgs/msg/PointCloud2"
+REPORTS_HZ = TARGET_FEED.rate_hz
+REPORT_SOURCES = TARGET_FEED.sources
+SETTLE_S = 1.5  # after a feed starts, and the last one's returns expired (ttl 1 s)
+# (label, what the publisher puts, target over the no-feed flight in % of a core)
+SHAPES: tuple[tuple[str, str, str], ...] = (
+    ("flying at the defaults, no feed", "none", "<= 3 %"),
+    ("+ ROS 2 LaserScan 360 beams at 40 Hz", "scan", "<= 3 %"),
+    ("+ depth 640 x 480 at 30 Hz", "depth", "<= 6 %"),
+    ("+ PointCloud2 30,000 points at 10 Hz", "cloud", "<= 6 %"),
+    ("+ 1,000 small reports/s from 10 sources", "reports", "<= bare subscriber + 3 %"),
+)
+
+
+def open_clouds(count: int, rng: np.random.Generator) -> list[bytes]:
+    """ros2_feeds.py's 30,000-point clouds of a 16-ring lidar in a 12 m x 16 m room, with the
+    room's wall behind the sensor (ahead of the aft-facing mount, across the route) left open:
+    no return there (NaN), so that the room, which moves with the vehicle, does not enclose the
+    goal for the global route. The other walls, the floor and the ceiling as there."""
+    az = np.linspace(-math.pi, math.pi, 1875, endpoint=False)
+    el = np.radians(np.arange(-15.0, 16.0, 2.0))
+    a, e = np.meshgrid(az, el)
+    d = np.stack((np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)), axis=-1).reshape(-1, 3)
+    lo, hi = np.array([-4.0, -5.0, -1.5]), np.array([8.0, 11.0, 2.5])  # walls, floor, ceiling
+    with np.errstate(divide="ignore"):
+        each = np.where(d > 0, hi / d, np.where(d < 0, lo / d, np.inf))
+    t = each.min(axis=1)
+    open_side = each.argmin(axis=1) == 0
+    open_side &= d[:, 0] < 0  # the wall at x = -4: the opening
+    out = []
+    for i in range(count):
+        ranges = t + rng.normal(0.0, 0.01, t.shape)
+        pts = d * ranges[:, np.newaxis]
+        pts[open_side | (rng.random(pts.shape[0]) < 0.01)] = np.nan
+        out.append(ros2_msgs.point_cloud2(pts, ros2_feeds.T0 + i * 0.1, frame_id="lidar"))
+    return out
+
+
+def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
+    """For each shape name received ("none", "scan", "depth", "cloud", "reports"): publish it at
+    its rate until "stop" comes, then send back how many messages went out."""
+    import zenoh
+
+    rng = np.random.default_rng(2)
+    depth_pool = ros2_feeds.depths(ros2_feeds.POOL, rng)
+    cloud_pool = open_clouds(ros2_feeds.POOL, rng)
+    scan_ranges = np.full(360, np.inf)  # beam i at -180 + i degrees: no return behind
+    scan_ranges[90:270] = SCAN_RANGE_M
+    info_message = ros2_msgs.camera_info(*ros2_feeds.CAMERA)
+    with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+        topics = ros2_feeds.DAEMON_TOPICS
+        pubs = {
+            "scan": session.declare_publisher(ros2_msgs.key(0, SCAN_TOPIC, SCAN_TYPE)),
+            "depth": session.declare_publisher(ros2_msgs.key(0, topics[DEPTH][0], DEPTH)),
+            "cloud": session.declare_publisher(ros2_msgs.key(0, topics[CLOUD][0], CLOUD)),
+        }
+        info = session.declare_publisher(
+            ros2_msgs.key(0, ros2_feeds.CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
+        )
+        reports = [
+            session.declare_publisher(
+                f"apf/{VID}/obstacles/feed{i}",
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+            for i in range(REPORT_SOURCES)
+        ]
+        rates = {"scan": SCAN_HZ, "depth": 30.0, "cloud": 10.0, "reports": REPORTS_HZ}
+        conn.send("ready")
+        while not stop.is_set():
+            if not conn.poll(0.1):
+                continue
+            shape: str = conn.recv()
+            start = time.monotonic()
+            due: dict[str, float] = {} if shape == "none" else {shape: start}
+            if shape == "depth":
+                due = {"info": start, "depth": start + 0.2}  # its CameraInfo first
+            count = 0
+            while not conn.poll(0) and not stop.is_set():
+                if not due:
+                    time.sleep(0.05)
+                    continue
+                name = min(due, key=due.__getitem__)
+                wait_s = due[name] - time.monotonic()
+                if wait_s > 0:
+                    time.sleep(min(wait_s, 0.05))
+                    continue
+                stamp = time.time()
+                if name == "info":
+                    info.put(ros2_feeds.stamped(info_message, stamp))
+                    due[name] += 1.0
+                    continue
+                if name == "scan":
+                    pubs["scan"].put(ros2_msgs.laser_scan(scan_ranges, stamp))
+                elif name == "depth":
+                    pubs["depth"].put(
+                        ros2_feeds.stamped(depth_pool[count % len(depth_pool)], stamp)
+                    )
+                elif name == "cloud":
+                    pubs["cloud"].put(
+                        ros2_feeds.stamped(cloud_pool[count % len(cloud_pool)], stamp)
+                    )
+                else:
+                    i = count % REPORT_SOURCES
+                    reports[i].put(feed_payload(i, stamp))
+                count += 1
+                due[name] += 1.0 / rates[name]
+            if stop.is_set():
+                break
+            conn.recv()  # "stop"
+            conn.send(count)
+
+
+def bare_subscriber(endpoint: str, conn: Connection, stop: EventType) -> None:
+    """A zenoh-python session subscribed to the report keys with a Python callback that only
+    counts; sends "ready", then the count whenever asked."""
+    import zenoh
+
+    count = [0]
+
+    def on_sample(_sample: Any) -> None:
+        count[0] += 1
+
+    # a peer that listens, as the daemon does: the feed's peer then puts to it directly
+    with zenoh.open(zenoh_config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])) as session:
+        subscriber = session.declare_subscriber(f"apf/{VID}/obstacles/**", on_sample)
+        conn.send("ready")
+        while not stop.is_set():
+            if conn.poll(0.2):
+                conn.recv()
+                conn.send(count[0])
+        subscriber.undeclare()
+
+
+class BudgetBench(DaemonBench):
+    """The daemon reading the three ROS 2 topics in the leg world, this script's publisher, and
+    the bare subscriber."""
+
+    def __init__(self, tmp: Path) -> None:
+        super().__init__()
+        self.feed_conn, feed_child = self.ctx.Pipe()
+        self.feeder = self.ctx.Process(
+            target=publisher, args=(self.endpoint, feed_child, self.stop)
+        )
+        self.feeder.start()
+        self.bare_conn, bare_child = self.ctx.Pipe()
+        self.bare = self.ctx.Process(
+            target=bare_subscriber, args=(self.endpoint, bare_child, self.stop)
+        )
+        self.bare.start()
+        world = leg_world(tmp / "leg.yaml")
+        sitl = SitlOptions(
+            mavlink_url=f"udpout:127.0.0.1:{self.relay_port}",
+            world=world,
+            sensor_range_m=SENSOR_RANGE_M,
+            zenoh_connect=(self.endpoint,),
+            zenoh_listen=("tcp/127.0.0.1:0",),
+            ekf_delay_s=0.5,
+            max_speed_m_s=5.0,
+        )
+        topics: list[dict[str, Any]] = [{"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}]
+        for typename in (DEPTH, CLOUD):
+            topic, source, mount = ros2_feeds.DAEMON_TOPICS[typename]
+            entry: dict[str, Any] = {
+                "topic": topic,
+                "type": typename,
+                "source": source,
+                "mount": {"xyz": list(mount.xyz), "rpy_deg": list(mount.rpy_deg)},
+            }
+            if typename == DEPTH:
+                entry["camera_info"] = ros2_feeds.CAMERA_INFO_TOPIC
+            topics.append(entry)
+        config = {
+            "control": {"rate_hz": CONTROL_HZ},
+            "status": {"rate_hz": 10.0},
+            "ros2": {"topics": topics},
+        }
+        self.start(sitl, config, tmp / "companion-budget.yaml")
+        assert self.feed_conn.recv() == "ready"
+        assert self.bare_conn.recv() == "ready"
+        self.bare_proc = ProcStat(self.bare.pid)  # type: ignore[arg-type]  # started: has a pid
+
+    def window(
+        self, shape: str, window_s: float, profile: Path | None = None
+    ) -> tuple[float, float, float]:
+        """The shape on: (daemon CPU %, bare subscriber CPU %, messages/s the publisher sent);
+        with ``profile``, py-spy samples every thread of the daemon over the window into
+        ``profile/<shape>.txt`` (collapsed stacks, one line a stack and its count)."""
+        self.feed_conn.send(shape)
+        time.sleep(SETTLE_S)
+        spy = None
+        if profile is not None:
+            spy = subprocess.Popen(
+                [str(Path(sys.executable).parent / "py-spy"), "record", "--pid",
+                 str(self.daemon.pid), "--duration", f"{window_s:g}", "--rate", "200",
+                 "--nonblocking", "--threads", "--format", "raw",
+                 "--output", str(profile / f"{shape}.txt")],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+        self.bare_conn.send("count")
+        heard0 = self.bare_conn.recv()
+        bare0, daemon0, t0 = self.bare_proc.cpu_s(), self.proc.cpu_s(), time.monotonic()
+        time.sleep(window_s)
+        bare1, daemon1, t1 = self.bare_proc.cpu_s(), self.proc.cpu_s(), time.monotonic()
+        if spy is not None:
+            spy.wait(window_s + 30.0)
+        self.bare_conn.send("count")
+        heard = self.bare_conn.recv() - heard0
+        if shape == "reports" and heard < 0.9 * REPORTS_HZ * (t1 - t0):
+            raise RuntimeError(f"the bare subscriber heard only {heard} reports in the window")
+        started = time.monotonic()
+        self.feed_conn.send("stop")
+        sent = self.feed_conn.recv()
+        wall = t1 - t0
+        status = self.latest()
+        if status["state"] != "navigating":
+            raise RuntimeError(f"no longer flying the leg after {shape}: {status}")
+        source = {"scan": "scan", "depth": "depth", "cloud": "points"}.get(shape)
+        if source is not None and source not in status["sources"]:
+            raise RuntimeError(f"the daemon did not take {shape} in: {status}")
+        rate = sent / (started - t0 + SETTLE_S) if shape != "none" else 0.0
+        return 100.0 * (daemon1 - daemon0) / wall, 100.0 * (bare1 - bare0) / wall, rate
+
+    def run_shapes(
+        self, idle_s: float, window_s: float, profile: Path | None = None
+    ) -> tuple[float, list[tuple[float, float, float]]]:
+        self.wait(lambda s: s["state"] == "idle", "idle")
+        time.sleep(1.0)
+        idle_cpu, _ = self.proc.measure(idle_s)
+        self.fly()
+        rows = [self.window(shape, window_s, profile) for _, shape, _ in SHAPES]
+        return idle_cpu, rows
+
+    def close(self) -> None:
+        super().close()
+        self.bare.join(10.0)
+
+
+def spread(values: list[float]) -> str:
+    return f"{float(np.median(values)):5.1f} ({min(values):.1f}-{max(values):.1f})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=3, help="daemon runs (default 3)")
+    parser.add_argument("--idle", type=float, default=8.0, help="idle window, s (default 8)")
+    parser.add_argument("--window", type=float, default=8.0, help="window per shape, s")
+    parser.add_argument("--probes", type=int, default=60, help="latency probes (0: none)")
+    parser.add_argument(
+        "--profile",
+        type=Path,
+        help="py-spy each shape's window of the first run into this directory (its CPU figures "
+        "then include py-spy's pauses: read them from a run without)",
+    )
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    idle: list[float] = []
+    cpu: list[list[float]] = [[] for _ in SHAPES]
+    over: list[list[float]] = [[] for _ in SHAPES]
+    sent: list[list[float]] = [[] for _ in SHAPES]
+    bare_cost: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="apf-budget-") as tmp:
+        if args.profile is not None:
+            args.profile.mkdir(parents=True, exist_ok=True)
+        for run in range(args.repeats):
+            bench = BudgetBench(Path(tmp))
+            try:
+                profile = args.profile if run == 0 else None
+                idle_cpu, rows = bench.run_shapes(args.idle, args.window, profile)
+            finally:
+                bench.close()
+            idle.append(idle_cpu)
+            base, bare_base = rows[0][0], rows[0][1]
+            for k, (c, _bare, hz) in enumerate(rows):
+                cpu[k].append(c)
+                over[k].append(c - base)
+                sent[k].append(hz)
+            bare_cost.append(rows[-1][1] - bare_base)
+        latencies: list[float] = []
+        misses = 0
+        if args.probes:
+            probe_bench = Bench(CONTROL_HZ, 1000.0, Path(tmp))
+            try:
+                latencies, misses = probe_bench.latency(args.probes)
+            finally:
+                probe_bench.close()
+    print(
+        f"issue 25's table: the daemon at {CONTROL_HZ:g} Hz on the stub, {args.repeats} runs, "
+        f"idle {args.idle:g} s, each shape {SETTLE_S:g} s to settle then {args.window:g} s; "
+        "median (least-most), 100 % = one core, from /proc"
+    )
+    header = f"{'shape':42} | {'daemon CPU %':>17} | {'over no-feed %':>17} | sent /s | target"
+    print(header)
+    print("-" * len(header))
+    print(f"{'idle on the ground':42} | {spread(idle):>17} | {'':>17} | {'':>7} | < 3 %")
+    for (label, _, target), cpus, o, s in zip(SHAPES, cpu, over, sent, strict=True):
+        extra = spread(o) if label.startswith("+") else ""
+        print(f"{label:42} | {spread(cpus):>17} | {extra:>17} | {np.median(s):7.0f} | {target}")
+    print(f"{'  the bare subscriber of those reports':42} | {'':>17} | {spread(bare_cost):>17} |")
+    if args.probes:
+        lat_ms = np.array(latencies) * 1e3
+        p50 = float(np.percentile(lat_ms, 50)) if latencies else math.nan
+        p99 = float(np.percentile(lat_ms, 99)) if latencies else math.nan
+        print(
+            f"report -> setpoint, an obstacle coming closer (1,000 reports/s from 10 on): "
+            f"p50 {p50:.2f} ms, p99 {p99:.2f} ms over {len(latencies)} probes "
+            f"({misses} unmatched); target p99 < 20 ms"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
