@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -202,12 +203,31 @@ def bare_subscriber(endpoint: str, conn: Connection, stop: EventType) -> None:
         subscriber.undeclare()
 
 
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds (utime + stime) of each thread of ``pid`` by name, from
+    /proc/<pid>/task/*/stat: the main thread (the control loop) as "main", Zenoh's runtime
+    threads by their names, and Python's other threads (the MAVLink reader, zenoh-python's
+    callback relays: all named "python" by the kernel) summed as "python"."""
+    ticks_per_s = os.sysconf("SC_CLK_TCK")
+    out: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text(encoding="ascii")
+        except OSError:
+            continue  # a thread that ended meanwhile
+        name = "main" if task.name == str(pid) else stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat.rsplit(")", 1)[1].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / ticks_per_s
+    return out
+
+
 class BudgetBench(DaemonBench):
     """The daemon reading the three ROS 2 topics in the leg world, this script's publisher, and
     the bare subscriber."""
 
     def __init__(self, tmp: Path) -> None:
         super().__init__()
+        self.threads: dict[str, dict[str, float]] = {}  # shape -> thread name -> CPU %
         self.feed_conn, feed_child = self.ctx.Pipe()
         self.feeder = self.ctx.Process(
             target=publisher, args=(self.endpoint, feed_child, self.stop)
@@ -269,9 +289,15 @@ class BudgetBench(DaemonBench):
             )  # fmt: skip
         self.bare_conn.send("count")
         heard0 = self.bare_conn.recv()
+        threads0 = thread_cpu_s(self.daemon.pid)
         bare0, daemon0, t0 = self.bare_proc.cpu_s(), self.proc.cpu_s(), time.monotonic()
         time.sleep(window_s)
         bare1, daemon1, t1 = self.bare_proc.cpu_s(), self.proc.cpu_s(), time.monotonic()
+        threads1 = thread_cpu_s(self.daemon.pid)
+        self.threads[shape] = {
+            name: 100.0 * (cpu - threads0.get(name, 0.0)) / (t1 - t0)
+            for name, cpu in threads1.items()
+        }
         if spy is not None:
             spy.wait(window_s + 30.0)
         self.bare_conn.send("count")
@@ -330,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     over: list[list[float]] = [[] for _ in SHAPES]
     sent: list[list[float]] = [[] for _ in SHAPES]
     bare_cost: list[float] = []
+    threads: list[dict[str, dict[str, float]]] = []
     with tempfile.TemporaryDirectory(prefix="apf-budget-") as tmp:
         if args.profile is not None:
             args.profile.mkdir(parents=True, exist_ok=True)
@@ -341,6 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 bench.close()
             idle.append(idle_cpu)
+            threads.append(bench.threads)
             base, bare_base = rows[0][0], rows[0][1]
             for k, (c, _bare, hz) in enumerate(rows):
                 cpu[k].append(c)
@@ -368,6 +396,11 @@ def main(argv: list[str] | None = None) -> int:
         extra = spread(o) if label.startswith("+") else ""
         print(f"{label:42} | {spread(cpus):>17} | {extra:>17} | {np.median(s):7.0f} | {target}")
     print(f"{'  the bare subscriber of those reports':42} | {'':>17} | {spread(bare_cost):>17} |")
+    print("by thread (CPU %, the median run of each shape; threads of one name summed):")
+    for k, (_label, shape, _) in enumerate(SHAPES):
+        run = int(np.argsort(cpu[k])[len(cpu[k]) // 2])
+        split = sorted(threads[run][shape].items(), key=lambda kv: -kv[1])
+        print(f"  {shape:8} " + ", ".join(f"{name} {pct:.1f}" for name, pct in split if pct >= 0.1))
     if args.probes:
         lat_ms = np.array(latencies) * 1e3
         p50 = float(np.percentile(lat_ms, 50)) if latencies else math.nan
