@@ -33,6 +33,7 @@ minus its publication (CLOCK_MONOTONIC, shared by the processes).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import subprocess
@@ -61,10 +62,10 @@ from benchmarks.loop import (
     feed_payload,
     leg_world,
 )
-from sitl.runner import SitlOptions
+from sitl.runner import Sitl, SitlOptions
 from tests import ros2_msgs
 from tests.e2e.rig import VID
-from tests.helpers import zenoh_config
+from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 
 CONTROL_HZ = 20.0
 SCAN_HZ = 40.0
@@ -203,6 +204,118 @@ def bare_subscriber(endpoint: str, conn: Connection, stop: EventType) -> None:
         subscriber.undeclare()
 
 
+FLOOR_VID = "floor"  # the I/O floor's vehicle id (its state and status keys)
+
+
+def io_floor(port: int, endpoint: str, status: bytes, conn: Connection, stop: EventType) -> None:
+    """The flying daemon's I/O and nothing else, as a floor for the no-feed row: a udpin MAVLink
+    link on ``port`` with a reader thread that parses every datagram with pymavlink and keeps the
+    latest LOCAL_POSITION_NED (the daemon's telemetry rates asked once the vehicle is heard);
+    every 1/CONTROL_HZ a SET_POSITION_TARGET_LOCAL_NED and the state JSON on Zenoh, at 10 Hz an
+    OBSTACLE_DISTANCE and ``status`` (a real status message of the daemon), a HEARTBEAT at
+    1 Hz; the stub's sensor reports taken as bytes by a subscriber callback. No planning, no
+    fusion: what any companion with these rates pays in Python."""
+    import select
+    import threading
+
+    os.environ["MAVLINK20"] = "1"
+    import zenoh
+    from pymavlink import mavutil
+
+    from apf_companion.daemon.core import TELEMETRY_RATES_HZ
+
+    link = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=1, source_component=191
+    )
+    latest: dict[str, Any] = {}
+    heard = threading.Event()
+
+    def read() -> None:
+        sock = link.port
+        while not stop.is_set():
+            readable, _, _ = select.select([sock], [], [], 0.5)
+            if not readable:
+                continue
+            data, address = sock.recvfrom(65535)
+            latest["address"] = address
+            for msg in link.mav.parse_buffer(data) or []:
+                latest[msg.get_type()] = (time.monotonic(), msg)
+                if msg.get_type() == "HEARTBEAT":
+                    heard.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    reports: dict[str, bytes] = {}
+
+    def on_report(sample: Any) -> None:
+        reports[str(sample.key_expr)] = sample.payload.to_bytes()
+
+    with zenoh.open(zenoh_config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])) as session:
+        subscriber = session.declare_subscriber(f"apf/{VID}/obstacles/sitl", on_report)
+        state_pub = session.declare_publisher(f"apf/{FLOOR_VID}/state")
+        status_pub = session.declare_publisher(f"apf/{FLOOR_VID}/status")
+        heard.wait(30.0)
+        mav = link.mav
+        link.port.connect(latest["address"])  # as the daemon: to the vehicle's address only
+        for msg_id, hz in TELEMETRY_RATES_HZ.items():
+            mav.command_long_send(1, 1, 511, 0, float(msg_id), 1e6 / hz, 0, 0, 0, 0, 0)
+        conn.send("ready")
+        period_s = 1.0 / CONTROL_HZ
+        deadline = time.monotonic()
+        ticks = 0
+        while not stop.is_set():
+            deadline += period_s
+            time.sleep(max(deadline - time.monotonic(), 0.0))
+            position = (0.0, 0.0, 0.0)
+            if "LOCAL_POSITION_NED" in latest:
+                lpn = latest["LOCAL_POSITION_NED"][1]
+                position = (lpn.x, lpn.y, lpn.z)
+            mav.set_position_target_local_ned_send(
+                int(time.monotonic() * 1e3) & 0xFFFFFFFF, 1, 1, 1, 0xDF8, *position,
+                0, 0, 0, 0, 0, 0, 0.0, 0.0,
+            )  # fmt: skip
+            body = {"position": position, "velocity": [0.0, 0.0, 0.0], "stamp": time.time()}
+            state_pub.put(json.dumps(body, separators=(",", ":")).encode())
+            if ticks % 2 == 0:
+                mav.obstacle_distance_send(
+                    int(time.time() * 1e6), 0, [65535] * 72, 5, 20, 3000, 0.0, 5.0, 12
+                )
+                status_pub.put(status)
+            if ticks % int(CONTROL_HZ) == 0:
+                mav.heartbeat_send(18, 8, 0, 0, 4)
+            ticks += 1
+        subscriber.undeclare()
+
+
+def floor_cpu(status: bytes, window_s: float) -> float:
+    """The I/O floor (`io_floor`) against a stub of its own, behind a router of its own: its
+    CPU % over ``window_s`` once it is up and the telemetry flows at its rates."""
+    import multiprocessing as mp
+
+    import zenoh
+
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = zenoh.open(zenoh_config(listen=[endpoint], mode="router"))
+    port = free_udp_port()
+    stub = Sitl(SitlOptions(mavlink_url=f"udpout:127.0.0.1:{port}", ekf_delay_s=0.5)).start()
+    conn, child = ctx.Pipe()
+    floor = ctx.Process(target=io_floor, args=(port, endpoint, status, child, stop))
+    floor.start()
+    try:
+        if not conn.poll(40.0) or conn.recv() != "ready":
+            raise RuntimeError("the I/O floor heard no vehicle")
+        time.sleep(SETTLE_S)
+        cpu, _ = ProcStat(floor.pid).measure(window_s)  # type: ignore[arg-type]
+    finally:
+        stop.set()
+        floor.join(10.0)
+        stub.stop()
+        router.close()
+    return cpu
+
+
 def thread_cpu_s(pid: int) -> dict[str, float]:
     """CPU seconds (utime + stime) of each thread of ``pid`` by name, from
     /proc/<pid>/task/*/stat: the main thread (the control loop) as "main", Zenoh's runtime
@@ -274,7 +387,8 @@ class BudgetBench(DaemonBench):
         self, shape: str, window_s: float, profile: Path | None = None
     ) -> tuple[float, float, float]:
         """The shape on: (daemon CPU %, bare subscriber CPU %, messages/s the publisher sent);
-        with ``profile``, py-spy samples every thread of the daemon over the window into
+        with ``profile``, py-spy samples the daemon over the window (the thread holding the GIL:
+        Python's CPU, not its waits; /proc gives the split by thread) into
         ``profile/<shape>.txt`` (collapsed stacks, one line a stack and its count)."""
         self.feed_conn.send(shape)
         time.sleep(SETTLE_S)
@@ -282,8 +396,8 @@ class BudgetBench(DaemonBench):
         if profile is not None:
             spy = subprocess.Popen(
                 [str(Path(sys.executable).parent / "py-spy"), "record", "--pid",
-                 str(self.daemon.pid), "--duration", f"{window_s:g}", "--rate", "200",
-                 "--nonblocking", "--threads", "--format", "raw",
+                 str(self.daemon.pid), "--duration", f"{window_s:g}", "--rate", "500",
+                 "--nonblocking", "--gil", "--threads", "--format", "raw",
                  "--output", str(profile / f"{shape}.txt")],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             )  # fmt: skip
@@ -315,7 +429,11 @@ class BudgetBench(DaemonBench):
         if source is not None and source not in status["sources"]:
             raise RuntimeError(f"the daemon did not take {shape} in: {status}")
         rate = sent / (started - t0 + SETTLE_S) if shape != "none" else 0.0
-        return 100.0 * (daemon1 - daemon0) / wall, 100.0 * (bare1 - bare0) / wall, rate
+        return (
+            100.0 * (daemon1 - daemon0) / wall,
+            100.0 * (bare1 - bare0) / wall,
+            rate,
+        )
 
     def run_shapes(
         self, idle_s: float, window_s: float, profile: Path | None = None
@@ -356,6 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     over: list[list[float]] = [[] for _ in SHAPES]
     sent: list[list[float]] = [[] for _ in SHAPES]
     bare_cost: list[float] = []
+    floor: list[float] = []
     threads: list[dict[str, dict[str, float]]] = []
     with tempfile.TemporaryDirectory(prefix="apf-budget-") as tmp:
         if args.profile is not None:
@@ -370,6 +489,8 @@ def main(argv: list[str] | None = None) -> int:
             idle.append(idle_cpu)
             threads.append(bench.threads)
             base, bare_base = rows[0][0], rows[0][1]
+            status = json.dumps(bench.latest()).encode()
+            floor.append(floor_cpu(status, args.window))
             for k, (c, _bare, hz) in enumerate(rows):
                 cpu[k].append(c)
                 over[k].append(c - base)
@@ -396,6 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         extra = spread(o) if label.startswith("+") else ""
         print(f"{label:42} | {spread(cpus):>17} | {extra:>17} | {np.median(s):7.0f} | {target}")
     print(f"{'  the bare subscriber of those reports':42} | {'':>17} | {spread(bare_cost):>17} |")
+    print(f"{'the I/O floor of the no-feed flight':42} | {spread(floor):>17} | {'':>17} |")
     print("by thread (CPU %, the median run of each shape; threads of one name summed):")
     for k, (_label, shape, _) in enumerate(SHAPES):
         run = int(np.argsort(cpu[k])[len(cpu[k]) // 2])
