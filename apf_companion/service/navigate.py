@@ -156,7 +156,7 @@ def _navigate(
     if (
         carrot is None
         or float(np.linalg.norm(carrot - position)) > reach_m + params.step
-        or obstacles.segment_clearance(position, carrot) < settings.keep_out_m
+        or not obstacles.segment_clear(position, carrot, settings.keep_out_m)
     ):
         carrot = position.copy()
         # The walker jumps to the vehicle: not a path its boundary follower walked.
@@ -178,7 +178,7 @@ def _navigate(
             status = nxt.status
             break
         # The vehicle flies straight at the carrot, cutting the planned corners: keep that safe.
-        if obstacles.segment_clearance(position, nxt.setpoint) < settings.keep_out_m:
+        if not obstacles.segment_clear(position, nxt.setpoint, settings.keep_out_m):
             break
         carrot, planner, status = nxt.setpoint, nxt.state, nxt.status
         aim_at, route, planner, aim_params = _aim(
@@ -222,7 +222,7 @@ def _navigate(
             settings,
             latch,
         )
-    if obstacles.segment_clearance(position, carrot) < settings.robot_radius_m:
+    if not obstacles.segment_clear(position, carrot, settings.robot_radius_m):
         return _hold(
             replace(state, carrot=None), "holding", "no safe step", nearest_m, goal, settings, latch
         )
