@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -381,18 +382,30 @@ def nearest_bound(payload: bytes, position: Sequence[float]) -> float:
 
 
 def _nearest_bound(payload: bytes, position: Sequence[float]) -> float:
+    boxes = _report_boxes(payload)
+    return -math.inf if boxes is None else _bound_of_boxes(boxes, position)
+
+
+# One primitive of a report as `nearest_bound` sees it: the box around its vertices (low, high,
+# in the dimensions measured: 2 for a polygon, else the vertices' own), its radius, and whether
+# it is a polygon (inside its box, the bound is -inf).
+_Box = tuple[tuple[float, ...], tuple[float, ...], float, bool]
+
+
+def _report_boxes(payload: bytes) -> tuple[_Box, ...] | None:
+    """The boxes of a JSON report's primitives, or None when `nearest_bound` cannot tell
+    (-inf) at any position: the part of the bound that does not depend on the position."""
     obj = _DECODER.decode(payload.decode("utf-8"))
     if type(obj) is not dict or obj.get("frame", "local_ned") != "local_ned":
-        return -math.inf
+        return None
     items = obj.get("obstacles")
     if type(items) is not list:
-        return -math.inf
-    q = [float(v) for v in position]
-    best = math.inf
+        return None
+    boxes: list[_Box] = []
     vertices = 0
     for item in items:
         if type(item) is not dict:
-            return -math.inf
+            return None
         kind = item.get("type")
         keys = _BOUND_VERTICES.get(kind) if type(kind) is str else None
         points: Any
@@ -401,17 +414,34 @@ def _nearest_bound(payload: bytes, position: Sequence[float]) -> float:
         elif kind in ("polyline", "polygon", "cloud"):
             points = item.get("points")
             if type(points) is not list or not points:
-                return -math.inf
+                return None
         else:
-            return -math.inf
+            return None
         vertices += len(points)
         if vertices > BOUND_MAX_VERTICES:
-            return -math.inf
+            return None
         radius = item.get("r", 0.0)
         if type(radius) not in (float, int) or not radius >= 0.0:
-            return -math.inf
-        bound = _box_distance(points, q, 2 if kind == "polygon" else 3)
-        if bound is None or (kind == "polygon" and bound <= 0.0):
+            return None
+        polygon = kind == "polygon"
+        box = _box(points, 2 if polygon else 3)
+        if box is None:
+            return None
+        boxes.append((box[0], box[1], float(radius), polygon))
+    return tuple(boxes)
+
+
+def _bound_of_boxes(boxes: tuple[_Box, ...], position: Sequence[float]) -> float:
+    q = [float(v) for v in position]
+    best = math.inf
+    for low, high, radius, polygon in boxes:
+        d2 = 0.0
+        for i, lo in enumerate(low):
+            hi, x = high[i], q[i]
+            gap = lo - x if x < lo else x - hi if x > hi else 0.0
+            d2 += gap * gap
+        bound = math.sqrt(d2)
+        if polygon and bound <= 0.0:
             return -math.inf
         bound -= radius
         if bound < best:
@@ -419,9 +449,9 @@ def _nearest_bound(payload: bytes, position: Sequence[float]) -> float:
     return best - _BOUND_SLACK_M if best != math.inf else best
 
 
-def _box_distance(points: list[Any], q: list[float], max_dim: int) -> float | None:
-    """Distance from ``q`` to the box around ``points`` (all of 2 or all of 3 finite numbers)
-    in their dimension, at most ``max_dim``; None if they are not such points."""
+def _box(points: list[Any], max_dim: int) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The box (low, high) around ``points`` (all of 2 or all of 3 numbers) in their first
+    min(dimension, ``max_dim``) dimensions, finite there; None if they are not such points."""
     first = points[0]
     if type(first) is not list or len(first) not in (2, 3):
         return None
@@ -438,11 +468,43 @@ def _box_distance(points: list[Any], q: list[float], max_dim: int) -> float | No
                 low[i] = v
             if v > high[i]:
                 high[i] = v
-    d2 = 0.0
-    for i in range(min(dim, max_dim)):
-        lo, hi, x = float(low[i]), float(high[i]), q[i]
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            return None
-        gap = lo - x if x < lo else x - hi if x > hi else 0.0
-        d2 += gap * gap
-    return math.sqrt(d2)
+    measured = min(dim, max_dim)
+    lows = tuple(float(low[i]) for i in range(measured))
+    highs = tuple(float(high[i]) for i in range(measured))
+    if not all(math.isfinite(v) for v in lows + highs):
+        return None
+    return lows, highs
+
+
+class BoundCache:
+    """`nearest_bound` for a stream of reports that repeat their obstacles with a new stamp
+    (a feed publishing what it sees at a fixed rate): the boxes of a payload are kept by its
+    bytes without the stamp's number, so a repeat costs a byte comparison and the boxes'
+    distances rather than a JSON parse. The same answer as `nearest_bound`: the bound does
+    not read the stamp, and every other byte is the same. At most ``size`` payloads are kept
+    (all forgotten when full). Safe on several threads at once (one dict, each get and set
+    whole under the GIL)."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self._boxes: dict[bytes, tuple[_Box, ...] | None] = {}
+
+    def nearest(self, payload: bytes, position: Sequence[float]) -> float:
+        """What `nearest_bound` answers for ``payload`` and ``position``."""
+        try:
+            key = _STAMP_VALUE.sub(rb"\1", payload) if b'"stamp"' in payload else payload
+            if key in self._boxes:
+                boxes = self._boxes[key]
+            else:
+                boxes = _report_boxes(payload)
+                if len(self._boxes) >= self.size:
+                    self._boxes = {}
+                self._boxes[key] = boxes
+            return -math.inf if boxes is None else _bound_of_boxes(boxes, position)
+        except (ValueError, ArithmeticError, RecursionError, TypeError, KeyError):
+            return -math.inf  # as nearest_bound: the full decoder names what is wrong
+
+
+# The number of a "stamp" member, wherever it stands: all BoundCache leaves out of its key.
+# Only the characters of a JSON number: the geometry, the frame and the rest stay in the key.
+_STAMP_VALUE = re.compile(rb'("stamp"\s*:\s*)[-+0-9.eE]+')

@@ -30,7 +30,7 @@ import numpy as np
 
 from apf_companion import route, service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
-from apf_companion.codec.reports import JSON_ENCODINGS, nearest_bound
+from apf_companion.codec.reports import JSON_ENCODINGS, BoundCache
 from apf_companion.config import Config
 from apf_companion.daemon.bringup import SEVERITY_WARNING, BringUp
 from apf_companion.daemon.inputs import (
@@ -176,6 +176,8 @@ class Daemon:
         # (position, nearest) of the last tick, for `_urgent` on Zenoh's threads (replaced whole,
         # never changed in place); None: no position yet, every report wakes the loop
         self._screen: tuple[tuple[float, ...], float] | None = None
+        # nearest_bound of each report for `_urgent`, a repeat with a new stamp without a parse
+        self._bounds = BoundCache()
         self.ready = threading.Event()  # set once the links are up (READY=1)
 
     @property
@@ -378,14 +380,15 @@ class Daemon:
 
     def _urgent(self, encoding: str, payload: bytes) -> bool:
         """On Zenoh's threads, for a small report as it arrives: False when it surely brings no
-        obstacle closer than the last tick's nearest (`nearest_bound` of it is no nearer), so
-        it can wait for the next tick without waking the loop; True otherwise (the loop then
-        judges it exactly, in `_ingest`). Reads only `_screen`, which the loop replaces whole."""
+        obstacle closer than the last tick's nearest (`nearest_bound` of it, through the
+        `BoundCache`, is no nearer), so it can wait for the next tick without waking the loop;
+        True otherwise (the loop then judges it exactly, in `_ingest`). Reads only `_screen`,
+        which the loop replaces whole."""
         screen = self._screen
         if screen is None or encoding.split(";", 1)[0].strip().lower() not in JSON_ENCODINGS:
             return True
         position, nearest = screen
-        return nearest_bound(payload, position) < nearest - CLOSER_M
+        return self._bounds.nearest(payload, position) < nearest - CLOSER_M
 
     def _drop_inbound(self, reason: str) -> None:
         dropped = self.counters.inbound_dropped

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from apf_companion.codec.obstacles import parse_obstacle
 from apf_companion.codec.reports import (
+    BoundCache,
     ObstacleReport,
     ReportLimits,
     decode_report,
@@ -536,6 +537,79 @@ class TestNearestBound:
         -inf, so the loop is woken and the full decoder judges it."""
         data = payload.encode() if isinstance(payload, str) else payload
         assert nearest_bound(data, [0.0, 0.0, 0.0]) == -math.inf
+
+
+class TestBoundCache:
+    """`BoundCache.nearest`: what `nearest_bound` answers, a repeat with a new stamp read from
+    the boxes kept for its bytes."""
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        st.lists(
+            st.tuples(
+                st.lists(primitives(), max_size=4),
+                st.floats(NOW - 100.0, NOW + 100.0),
+                vertex3,
+                st.booleans(),
+            ),
+            min_size=1,
+            max_size=12,
+        ),
+        st.integers(1, 4),
+    )
+    def test_same_answers_as_nearest_bound(
+        self, stream: list[tuple[list[Primitive], float, list[float], bool]], size: int
+    ) -> None:
+        """Over a stream of reports, each either new obstacles or the last ones again with
+        another stamp, at moving positions, through one small cache (so it fills and is
+        forgotten): every answer is `nearest_bound`'s."""
+        cache = BoundCache(size)
+        last: list[Primitive] = []
+        for prims, stamp, position, repeat in stream:
+            chosen = last if repeat and last else prims
+            last = chosen
+            payload = encode_report(chosen, stamp=stamp)
+            assert cache.nearest(payload, position) == nearest_bound(payload, position)
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.lists(report_obj, min_size=1, max_size=6), vertex3)
+    def test_random_report_shapes_same_answers(
+        self, objs: list[dict[str, Any]], position: list[float]
+    ) -> None:
+        """Random report-shaped JSON, each twice (the second time from the cache)."""
+        cache = BoundCache()
+        for obj in objs:
+            payload = json_dump(obj)
+            for _ in range(2):
+                assert cache.nearest(payload, position) == nearest_bound(payload, position)
+
+    def test_moved_obstacles_are_measured_anew(self) -> None:
+        """A report whose obstacles moved, with the same stamp bytes or another, is not taken
+        for the one kept: the bound follows the new sphere."""
+        cache = BoundCache()
+        here = [0.0, 0.0, 0.0]
+
+        def report(x: float, stamp: float) -> bytes:
+            body = {"stamp": stamp, "obstacles": [{"type": "sphere", "c": [x, 0, 0], "r": 1}]}
+            return json.dumps(body).encode()
+
+        assert cache.nearest(report(10.0, NOW), here) == pytest.approx(9.0, abs=1e-5)
+        assert cache.nearest(report(10.0, NOW + 1.0), here) == pytest.approx(9.0, abs=1e-5)
+        assert cache.nearest(report(3.0, NOW + 1.0), here) == pytest.approx(2.0, abs=1e-5)
+        assert cache.nearest(report(3.0, NOW + 2.5), [1.0, 0.0, 0.0]) == pytest.approx(
+            1.0, abs=1e-5
+        )
+
+    def test_a_repeat_is_not_parsed_again(self) -> None:
+        """The second report of the same obstacles with a new stamp is answered from the boxes
+        kept: one entry for both (the stamp's number is all that differs)."""
+        cache = BoundCache()
+        for stamp in (NOW, NOW + 0.1, NOW + 12.25):
+            body = {"ttl": 5.0, "obstacles": [{"type": "point", "p": [4, 3, 0]}], "stamp": stamp}
+            assert cache.nearest(json.dumps(body).encode(), [0.0, 0.0, 0.0]) == pytest.approx(
+                5.0, abs=1e-5
+            )
+        assert len(cache._boxes) == 1
 
 
 class TestSimpleFastPath:
