@@ -84,30 +84,6 @@ SHAPES: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def open_clouds(count: int, rng: np.random.Generator) -> list[bytes]:
-    """ros2_feeds.py's 30,000-point clouds of a 16-ring lidar in a 12 m x 16 m room, with the
-    room's wall behind the sensor (ahead of the aft-facing mount, across the route) left open:
-    no return there (NaN), so that the room, which moves with the vehicle, does not enclose the
-    goal for the global route. The other walls, the floor and the ceiling as there."""
-    az = np.linspace(-math.pi, math.pi, 1875, endpoint=False)
-    el = np.radians(np.arange(-15.0, 16.0, 2.0))
-    a, e = np.meshgrid(az, el)
-    d = np.stack((np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)), axis=-1).reshape(-1, 3)
-    lo, hi = np.array([-4.0, -5.0, -1.5]), np.array([8.0, 11.0, 2.5])  # walls, floor, ceiling
-    with np.errstate(divide="ignore"):
-        each = np.where(d > 0, hi / d, np.where(d < 0, lo / d, np.inf))
-    t = each.min(axis=1)
-    open_side = each.argmin(axis=1) == 0
-    open_side &= d[:, 0] < 0  # the wall at x = -4: the opening
-    out = []
-    for i in range(count):
-        ranges = t + rng.normal(0.0, 0.01, t.shape)
-        pts = d * ranges[:, np.newaxis]
-        pts[open_side | (rng.random(pts.shape[0]) < 0.01)] = np.nan
-        out.append(ros2_msgs.point_cloud2(pts, ros2_feeds.T0 + i * 0.1, frame_id="lidar"))
-    return out
-
-
 def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
     """For each shape name received ("none", "scan", "depth", "cloud", "reports"): publish it at
     its rate until "stop" comes, then send back how many messages went out."""
@@ -115,7 +91,7 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
 
     rng = np.random.default_rng(2)
     depth_pool = ros2_feeds.depths(ros2_feeds.POOL, rng)
-    cloud_pool = open_clouds(ros2_feeds.POOL, rng)
+    cloud_pool = ros2_feeds.clouds(ros2_feeds.POOL, rng, open_aft=True)
     scan_ranges = np.full(360, np.inf)  # beam i at -180 + i degrees: no return behind
     scan_ranges[90:270] = SCAN_RANGE_M
     info_message = ros2_msgs.camera_info(*ros2_feeds.CAMERA)

@@ -69,22 +69,26 @@ def scans(count: int, rng: np.random.Generator) -> list[bytes]:
     return out
 
 
-def clouds(count: int, rng: np.random.Generator) -> list[bytes]:
+def clouds(count: int, rng: np.random.Generator, open_aft: bool = False) -> list[bytes]:
     """30,000-point clouds of a 16-ring 3-D lidar (1,875 points a ring, rings 2 degrees apart)
     in a 12 m x 16 m room with a 4 m ceiling, the sensor off centre; 1 % of the returns missing
-    (NaN), a centimetre of range noise."""
+    (NaN), a centimetre of range noise. ``open_aft``: the wall behind the sensor (x = -4, ahead
+    of an aft-facing mount) left open, no return there (NaN), so that the room, which moves with
+    the vehicle, does not enclose the goal for the global route (benchmarks/budget.py)."""
     az = np.linspace(-math.pi, math.pi, 1875, endpoint=False)
     el = np.radians(np.arange(-15.0, 16.0, 2.0))
     a, e = np.meshgrid(az, el)
     d = np.stack((np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)), axis=-1).reshape(-1, 3)
     lo, hi = np.array([-4.0, -5.0, -1.5]), np.array([8.0, 11.0, 2.5])  # walls, floor, ceiling
     with np.errstate(divide="ignore"):
-        t = np.where(d > 0, hi / d, np.where(d < 0, lo / d, np.inf)).min(axis=1)
+        each = np.where(d > 0, hi / d, np.where(d < 0, lo / d, np.inf))
+    t = each.min(axis=1)
+    opening = (each.argmin(axis=1) == 0) & (d[:, 0] < 0) if open_aft else np.zeros(t.shape, bool)
     out = []
     for i in range(count):
         ranges = t + rng.normal(0.0, 0.01, t.shape)
         pts = d * ranges[:, np.newaxis]
-        pts[rng.random(pts.shape[0]) < 0.01] = np.nan
+        pts[opening | (rng.random(pts.shape[0]) < 0.01)] = np.nan
         out.append(ros2_msgs.point_cloud2(pts, T0 + i * 0.1, frame_id="lidar"))
     return out
 
