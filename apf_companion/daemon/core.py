@@ -44,6 +44,7 @@ from apf_companion.daemon.mission import AutopilotMission, Goals
 from apf_companion.daemon.route_thread import RouteThread
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
+from apf_companion.fleet import FleetParams
 from apf_companion.fusion import Fusion, Snapshot
 from apf_companion.geo import global_to_ned, ned_to_global
 from apf_companion.geometry import FloatArray, ObstacleSet
@@ -52,7 +53,7 @@ from apf_companion.links.systemd import SystemdNotifier
 from apf_companion.links.zenoh import Inbound, ZenohLink
 from apf_companion.proximity.bridge import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.route import RouteRequest
-from apf_companion.service import Decision, ServiceState, VehicleInput
+from apf_companion.service import Decision, ServiceSettings, ServiceState, VehicleInput
 from apf_companion.service.plan import global_point
 
 if TYPE_CHECKING:
@@ -191,6 +192,7 @@ class Daemon:
         self._screen: tuple[tuple[float, ...], float] | None = None
         # nearest_bound of each report for `_urgent`, a repeat with a new stamp without a parse
         self._bounds = BoundCache()
+        self._fleet_cache: tuple[ServiceSettings, FleetParams] | None = None  # _fleet_params
         self.ready = threading.Event()  # set once the links are up (READY=1)
         # the flight recorder (record.*; off by default); ``record_name``: its files' base name
         self.recorder: Recorder | None = None
@@ -370,13 +372,7 @@ class Daemon:
             snapshot.vehicles,
             snapshot.obstacles,
             self.settings,
-            service.fleet_params(
-                self.config.vehicle.id,
-                self.settings,
-                self.config.fleet,
-                1.0 / self.config.control.rate_hz,
-                self.config.feeds.default_ttl_s,
-            ),
+            self._fleet_params(),
             now_w,
         )
         if decision.setpoint is not None:
@@ -422,6 +418,21 @@ class Daemon:
         self._update_screen(decision)
         if self._on_tick is not None:
             self._on_tick(self, decision)
+
+    def _fleet_params(self) -> FleetParams:
+        """The fleet term's parameters, built again only when the settings change (a mission's
+        speed, the autopilot's flavour)."""
+        cached = self._fleet_cache
+        if cached is None or cached[0] is not self.settings:
+            params = service.fleet_params(
+                self.config.vehicle.id,
+                self.settings,
+                self.config.fleet,
+                1.0 / self.config.control.rate_hz,
+                self.config.feeds.default_ttl_s,
+            )
+            cached = self._fleet_cache = (self.settings, params)
+        return cached[1]
 
     def _update_screen(self, decision: Decision) -> None:
         """Where the vehicle was at this tick and the nearest obstacle of the picture it planned

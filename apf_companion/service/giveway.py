@@ -66,7 +66,8 @@ def give_way(
     if preferred_speed > 1e-3:
         lead_s = min(float(np.linalg.norm(decision.setpoint - position)) / preferred_speed, 2.0)
     velocity: FloatArray = result.velocity
-    setpoint = _safe_target(position, velocity * lead_s, obstacles, settings)
+    line_m = settings.line_clearance_from(decision.nearest_obstacle_m)
+    setpoint = _safe_target(position, velocity * lead_s, obstacles, settings, line_m)
     if setpoint is None:
         setpoint, velocity = position.copy(), np.zeros_like(velocity)
     reason = "giving way to " + ", ".join(result.conflicts)
@@ -76,13 +77,18 @@ def give_way(
 
 
 def _safe_target(
-    position: FloatArray, offset: FloatArray, obstacles: ObstacleSet, settings: ServiceSettings
+    position: FloatArray,
+    offset: FloatArray,
+    obstacles: ObstacleSet,
+    settings: ServiceSettings,
+    line_m: float,
 ) -> FloatArray | None:
-    """The longest of ``_SHRINK`` of ``offset`` whose target the straight line reaches with
-    the static keep-out kept, inside the geofence; None if none."""
+    """The longest of ``_SHRINK`` of ``offset`` whose target the straight line reaches keeping
+    ``line_m`` from the static obstacles (the carrot's line rule: the keep-out, plus PX4's
+    turn allowance), inside the geofence; None if none."""
     for fraction in _SHRINK:
         target = position + offset * fraction
-        if obstacles.segment_clearance(position, target) < settings.keep_out_m:
+        if not obstacles.segment_clear(position, target, line_m):
             continue
         if settings.geofence is not None and settings.geofence.violation(target) is not None:
             continue

@@ -152,10 +152,9 @@ def _navigate(
         # Progress since the last "no safe step": every way may be tried again at the next one.
         state = replace(state, replans=0)
     reach_m = max(params.step, settings.max_speed_m_s**2 / (2.0 * settings.max_accel_m_s2))
-    # The line to the carrot keeps the keep-out and the autopilot's turn allowance beyond it,
-    # or, from a vehicle already inside the allowance, comes no closer than the vehicle is (a
-    # line always starts at the vehicle: it would never pass, and the vehicle never move on).
-    line_m = max(settings.keep_out_m, min(settings.line_clearance_m, nearest_m - 1e-9))
+    # The line to the carrot keeps the keep-out and the autopilot's turn allowance beyond it
+    # (`ServiceSettings.line_clearance_from`).
+    line_m = settings.line_clearance_from(nearest_m)
     carrot = state.carrot
     if (
         carrot is None

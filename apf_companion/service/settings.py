@@ -99,3 +99,10 @@ class ServiceSettings:
         """Distance the straight line from the vehicle to its carrot keeps from every surface:
         the keep-out plus the autopilot's turn allowance."""
         return self.keep_out_m + self.turn_allowance_m
+
+    def line_clearance_from(self, nearest_m: float) -> float:
+        """The clearance a straight line from the vehicle keeps when the vehicle is
+        ``nearest_m`` from its nearest surface: `line_clearance_m`, or, from a vehicle already
+        inside the turn allowance, no closer than the vehicle is (a line always starts at the
+        vehicle: it would never pass, and the vehicle never move on); never under the keep-out."""
+        return max(self.keep_out_m, min(self.line_clearance_m, nearest_m - 1e-9))

@@ -65,3 +65,21 @@ class TestGiveWay:
         out = give_way(decision, vin, (head_on(3.0),), wall, cfg, params, 0.0)
         assert out.setpoint is not None and out.reason == "giving way to v2"
         assert wall.segment_clearance(vin.position, out.setpoint) >= cfg.keep_out_m  # type: ignore[arg-type]
+
+    def test_px4_turn_allowance_kept_on_the_line(self) -> None:
+        """On PX4 the fleet's target keeps the carrot's line rule: the keep-out plus the turn
+        allowance (ServiceSettings.line_clearance_m), not the keep-out alone."""
+        wall = ObstacleSet.build(
+            [Primitive("segment", np.array([[-5.0, 1.0, ALT], [10.0, 1.0, ALT]]), 0.0)],
+            cell_size_m=SETTINGS.planner.g0,
+        )
+        cfg = make_settings(safety_margin_m=0.2, turn_allowance_m=0.15)
+        decision, _ = flying_north(EMPTY)
+        vin = vehicle(velocity=(2.0, 0.0, 0.0))
+        params = fleet_params("v1", cfg, FleetConfig(), 0.05, 1.0)
+        out = give_way(decision, vin, (head_on(3.0),), wall, cfg, params, 0.0)
+        assert out.setpoint is not None and out.reason == "giving way to v2"
+        assert cfg.line_clearance_m > cfg.keep_out_m
+        clearance = wall.segment_clearance(vin.position, out.setpoint)  # type: ignore[arg-type]
+        assert clearance >= cfg.line_clearance_m
+        assert out.setpoint[1] > 0.05  # type: ignore[index]  # still turned right, shortened
