@@ -6,7 +6,9 @@ blocked):
 
 - a new goal, or no plan yet: at once;
 - a new map (another snapshot object) on which the rest of the route (from the point it aims at
-  on) no longer keeps the keep-out: at once;
+  on) no longer keeps the keep-out: at once, the map checked at most once per
+  ``BLOCKED_CHECK_S`` (a moving sensor makes a new map every tick: checking the whole route on
+  each cost a tenth of a lidar's CPU, for a route the APF does not need to stay safe);
 - a new map otherwise, or no route on the last map: at most once per ``period_s`` (a map that
   opened a shorter way is taken up within a period; a route that stays clear is not redone every
   tick of a moving sensor's feed).
@@ -38,6 +40,9 @@ from apf_companion.route.raster import fence_clear
 
 # The least time between two plans that no blocked route asks for, s.
 REPLAN_PERIOD_S = 1.0
+# The least time between two checks of the route on new maps (its legs against the keep-out), s:
+# a route blocked by a new wall is replanned within this, while the APF steers on every map.
+BLOCKED_CHECK_S = 0.2
 # The APF's memory is renewed when its sliding sub-goal has moved this far along a leg, m.
 RENEW_M = 1.0
 
@@ -59,6 +64,7 @@ class RouteKeeper:
     renewed_at_m: float = 0.0
     renewals: int = 0
     seq: int = 0  # the number of the request it was made for (`ask`; 0: planned in the tick)
+    checked_at: float = -math.inf  # when ``checked_on`` was checked (or planned on)
 
     @property
     def route(self) -> Route | None:
@@ -95,7 +101,9 @@ def _plan(
     fence: FloatArray | None = None,
 ) -> RouteKeeper:
     planned = plan_route(position, goal, obstacles, keep_out_m, cell_m, ease_m, fence)
-    return RouteKeeper(goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1)
+    return RouteKeeper(
+        goal.copy(), planned, obstacles, now, obstacles, 1, plans + 1, checked_at=now
+    )
 
 
 def _blocked(keeper: RouteKeeper, obstacles: ObstacleSet, keep_out_m: float) -> bool:
@@ -118,13 +126,16 @@ def why_plan(
 ) -> str | None:
     """Why the route should be planned again on this map, by the rules of the module: ``goal``
     (a new goal or no plan yet), ``due`` (a new map, a period after the last plan), ``blocked``
-    (a new map on which the rest of the route breaks the keep-out), or None."""
+    (a new map on which the rest of the route breaks the keep-out, looked at once
+    ``BLOCKED_CHECK_S`` after the last look: `_checked` says when one was), or None."""
     if keeper is None or not np.array_equal(keeper.goal, goal):
         return "goal"
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return None
     if now - keeper.planned_at >= period_s:
         return "due"
+    if now - keeper.checked_at < BLOCKED_CHECK_S:
+        return None  # looked at a map moments ago: this one waits (not marked checked)
     if _blocked(keeper, obstacles, keep_out_m):
         return "blocked"
     return None
@@ -148,9 +159,17 @@ def keep(
     if why_plan(keeper, goal, obstacles, keep_out_m, now, period_s) is not None:
         return _plan(position, goal, obstacles, keep_out_m, cell_m, ease_m, now, plans, fence)
     assert keeper is not None
+    return _checked(keeper, obstacles, now)
+
+
+def _checked(keeper: RouteKeeper, obstacles: ObstacleSet, now: float) -> RouteKeeper:
+    """``keeper`` after `why_plan` found no reason to plan on ``obstacles``: marked checked on
+    that map if it was looked at (a new map, a check due), else itself."""
     if obstacles is keeper.planned_on or obstacles is keeper.checked_on:
         return keeper
-    return replace(keeper, checked_on=obstacles)
+    if now - keeper.checked_at < BLOCKED_CHECK_S:
+        return keeper
+    return replace(keeper, checked_on=obstacles, checked_at=now)
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,9 +232,7 @@ def ask(
     why = why_plan(flying, goal, obstacles, keep_out_m, now, period_s)
     if why is None:
         assert flying is not None
-        if obstacles is not flying.planned_on and obstacles is not flying.checked_on:
-            flying = replace(flying, checked_on=obstacles)
-        return flying, asked
+        return _checked(flying, obstacles, now), asked
     if asked is not None and np.array_equal(asked.goal, goal):
         return flying, asked  # planned already: its result is judged when it comes
     seq = max(last_seq, 0 if asked is None else asked.seq, 0 if keeper is None else keeper.seq)
@@ -247,7 +264,8 @@ def accept(
     made = RouteKeeper(
         request.goal, result.planned, request.obstacles, request.asked_at, obstacles, 1, plans + 1
     )
-    made = replace(made, seq=request.seq)
+    # checked on the map in force below (its arrival's time unknown here: the ask's, earlier)
+    made = replace(made, seq=request.seq, checked_at=request.asked_at)
     if obstacles is not request.obstacles and _blocked(made, obstacles, keep_out_m):
         return None, "blocked on a newer map"
     return made, None

@@ -21,6 +21,7 @@ from apf_companion.config import parse_config
 from apf_companion.daemon import settings_from_config
 from apf_companion.geometry import FloatArray, ObstacleSet, Primitive
 from apf_companion.route import aim, keep, plan_route, rasterise
+from apf_companion.route.follow import BLOCKED_CHECK_S
 from apf_companion.scenario import SCENARIO_DIR, load_scenario
 from apf_companion.service import ServiceState, VehicleInput
 from apf_companion.simulate import run
@@ -137,21 +138,27 @@ class TestPlanRoute:
 
 class TestKeep:
     def test_a_new_wall_across_the_route_replans_at_once(self) -> None:
-        """A map that blocks the rest of the route replans in the same call; one that leaves it
-        clear is taken up only after the period."""
+        """A map that blocks the rest of the route replans in the same call (once
+        BLOCKED_CHECK_S has passed since the route was last looked at: a map of a moving
+        sensor every tick is not checked every tick); one that leaves it clear is taken up
+        only after the period."""
         first = ObstacleSet.build([wall((5.0, -2.0), (5.0, 6.0))], cell_size_m=1.0)
         start, goal = np.zeros(2), np.array([10.0, 0.0])
         keeper = keep(None, start, goal, first, KEEP_OUT_M, now=0.0)
         assert keeper.plans == 1 and keeper.route is not None
         far = ObstacleSet.build([*first.primitives, wall((0.0, 9.0), (3.0, 9.0))], cell_size_m=1.0)
-        same = keep(keeper, start, goal, far, KEEP_OUT_M, now=0.1)
-        assert same.plans == 1 and same.checked_on is far
+        soon = keep(keeper, start, goal, far, KEEP_OUT_M, now=0.1)
+        assert soon is keeper  # planned moments ago: this map waits, not marked checked
+        same = keep(keeper, start, goal, far, KEEP_OUT_M, now=0.3)
+        assert same.plans == 1 and same.checked_on is far and same.checked_at == 0.3
         later = keep(same, start, goal, far, KEEP_OUT_M, now=1.5)
         assert later.plans == 1  # the map has not changed since it was found clear
         blocking = ObstacleSet.build(
             [*first.primitives, wall((5.0, -8.0), (5.0, -1.0))], cell_size_m=1.0
         )
-        replanned = keep(same, start, goal, blocking, KEEP_OUT_M, now=0.2)
+        waiting = keep(same, start, goal, blocking, KEEP_OUT_M, now=0.3 + BLOCKED_CHECK_S / 2)
+        assert waiting is same  # looked at moments ago
+        replanned = keep(same, start, goal, blocking, KEEP_OUT_M, now=0.3 + BLOCKED_CHECK_S)
         assert replanned.plans == 2 and replanned.route is not None
         assert all(c[1] > 6.0 for c in replanned.route.points[1:-1])
 
