@@ -271,6 +271,10 @@ class SectorMap:
 
     def __init__(self) -> None:
         self._batches: dict[int, tuple[tuple[Primitive, ...], _Batch]] = {}
+        # the last message with what it was made of (the groups themselves, compared by
+        # identity, and the pose and limits as given): the same inputs, the same message
+        self._last: tuple[tuple[tuple[Primitive, ...], ...], tuple[object, ...], ObstacleDistance]
+        self._last = ((), (), ObstacleDistance((), 0, 0))
 
     def obstacle_distance(
         self,
@@ -281,15 +285,25 @@ class SectorMap:
         min_distance_m: float,
         max_distance_m: float,
     ) -> ObstacleDistance:
-        """The message of every primitive of ``groups``, as `obstacle_distance` gives it."""
+        """The message of every primitive of ``groups``, as `obstacle_distance` gives it (the
+        last one again for the same groups, pose and limits: a vehicle on the ground)."""
         pos, altitude, cos_sin = _pose(position_ned, yaw_rad)
+        given = tuple(groups)
+        inputs = (pos.tobytes(), yaw_rad, band_m, min_distance_m, max_distance_m)
+        last_groups, last_inputs, last_message = self._last
+        if (
+            inputs == last_inputs
+            and len(given) == len(last_groups)
+            and all(a is b for a, b in zip(given, last_groups, strict=True))
+        ):
+            return last_message
         max_cm = round(max_distance_m * 100.0)
         # The kernels drop a piece whose surface lies beyond max_cm: anything nearer has its box
         # within this of the vehicle (the slack covers the rounding of the body frame).
         reach_m = max_cm / 100.0 + _REACH_SLACK_M
         kept: dict[int, tuple[tuple[Primitive, ...], _Batch]] = {}
         pieces = _Pieces([], [], [])
-        for group in groups:
+        for group in given:
             if not group:
                 continue
             held = self._batches.get(id(group))
@@ -297,7 +311,9 @@ class SectorMap:
             kept[id(group)] = (group, batch)  # the group itself: its id is not reused meanwhile
             batch.add(pieces, batch.rows_near(pos, reach_m), pos[:2], cos_sin, altitude, band_m)
         self._batches = kept
-        return _message(pieces, min_distance_m, max_distance_m, prune=True)
+        message = _message(pieces, min_distance_m, max_distance_m, prune=True)
+        self._last = (given, inputs, message)
+        return message
 
 
 def _pose(

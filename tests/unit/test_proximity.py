@@ -282,7 +282,8 @@ class TestSectorMap:
     ) -> None:
         """Kept groups, gridded from their second message on, give the message of the brute
         force over every primitive, to the bit, wherever the vehicle goes; a group replaced by
-        another object (a source's new report) is cut anew."""
+        another object (a source's new report) is cut anew. (The second call at a position is
+        the remembered message; the grid is looked up from the second position on.)"""
         groups, path, max_m = scene
         sectors = SectorMap()
         for k, position in enumerate(path):
@@ -290,10 +291,30 @@ class TestSectorMap:
                 groups = [tuple(reversed(g)) for g in groups]  # new objects: new reports
             everything = [p for g in groups for p in g]
             expected = obstacle_distance(everything, position, yaw, band, 0.2, max_m)
-            for _ in range(2):  # the first look of a group, then the gridded one
+            for _ in range(2):  # the message made, then the one remembered
                 assert (
                     sectors.obstacle_distance(groups, position, yaw, band, 0.2, max_m) == expected
                 )
+
+    def test_the_same_inputs_give_the_remembered_message(self) -> None:
+        """The same groups (the objects), pose and limits: the last message itself, not made
+        again; any of them changed: made anew (and the brute force's)."""
+        sectors = SectorMap()
+        posts = (Primitive("sphere", np.array([[4.0, 1.0, -5.0]]), 0.5),)
+        first = sectors.obstacle_distance([posts], HERE, 0.0, 1.0, 0.2, 30.0)
+        assert sectors.obstacle_distance([posts], HERE.copy(), 0.0, 1.0, 0.2, 30.0) is first
+        for groups, position, yaw, max_m in (
+            ([posts], HERE, 0.1, 30.0),  # turned
+            ([posts], HERE + np.array([0.01, 0.0, 0.0]), 0.0, 30.0),  # moved
+            ([posts], HERE, 0.0, 3.0),  # another limit
+            ([tuple(list(posts))], HERE, 0.0, 30.0),  # another report (a new object)
+        ):
+            msg = sectors.obstacle_distance(groups, position, yaw, 1.0, 0.2, max_m)
+            everything = [p for g in groups for p in g]
+            assert msg == obstacle_distance(everything, position, yaw, 1.0, 0.2, max_m)
+            assert msg is not first
+        moved = (Primitive("sphere", np.array([[2.0, 1.0, -5.0]]), 0.5),)
+        assert sectors.obstacle_distance([moved], HERE, 0.0, 1.0, 0.2, 30.0) != first
 
     def test_a_replaced_group_reads_its_own_obstacles(self) -> None:
         """A group is kept by identity only: a new report of the same size elsewhere counts."""
