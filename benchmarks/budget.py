@@ -4,7 +4,8 @@ stream, and the report-to-setpoint latency of an obstacle coming closer.
 
 Everything on loopback, as in benchmarks/loop.py (whose `DaemonBench` this uses): a Zenoh router
 (this process), the SITL stub (a thread of this process) behind the sniffer, the daemon
-(`apf-companion run`, 20 Hz, the rig's base config) as its own process, and a publisher process.
+(`apf-companion run`, 20 Hz, the rig's base config with the status at its default 5 Hz) as its own
+process, and a publisher process.
 The stub's world is loop.py's leg (posts 4 m either side of the route every 10 m, its range
 sensor at 8 m and 10 Hz on Zenoh). The daemon reads three ROS 2 topics: loop.py's LaserScan
 (360 beams at 40 Hz, returns at 25 m over the forward half), and ros2_feeds.py's PointCloud2
@@ -49,6 +50,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from apf_companion.config import FleetConfig, StatusConfig
 from benchmarks import ros2_feeds  # after the path set-up above
 from benchmarks.loop import (
     SCAN_RANGE_M,
@@ -68,6 +70,10 @@ from tests.e2e.rig import VID
 from tests.helpers import free_tcp_port, free_udp_port, zenoh_config
 
 CONTROL_HZ = 20.0
+# The daemon's own defaults for its status and its fleet state (the rig's base config asks
+# for the status at 10 Hz, twice the default: "flying at the defaults" is at 5 Hz)
+STATUS_HZ = StatusConfig().rate_hz
+STATE_HZ = FleetConfig().state_rate_hz
 SCAN_HZ = 40.0
 DEPTH = "sensor_msgs/msg/Image"
 CLOUD = "sensor_msgs/msg/PointCloud2"
@@ -187,10 +193,10 @@ def io_floor(port: int, endpoint: str, status: bytes, conn: Connection, stop: Ev
     """The flying daemon's I/O and nothing else, as a floor for the no-feed row: a udpin MAVLink
     link on ``port`` with a reader thread that parses every datagram with pymavlink and keeps the
     latest LOCAL_POSITION_NED (the daemon's telemetry rates asked once the vehicle is heard);
-    every 1/CONTROL_HZ a SET_POSITION_TARGET_LOCAL_NED and the state JSON on Zenoh, at 10 Hz an
-    OBSTACLE_DISTANCE and ``status`` (a real status message of the daemon), a HEARTBEAT at
-    1 Hz; the stub's sensor reports taken as bytes by a subscriber callback. No planning, no
-    fusion: what any companion with these rates pays in Python."""
+    every 1/CONTROL_HZ a SET_POSITION_TARGET_LOCAL_NED, at 10 Hz an OBSTACLE_DISTANCE, the state
+    JSON on Zenoh at STATE_HZ and ``status`` (a real status message of the daemon) at
+    STATUS_HZ, a HEARTBEAT at 1 Hz; the stub's sensor reports taken as bytes by a subscriber
+    callback. No planning, no fusion: what any companion with these rates pays in Python."""
     import select
     import threading
 
@@ -250,12 +256,14 @@ def io_floor(port: int, endpoint: str, status: bytes, conn: Connection, stop: Ev
                 int(time.monotonic() * 1e3) & 0xFFFFFFFF, 1, 1, 1, 0xDF8, *position,
                 0, 0, 0, 0, 0, 0, 0.0, 0.0,
             )  # fmt: skip
-            body = {"position": position, "velocity": [0.0, 0.0, 0.0], "stamp": time.time()}
-            state_pub.put(json.dumps(body, separators=(",", ":")).encode())
+            if ticks % round(CONTROL_HZ / STATE_HZ) == 0:
+                body = {"position": position, "velocity": [0.0, 0.0, 0.0], "stamp": time.time()}
+                state_pub.put(json.dumps(body, separators=(",", ":")).encode())
             if ticks % 2 == 0:
                 mav.obstacle_distance_send(
                     int(time.time() * 1e6), 0, [65535] * 72, 5, 20, 3000, 0.0, 5.0, 12
                 )
+            if ticks % round(CONTROL_HZ / STATUS_HZ) == 0:
                 status_pub.put(status)
             if ticks % int(CONTROL_HZ) == 0:
                 mav.heartbeat_send(18, 8, 0, 0, 4)
@@ -351,7 +359,7 @@ class BudgetBench(DaemonBench):
             topics.append(entry)
         config = {
             "control": {"rate_hz": CONTROL_HZ},
-            "status": {"rate_hz": 10.0},
+            "status": {"rate_hz": STATUS_HZ},
             "ros2": {"topics": topics},
         }
         self.start(sitl, config, tmp / "companion-budget.yaml")
