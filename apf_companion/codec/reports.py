@@ -182,18 +182,24 @@ def _header(
         raise ReportError(f"{prefix}frame", f"unknown frame {frame!r} (local_ned or body_frd)")
     stamp = now
     if obj.get("stamp") is not None:
-        stamp = parse_number(obj["stamp"], f"{prefix}stamp", ReportError)
-        if stamp > now + limits.max_future_s:
-            raise ReportError(
-                f"{prefix}stamp",
-                f"{stamp - now:.3f} s in the future (limit {limits.max_future_s} s): clocks apart?",
-            )
+        stamp = _stamp(obj["stamp"], f"{prefix}stamp", now, limits)
     ttl: float | None = None
     if obj.get("ttl") is not None:
         ttl = parse_number(obj["ttl"], f"{prefix}ttl", ReportError)
         if ttl <= 0:
             raise ReportError(f"{prefix}ttl", "must be > 0")
     return frame, stamp, ttl
+
+
+def _stamp(value: Any, path: str, now: float, limits: ReportLimits) -> float:
+    """A report's ``stamp`` (unix s), no further ahead of ``now`` than feeds.max_future_s."""
+    stamp = parse_number(value, path, ReportError)
+    if stamp > now + limits.max_future_s:
+        raise ReportError(
+            path,
+            f"{stamp - now:.3f} s in the future (limit {limits.max_future_s} s): clocks apart?",
+        )
+    return stamp
 
 
 def _decode_json(payload: bytes, now: float, limits: ReportLimits) -> ObstacleReport:
@@ -481,30 +487,100 @@ class BoundCache:
     (a feed publishing what it sees at a fixed rate): the boxes of a payload are kept by its
     bytes without the stamp's number, so a repeat costs a byte comparison and the boxes'
     distances rather than a JSON parse. The same answer as `nearest_bound`: the bound does
-    not read the stamp, and every other byte is the same. At most ``size`` payloads are kept
-    (all forgotten when full). Safe on several threads at once (one dict, each get and set
-    whole under the GIL)."""
+    not read the stamp, and every other byte is the same. With each payload's boxes the last
+    answer is kept with the position it was for: asked again for that same tuple (the
+    daemon's screen holds one position a tick; a tuple, so it cannot have changed), it is the
+    answer. At most ``size`` payloads
+    are kept (all forgotten when full). Safe on several threads at once (one dict, each entry
+    a tuple got and set whole under the GIL)."""
 
     def __init__(self, size: int = 256) -> None:
         self.size = size
-        self._boxes: dict[bytes, tuple[_Box, ...] | None] = {}
+        self._boxes: dict[bytes, tuple[tuple[_Box, ...] | None, object, float]] = {}
 
     def nearest(self, payload: bytes, position: Sequence[float]) -> float:
         """What `nearest_bound` answers for ``payload`` and ``position``."""
         try:
             key = _STAMP_VALUE.sub(rb"\1", payload) if b'"stamp"' in payload else payload
-            if key in self._boxes:
-                boxes = self._boxes[key]
+            held = self._boxes.get(key)
+            if held is not None:
+                boxes, asked, bound = held
+                if asked is position and type(position) is tuple:
+                    return bound
             else:
                 boxes = _report_boxes(payload)
                 if len(self._boxes) >= self.size:
                     self._boxes = {}
-                self._boxes[key] = boxes
-            return -math.inf if boxes is None else _bound_of_boxes(boxes, position)
+            bound = -math.inf if boxes is None else _bound_of_boxes(boxes, position)
+            self._boxes[key] = (boxes, position, bound)
+            return bound
         except (ValueError, ArithmeticError, RecursionError, TypeError, KeyError):
             return -math.inf  # as nearest_bound: the full decoder names what is wrong
 
 
+class RepeatDecoder:
+    """`decode_report` for sources that repeat their obstacles with a new stamp (a feed
+    publishing what it sees at a fixed rate): each source's last good JSON report is kept with
+    its bytes less the stamp's number, and a report whose bytes are those again is that report
+    with the new stamp, parsed and checked as `decode_report` checks it, without decoding the
+    rest again. Exactly `decode_report`'s answer: a valid report has one ``"stamp": <number>``
+    (its own: no obstacle key is named stamp, and a string holding those quotes escapes them),
+    every other byte is the same, and the obstacles do not depend on the stamp. Anything else
+    (another encoding, no stamp or more than one match, a stamp that is not a plain JSON number
+    or that `_header` refuses) takes the full decode, which names what is wrong. At most
+    ``size`` sources are kept (all forgotten when full)."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self._last: dict[str, tuple[bytes, ObstacleReport]] = {}
+
+    def decode(
+        self,
+        source: str,
+        payload: bytes,
+        encoding: str,
+        attachment: bytes | None,
+        now: float,
+        limits: ReportLimits,
+    ) -> ObstacleReport:
+        """What `decode_report` answers for this report of ``source`` (ReportError likewise)."""
+        key = None
+        if (
+            len(payload) <= limits.max_payload_bytes
+            and encoding.split(";", 1)[0].strip().lower() in JSON_ENCODINGS
+            and payload.count(b'"stamp"') == 1
+        ):
+            match = _STAMP_VALUE.search(payload)
+            if match is not None:
+                key = payload[: match.start(2)] + payload[match.end(2) :]
+                held = self._last.get(source)
+                if held is not None and held[0] == key:
+                    stamp = _plain_stamp(match.group(2), now, limits)
+                    if stamp is not None:
+                        last = held[1]
+                        return ObstacleReport(last.frame, stamp, last.ttl, last.obstacles)
+        self._last.pop(source, None)
+        report = decode_report(payload, encoding, attachment, now, limits)
+        if key is not None:
+            if len(self._last) >= self.size:
+                self._last = {}
+            self._last[source] = (key, report)
+        return report
+
+
+def _plain_stamp(number: bytes, now: float, limits: ReportLimits) -> float | None:
+    """The stamp a plain JSON number gives, held to `_header`'s rule; None when it is not one
+    or is refused (the full decode then says why)."""
+    if _JSON_NUMBER.fullmatch(number) is None:
+        return None
+    try:
+        return _stamp(_DECODER.decode(number.decode("ascii")), "stamp", now, limits)
+    except (ReportError, ValueError):
+        return None
+
+
+# A JSON number as the grammar has it (RFC 8259 section 6), nothing else.
+_JSON_NUMBER = re.compile(rb"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?")
 # The number of a "stamp" member, wherever it stands: all BoundCache leaves out of its key.
 # Only the characters of a JSON number: the geometry, the frame and the rest stay in the key.
-_STAMP_VALUE = re.compile(rb'("stamp"\s*:\s*)[-+0-9.eE]+')
+_STAMP_VALUE = re.compile(rb'("stamp"\s*:\s*)([-+0-9.eE]+)')

@@ -25,7 +25,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from apf_companion.codec.reports import ObstacleReport, ReportLimits, decode_report
+from apf_companion.codec.reports import ObstacleReport, RepeatDecoder, ReportLimits
 from apf_companion.config import FeedsConfig, Ros2TopicConfig, SourcePolicy
 from apf_companion.errors import ReportError
 from apf_companion.fleet import Neighbour
@@ -115,6 +115,8 @@ class Fusion:
         self._vehicles: dict[str, _Vehicle] = {}
         self._poses = PoseHistory()
         self._ros2 = Ros2Returns(self.limits)
+        # each source's last JSON report, so that a repeat with a new stamp is not decoded again
+        self._repeats = RepeatDecoder(2 * feeds.max_sources)
         self._rejected = 0
         # the last REJECTIONS_KEPT rejections: (their number since start, time, message)
         self._rejections: deque[tuple[int, float, str]] = deque(maxlen=REJECTIONS_KEPT)
@@ -215,10 +217,11 @@ class Fusion:
         shared: bool = False,
     ) -> bool:
         """Decode a raw report (as the Zenoh link hands it over) and `accept` or `reject` it."""
+        name = SHARED_PREFIX + source if shared else source
         try:
-            report = decode_report(payload, encoding, attachment, now, self.limits)
+            report = self._repeats.decode(name, payload, encoding, attachment, now, self.limits)
         except ReportError as exc:
-            self.reject(SHARED_PREFIX + source if shared else source, exc, now)
+            self.reject(name, exc, now)
             return False
         return self.accept(source, report, now, shared)
 
@@ -527,6 +530,8 @@ class Fusion:
 
 def _same_primitives(a: tuple[Primitive, ...], b: tuple[Primitive, ...]) -> bool:
     """Whether two reports hold the same obstacles, bit for bit (kinds, radii, vertices)."""
+    if a is b:
+        return True  # a repeat decoded once (codec.reports.RepeatDecoder)
     return len(a) == len(b) and all(
         x.kind == y.kind
         and x.radius == y.radius

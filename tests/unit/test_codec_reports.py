@@ -16,6 +16,7 @@ from apf_companion.codec.obstacles import parse_obstacle
 from apf_companion.codec.reports import (
     BoundCache,
     ObstacleReport,
+    RepeatDecoder,
     ReportLimits,
     decode_report,
     encode_cloud,
@@ -583,6 +584,27 @@ class TestBoundCache:
             for _ in range(2):
                 assert cache.nearest(payload, position) == nearest_bound(payload, position)
 
+    @settings(max_examples=200, deadline=None)
+    @given(
+        st.lists(st.tuples(st.lists(primitives(), max_size=3), st.booleans()), max_size=8),
+        st.lists(vertex3.map(tuple), min_size=1, max_size=3),
+    )
+    def test_one_position_tuple_a_tick_same_answers(
+        self, stream: list[tuple[list[Primitive], bool]], ticks: list[tuple[float, ...]]
+    ) -> None:
+        """As the daemon asks: one position tuple a tick, every report of the tick (new
+        obstacles or the last again) measured from it, the answer kept for that tuple; then
+        the next tick's. Every answer is `nearest_bound`'s."""
+        cache = BoundCache()
+        for position in ticks:
+            last: list[Primitive] = []
+            for k, (prims, repeat) in enumerate(stream):
+                chosen = last if repeat and last else prims
+                last = chosen
+                payload = encode_report(chosen, stamp=NOW + k)
+                for _ in range(2):
+                    assert cache.nearest(payload, position) == nearest_bound(payload, position)
+
     def test_moved_obstacles_are_measured_anew(self) -> None:
         """A report whose obstacles moved, with the same stamp bytes or another, is not taken
         for the one kept: the bound follows the new sphere."""
@@ -610,6 +632,119 @@ class TestBoundCache:
                 5.0, abs=1e-5
             )
         assert len(cache._boxes) == 1
+
+
+def outcome(decode: Any, *args: Any) -> tuple[Any, ...]:
+    """``decode(*args)``'s answer as a comparable value: the error's text, or the report's
+    frame, stamp, ttl and its primitives bit for bit."""
+    try:
+        report = decode(*args)
+    except ReportError as err:
+        return ("error", str(err))
+    prims = tuple((p.kind, p.radius, p.points.shape, p.points.tobytes()) for p in report.obstacles)
+    return ("report", report.frame, report.stamp, report.ttl, prims)
+
+
+# Stamp texts: JSON numbers of every form, near and far from NOW (a future one refused), and
+# texts that are not JSON numbers (the full decode says what is wrong with each).
+STAMP_TEXTS = st.one_of(
+    st.floats(NOW - 50.0, NOW + 5.0).map(lambda v: repr(v).encode()),
+    st.integers(int(NOW) - 50, int(NOW) + 5).map(lambda v: str(v).encode()),
+    st.sampled_from(
+        [
+            b"1.7655e9",
+            b"1765500000.5E0",
+            b"-0",
+            b"0.0",
+            b"1e400",
+            b"9" * 5000,
+            b"01",
+            b"1.",
+            b"+5",
+            b"--1",
+            b"1e",
+            b".5",
+            b"1.2.3",
+            b"1765500000-1",
+            b"NaN",
+            b"null",
+            b'"1"',
+        ]
+    ),
+)
+
+
+def with_stamp(obj: dict[str, Any], text: bytes, spaced: bool) -> bytes:
+    """``obj`` without its stamp, as JSON, with ``"stamp": text`` first."""
+    rest = json_dump({k: v for k, v in obj.items() if k != "stamp"})
+    return b'{"stamp"' + (b" :  " if spaced else b":") + text + b", " + rest[1:]
+
+
+class TestRepeatDecoder:
+    """`RepeatDecoder.decode`: exactly `decode_report`'s answer, a repeat with a new stamp
+    taken from the report kept."""
+
+    @settings(max_examples=300, deadline=None)
+    @given(
+        st.lists(
+            st.tuples(st.one_of(report_obj, st.just(CONTRACT_EXAMPLE)), st.booleans()),
+            min_size=1,
+            max_size=4,
+        ),
+        st.lists(STAMP_TEXTS, min_size=1, max_size=6),
+        st.sampled_from([LIMITS, SMALL]),
+    )
+    def test_same_answers_as_decode_report(
+        self,
+        objs: list[tuple[dict[str, Any], bool]],
+        stamps: list[bytes],
+        limits: ReportLimits,
+    ) -> None:
+        """Random reports (valid or not), each sent with a run of stamp texts, the sources
+        interleaved: every answer, report or error, is decode_report's."""
+        decoder = RepeatDecoder(size=2)
+        for i, (obj, spaced) in enumerate(objs):
+            for text in stamps:
+                payload = with_stamp(obj, text, spaced)
+                source = f"s{i % 3}"
+                got = outcome(decoder.decode, source, payload, JSON, None, NOW, limits)
+                assert got == outcome(decode_report, payload, JSON, None, NOW, limits)
+
+    def test_a_repeat_keeps_the_decoded_obstacles(self) -> None:
+        """The same obstacles with a new stamp: the report kept, with that stamp (the same
+        primitives, not decoded again); other obstacles, or another source: decoded."""
+        decoder = RepeatDecoder()
+        body = {"obstacles": [{"type": "sphere", "c": [4.0, 3.0, 0.0], "r": 1.0}]}
+        first = decoder.decode(
+            "a", with_stamp(body, b"1765500000.0", False), JSON, None, NOW, LIMITS
+        )
+        again = decoder.decode(
+            "a", with_stamp(body, b"1765500000.1", False), JSON, None, NOW, LIMITS
+        )
+        assert again.obstacles is first.obstacles and again.stamp == 1765500000.1
+        other = decoder.decode(
+            "b", with_stamp(body, b"1765500000.2", False), JSON, None, NOW, LIMITS
+        )
+        assert other.obstacles is not first.obstacles
+        moved = {"obstacles": [{"type": "sphere", "c": [5.0, 3.0, 0.0], "r": 1.0}]}
+        shifted = decoder.decode(
+            "a", with_stamp(moved, b"1765500000.3", False), JSON, None, NOW, LIMITS
+        )
+        assert shifted.obstacles is not first.obstacles
+        assert shifted.obstacles[0].points.tolist() == [[5.0, 3.0, 0.0]]
+
+    def test_a_stamp_in_an_obstacle_is_never_taken_for_the_report_s(self) -> None:
+        """Two "stamp" keys (one in an obstacle: unknown there): refused every time, as
+        decode_report refuses it, whatever the numbers."""
+        decoder = RepeatDecoder()
+        for stamp in (b"1765500000.0", b"1765500000.5"):
+            payload = (
+                b'{"stamp": ' + stamp + b', "obstacles": [{"type": "point", "p": [1.0, 2.0], '
+                b'"stamp": ' + stamp + b"}]}"
+            )
+            got = outcome(decoder.decode, "a", payload, JSON, None, NOW, LIMITS)
+            assert got[0] == "error"
+            assert got == outcome(decode_report, payload, JSON, None, NOW, LIMITS)
 
 
 class TestSimpleFastPath:
