@@ -1,5 +1,6 @@
-"""The control tick's timing while the route is replanned (issue 23): in the tick, or on the
-daemon's route thread.
+"""The control tick's timing while the route is replanned (issue 23): in the tick, on the
+daemon's route thread in this process, or on that thread waiting for the daemon's planning
+process.
 
 A 20 Hz loop as the daemon's (`daemon.core`'s fixed deadlines) runs `service.tick` on the
 49 x 49 m map of 49 rooms of `benchmarks/route_replan.py` (172 walls as segments, or the same
@@ -7,7 +8,10 @@ walls as 5,576 cloud points), the vehicle in the corner room, the goal in the op
 map is a new snapshot object every tick (as a moving sensor's feed makes it: the same walls), so
 the route is replanned once a `route.REPLAN_PERIOD_S` as in flight. ``inline``: the plan made
 inside the tick (the service's `route.keep`, as before the route thread); ``thread``: the
-daemon's `RouteThread` plans, the tick only asks and takes (`route.ask` / `route.accept`). Per
+daemon's `RouteThread` plans, the tick only asks and takes (`route.ask` / `route.accept`);
+``process``: the same thread hands each plan to the daemon's child process
+(`daemon.route_process.ProcessPlanner`, as `apf-companion run` does), so scipy's search,
+which holds the GIL for its whole call, runs in another interpreter. Per
 tick: its duration, and how late it began after its deadline; a period is missed when a tick
 begins a whole period late (the daemon's dropped_ticks).
 
@@ -29,9 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from apf_companion import service
 from apf_companion.config import parse_config
 from apf_companion.daemon import settings_from_config
+from apf_companion.daemon.route_process import ProcessPlanner
 from apf_companion.daemon.route_thread import RouteThread
 from apf_companion.geometry import ObstacleSet
-from apf_companion.route import warm_up
+from apf_companion.route import RouteRequest, warm_up
 from apf_companion.service import ServiceState, VehicleInput
 from benchmarks.route_replan import ROOM_M, as_cloud, as_segments, rooms
 
@@ -39,23 +44,25 @@ RATE_HZ = 20.0
 ALT_M = -3.0
 
 
-def run_loop(
-    seconds: float, threaded: bool, cloud: bool
-) -> tuple[list[float], list[float], int, int]:
+def run_loop(seconds: float, how: str, cloud: bool) -> tuple[list[float], list[float], int, int]:
     """(durations s, lateness s, missed periods, route plans) of a loop of ``seconds``."""
     walls = rooms(49.0, seed=1)
     prims = as_cloud(walls) if cloud else as_segments(walls)
     # Three snapshot objects in turn: never both the one planned on and the one last checked.
     maps = [ObstacleSet.build(prims, cell_size_m=1.0) for _ in range(3)]
     config = parse_config({"planner": {"g0": 1.0}, "mission": {"takeoff_altitude_m": 3.0}})
-    settings = replace(settings_from_config(config), route_thread=threaded)
+    settings = replace(settings_from_config(config), route_thread=how != "inline")
     start = np.array([ROOM_M / 2, ROOM_M / 2, ALT_M])
     goal = np.array([49.0 - ROOM_M / 2, 49.0 - ROOM_M / 2, ALT_M])
     state, error = service.set_waypoints(ServiceState(), (goal,), maps[0], settings.keep_out_m)
     assert error is None
     vehicle = VehicleInput(0.1, start, np.zeros(3), 0.02, 0.0, True, True)
     warm_up()
-    worker = RouteThread()
+    planner = ProcessPlanner()
+    if how == "process":
+        planner.start()
+        planner(RouteRequest(0, start, goal, maps[0], 0.0, settings.keep_out_m))  # its imports
+    worker = RouteThread(plan=planner) if how == "process" else RouteThread()
     worker.start()
     submitted = None
     period = 1.0 / RATE_HZ
@@ -97,6 +104,7 @@ def run_loop(
             if pause > 0:
                 time.sleep(pause)
     finally:
+        planner.close()
         worker.close()
     return durations, lateness, missed, plans
 
@@ -114,11 +122,11 @@ def main() -> None:
         f"{'how':7} {'ticks':>6} {'plans':>6} {'dur_med_ms':>10} {'dur_p99_ms':>10} "
         f"{'dur_max_ms':>10} {'late_p99_ms':>11} {'late_max_ms':>11} {'over_50ms':>9} {'missed':>6}"
     )
-    for threaded in (False, True):
-        durations, lateness, missed, plans = run_loop(args.seconds, threaded, args.cloud)
+    for how in ("inline", "thread", "process"):
+        durations, lateness, missed, plans = run_loop(args.seconds, how, args.cloud)
         over = sum(1 for d in durations if d > 1.0 / RATE_HZ)
         print(
-            f"{'thread' if threaded else 'inline':7} {len(durations):>6} {plans:>6} "
+            f"{how:7} {len(durations):>6} {plans:>6} "
             f"{_ms(durations, 0.5):>10.1f} {_ms(durations, 0.99):>10.1f} "
             f"{max(durations) * 1e3:>10.1f} {_ms(lateness, 0.99):>11.1f} "
             f"{max(lateness) * 1e3:>11.1f} {over:>9} {missed:>6}",

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from apf_companion import route, service
+from apf_companion import service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.codec.reports import JSON_ENCODINGS, BoundCache
 from apf_companion.config import Config
@@ -41,6 +42,7 @@ from apf_companion.daemon.inputs import (
     vehicle_input,
 )
 from apf_companion.daemon.mission import AutopilotMission, Goals
+from apf_companion.daemon.route_process import ProcessPlanner
 from apf_companion.daemon.route_thread import RouteThread
 from apf_companion.daemon.status import Counters, status_message
 from apf_companion.errors import ReportError
@@ -81,6 +83,12 @@ GROUND_IDLE_RATES_HZ = {
     32: 10.0,  # LOCAL_POSITION_NED
     30: 5.0,  # ATTITUDE
 }
+# How long a thread holding the GIL keeps it once another asks (sys.setswitchinterval; Python's
+# default is 5 ms). The tick gives the GIL up at every send and put; while the route thread plans
+# (tens of ms of numpy and scipy), each of those cost the tick up to a whole interval to get it
+# back: at 5 ms an obstacle coming closer waited up to 50 ms for its setpoint (max of 60
+# probes, benchmarks/loop.py's latency bench), at 1 ms up to 20-24 ms (docs/benchmarks.md).
+GIL_SWITCH_S = 0.001
 _HOLD_STATES = ("holding", "idle", "reached")
 NO_VEHICLE_WARNING_S = 5.0  # no HEARTBEAT this long after start: say there is no vehicle
 _FLAVOR_NAMES = {"ardupilot": "ArduPilot", "px4": "PX4"}
@@ -141,7 +149,10 @@ class Daemon:
         self.settings = settings_from_config(config)
         # The route is planned on a thread of its own (daemon/route_thread.py): a tick never
         # waits for a replan.
-        self.route_thread = RouteThread()
+        # ... and its plans are made in a child process (daemon/route_process.py): scipy's search
+        # holds the GIL for tens of ms, which would hold up the loop's threads.
+        self._route_planner = ProcessPlanner()
+        self.route_thread = RouteThread(plan=self._route_planner)
         self._route_submitted: RouteRequest | None = None
         if config.planner.route:
             self.settings = replace(self.settings, route_thread=True)
@@ -226,6 +237,14 @@ class Daemon:
 
     def run(self) -> int:
         """Open the links and loop until the stop event; 0 after an orderly stop."""
+        switch_s = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_S)  # for this run only (a demo or a test runs in-process)
+        try:
+            return self._run()
+        finally:
+            sys.setswitchinterval(switch_s)
+
+    def _run(self) -> int:
         with (
             MavlinkLink(self.config.vehicle, clock=self.clock.monotonic) as mav,
             ZenohLink(
@@ -243,7 +262,7 @@ class Daemon:
             self._started_m = self.clock.monotonic()
             self._load_mission()
             if self.config.planner.route:
-                route.warm_up()  # scipy, before the loop: the first route must not be late
+                self._route_planner.start()  # its imports, before the first route is asked
                 self.route_thread.start()
             self.notifier.ready(status="waiting_for_vehicle")
             self.ready.set()
@@ -257,6 +276,7 @@ class Daemon:
                 self._loop()
             finally:
                 self._final_hold()  # first: a plan in hand is not waited for before the hold
+                self._route_planner.close()
                 self.route_thread.close()
                 self.notifier.stopping()
                 log.info("stopped after %d ticks", self.counters.ticks)

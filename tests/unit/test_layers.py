@@ -47,6 +47,7 @@ UNITS = {
     "apf_companion.proximity.bridge": "proximity_bridge",
     "apf_companion.links": "links",
     "apf_companion.daemon": "daemon",
+    "apf_companion.route_worker": "route_worker",
     "apf_companion.record": "record",
     "apf_companion.demo": "demo",
     "sitl": "sitl",
@@ -86,6 +87,8 @@ ALLOWED: dict[str, frozenset[str]] = {
         {"errors", "geometry", "config", "fusion", "links", "proximity", "proximity_in"}
     ),
     "links": frozenset({"errors", "geo", "geometry", "config", "codec"}),
+    # The route planner's child process (the daemon starts it): the route and nothing above it
+    "route_worker": frozenset({"errors", "geometry", "route"}),
     # The flight recorder (issue 24): what a tick had, to Foxglove's messages and MCAP files
     "record": frozenset(
         {"errors", "geometry", "planner", "route", "config", "fusion", "service", "links"}
@@ -93,6 +96,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "daemon": frozenset(
         {
             "record",
+            "route_worker",
             "errors",
             "geo",
             "geometry",
@@ -212,6 +216,7 @@ INNER_ORDERS = {
         "bringup",
         "mission",
         "route_thread",
+        "route_process",
         "core",
         "check_link",
     ),
