@@ -16,7 +16,8 @@ Per run (``--repeats`` runs, one daemon each): idle on the ground with no goal; 
 per shape in turn: no feed (the baseline), the scan, the depth image, the cloud, and loop.py's
 1,000 small reports/s from 10 sources (a fresh stamp in each, each source repeating its
 obstacles). Each shape: a settling time, then a window over which the daemon's CPU is its utime +
-stime from /proc/<pid>/stat over wall time (100 % = one core). Over the same windows a bare
+stime from /proc/<pid>/stat, with its route planner's child process, over wall time (100 % =
+one core). Over the same windows a bare
 subscriber process (zenoh-python, connected to the router like the daemon, a Python callback
 that only counts the samples on the report keys) is measured from /proc the same way: its cost
 of the report stream is its CPU in the reports window minus its CPU in the no-feed window. The
@@ -304,7 +305,8 @@ def thread_cpu_s(pid: int) -> dict[str, float]:
     """CPU seconds (utime + stime) of each thread of ``pid`` by name, from
     /proc/<pid>/task/*/stat: the main thread (the control loop) as "main", Zenoh's runtime
     threads by their names, and Python's other threads (the MAVLink reader, zenoh-python's
-    callback relays: all named "python" by the kernel) summed as "python"."""
+    callback relays: all named "python" by the kernel) summed as "python"; its child processes
+    (the route planner's) as "route"."""
     ticks_per_s = os.sysconf("SC_CLK_TCK")
     out: dict[str, float] = {}
     for task in Path(f"/proc/{pid}/task").iterdir():
@@ -315,6 +317,9 @@ def thread_cpu_s(pid: int) -> dict[str, float]:
         name = "main" if task.name == str(pid) else stat[stat.index("(") + 1 : stat.rindex(")")]
         fields = stat.rsplit(")", 1)[1].split()
         out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / ticks_per_s
+    proc = ProcStat(pid)
+    for child in proc.children():  # the route planner's process, as "route"
+        out["route"] = out.get("route", 0.0) + proc._own_cpu_s(child)
     return out
 
 

@@ -292,15 +292,34 @@ def bare_loop(rate_hz: float, seconds: float, conn: Connection) -> None:
 
 
 class ProcStat:
-    """CPU time and resident memory of one process, from /proc."""
+    """CPU time and resident memory of one process, from /proc. Its CPU counts its live child
+    processes too (the daemon's route planner runs in one: its plans are the daemon's cost)."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self.ticks_per_s = os.sysconf("SC_CLK_TCK")
 
     def cpu_s(self) -> float:
-        with open(f"/proc/{self.pid}/stat", encoding="ascii") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
+        return sum(self._own_cpu_s(pid) for pid in (self.pid, *self.children()))
+
+    def children(self) -> list[int]:
+        """The process's live children (/proc/<pid>/task/<tid>/children of each thread)."""
+        found: list[int] = []
+        for task in Path(f"/proc/{self.pid}/task").iterdir():
+            try:
+                found += [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue  # a thread that ended meanwhile
+        return found
+
+    def _own_cpu_s(self, pid: int) -> float:
+        try:
+            with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            if pid == self.pid:
+                raise
+            return 0.0  # a child that ended meanwhile
         return (int(fields[11]) + int(fields[12])) / self.ticks_per_s  # utime, stime
 
     def rss_mb(self) -> float:

@@ -87,9 +87,12 @@ class PartsBench(BudgetBench):
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--window", type=float, default=10.0, help="window per shape, s")
-    parser.add_argument("shapes", nargs="*", choices=[[], *ALL_SHAPES], default=list(ALL_SHAPES))
+    parser.add_argument("shapes", nargs="*", help=f"of {', '.join(ALL_SHAPES)} (default: all)")
     args = parser.parse_args(argv)
     shapes = args.shapes or list(ALL_SHAPES)
+    unknown = [s for s in shapes if s not in ALL_SHAPES]
+    if unknown:
+        parser.error(f"unknown shape {unknown[0]!r} (of {', '.join(ALL_SHAPES)})")
     results: dict[str, tuple[float, dict[str, tuple[float, float]]]] = {}
     with tempfile.TemporaryDirectory(prefix="apf-parts-") as tmp:
         bench = PartsBench(Path(tmp))

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -83,12 +82,6 @@ GROUND_IDLE_RATES_HZ = {
     32: 10.0,  # LOCAL_POSITION_NED
     30: 5.0,  # ATTITUDE
 }
-# How long a thread holding the GIL keeps it once another asks (sys.setswitchinterval; Python's
-# default is 5 ms). The tick gives the GIL up at every send and put; while the route thread plans
-# (tens of ms of numpy and scipy), each of those cost the tick up to a whole interval to get it
-# back: at 5 ms an obstacle coming closer waited up to 50 ms for its setpoint (max of 60
-# probes, benchmarks/loop.py's latency bench), at 1 ms up to 20-24 ms (docs/benchmarks.md).
-GIL_SWITCH_S = 0.001
 _HOLD_STATES = ("holding", "idle", "reached")
 NO_VEHICLE_WARNING_S = 5.0  # no HEARTBEAT this long after start: say there is no vehicle
 _FLAVOR_NAMES = {"ardupilot": "ArduPilot", "px4": "PX4"}
@@ -237,14 +230,6 @@ class Daemon:
 
     def run(self) -> int:
         """Open the links and loop until the stop event; 0 after an orderly stop."""
-        switch_s = sys.getswitchinterval()
-        sys.setswitchinterval(GIL_SWITCH_S)  # for this run only (a demo or a test runs in-process)
-        try:
-            return self._run()
-        finally:
-            sys.setswitchinterval(switch_s)
-
-    def _run(self) -> int:
         with (
             MavlinkLink(self.config.vehicle, clock=self.clock.monotonic) as mav,
             ZenohLink(

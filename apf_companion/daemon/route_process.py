@@ -45,13 +45,18 @@ class ProcessPlanner:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._child: subprocess.Popen[bytes] | None = None
+        self._closed = False
         self.starts = 0  # children started
 
     def start(self) -> None:
         """Start the child now (its imports take a second or so), so the first plan need not
-        wait for them; idempotent."""
+        wait for them; idempotent. A child that cannot be started is logged: each plan then
+        tries again (and fails, the APF flying without a route)."""
         with self._lock:
-            self._ensure()
+            try:
+                self._ensure()
+            except OSError as exc:
+                log.warning("route process not started: %s", exc)
 
     def __call__(self, request: RouteRequest) -> RouteResult:
         r = request
@@ -66,6 +71,8 @@ class ProcessPlanner:
             r.fence,
         )
         with self._lock:
+            if self._closed:
+                raise RouteProcessError("the route process is closed")
             child = self._ensure()
             try:
                 assert child.stdin is not None and child.stdout is not None
@@ -79,7 +86,9 @@ class ProcessPlanner:
         return RouteResult(request, value)
 
     def close(self) -> None:
-        """Stop the child (a plan in hand is abandoned: its caller gets an error)."""
+        """Stop the child for good (a plan in hand is abandoned: its caller gets an error, as
+        every plan asked after this)."""
+        self._closed = True
         child = self._child
         if child is not None and child.poll() is None:
             child.terminate()  # a caller blocked on its answer reads EOF and lets the lock go

@@ -66,15 +66,16 @@ def test_a_plan_that_raises_in_the_child_is_an_error_here_and_the_child_lives(
     assert planner.starts == 1
 
 
-def test_close_stops_the_child_and_a_waiting_plan(planner: ProcessPlanner) -> None:
-    """close() ends the child; a plan asked after it starts another."""
+def test_close_stops_the_child_for_good(planner: ProcessPlanner) -> None:
+    """close() ends the child; a plan asked after it is refused, no child started."""
     planner.start()
     child = planner._child
     assert child is not None
     planner.close()
     assert child.wait(timeout=10.0) is not None
-    # a plan after close starts a new child (the route thread is closed first in the daemon)
-    assert planner(_request(1, WALL)).planned.route is not None
+    with pytest.raises(RouteProcessError, match="closed"):
+        planner(_request(1, WALL))
+    assert planner.starts == 1 and planner._child is None
 
 
 def test_the_route_thread_plans_through_the_child(planner: ProcessPlanner) -> None:
