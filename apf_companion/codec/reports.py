@@ -488,11 +488,10 @@ class BoundCache:
     bytes without the stamp's number, so a repeat costs a byte comparison and the boxes'
     distances rather than a JSON parse. The same answer as `nearest_bound`: the bound does
     not read the stamp, and every other byte is the same. With each payload's boxes the last
-    answer is kept with the position it was for: asked again for that same tuple (the
-    daemon's screen holds one position a tick; a tuple, so it cannot have changed), it is the
-    answer. At most ``size`` payloads
-    are kept (all forgotten when full). Safe on several threads at once (one dict, each entry
-    a tuple got and set whole under the GIL)."""
+    answer is kept with the position it was for: asked again for that same tuple (the daemon's
+    screen holds one position a tick; a tuple, so it cannot have changed), it is the answer. At
+    most ``size`` payloads are kept (all forgotten when full). Safe on several threads at once
+    (one dict, each entry a tuple got and set whole under the GIL)."""
 
     def __init__(self, size: int = 256) -> None:
         self.size = size

@@ -261,6 +261,7 @@ class Daemon:
                 self._loop()
             finally:
                 self._final_hold()  # first: a plan in hand is not waited for before the hold
+                self.route_thread.stop()  # no more requests; then the plan in hand abandoned
                 self._route_planner.close()
                 self.route_thread.close()
                 self.notifier.stopping()

@@ -52,12 +52,18 @@ class RouteThread:
             self._thread = threading.Thread(target=self._run, name="apf-route", daemon=True)
             self._thread.start()
 
-    def close(self) -> None:
-        """Stop the thread once the plan in hand is done (it is not waited for longer)."""
+    def stop(self) -> None:
+        """Take no more requests (one waiting is dropped); the plan in hand ends as it will (a
+        plan abandoned from now on, by the daemon stopping its planner, is not an error)."""
         with self._lock:
             self._stop = True
             self._queued = None
             self._wake.notify_all()
+
+    def close(self) -> None:
+        """Stop the thread once the plan in hand is done (it is not waited for longer)."""
+        self.stop()
+        with self._lock:
             thread, self._thread = self._thread, None
         if thread is not None:
             thread.join(timeout=2.0)
@@ -103,5 +109,8 @@ class RouteThread:
             return self._plan(request)
         except Exception as exc:  # the thread must not die: no route, the APF flies to the goal
             self.failures += 1
-            log.exception("route planning failed")
+            if self._stop:
+                log.debug("route plan abandoned on stop: %r", exc)
+            else:
+                log.exception("route planning failed")
             return RouteResult(request, Planned(None, f"route planning failed: {exc!r}"))

@@ -3,6 +3,8 @@ pipes; the same plans as `route.plan_for` in-process, and a child that dies is r
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 from collections.abc import Iterator
 
@@ -11,7 +13,7 @@ import pytest
 
 from apf_companion.daemon.route_process import ProcessPlanner, RouteProcessError
 from apf_companion.daemon.route_thread import RouteThread
-from apf_companion.route import RouteRequest, plan_for
+from apf_companion.route import RouteRequest, RouteResult, plan_for
 from tests.unit.test_route_thread import EMPTY, GOAL, WALL, WALLED, _request
 
 
@@ -98,3 +100,36 @@ def test_the_route_thread_plans_through_the_child(planner: ProcessPlanner) -> No
         np.testing.assert_array_equal(result.planned.route.points, expected.points)
     finally:
         thread.close()
+
+
+def test_a_plan_abandoned_on_stop_is_no_error(caplog: pytest.LogCaptureFixture) -> None:
+    """The daemon's stop: the route thread told to stop, then its planner closed under the
+    plan in hand (that plan raises): counted, logged at debug, not as an error; a plan that
+    fails while running is an error (logged with its traceback)."""
+    started, release = threading.Event(), threading.Event()
+
+    def plan(request: RouteRequest) -> RouteResult:
+        started.set()
+        release.wait(10.0)
+        raise RouteProcessError("the route process failed: EOFError()")
+
+    for stopping in (True, False):
+        started.clear()
+        release.clear()
+        caplog.clear()
+        thread = RouteThread(plan=plan)
+        thread.start()
+        try:
+            thread.submit(_request(1, WALL))
+            assert started.wait(10.0)
+            if stopping:
+                thread.stop()
+            release.set()
+            deadline = time.monotonic() + 10.0
+            while thread.failures == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert thread.failures == 1
+        finally:
+            thread.close()
+        errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+        assert (errors == []) is stopping
