@@ -448,7 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="daemon runs (default 3)")
     parser.add_argument("--idle", type=float, default=8.0, help="idle window, s (default 8)")
     parser.add_argument("--window", type=float, default=8.0, help="window per shape, s")
-    parser.add_argument("--probes", type=int, default=60, help="latency probes (0: none)")
+    # 150: the 60 of before were too few for a p99 (a tail of 5 in 150 went unseen in 60)
+    parser.add_argument("--probes", type=int, default=150, help="latency probes (0: none)")
     parser.add_argument(
         "--profile",
         type=Path,
