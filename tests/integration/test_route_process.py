@@ -13,7 +13,9 @@ import pytest
 
 from apf_companion.daemon.route_process import ProcessPlanner, RouteProcessError
 from apf_companion.daemon.route_thread import RouteThread
+from apf_companion.geometry import ObstacleSet
 from apf_companion.route import RouteRequest, RouteResult, plan_for
+from tests.unit.test_route import box
 from tests.unit.test_route_thread import EMPTY, GOAL, WALL, WALLED, _request
 
 
@@ -42,6 +44,10 @@ def test_the_same_plans_as_in_process(planner: ProcessPlanner) -> None:
     for world in (WALL, WALLED, EMPTY):
         _same(_request(1, world), planner)
     _same(_request(2, WALL, GOAL + np.array([0.0, 40.0, 0.0])), planner)
+    boxed = ObstacleSet.build([box(6.0, 10.0)], cell_size_m=1.0)
+    inside = _request(3, boxed, np.array([8.0, 8.0, GOAL[2]]))
+    assert planner(inside).planned.enclosed  # the verdict crosses the pipe too
+    _same(inside, planner)
     assert planner.starts == 1  # one child for them all
 
 
