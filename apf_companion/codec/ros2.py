@@ -188,6 +188,34 @@ def _rep117(ranges: np.ndarray, low: float, high: float) -> np.ndarray:
 def decode_laser_scan(payload: bytes, max_points: int) -> SensorPoints:
     """sensor_msgs/msg/LaserScan: ray i at angle_min + i * angle_increment about z (counter-
     clockwise seen from above, 0 along x), in the scanner's x-y plane."""
+    stamp, frame_id, a_min, a_inc, high, ranges, dist = _laser_scan(payload, max_points)
+    keep = ~np.isnan(dist)
+    angles = a_min + a_inc * np.arange(ranges.shape[0], dtype=np.float64)[keep]
+    d = dist[keep]
+    points = np.column_stack((d * np.cos(angles), d * np.sin(angles), np.zeros_like(d)))
+    raw = ranges.astype(np.float64)
+    free = np.where(np.isposinf(raw), high, np.nan_to_num(dist, nan=0.0))
+    return SensorPoints(stamp, frame_id, points, ScanView(a_min, a_inc, free))
+
+
+def laser_scan_reach(payload: bytes, max_points: int) -> tuple[float, float, float]:
+    """A LaserScan's ``header.stamp`` and the distances of its nearest and its farthest return
+    from the scanner (inf and 0: no return), the message held to every rule of
+    `decode_laser_scan` (ReportError where it would raise) without making a point: how near and
+    how far `decode_laser_scan`'s points can be, for a look at a scan as it arrives
+    (`fusion.ros2.Ros2Returns.reach`)."""
+    stamp, _, _, _, _, _, dist = _laser_scan(payload, max_points)
+    returns = dist[~np.isnan(dist)]
+    if not returns.shape[0]:
+        return stamp, math.inf, 0.0
+    return stamp, float(returns.min()), float(returns.max())
+
+
+def _laser_scan(
+    payload: bytes, max_points: int
+) -> tuple[float, str, float, float, float, np.ndarray, np.ndarray]:
+    """A LaserScan read and checked whole: stamp, frame_id, angle_min, angle_increment,
+    range_max, the raw ranges and their distances (`_rep117`)."""
     c = _Cdr(payload, "LaserScan")
     stamp, frame_id = c.header()
     # angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
@@ -200,14 +228,7 @@ def decode_laser_scan(payload: bytes, max_points: int) -> SensorPoints:
     _limits(low, high, "range_min")
     if ranges.shape[0] > max_points:
         raise ReportError("ranges", f"{ranges.shape[0]} readings, more than {max_points}")
-    dist = _rep117(ranges, low, high)
-    keep = ~np.isnan(dist)
-    angles = a_min + a_inc * np.arange(ranges.shape[0], dtype=np.float64)[keep]
-    d = dist[keep]
-    points = np.column_stack((d * np.cos(angles), d * np.sin(angles), np.zeros_like(d)))
-    raw = ranges.astype(np.float64)
-    free = np.where(np.isposinf(raw), high, np.nan_to_num(dist, nan=0.0))
-    return SensorPoints(stamp, frame_id, points, ScanView(a_min, a_inc, free))
+    return stamp, frame_id, a_min, a_inc, high, ranges, _rep117(ranges, low, high)
 
 
 def decode_range(payload: bytes, max_points: int) -> SensorPoints:

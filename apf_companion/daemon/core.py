@@ -31,7 +31,7 @@ import numpy as np
 from apf_companion import service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
 from apf_companion.codec.reports import JSON_ENCODINGS, BoundCache
-from apf_companion.config import Config
+from apf_companion.config import Config, Ros2TopicConfig
 from apf_companion.daemon.bringup import SEVERITY_WARNING, BringUp
 from apf_companion.daemon.inputs import (
     control_mode_of,
@@ -51,7 +51,7 @@ from apf_companion.geo import global_to_ned, ned_to_global
 from apf_companion.geometry import FloatArray, ObstacleSet
 from apf_companion.links.mavlink import MavlinkLink, VehicleState
 from apf_companion.links.systemd import SystemdNotifier
-from apf_companion.links.zenoh import Inbound, ZenohLink
+from apf_companion.links.zenoh import Inbound, RawRos2, ZenohLink
 from apf_companion.proximity.bridge import PROXIMITY_RATES_HZ, ProximityBridge
 from apf_companion.route import RouteRequest
 from apf_companion.service import Decision, ServiceSettings, ServiceState, VehicleInput
@@ -197,6 +197,8 @@ class Daemon:
         # nearest_bound of each report for `_urgent`, a repeat with a new stamp without a parse
         self._bounds = BoundCache()
         self._fleet_cache: tuple[ServiceSettings, FleetParams] | None = None  # _fleet_params
+        # ROS 2 messages a wake let wait for the next tick (`_ros2_waits`), the last a topic
+        self._waiting_ros2: dict[int, RawRos2] = {}
         self.ready = threading.Event()  # set once the links are up (READY=1)
         # the flight recorder (record.*; off by default); ``record_name``: its files' base name
         self.recorder: Recorder | None = None
@@ -300,7 +302,7 @@ class Daemon:
                 if not self._zenoh.wakeup.wait(remaining):
                     continue
                 self.counters.wakes += 1
-                if self._ingest(judge=not replanned):
+                if self._ingest(judge=not replanned, wake=True):
                     # A report brought an obstacle closer: answer it now, not at the next tick.
                     replanned = True
                     self.counters.replans += 1
@@ -470,10 +472,12 @@ class Daemon:
         dropped = self.counters.inbound_dropped
         dropped[reason] = dropped.get(reason, 0) + 1
 
-    def _ingest(self, judge: bool = False) -> bool:
+    def _ingest(self, judge: bool = False, wake: bool = False) -> bool:
         """Hand what Zenoh delivered to the fusion and the mission. With ``judge``: True when a
         report brought an obstacle closer to the vehicle than the nearest
-        of the picture the last tick planned on (worth an immediate replan).
+        of the picture the last tick planned on (worth an immediate replan). On a ``wake``
+        (between ticks) a ROS 2 message that surely brings nothing closer waits for the tick
+        (`_ros2_waits`), which decodes the last of each topic.
 
         Builds no snapshot: each new report is measured from its own primitives, at the vehicle's
         position of the last tick, against that picture's nearest at the same position (the
@@ -513,11 +517,13 @@ class Daemon:
                 changed.append(("shared/" if raw.shared else "") + raw.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
-        for raw_ros2 in inbound.ros2:
+        for raw_ros2 in self._ros2_in_turn(inbound.ros2, wake):
             rejected_before = self.fusion.rejected_reports
             entry = self.config.ros2.topics[raw_ros2.index]
             if raw_ros2.camera_info:
                 self.fusion.ros2_camera_info(entry, raw_ros2.payload, now_w)
+            elif wake and self._ros2_waits(entry, raw_ros2, judge, now_w):
+                self._waiting_ros2[raw_ros2.index] = raw_ros2
             else:
                 version = self.fusion.version
                 self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w)
@@ -545,6 +551,36 @@ class Daemon:
             + [math.inf]
         )
         return new < self._nearest_at(here) - CLOSER_M
+
+    def _ros2_in_turn(self, fresh: tuple[RawRos2, ...], wake: bool) -> tuple[RawRos2, ...]:
+        """The ROS 2 messages to take now: on a wake those just delivered; on a tick those
+        and the ones waiting, a topic's CameraInfo before its data. A waiting message whose
+        topic delivered a newer one is superseded (counted, as the link counts its own)."""
+        for raw in fresh:
+            if not raw.camera_info and self._waiting_ros2.pop(raw.index, None) is not None:
+                self._drop_inbound("ros2_superseded")
+        if wake or not self._waiting_ros2:
+            return fresh
+        waiting = tuple(self._waiting_ros2.values())
+        self._waiting_ros2.clear()
+        return tuple(sorted((*waiting, *fresh), key=lambda r: (r.index, not r.camera_info)))
+
+    def _ros2_waits(self, entry: Ros2TopicConfig, raw: RawRos2, judge: bool, now_w: float) -> bool:
+        """On a wake: whether a ROS 2 message may wait for the next tick instead of being
+        decoded now. It may when `Fusion.ros2_reach` (its nearest range, its sensor's pose)
+        shows that it brings no obstacle closer than the last tick's picture (the judge of
+        `_ingest` could not answer True), or when this wake judges nothing (the period's extra
+        tick was spent) and the message is well formed; a newer one of its topic before the
+        tick replaces it. So a 40 Hz scan is decoded once a period, not twice. A message the
+        reach cannot tell (not a LaserScan, malformed, no pose) is decoded now, as before, so
+        an error is counted when it comes."""
+        here = None if self.last_input is None else self.last_input.position
+        if here is None:
+            return False
+        reach = self.fusion.ros2_reach(entry, raw.payload, now_w, here)
+        if reach == -math.inf:
+            return False
+        return not judge or reach >= self._nearest_at(here) - CLOSER_M
 
     def _nearest_at(self, position: np.ndarray) -> float:
         """The nearest obstacle surface to ``position`` in the picture the last tick planned on

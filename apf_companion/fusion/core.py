@@ -239,6 +239,25 @@ class Fusion:
             return False
         return self.accept(entry.source, report, now, resolution_m=ROS2_RESOLUTION_M)
 
+    def ros2_reach(
+        self, entry: Ros2TopicConfig, payload: bytes, now: float, position: np.ndarray
+    ) -> float:
+        """At most what `nearest_report` + `resolution_m` of ``entry.source`` would be at
+        ``position`` (local NED, x, y, z) were this message made the source's report by
+        `ingest_ros2` now, told without placing its points (`fusion.ros2.Ros2Returns.reach`):
+        whether a message can bring an obstacle closer, for the price of reading its ranges.
+        -inf when it cannot tell, or when `ingest_ros2` would reject it."""
+        reach = self._ros2.reach(
+            entry,
+            payload,
+            now,
+            self.default_ttl_s(entry.source),
+            self._poses,
+            position,
+            self._reach_m,
+        )
+        return reach + ROS2_RESOLUTION_M
+
     def ros2_camera_info(self, entry: Ros2TopicConfig, payload: bytes, now: float) -> bool:
         """Keep the intrinsics of ``entry``'s camera (its CameraInfo topic) for its images; a
         malformed one is rejected and the last good one stays."""

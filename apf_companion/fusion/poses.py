@@ -7,6 +7,7 @@ the codecs or the links.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 
@@ -69,16 +70,10 @@ class PoseHistory:
                     "stamp", f"{what} {stamp - last_t:.2f} s newer than the last pose"
                 )
             return last_p, last_y, last_r, last_q
-        # the history is short and sorted: bisect on the times
-        times = [p[0] for p in self._poses]
-        lo, hi = 0, len(times) - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if times[mid] <= stamp:
-                lo = mid
-            else:
-                hi = mid
-        t0, p0, y0, r0, q0 = self._poses[lo]
+        # sorted: the first pose after the stamp, by bisection on the deque itself (a list of
+        # the times made for each look cost more than the rest of it)
+        hi = bisect.bisect_right(self._poses, stamp, key=_time)
+        t0, p0, y0, r0, q0 = self._poses[hi - 1]
         t1, p1, y1, r1, q1 = self._poses[hi]
         w = 0.0 if t1 == t0 else (stamp - t0) / (t1 - t0)
         # each angle along the shorter arc, so 179 deg -> -179 deg passes through 180, not 0
@@ -88,6 +83,10 @@ class PoseHistory:
             r0 + w * _arc(r0, r1),
             q0 + w * _arc(q0, q1),
         )
+
+
+def _time(pose: tuple[float, np.ndarray, float, float, float]) -> float:
+    return pose[0]
 
 
 def _arc(a: float, b: float) -> float:

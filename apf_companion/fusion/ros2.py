@@ -81,7 +81,64 @@ class Ros2Returns:
             message = ros2.decode_depth_image(payload, camera, stride, limits.max_points)
         else:
             message = ros2.decode(entry.type, payload, limits.max_points)
-        stamp = now if entry.stamp == "receipt" else message.stamp
+        stamp = self._stamp(entry, message.stamp, now, ttl_s)
+        points = self._place(entry, message, stamp, poses)
+        if points.shape[0] and float(np.abs(points).max()) > limits.max_coordinate_m:
+            raise ReportError(
+                "points", f"a point lies beyond +-{limits.max_coordinate_m:g} m of the origin"
+            )
+        cloud = (Primitive("cloud", points, 0.0),) if points.shape[0] else ()
+        return ObstacleReport("local_ned", stamp, None, cloud)
+
+    def reach(
+        self,
+        entry: Ros2TopicConfig,
+        payload: bytes,
+        now: float,
+        ttl_s: float,
+        poses: PoseHistory,
+        position: np.ndarray,
+        extent_m: float,
+    ) -> float:
+        """A distance from ``position`` (local NED, x, y, z) within which `report` would place
+        no point of this message: the nearest return's range less how far the sensor was from
+        ``position`` at the stamp (every placed point is a return, that far from the sensor;
+        the crop box, the minimum height and the thinning only drop points). inf: no return.
+
+        -inf when it cannot tell without placing the points, or when `report` would raise or a
+        point could lie beyond ``extent_m`` of the local origin on an axis (the caller's own
+        limit), so that the caller decodes such a message at once and its error is counted:
+        only a LaserScan of a ``sensor`` topic without a memory is told (a memory keeps older
+        points; a ``map_enu`` scan has no sensor position)."""
+        limits = self.limits
+        if (
+            entry.type != ros2.LASER_SCAN
+            or entry.frame == "map_enu"
+            or entry.memory_s is not None
+            or position.shape != (3,)
+            or len(payload) > limits.max_payload_bytes
+        ):
+            return -math.inf
+        try:
+            header_stamp, nearest, farthest = ros2.laser_scan_reach(payload, limits.max_points)
+            stamp = self._stamp(entry, header_stamp, now, ttl_s)
+            where, yaw, roll, pitch = poses.at(stamp, f"{entry.topic} message")
+        except ReportError:
+            return -math.inf
+        if math.isinf(nearest):
+            return nearest  # no return: an empty report, nothing placed
+        mount = self._mount(entry)
+        sensor = where + frames.rpy_matrix(roll, pitch, yaw) @ mount[1]
+        # every coordinate of a point lies within its distance from the sensor of the sensor's
+        if float(np.abs(sensor).max()) + farthest > min(extent_m, limits.max_coordinate_m):
+            return -math.inf
+        return nearest - float(np.linalg.norm(sensor - position))
+
+    def _stamp(self, entry: Ros2TopicConfig, stamp: float, now: float, ttl_s: float) -> float:
+        """The message's stamp as every report's is held (``stamp: receipt``: ``now``)."""
+        limits = self.limits
+        if entry.stamp == "receipt":
+            stamp = now
         if stamp > now + limits.max_future_s:
             raise ReportError(
                 "header.stamp",
@@ -93,13 +150,15 @@ class Ros2Returns:
                 f"stale: {now - stamp:.3f} s old, beyond its ttl of {ttl_s:g} s (a sender on "
                 "simulated time? then set stamp: receipt)",
             )
-        points = self._place(entry, message, stamp, poses)
-        if points.shape[0] and float(np.abs(points).max()) > limits.max_coordinate_m:
-            raise ReportError(
-                "points", f"a point lies beyond +-{limits.max_coordinate_m:g} m of the origin"
-            )
-        cloud = (Primitive("cloud", points, 0.0),) if points.shape[0] else ()
-        return ObstacleReport("local_ned", stamp, None, cloud)
+        return stamp
+
+    def _mount(self, entry: Ros2TopicConfig) -> tuple[np.ndarray, np.ndarray]:
+        """The entry's mount (R, t): sensor frame -> body FRD, made once a source."""
+        mount = self._mounts.get(entry.source)
+        if mount is None:
+            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
+            self._mounts[entry.source] = mount
+        return mount
 
     def _place(
         self,
@@ -112,10 +171,7 @@ class Ros2Returns:
         ignore, and with what its memory still holds."""
         if entry.frame == "map_enu":
             return _thin(_above(entry, frames.enu_to_ned(message.points)), ROS2_VOXEL_M)
-        mount = self._mounts.get(entry.source)
-        if mount is None:
-            mount = frames.mount_to_frd(entry.mount.xyz, entry.mount.rpy_deg)
-            self._mounts[entry.source] = mount
+        mount = self._mount(entry)
         position, yaw, roll, pitch = poses.at(stamp, f"{entry.topic} message")
         body = frames.apply(message.points, *mount)
         if entry.crop_box is not None:

@@ -229,8 +229,10 @@ def test_flies_round_a_post_only_a_60_degree_depth_camera_sees(tmp_path: Path) -
 
 def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_path: Path) -> None:
     """Hovering, a mounted lidar at 40 Hz with +-3 cm of range noise sees the same post over and
-    over: no scan earns an immediate tick of its own (each lands in the next periodic tick). A
-    return 1 m nearer than the post does, at once."""
+    over: no scan earns an immediate tick of its own (each lands in the next periodic tick), and
+    a scan its ranges show brings nothing closer waits for that tick undecoded, where the next
+    scan of the period supersedes it (counted in the status's dropped). A return 1 m nearer than
+    the post earns a tick at once."""
     rng = np.random.default_rng(13)
     nearer = threading.Event()
     with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
@@ -254,12 +256,18 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
             r.wait_state("reached")
             r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
             replans, ticks = daemon.counters.replans, daemon.counters.ticks
+            superseded = daemon.counters.inbound_dropped.get("ros2_superseded", 0)
             # 60 periods of scans at twice the control rate, counted, however long they take
             deadline = time.monotonic() + 60.0
             while daemon.counters.ticks - ticks < 60:
                 assert time.monotonic() < deadline, "the loop made no 60 ticks in a minute"
                 time.sleep(0.05)
             rescanned = daemon.counters.replans - replans, daemon.counters.ticks - ticks
+            total = daemon.counters.inbound_dropped.get("ros2_superseded", 0)
+            waited = total - superseded
+            r.wait_status(
+                lambda s: s["dropped"].get("ros2_superseded", 0) >= total, "superseded scans"
+            )
             replans = daemon.counters.replans
             nearer.set()
             deadline = time.monotonic() + 30.0
@@ -268,4 +276,6 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
             answered = daemon.counters.replans - replans
     # ~120 scans in ~60 periods: the noise alone earned a tick in 17 of 77 (a 1 cm rule)
     assert rescanned[1] >= 60 and rescanned[0] <= 2, rescanned
+    # two scans a period: the first superseded as it waited (each decoded on its wake before)
+    assert waited >= rescanned[1] // 3, (waited, rescanned)
     assert answered >= 1

@@ -138,6 +138,44 @@ def test_laser_scan_matches_rep117_for_any_readings(
     np.testing.assert_allclose(out.points, np.array(expected).reshape(-1, 3), atol=1e-9)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(reading, max_size=400),
+    st.booleans(),
+    st.sampled_from([None, 3, 10, 100]),
+    st.sampled_from([(0.5, 30.0), (5.0, 1.0), (math.nan, 30.0)]),
+    st.integers(0, 60),
+)
+def test_laser_scan_reach_is_decode_laser_scans_nearest_and_farthest(
+    readings: list[float],
+    little: bool,
+    cut: int | None,
+    limits: tuple[float, float],
+    trailing: int,
+) -> None:
+    """The look at a scan as it arrives: the stamp, and the least and greatest distance from the
+    scanner of the points `decode_laser_scan` makes; where that raises, the same error."""
+    msg = scan(readings, inc=0.01, range_min=limits[0], range_max=limits[1])
+    payload = cdr(msg, little) + bytes(trailing)
+    if cut is not None:
+        payload = payload[: len(payload) * cut // 100]
+    try:
+        out = ros2.decode_laser_scan(payload, 300)
+    except ReportError as error:
+        with pytest.raises(ReportError) as info:
+            ros2.laser_scan_reach(payload, 300)
+        assert (info.value.path, info.value.reason) == (error.path, error.reason)
+        return
+    stamp, nearest, farthest = ros2.laser_scan_reach(payload, 300)
+    assert stamp == out.stamp
+    norms = np.linalg.norm(out.points, axis=1)
+    if norms.shape[0]:
+        assert nearest == pytest.approx(norms.min(), rel=1e-12)
+        assert farthest == pytest.approx(norms.max(), rel=1e-12)
+    else:
+        assert (nearest, farthest) == (math.inf, 0.0)
+
+
 def range_msg(value: float, fov: float = math.radians(30.0)) -> Any:
     return T["sensor_msgs/msg/Range"](
         header=header(frame_id="sonar"),

@@ -271,3 +271,93 @@ def test_resolution_is_the_voxel_diagonal_for_returns_and_zero_for_reports() -> 
         T0,
     )
     assert f.resolution_m("sonar") == 0.0
+
+
+reading = st.one_of(
+    st.floats(0.0, 40.0, width=32), st.sampled_from([math.inf, -math.inf, math.nan])
+)
+angle = st.floats(-math.pi, math.pi)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(reading, min_size=1, max_size=120),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    st.tuples(*[st.floats(-180.0, 180.0)] * 3),
+    st.tuples(angle, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+    st.booleans(),
+    st.sampled_from([None, 0.3]),
+)
+def test_reach_is_never_beyond_what_the_ingest_then_measures(
+    readings: list[float],
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    attitude: tuple[float, float, float],
+    offset: tuple[float, float, float],
+    cropped: bool,
+    min_height: float | None,
+) -> None:
+    """`Fusion.ros2_reach` of a scan, told from its ranges alone, is at most the nearest return
+    + the resolution that the ingest of the same scan then measures (the daemon's "came closer"
+    rule), whatever the mount, the attitude (interpolated at the stamp), the crop box and the
+    minimum height; a scan it tells is one the ingest accepts."""
+    entry = Ros2TopicConfig(
+        "/scan",
+        "sensor_msgs/msg/LaserScan",
+        "lidar",
+        mount=Mount(xyz, rpy),
+        crop_box=((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)) if cropped else None,
+        min_height_m=min_height,
+    )
+    f = Fusion(FeedsConfig(), 1.0)
+    yaw, roll, pitch = attitude
+    f.record_pose(T0 - 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
+    f.record_pose(T0 + 0.1, np.array([11.0, 19.0, -4.0]), -yaw, pitch, roll)
+    here = np.array([10.5, 19.5, -4.5]) + np.array(offset)
+    payload = ros2_msgs.laser_scan(np.array(readings), T0)
+    reach = f.ros2_reach(entry, payload, T0, here)
+    assert reach > -math.inf  # a well-formed scan of a sensor topic with a pose is told
+    assert f.ingest_ros2(entry, payload, T0), f.last_error
+    assert f.nearest_report("lidar", here) + f.resolution_m("lidar") >= reach - 1e-9
+
+
+def test_reach_of_a_centred_scanner_is_its_nearest_range() -> None:
+    f = fusion_at()
+    payload = ros2_msgs.laser_scan(beams(d90=3.0, d0=7.0, dm90=math.nan), T0)
+    reach = f.ros2_reach(SCAN, payload, T0, np.array([10.0, 20.0, -5.0]))
+    assert reach == pytest.approx(3.0 + f.resolution_m("lidar") + ROS2_VOXEL_M * math.sqrt(3.0))
+    # 1 m from the scanner: up to 1 m nearer
+    reach = f.ros2_reach(SCAN, payload, T0, np.array([10.0, 21.0, -5.0]))
+    assert reach == pytest.approx(2.0 + ROS2_VOXEL_M * math.sqrt(3.0))
+    # no return: nothing placed
+    assert f.ros2_reach(SCAN, ros2_msgs.laser_scan(beams(), T0), T0, np.zeros(3)) == math.inf
+
+
+def test_reach_cannot_tell_and_says_so() -> None:
+    """-inf (decode it now) for what the ranges alone cannot tell, and for every message the
+    ingest would reject, so that its error is counted as it comes."""
+    f = fusion_at()
+    here = np.array([10.0, 20.0, -5.0])
+    good = ros2_msgs.laser_scan(beams(d0=3.0), T0)
+    assert f.ros2_reach(SCAN, good, T0, here) > 0
+    remembering = Ros2TopicConfig("/scan", "sensor_msgs/msg/LaserScan", "lidar", memory_s=2.0)
+    in_map = Ros2TopicConfig("/scan", "sensor_msgs/msg/LaserScan", "lidar", frame="map_enu")
+    cloud = ros2_msgs.point_cloud2(np.array([[3.0, 0.0, 0.0]]), T0)
+    told = {
+        "a memory": f.ros2_reach(remembering, good, T0, here),
+        "map_enu": f.ros2_reach(in_map, good, T0, here),
+        "a cloud": f.ros2_reach(CLOUD, cloud, T0, here),
+        "a 2-D position": f.ros2_reach(SCAN, good, T0, here[:2]),
+        "truncated": f.ros2_reach(SCAN, good[:-30], T0, here),
+        "stale": f.ros2_reach(SCAN, ros2_msgs.laser_scan(beams(d0=3.0), T0 - 5.0), T0, here),
+        "no pose": Fusion(FeedsConfig(), 1.0).ros2_reach(SCAN, good, T0, here),
+    }
+    assert all(v == -math.inf for v in told.values()), told
+    # a return beyond feeds.max_coordinate_m of the origin: the ingest rejects it
+    near_edge = Fusion(FeedsConfig(max_coordinate_m=40.0), 1.0)
+    near_edge.record_pose(T0 - 0.1, np.array([15.0, 20.0, -5.0]), 0.0)
+    far = ros2_msgs.laser_scan(beams(d0=29.0), T0)  # north to x = 44 m
+    assert near_edge.ros2_reach(SCAN, far, T0, here) == -math.inf
+    assert not near_edge.ingest_ros2(SCAN, far, T0)
+    assert near_edge.ros2_reach(SCAN, good, T0, here) > -math.inf
