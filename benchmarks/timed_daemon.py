@@ -31,6 +31,8 @@ PARTS: tuple[tuple[str, str, str], ...] = (
     ("apf_companion.daemon.core", "Daemon._ingest", "  ingest (tick and wakes)"),
     ("apf_companion.fusion.core", "Fusion.ingest", "    report decode + accept"),
     ("apf_companion.fusion.core", "Fusion.ingest_ros2", "    ROS 2 decode + place + accept"),
+    ("apf_companion.fusion.core", "Fusion.ros2_reach", "    ROS 2 reach (a look on a wake)"),
+    ("apf_companion.links.zenoh", "ZenohLink.drain", "    Zenoh drain"),
     ("apf_companion.fusion.core", "Fusion.snapshot", "  fusion snapshot (index build)"),
     ("apf_companion.daemon.core", "service.tick", "  service.tick"),
     ("apf_companion.service.decide", "_keep_route", "    route keep / ask"),

@@ -178,9 +178,15 @@ def _limits(low: float, high: float, what: str) -> None:
         raise ReportError(what, f"limits [{low:g}, {high:g}] are not 0 <= min <= max, finite")
 
 
-def _rep117(ranges: np.ndarray, low: float, high: float) -> np.ndarray:
-    """REP-117 readings -> the distances that are obstacles (NaN where none), float64."""
-    r = ranges.astype(np.float64)
+def _float64(values: np.ndarray) -> np.ndarray:
+    """float32 readings as float64; a signalling NaN (numpy warns on its cast) is a NaN, an
+    invalid reading, like any other."""
+    with np.errstate(invalid="ignore"):
+        return values.astype(np.float64)
+
+
+def _rep117(r: np.ndarray, low: float, high: float) -> np.ndarray:
+    """REP-117 readings (float64) -> the distances that are obstacles (NaN where none)."""
     out = np.where((r >= low) & (r <= high), r, np.nan)  # NaN, +Inf and out of range: none
     return np.where(np.isneginf(r), low, out)  # -Inf: an object inside range_min
 
@@ -188,34 +194,75 @@ def _rep117(ranges: np.ndarray, low: float, high: float) -> np.ndarray:
 def decode_laser_scan(payload: bytes, max_points: int) -> SensorPoints:
     """sensor_msgs/msg/LaserScan: ray i at angle_min + i * angle_increment about z (counter-
     clockwise seen from above, 0 along x), in the scanner's x-y plane."""
-    stamp, frame_id, a_min, a_inc, high, ranges, dist = _laser_scan(payload, max_points)
+    stamp, frame_id, a_min, a_inc, high, raw, dist = _laser_scan(payload, max_points)
     keep = ~np.isnan(dist)
-    angles = a_min + a_inc * np.arange(ranges.shape[0], dtype=np.float64)[keep]
+    angles = a_min + a_inc * np.arange(raw.shape[0], dtype=np.float64)[keep]
     d = dist[keep]
     points = np.column_stack((d * np.cos(angles), d * np.sin(angles), np.zeros_like(d)))
-    raw = ranges.astype(np.float64)
     free = np.where(np.isposinf(raw), high, np.nan_to_num(dist, nan=0.0))
     return SensorPoints(stamp, frame_id, points, ScanView(a_min, a_inc, free))
 
 
-def laser_scan_reach(payload: bytes, max_points: int) -> tuple[float, float, float]:
+def laser_scan_reach(payload: bytes, max_points: int) -> tuple[float, float, float] | None:
     """A LaserScan's ``header.stamp`` and the distances of its nearest and its farthest return
-    from the scanner (inf and 0: no return), the message held to every rule of
-    `decode_laser_scan` (ReportError where it would raise) without making a point: how near and
-    how far `decode_laser_scan`'s points can be, for a look at a scan as it arrives
-    (`fusion.ros2.Ros2Returns.reach`)."""
-    stamp, _, _, _, _, _, dist = _laser_scan(payload, max_points)
-    returns = dist[~np.isnan(dist)]
-    if not returns.shape[0]:
-        return stamp, math.inf, 0.0
-    return stamp, float(returns.min()), float(returns.max())
+    from the scanner (inf and 0: no return), read without making a point: how near and how far
+    `decode_laser_scan`'s points can be, for a look at every scan as it arrives
+    (`fusion.ros2.Ros2Returns.reach`). None where `decode_laser_scan` would raise (call it for
+    the error: the rules are its, checked here in one pass over the fixed layout, which costs a
+    fifth of `_Cdr`'s field-by-field reads)."""
+    size = len(payload)
+    if size < 16 or payload[0] != 0 or payload[1] > 1:
+        return None
+    order = "<" if payload[1] == 1 else ">"
+    sec, nanosec, length = struct.unpack_from(order + "iII", payload, 4)
+    pos = 16 + length
+    if nanosec >= 1_000_000_000 or pos > size:
+        return None
+    if length:
+        if payload[pos - 1] != 0:
+            return None
+        try:
+            bytes(payload[16 : pos - 1]).decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+    pos += -(pos - 4) % 4  # the float32 fields align to 4 (counted after the header)
+    if pos + 32 > size:
+        return None
+    a_min, _, a_inc, _, _, low, high, count = struct.unpack_from(order + "7fI", payload, pos)
+    first = pos + 32
+    after = first + 4 * count
+    if after + 4 > size:
+        return None
+    (intensities,) = struct.unpack_from(order + "I", payload, after)
+    end = after + 4 + 4 * intensities
+    if (
+        end > size
+        or size - end > _MAX_TRAILING
+        or not (math.isfinite(a_min) and math.isfinite(a_inc))
+        or not (math.isfinite(low) and math.isfinite(high))
+        or low < 0.0
+        or high < low
+        or count > max_points
+    ):
+        return None
+    stamp = sec + nanosec * 1e-9
+    ranges = np.frombuffer(payload, dtype=order + "f4", count=count, offset=first)
+    # REP-117 as `_rep117`: a return is a reading in [range_min, range_max], or -Inf (at
+    # range_min); NaN, +Inf and the rest are none
+    inside = ranges[(ranges >= low) & (ranges <= high)]
+    nearest, farthest = math.inf, 0.0
+    if inside.shape[0]:
+        nearest, farthest = float(inside.min()), float(inside.max())
+    if bool((ranges == -math.inf).any()):
+        nearest, farthest = min(nearest, low), max(farthest, low)
+    return stamp, nearest, farthest
 
 
 def _laser_scan(
     payload: bytes, max_points: int
 ) -> tuple[float, str, float, float, float, np.ndarray, np.ndarray]:
     """A LaserScan read and checked whole: stamp, frame_id, angle_min, angle_increment,
-    range_max, the raw ranges and their distances (`_rep117`)."""
+    range_max, the raw ranges (float64) and their distances (`_rep117`)."""
     c = _Cdr(payload, "LaserScan")
     stamp, frame_id = c.header()
     # angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
@@ -228,7 +275,8 @@ def _laser_scan(
     _limits(low, high, "range_min")
     if ranges.shape[0] > max_points:
         raise ReportError("ranges", f"{ranges.shape[0]} readings, more than {max_points}")
-    return stamp, frame_id, a_min, a_inc, high, ranges, _rep117(ranges, low, high)
+    raw = _float64(ranges)
+    return stamp, frame_id, a_min, a_inc, high, raw, _rep117(raw, low, high)
 
 
 def decode_range(payload: bytes, max_points: int) -> SensorPoints:
@@ -250,7 +298,7 @@ def decode_range(payload: bytes, max_points: int) -> SensorPoints:
     if not math.isfinite(fov) or not 0.0 <= fov < math.pi:
         raise ReportError("field_of_view", f"must be in [0, pi) rad, got {fov:g}")
     _limits(low, high, "min_range")
-    (dist,) = _rep117(np.array([reading], dtype=np.float32), low, high)
+    (dist,) = _rep117(_float64(np.array([reading], dtype=np.float32)), low, high)
     if math.isnan(dist):
         return SensorPoints(stamp, frame_id, np.empty((0, 3)))
     n = max(1, math.ceil(fov / RANGE_ARC_STEP_RAD))

@@ -119,20 +119,30 @@ class Ros2Returns:
             or len(payload) > limits.max_payload_bytes
         ):
             return -math.inf
+        read = ros2.laser_scan_reach(payload, limits.max_points)
+        if read is None:
+            return -math.inf
+        header_stamp, nearest, farthest = read
         try:
-            header_stamp, nearest, farthest = ros2.laser_scan_reach(payload, limits.max_points)
             stamp = self._stamp(entry, header_stamp, now, ttl_s)
             where, yaw, roll, pitch = poses.at(stamp, f"{entry.topic} message")
         except ReportError:
             return -math.inf
         if math.isinf(nearest):
             return nearest  # no return: an empty report, nothing placed
-        mount = self._mount(entry)
-        sensor = where + frames.rpy_matrix(roll, pitch, yaw) @ mount[1]
+        # the sensor's origin, in Python floats (numpy's calls on 3-vectors cost more)
+        tx, ty, tz = self._mount(entry)[1].tolist()
+        wx, wy, wz = where.tolist()
+        a, b, c = frames.rpy_rows(roll, pitch, yaw)
+        sensor = (
+            wx + a[0] * tx + a[1] * ty + a[2] * tz,
+            wy + b[0] * tx + b[1] * ty + b[2] * tz,
+            wz + c[0] * tx + c[1] * ty + c[2] * tz,
+        )
         # every coordinate of a point lies within its distance from the sensor of the sensor's
-        if float(np.abs(sensor).max()) + farthest > min(extent_m, limits.max_coordinate_m):
+        if max(map(abs, sensor)) + farthest > min(extent_m, limits.max_coordinate_m):
             return -math.inf
-        return nearest - float(np.linalg.norm(sensor - position))
+        return nearest - math.dist(sensor, position.tolist())
 
     def _stamp(self, entry: Ros2TopicConfig, stamp: float, now: float, ttl_s: float) -> float:
         """The message's stamp as every report's is held (``stamp: receipt``: ``now``)."""

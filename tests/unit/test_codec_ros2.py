@@ -154,19 +154,19 @@ def test_laser_scan_reach_is_decode_laser_scans_nearest_and_farthest(
     trailing: int,
 ) -> None:
     """The look at a scan as it arrives: the stamp, and the least and greatest distance from the
-    scanner of the points `decode_laser_scan` makes; where that raises, the same error."""
+    scanner of the points `decode_laser_scan` makes; None exactly where that raises."""
     msg = scan(readings, inc=0.01, range_min=limits[0], range_max=limits[1])
     payload = cdr(msg, little) + bytes(trailing)
     if cut is not None:
         payload = payload[: len(payload) * cut // 100]
+    read = ros2.laser_scan_reach(payload, 300)
     try:
         out = ros2.decode_laser_scan(payload, 300)
-    except ReportError as error:
-        with pytest.raises(ReportError) as info:
-            ros2.laser_scan_reach(payload, 300)
-        assert (info.value.path, info.value.reason) == (error.path, error.reason)
+    except ReportError:
+        assert read is None
         return
-    stamp, nearest, farthest = ros2.laser_scan_reach(payload, 300)
+    assert read is not None
+    stamp, nearest, farthest = read
     assert stamp == out.stamp
     norms = np.linalg.norm(out.points, axis=1)
     if norms.shape[0]:
@@ -327,6 +327,35 @@ def test_garbage_raises_only_report_errors(payload: bytes, kind: str) -> None:
     except ReportError:
         return
     assert out.points.ndim == 2 and out.points.shape[1] == 3
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.binary(max_size=120),
+    st.integers(0, 400),
+    st.sampled_from([b"", b"laser", b"\xff\xfe", b"a\x00b"]),
+    st.booleans(),
+)
+def test_laser_scan_reach_refuses_exactly_what_the_decoder_refuses(
+    noise: bytes, at: int, frame_id: bytes, little: bool
+) -> None:
+    """A scan with bytes overwritten, cut or grown, any frame_id bytes: `laser_scan_reach`
+    answers None where `decode_laser_scan` raises, and its stamp where it does not."""
+    payload = bytearray(cdr(scan([1.0, -math.inf, 3.0, math.nan]), little))
+    name_at = 16
+    length = int.from_bytes(payload[12:16], "little" if little else "big")
+    named = frame_id + b"\x00" if frame_id else b""
+    payload[12:16] = len(named).to_bytes(4, "little" if little else "big")
+    payload[name_at : name_at + length] = named
+    payload[at : at + len(noise)] = noise
+    data = bytes(payload)
+    read = ros2.laser_scan_reach(data, 10)
+    try:
+        out = ros2.decode_laser_scan(data, 10)
+    except ReportError:
+        assert read is None
+        return
+    assert read is not None and read[0] == out.stamp
 
 
 CAMERA = ros2.CameraModel(width=8, height=6, fx=4.0, fy=4.0, cx=4.0, cy=3.0)
