@@ -30,10 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import loop  # after the path set-up above
 from benchmarks.budget import CONTROL_HZ, SETTLE_S, SHAPES, BudgetBench
-from benchmarks.timed_daemon import PARTS
+from benchmarks.timed_daemon import GC_PARTS, PARTS
 
 RUNNER = Path(__file__).resolve().parent / "timed_daemon.py"
 ALL_SHAPES = ("idle", *(shape for _, shape, _ in SHAPES))
+LABELS = (*(label for _, _, label in PARTS), *GC_PARTS)
 
 
 class PartsBench(BudgetBench):
@@ -79,7 +80,7 @@ class PartsBench(BudgetBench):
                 1e3 * (last[label][0] - first[label][0]) / ticks,
                 (last[label][1] - first[label][1]) / ticks,
             )
-            for _, _, label in PARTS
+            for label in LABELS
         }
         return 100.0 * (cpu1 - cpu0) / (t1 - t0), parts
 
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'the process, /proc (% of a core)':40s} | " + " | ".join(
         f"{results[n][0]:13.2f}%" for n in names
     ))  # fmt: skip
-    for _, _, label in PARTS:
+    for label in LABELS:
         cells = [results[n][1][label] for n in names]
         print(f"{label:40s} | " + " | ".join(f"{ms:6.3f} ({c:4.2f})" for ms, c in cells))
     return 0

@@ -50,6 +50,9 @@ PARTS: tuple[tuple[str, str, str], ...] = (
     ("apf_companion.links.zenoh", "ZenohLink._on_report", "Zenoh report callback"),
 )
 
+# The cyclic garbage collector's passes, by generation (`_count_gc`).
+GC_PARTS = tuple(f"gc pass, generation {g}" for g in range(3))
+
 _counters: dict[str, list[float]] = {}
 
 
@@ -73,6 +76,26 @@ def _wrap(module_name: str, path: str, label: str) -> None:
     setattr(owner, name, timed)
 
 
+def _count_gc() -> None:
+    """The cyclic garbage collector's passes, per generation, as parts of their own (a pass
+    runs in whichever thread's allocation triggered it, inside the part that was running)."""
+    import gc
+
+    started: list[float] = [0.0]
+    for label in GC_PARTS:
+        _counters[label] = [0.0, 0]
+
+    def on_gc(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            started[0] = time.thread_time()
+            return
+        counter = _counters[GC_PARTS[info["generation"]]]
+        counter[0] += time.thread_time() - started[0]
+        counter[1] += 1
+
+    gc.callbacks.append(on_gc)
+
+
 def _dump(*_: object) -> None:
     out = os.environ.get("APF_TIMED_OUT")
     if out:
@@ -84,6 +107,7 @@ def _dump(*_: object) -> None:
 def main() -> int:
     for part in PARTS:
         _wrap(*part)
+    _count_gc()
     signal.signal(signal.SIGUSR1, _dump)
     from apf_companion.cli import main as cli_main
 
