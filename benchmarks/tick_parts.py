@@ -1,6 +1,7 @@
 """Where the daemon's CPU goes, part by part: budget.py's flight (the same stub, leg, feeds and
 config), the daemon started through `benchmarks/timed_daemon.py`, which counts the thread CPU
-time of each part of the tick and of the MAVLink reader (its PARTS) as the daemon runs.
+time of each part of the tick and of the MAVLink reader (its PARTS), and of the garbage
+collector's passes (GC_PARTS), as the daemon runs.
 
 Per shape (idle on the ground, then flying with no feed and with each of budget.py's feeds),
 over a window: each part's CPU in ms per tick (tick = one control period, 1/20 s) and its calls

@@ -208,8 +208,8 @@ def laser_scan_reach(payload: bytes, max_points: int) -> tuple[float, float, flo
     from the scanner (inf and 0: no return), read without making a point: how near and how far
     `decode_laser_scan`'s points can be, for a look at every scan as it arrives
     (`fusion.ros2.Ros2Returns.reach`). None where `decode_laser_scan` would raise (call it for
-    the error: the rules are its, checked here in one pass over the fixed layout, which costs a
-    fifth of `_Cdr`'s field-by-field reads)."""
+    the error): its rules, checked here in one pass over the fixed layout, which costs about
+    half of `_Cdr`'s field-by-field reads (18 against 32 us in a loop; the decode: 80 us)."""
     size = len(payload)
     if size < 16 or payload[0] != 0 or payload[1] > 1:
         return None
@@ -222,7 +222,7 @@ def laser_scan_reach(payload: bytes, max_points: int) -> tuple[float, float, flo
         if payload[pos - 1] != 0:
             return None
         try:
-            bytes(payload[16 : pos - 1]).decode("utf-8")
+            payload[16 : pos - 1].decode("utf-8")
         except UnicodeDecodeError:
             return None
     pos += -(pos - 4) % 4  # the float32 fields align to 4 (counted after the header)
