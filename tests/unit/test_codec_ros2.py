@@ -138,6 +138,22 @@ def test_laser_scan_matches_rep117_for_any_readings(
     np.testing.assert_allclose(out.points, np.array(expected).reshape(-1, 3), atol=1e-9)
 
 
+def reach_and_decode(
+    payload: bytes, max_points: int
+) -> tuple[tuple[float, float, float], ros2.SensorPoints | None]:
+    """`laser_scan_reach` and `decode_laser_scan` of one payload, the reach held to answer
+    None exactly where the decoder raises: (the reach, the decoded scan), or (NaNs, None)
+    where the decoder raised."""
+    read = ros2.laser_scan_reach(payload, max_points)
+    try:
+        out = ros2.decode_laser_scan(payload, max_points)
+    except ReportError:
+        assert read is None
+        return (math.nan, math.nan, math.nan), None
+    assert read is not None
+    return read, out
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     st.lists(reading, max_size=400),
@@ -159,13 +175,9 @@ def test_laser_scan_reach_is_decode_laser_scans_nearest_and_farthest(
     payload = cdr(msg, little) + bytes(trailing)
     if cut is not None:
         payload = payload[: len(payload) * cut // 100]
-    read = ros2.laser_scan_reach(payload, 300)
-    try:
-        out = ros2.decode_laser_scan(payload, 300)
-    except ReportError:
-        assert read is None
+    read, out = reach_and_decode(payload, 300)
+    if out is None:
         return
-    assert read is not None
     stamp, nearest, farthest = read
     assert stamp == out.stamp
     norms = np.linalg.norm(out.points, axis=1)
@@ -348,14 +360,8 @@ def test_laser_scan_reach_refuses_exactly_what_the_decoder_refuses(
     payload[12:16] = len(named).to_bytes(4, "little" if little else "big")
     payload[name_at : name_at + length] = named
     payload[at : at + len(noise)] = noise
-    data = bytes(payload)
-    read = ros2.laser_scan_reach(data, 10)
-    try:
-        out = ros2.decode_laser_scan(data, 10)
-    except ReportError:
-        assert read is None
-        return
-    assert read is not None and read[0] == out.stamp
+    read, out = reach_and_decode(bytes(payload), 10)
+    assert out is None or read[0] == out.stamp
 
 
 CAMERA = ros2.CameraModel(width=8, height=6, fx=4.0, fy=4.0, cx=4.0, cy=3.0)
