@@ -51,11 +51,12 @@ def mission(origin: tuple[float, float, float], home_item: bool) -> list[Any]:
 
 
 def passed_in_order(
-    samples: list[PositionSample], offset: tuple[float, float] = (0.0, 0.0)
+    samples: list[PositionSample], offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 ) -> list[float]:
     """The time each waypoint was first passed (within its radius, at the mission altitude,
     after the previous one); raises if one never was. ``offset``: the local position of the
-    point the mission was planned about (the waypoints are north-east of it)."""
+    point the mission was planned about, the home its altitudes are above (the waypoints are
+    north-east of it, ALT_M above it)."""
     times: list[float] = []
     index = 0
     for s in samples:
@@ -63,10 +64,21 @@ def passed_in_order(
             break
         north, east, radius = WAYPOINTS[index]
         north, east = north + offset[0], east + offset[1]
-        if math.dist(s.position[:2], (north, east)) <= radius and abs(-s.position[2] - ALT_M) < 1:
+        height = offset[2] - s.position[2]  # above home: NED's z is down
+        if math.dist(s.position[:2], (north, east)) <= radius and abs(height - ALT_M) < 1:
             times.append(s.t)
             index += 1
-    assert index == len(WAYPOINTS), f"waypoints passed: {index} of {len(WAYPOINTS)}"
+    if index < len(WAYPOINTS):
+        north, east, _ = WAYPOINTS[index]
+        near = min(
+            samples,
+            key=lambda s: math.dist(s.position[:2], (north + offset[0], east + offset[1])),
+            default=None,
+        )
+        raise AssertionError(
+            f"waypoints passed: {index} of {len(WAYPOINTS)}; the next, {WAYPOINTS[index]}, "
+            f"about home at {offset}: nearest sample {near}"
+        )
     return times
 
 
@@ -74,16 +86,25 @@ def judge(
     flight: Flight,
     samples: list[PositionSample],
     diagnostics: str,
-    offset: tuple[float, float] = (0.0, 0.0),
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> None:
     """Judged in the autopilot's local frame; ``offset``: the local position of the point the
-    mission was planned about (ArduCopter: its origin, (0, 0); PX4: its home, which is not its
-    local origin: 1.7 m from it in one CI run, where a judge that took them for one failed a
-    flight that had passed every waypoint's latitude and longitude)."""
+    mission was planned about (ArduCopter: its origin, (0, 0, 0); PX4: its home, which is not
+    its local origin: 1.7 m from it in one CI run, where a judge that took them for one failed
+    a flight that had passed every waypoint's latitude and longitude; and 1.2 m below it in
+    two others, where the estimate of the ground had drifted up as the home was set, so PX4
+    flew the mission's 3 m above home 4.2 m over the local origin, and a judge that measured
+    the altitude from the origin saw no waypoint passed)."""
     passed = passed_in_order(samples, offset)
     last_point = (WAYPOINTS[-1][0] + offset[0], WAYPOINTS[-1][1] + offset[1])
     metrics = flight_metrics(
-        samples, flight.world, last_point, ALT_M, flight.radius_m, flight.keep_out_m, 1.0
+        samples,
+        flight.world,
+        last_point,
+        ALT_M - offset[2],
+        flight.radius_m,
+        flight.keep_out_m,
+        1.0,
     )
     assert not metrics.collided, (metrics, diagnostics)
     assert metrics.min_clearance_m >= flight.keep_out_m - 0.1, (metrics, diagnostics)
@@ -190,15 +211,15 @@ def test_px4_flies_the_mavsdk_mission_raw_upload(tmp_path: Path) -> None:
     judge(flight, samples, diagnostics, offset)
 
 
-def home_in_local(flight: Flight, home: tuple[float, float, float]) -> tuple[float, float]:
-    """Where the autopilot's local frame puts the home the mission was planned about: the x, y
-    of its HOME_POSITION (asked for on the observer's link) with that latitude and longitude."""
+def home_in_local(flight: Flight, home: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Where the autopilot's local frame puts the home the mission was planned about: the x, y,
+    z of its HOME_POSITION (asked for on the observer's link) with that latitude and longitude."""
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline:
         asked = time.monotonic()
         flight.observer.command(MAV_CMD_REQUEST_MESSAGE, MSG_HOME_POSITION, timeout_s=2.0)
         time.sleep(0.5)
-        for t, (lat, lon), (x, y, _) in flight.observer.homes:
+        for t, (lat, lon), (x, y, z) in flight.observer.homes:
             if t >= asked and abs(lat - home[0]) < 1e-6 and abs(lon - home[1]) < 1e-6:
-                return (x, y)
+                return (x, y, z)
     raise AssertionError(f"no HOME_POSITION at {home[:2]} from the autopilot")
