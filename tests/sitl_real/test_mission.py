@@ -91,8 +91,8 @@ def judge(
     """Judged in the autopilot's local frame; ``offset``: the local position of the point the
     mission was planned about (ArduCopter: its origin, (0, 0, 0); PX4: its home, which is not
     its local origin: 1.7 m from it in one CI run, where a judge that took them for one failed
-    a flight that had passed every waypoint's latitude and longitude; and 1.2 m below it in
-    two others, where the estimate of the ground had drifted up as the home was set, so PX4
+    a flight that had passed every waypoint's latitude and longitude; and about 1.2 m above
+    it in another, where the estimate of the ground had drifted up as the home was set, so PX4
     flew the mission's 3 m above home 4.2 m over the local origin, and a judge that measured
     the altitude from the origin saw no waypoint passed)."""
     passed = passed_in_order(samples, offset)
