@@ -326,7 +326,7 @@ def test_reach_of_a_centred_scanner_is_its_nearest_range() -> None:
     f = fusion_at()
     payload = ros2_msgs.laser_scan(beams(d90=3.0, d0=7.0, dm90=math.nan), T0)
     reach = f.ros2_reach(SCAN, payload, T0, np.array([10.0, 20.0, -5.0]))
-    assert reach == pytest.approx(3.0 + f.resolution_m("lidar") + ROS2_VOXEL_M * math.sqrt(3.0))
+    assert reach == pytest.approx(3.0 + ROS2_VOXEL_M * math.sqrt(3.0))  # + the voxel diagonal
     # 1 m from the scanner: up to 1 m nearer
     reach = f.ros2_reach(SCAN, payload, T0, np.array([10.0, 21.0, -5.0]))
     assert reach == pytest.approx(2.0 + ROS2_VOXEL_M * math.sqrt(3.0))
