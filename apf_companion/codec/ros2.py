@@ -438,6 +438,44 @@ def decode_depth_image(
     into its optical frame (z forward, x right, y down), one pixel in ``stride`` each way.
     Readings as REP-117 and REP-118 define them: 0 or NaN no reading (dropped), +Inf too far
     (no obstacle), -Inf too close (no distance to place it at: dropped)."""
+    stamp, frame_id, rows, cols, z = _depth_image(payload, camera, stride, max_points)
+    keep = np.isfinite(z) & (z > 0.0)
+    v, u = np.nonzero(keep)
+    depth = z[keep]
+    x = (cols[u] - camera.cx) * depth / camera.fx
+    y = (rows[v] - camera.cy) * depth / camera.fy
+    free = np.where(np.isposinf(z), np.inf, np.where(keep, z, 0.0))
+    view = DepthView(camera, stride, free)
+    return SensorPoints(stamp, frame_id, np.column_stack((x, y, depth)), view)
+
+
+def depth_image_reach(
+    payload: bytes, camera: CameraModel, stride: int, max_points: int
+) -> tuple[float, float, float] | None:
+    """A depth image's ``header.stamp`` and bounds on the distances from the camera of the
+    points `decode_depth_image` makes (its nearest no nearer than the least depth read, for a
+    pixel's distance is its depth times the length of its ray, 1 at the principal point; its
+    farthest no farther than the greatest depth times the longest ray of the pixels read; inf
+    and 0: no point), read without deprojecting: the look at an image as it arrives
+    (`fusion.ros2.Ros2Returns.reach`). None where `decode_depth_image` would raise."""
+    try:
+        stamp, _, rows, cols, z = _depth_image(payload, camera, stride, max_points)
+    except ReportError:
+        return None
+    depth = z[np.isfinite(z) & (z > 0.0)]
+    if not depth.shape[0]:
+        return stamp, math.inf, 0.0
+    du = max(abs(float(cols[0]) - camera.cx), abs(float(cols[-1]) - camera.cx)) / camera.fx
+    dv = max(abs(float(rows[0]) - camera.cy), abs(float(rows[-1]) - camera.cy)) / camera.fy
+    return stamp, float(depth.min()), float(depth.max()) * math.sqrt(1.0 + du * du + dv * dv)
+
+
+def _depth_image(
+    payload: bytes, camera: CameraModel, stride: int, max_points: int
+) -> tuple[float, str, np.ndarray, np.ndarray, np.ndarray]:
+    """A depth Image read and checked whole against ``camera``: stamp, frame_id, the rows and
+    columns read (one in ``stride``) and their readings in m (float64, (rows, columns): 0, NaN
+    and the infinities as they came)."""
     c = _Cdr(payload, "Image")
     stamp, frame_id = c.header()
     height, width = c.uint("I", "height"), c.uint("I", "width")
@@ -474,14 +512,7 @@ def decode_depth_image(
         offset=data_at,
         strides=(step * stride, size * stride),
     )
-    z = view.astype(np.float64)
+    z = _float64(view)
     if size == 2:
         z *= 0.001  # millimetres
-    keep = np.isfinite(z) & (z > 0.0)
-    v, u = np.nonzero(keep)
-    depth = z[keep]
-    x = (cols[u] - camera.cx) * depth / camera.fx
-    y = (rows[v] - camera.cy) * depth / camera.fy
-    free = np.where(np.isposinf(z), np.inf, np.where(keep, z, 0.0))
-    view = DepthView(camera, stride, free)
-    return SensorPoints(stamp, frame_id, np.column_stack((x, y, depth)), view)
+    return stamp, frame_id, rows, cols, z

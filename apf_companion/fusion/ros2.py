@@ -101,25 +101,34 @@ class Ros2Returns:
         extent_m: float,
     ) -> float:
         """A distance from ``position`` (local NED, x, y, z) within which `report` would place
-        no point of this message: the nearest return's range less how far the sensor was from
-        ``position`` at the stamp (every placed point is a return, that far from the sensor;
-        the crop box, the minimum height and the thinning only drop points). inf: no return.
+        no point of this message: the nearest return's range (a depth image's: its least
+        depth) less how far the sensor was from ``position`` at the stamp (every placed point
+        is a return, that far from the sensor or farther; the crop box, the minimum height and
+        the thinning only drop points). inf: no return.
 
         -inf when it cannot tell without placing the points, or when `report` would raise or a
         point could lie beyond ``extent_m`` of the local origin on an axis (the caller's own
         limit), so that the caller decodes such a message at once and its error is counted:
-        only a LaserScan of a ``sensor`` topic without a memory is told (a memory keeps older
-        points; a ``map_enu`` scan has no sensor position)."""
+        only a LaserScan or a depth Image of a ``sensor`` topic without a memory is told (a
+        memory keeps older points; a ``map_enu`` scan has no sensor position; a cloud's points
+        are its payload)."""
         limits = self.limits
         if (
-            entry.type != ros2.LASER_SCAN
+            entry.type not in (ros2.LASER_SCAN, ros2.IMAGE)
             or entry.frame == "map_enu"
             or entry.memory_s is not None
             or position.shape != (3,)
             or len(payload) > limits.max_payload_bytes
         ):
             return -math.inf
-        read = ros2.laser_scan_reach(payload, limits.max_points)
+        if entry.type == ros2.IMAGE:
+            camera = self._cameras.get(entry.source)
+            if camera is None:
+                return -math.inf
+            stride = max(1, math.ceil(camera.width / DEPTH_COLUMNS))
+            read = ros2.depth_image_reach(payload, camera, stride, limits.max_points)
+        else:
+            read = ros2.laser_scan_reach(payload, limits.max_points)
         if read is None:
             return -math.inf
         header_stamp, nearest, farthest = read

@@ -393,6 +393,81 @@ def test_depth_image_readings_and_stride() -> None:
     np.testing.assert_allclose(out.points[:, 2], [1.0, 3.0])
 
 
+depth_reading = st.one_of(
+    st.floats(0.0, 60.0, width=32), st.sampled_from([math.inf, -math.inf, math.nan])
+)
+
+
+def depth_reach_and_decode(
+    payload: bytes, camera: ros2.CameraModel, stride: int
+) -> tuple[tuple[float, float, float], ros2.SensorPoints | None]:
+    """`depth_image_reach` and `decode_depth_image` of one payload, the reach held to answer
+    None exactly where the decoder raises (then (NaNs, None))."""
+    read = ros2.depth_image_reach(payload, camera, stride, 100)
+    try:
+        out = ros2.decode_depth_image(payload, camera, stride, 100)
+    except ReportError:
+        assert read is None
+        return (math.nan, math.nan, math.nan), None
+    assert read is not None
+    return read, out
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(depth_reading, min_size=48, max_size=48),
+    st.sampled_from(["32FC1", "16UC1"]),
+    st.booleans(),
+    st.integers(1, 3),
+    st.tuples(st.floats(0.5, 20.0), st.floats(0.5, 20.0), st.floats(-4.0, 12.0)),
+)
+def test_depth_image_reach_bounds_the_decoded_points(
+    readings: list[float],
+    encoding: str,
+    little: bool,
+    stride: int,
+    k: tuple[float, float, float],
+) -> None:
+    """The look at a depth image: its stamp, a nearest distance from the camera no farther than
+    any point `decode_depth_image` makes (the least depth read, exactly) and a farthest no
+    nearer than any, over random readings, both encodings and byte orders, strides and
+    intrinsics (the principal point off the image too)."""
+    from tests import ros2_msgs
+
+    depth = np.array(readings).reshape(6, 8)
+    if encoding == "16UC1":
+        depth = np.where(np.isfinite(depth), depth * 1000.0, 0.0)  # mm; no NaN nor inf there
+    camera = ros2.CameraModel(8, 6, k[0], k[1], k[2], 3.0)
+    payload = ros2_msgs.depth_image(depth, 7.25, encoding, little)
+    read, out = depth_reach_and_decode(payload, camera, stride)
+    assert out is not None
+    stamp, nearest, farthest = read
+    assert stamp == out.stamp == 7.25
+    norms = np.linalg.norm(out.points, axis=1)
+    if not norms.shape[0]:
+        assert (nearest, farthest) == (math.inf, 0.0)
+        return
+    assert nearest == out.points[:, 2].min()  # the least depth
+    assert nearest <= norms.min() + 1e-12
+    assert farthest >= norms.max() * (1.0 - 1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=40), st.integers(0, 140), st.booleans())
+def test_depth_image_reach_refuses_exactly_what_the_decoder_refuses(
+    noise: bytes, at: int, little: bool
+) -> None:
+    """An image with bytes overwritten, cut or grown: `depth_image_reach` answers None where
+    `decode_depth_image` raises, and its stamp where it does not."""
+    from tests import ros2_msgs
+
+    depth = np.full((6, 8), 2.0)
+    payload = bytearray(ros2_msgs.depth_image(depth, 1.0, "32FC1", little))
+    payload[at : at + len(noise)] = noise
+    read, out = depth_reach_and_decode(bytes(payload), CAMERA, 1)
+    assert out is None or read[0] == out.stamp
+
+
 def test_camera_info_and_bad_images() -> None:
     from tests import ros2_msgs
 

@@ -322,6 +322,71 @@ def test_reach_is_never_beyond_what_the_ingest_then_measures(
     assert f.nearest_report("lidar", here) + f.resolution_m("lidar") >= reach - 1e-9
 
 
+depth_reading = st.one_of(
+    st.floats(0.0, 30.0, width=32), st.sampled_from([math.inf, -math.inf, math.nan])
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(depth_reading, min_size=48, max_size=48),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    st.tuples(*[st.floats(-180.0, 180.0)] * 3),
+    st.tuples(angle, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+    st.booleans(),
+    st.sampled_from([None, 0.3]),
+)
+def test_a_depth_images_reach_is_never_beyond_what_the_ingest_then_measures(
+    readings: list[float],
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    attitude: tuple[float, float, float],
+    offset: tuple[float, float, float],
+    cropped: bool,
+    min_height: float | None,
+) -> None:
+    """As for a scan: `Fusion.ros2_reach` of a depth image, told from its least depth, is at
+    most the nearest return + the resolution the ingest of the same image then measures,
+    whatever the mount, the attitude, the crop box and the minimum height."""
+    entry = Ros2TopicConfig(
+        "/depth",
+        "sensor_msgs/msg/Image",
+        "depth",
+        mount=Mount(xyz, rpy),
+        camera_info="/depth/camera_info",
+        crop_box=((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)) if cropped else None,
+        min_height_m=min_height,
+    )
+    f = Fusion(FeedsConfig(), 1.0)
+    assert f.ros2_camera_info(entry, ros2_msgs.camera_info(8, 6, 4.0, 3.0, 4.5, 2.0), T0)
+    yaw, roll, pitch = attitude
+    f.record_pose(T0 - 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
+    f.record_pose(T0 + 0.1, np.array([11.0, 19.0, -4.0]), -yaw, pitch, roll)
+    here = np.array([10.5, 19.5, -4.5]) + np.array(offset)
+    payload = ros2_msgs.depth_image(np.array(readings).reshape(6, 8), T0)
+    reach = f.ros2_reach(entry, payload, T0, here)
+    assert reach > -math.inf  # a well-formed image of a sensor topic with a pose is told
+    assert f.ingest_ros2(entry, payload, T0), f.last_error
+    assert f.nearest_report("depth", here) + f.resolution_m("depth") >= reach - 1e-9
+
+
+def test_a_depth_image_before_its_camera_info_cannot_be_told() -> None:
+    entry = Ros2TopicConfig(
+        "/depth", "sensor_msgs/msg/Image", "depth", camera_info="/depth/camera_info"
+    )
+    f = fusion_at()
+    here = np.array([10.0, 20.0, -5.0])
+    image = ros2_msgs.depth_image(np.full((6, 8), 2.0), T0)
+    assert f.ros2_reach(entry, image, T0, here) == -math.inf  # K unknown: the ingest rejects it
+    assert f.ros2_camera_info(entry, ros2_msgs.camera_info(8, 6, 4.0, 4.0, 4.0, 3.0), T0)
+    # a camera at the vehicle's position: its least depth
+    assert f.ros2_reach(entry, image, T0, here) == pytest.approx(2.0 + ROS2_VOXEL_M * math.sqrt(3))
+    bad = ros2_msgs.depth_image(np.full((5, 8), 2.0), T0)  # not the CameraInfo's size
+    assert f.ros2_reach(entry, bad, T0, here) == -math.inf
+    assert not f.ingest_ros2(entry, bad, T0)
+
+
 def test_reach_of_a_centred_scanner_is_its_nearest_range() -> None:
     f = fusion_at()
     payload = ros2_msgs.laser_scan(beams(d90=3.0, d0=7.0, dm90=math.nan), T0)
