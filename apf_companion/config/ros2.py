@@ -26,9 +26,12 @@ ROS2_TYPES = (
 )
 # A fully qualified ROS 2 topic name (rcl's rules, without namespaces' ~ and {} substitutions):
 # tokens of letters, digits and underscores, not starting with a digit, joined by single slashes.
+_ROS2_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 # The types whose messages say where the sensor saw free space (to clear a memory with).
 _MEMORY_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
-_ROS2_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+# The types whose nearest return is read without placing the points (fusion.ros2.Ros2Returns.
+# reach): the only ones a max_rate_hz can hold back, for only they can be told not to come closer.
+_THROTTLED_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,12 @@ class Ros2TopicConfig:
     # returns lower than this above the local origin (flat ground at its altitude) are the
     # ground: ignored; None: all kept
     min_height_m: float | None = None
+    # at most this many of the topic's messages fused a second, a message that may bring an
+    # obstacle closer excepted (which is fused at once); the others wait and a newer one
+    # replaces them. Only where the nearest return can be read without placing the points
+    # (_THROTTLED_TYPES on frame: sensor without memory_s). None: every control tick takes the
+    # newest message
+    max_rate_hz: float | None = None
 
     @property
     def key_topic(self) -> str:
@@ -83,7 +92,7 @@ class Ros2Config:
 
 _ROS2_TOPIC_KEYS = (
     "topic", "type", "source", "frame", "mount", "ttl_s", "stamp", "crop_box", "min_height_m",
-    "camera_info", "memory_s",
+    "camera_info", "memory_s", "max_rate_hz",
 )  # fmt: skip
 
 
@@ -137,6 +146,16 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
         memory = r.optional_number(e, "memory_s", where, minimum=0.0, exclusive=True)
         if memory is not None and (frame != "sensor" or kind not in _MEMORY_TYPES):
             r.fail(f"{where}.memory_s", "only for a LaserScan or an Image on frame: sensor")
+        max_rate = r.optional_number(e, "max_rate_hz", where, minimum=0.0, exclusive=True)
+        if max_rate is not None and (
+            frame != "sensor" or memory is not None or kind not in _THROTTLED_TYPES
+        ):
+            r.fail(
+                f"{where}.max_rate_hz",
+                "only for a LaserScan or a depth Image on frame: sensor without memory_s "
+                "(the messages whose nearest return is read without placing them)",
+            )
+            max_rate = None
         camera_info = None
         if kind == "sensor_msgs/msg/Image" and "camera_info" not in e:
             r.fail(f"{where}.camera_info", "required for a depth Image (its CameraInfo topic)")
@@ -163,6 +182,16 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 )
             else:
                 sources[source] = replace(conf, ttl_s=ttl)
+        if max_rate is not None:
+            # a held-back message ages: the one fused must not expire before the next is due
+            held_ttl = sources.get(source, SourceConfig()).ttl_s or feeds.default_ttl_s
+            if 2.0 / max_rate > held_ttl:
+                r.fail(
+                    f"{where}.max_rate_hz",
+                    f"{max_rate:g} Hz would fuse a message every {1.0 / max_rate:g} s, more "
+                    f"than half the source's ttl of {held_ttl:g} s: at least {2.0 / held_ttl:g}",
+                )
+                max_rate = None
         topics.append(
             Ros2TopicConfig(
                 topic=topic,
@@ -175,6 +204,7 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 min_height_m=min_height,
                 camera_info=camera_info,
                 memory_s=memory,
+                max_rate_hz=max_rate,
             )
         )
     return Ros2Config(domain_id=domain_id, topics=tuple(topics)), replace(feeds, sources=sources)

@@ -197,8 +197,11 @@ class Daemon:
         # nearest_bound of each report for `_urgent`, a repeat with a new stamp without a parse
         self._bounds = BoundCache()
         self._fleet_cache: tuple[ServiceSettings, FleetParams] | None = None  # _fleet_params
-        # ROS 2 messages a wake let wait for the next tick (`_ros2_waits`), the last a topic
-        self._waiting_ros2: dict[int, RawRos2] = {}
+        # ROS 2 messages let wait (`_ros2_waits`), the last a topic, each with whether it may
+        # bring an obstacle closer (then the next tick takes it whatever the topic's rate)
+        self._waiting_ros2: dict[int, tuple[RawRos2, bool]] = {}
+        # when each topic with a max_rate_hz last had a message fused (monotonic s)
+        self._ros2_fused_m: dict[int, float] = {}
         self.ready = threading.Event()  # set once the links are up (READY=1)
         # the flight recorder (record.*; off by default); ``record_name``: its files' base name
         self.recorder: Recorder | None = None
@@ -517,16 +520,21 @@ class Daemon:
                 changed.append(("shared/" if raw.shared else "") + raw.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
-        for raw_ros2 in self._ros2_in_turn(inbound.ros2, wake):
+        now_m = self.clock.monotonic()
+        for raw_ros2 in self._ros2_in_turn(inbound.ros2, wake, now_m):
             rejected_before = self.fusion.rejected_reports
             entry = self.config.ros2.topics[raw_ros2.index]
+            closer = None
             if raw_ros2.camera_info:
                 self.fusion.ros2_camera_info(entry, raw_ros2.payload, now_w)
-            elif wake and self._ros2_waits(entry, raw_ros2, judge, now_w):
-                self._waiting_ros2[raw_ros2.index] = raw_ros2
             else:
+                closer = self._ros2_waits(entry, raw_ros2, judge, wake, now_w, now_m)
+            if closer is not None:
+                self._waiting_ros2[raw_ros2.index] = (raw_ros2, closer)
+            elif not raw_ros2.camera_info:
                 version = self.fusion.version
-                self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w)
+                if self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w):
+                    self._ros2_fused_m[raw_ros2.index] = now_m
                 if self.fusion.version != version:
                     changed.append(entry.source)
             if self.fusion.rejected_reports != rejected_before:
@@ -552,35 +560,72 @@ class Daemon:
         )
         return new < self._nearest_at(here) - CLOSER_M
 
-    def _ros2_in_turn(self, fresh: tuple[RawRos2, ...], wake: bool) -> tuple[RawRos2, ...]:
+    def _ros2_in_turn(
+        self, fresh: tuple[RawRos2, ...], wake: bool, now_m: float
+    ) -> tuple[RawRos2, ...]:
         """The ROS 2 messages to take now: on a wake those just delivered; on a tick those
-        and the ones waiting, a topic's CameraInfo before its data. A waiting message whose
-        topic delivered a newer one is superseded (counted, as the link counts its own)."""
+        and the ones waiting that are due (`_ros2_due`, or that may bring an obstacle closer),
+        a topic's CameraInfo before its data. A waiting message whose topic delivered a newer
+        one is superseded (counted, as the link counts its own)."""
         for raw in fresh:
             if not raw.camera_info and self._waiting_ros2.pop(raw.index, None) is not None:
                 self._drop_inbound("ros2_superseded")
         if wake or not self._waiting_ros2:
             return fresh
-        waiting = tuple(self._waiting_ros2.values())
-        self._waiting_ros2.clear()
-        return tuple(sorted((*waiting, *fresh), key=lambda r: (r.index, not r.camera_info)))
+        topics = self.config.ros2.topics
+        taken = [
+            raw
+            for index, (raw, closer) in self._waiting_ros2.items()
+            if closer or self._ros2_due(topics[index], index, now_m)
+        ]
+        if not taken:
+            return fresh
+        for raw in taken:
+            del self._waiting_ros2[raw.index]
+        return tuple(sorted((*taken, *fresh), key=lambda r: (r.index, not r.camera_info)))
 
-    def _ros2_waits(self, entry: Ros2TopicConfig, raw: RawRos2, judge: bool, now_w: float) -> bool:
-        """On a wake: whether a ROS 2 message may wait for the next tick instead of being
-        decoded now. It may when `Fusion.ros2_reach` (its nearest range, its sensor's pose)
-        shows that it brings no obstacle closer than the last tick's picture (the judge of
+    def _ros2_due(self, entry: Ros2TopicConfig, index: int, now_m: float) -> bool:
+        """Whether a tick may fuse a message of ``entry`` now under its ``max_rate_hz``: a
+        period of that rate since its last, less half a control period (the ticks that fall
+        due are whole periods apart, give or take their jitter)."""
+        if entry.max_rate_hz is None:
+            return True
+        since = now_m - self._ros2_fused_m.get(index, -math.inf)
+        return since >= 1.0 / entry.max_rate_hz - 0.5 / self.config.control.rate_hz
+
+    def _ros2_waits(
+        self,
+        entry: Ros2TopicConfig,
+        raw: RawRos2,
+        judge: bool,
+        wake: bool,
+        now_w: float,
+        now_m: float,
+    ) -> bool | None:
+        """Whether a ROS 2 message may wait instead of being decoded now: None when it may
+        not; else it waits (`_waiting_ros2`) and the value says whether it may bring an
+        obstacle closer than the last tick's picture, by `Fusion.ros2_reach` (its nearest
+        range, its sensor's pose).
+
+        On a wake it may wait for the next tick when it brings nothing closer (the judge of
         `_ingest` could not answer True), or when this wake judges nothing (the period's extra
-        tick was spent) and the message is well formed; a newer one of its topic before the
-        tick replaces it. So a 40 Hz scan is decoded once a period, not twice. A message the
-        reach cannot tell (not a LaserScan, malformed, no pose) is decoded now, as before, so
-        an error is counted when it comes."""
+        tick was spent): so a 40 Hz scan is decoded once a period, not twice. On a tick it
+        may wait only under its topic's ``max_rate_hz`` (`_ros2_due`), and only when it brings
+        nothing closer. A newer message of its topic replaces a waiting one. A message the
+        reach cannot tell (not a LaserScan, malformed, no pose) is decoded now, so an error is
+        counted when it comes."""
+        if not wake and self._ros2_due(entry, raw.index, now_m):
+            return None
         here = None if self.last_input is None else self.last_input.position
         if here is None:
-            return False
+            return None
         reach = self.fusion.ros2_reach(entry, raw.payload, now_w, here)
         if reach == -math.inf:
-            return False
-        return not judge or reach >= self._nearest_at(here) - CLOSER_M
+            return None
+        closer = reach < self._nearest_at(here) - CLOSER_M
+        if closer and (judge or not wake):
+            return None
+        return closer
 
     def _nearest_at(self, position: np.ndarray) -> float:
         """The nearest obstacle surface to ``position`` in the picture the last tick planned on

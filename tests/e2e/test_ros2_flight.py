@@ -279,3 +279,63 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
     # two scans a period: the first superseded as it waited (each decoded on its wake before)
     assert waited >= rescanned[1] // 3, (waited, rescanned)
     assert answered >= 1
+
+
+def test_a_max_rate_holds_a_fast_scanner_back_but_not_a_nearer_return(tmp_path: Path) -> None:
+    """Hovering with a 40 Hz lidar whose entry says ``max_rate_hz: 4``: its scans are fused
+    about four times a second, not at every tick (the report in force, by its stamp in the
+    statuses, changes less than half as often as the 10 Hz status), the source never
+    expires in between (ttl 0.5 s), and a return 1 m nearer than the post is still fused
+    at once with a tick of its own."""
+    rng = np.random.default_rng(17)
+    nearer = threading.Event()
+    with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
+
+        def scan() -> bytes:
+            truth = r.sitl.truth()
+            ranges = scan_ranges(np.array(truth.position[:2]), truth.yaw_rad)
+            ranges = ranges + rng.uniform(-0.03, 0.03, ranges.shape)
+            if nearer.is_set():
+                hit = np.flatnonzero(np.isfinite(ranges))
+                ranges[hit[len(hit) // 2]] -= 1.0
+            return ros2_msgs.laser_scan(ranges, time.time(), frame_id="laser")
+
+        key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
+        with publishing(r, key, scan, rate_hz=40.0):
+            entry = {
+                **scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]}),
+                "max_rate_hz": 4.0,
+            }
+            daemon = r.start_daemon_thread(
+                {"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}}
+            )
+            r.wait_state("reached")
+            r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
+            first = len(r.status.all())
+            deadline = time.monotonic() + 60.0
+            while len(r.status.all()) - first < 40:
+                assert time.monotonic() < deadline, "no 40 statuses in a minute"
+                time.sleep(0.05)
+            window = r.status.all()[first:]
+            replans = daemon.counters.replans
+            nearer.set()
+            deadline = time.monotonic() + 30.0
+            while daemon.counters.replans == replans and time.monotonic() < deadline:
+                time.sleep(0.01)
+            answered = daemon.counters.replans - replans
+            after = r.wait_status(
+                lambda s: (
+                    (s["nearest_obstacle"] or math.inf) < window[-1]["nearest_obstacle"] - 0.5
+                ),
+                "the nearer return in the picture",
+            )
+    lidar = [s["sources"].get("lidar") for s in window]
+    assert all(src is not None and src["count"] > 0 for src in lidar), lidar
+    stamps = {round(s["stamp"] - src["age"], 3) for s, src in zip(window, lidar, strict=True)}
+    span_s = window[-1]["stamp"] - window[0]["stamp"]
+    # about 4 a second were fused over the window (every status would show a new one without
+    # the rate: 10 a second), and the fusing went on throughout
+    assert 2.0 * span_s <= len(stamps) <= 6.0 * span_s, (len(stamps), span_s)
+    assert max(src["age"] for src in lidar) < 0.5
+    assert answered >= 1
+    assert after["sources"]["lidar"]["count"] > 0

@@ -170,3 +170,49 @@ def test_memory_only_for_scans_and_images_in_the_sensor_frame() -> None:
     cloud = {**SCAN, "type": "sensor_msgs/msg/PointCloud2", "memory_s": 2.0}
     assert "ros2.topics[0].memory_s" in errors_of({"ros2": {"topics": [cloud]}})
     assert "ros2.topics[0].memory_s" in errors_of({"ros2": {"topics": [{**SCAN, "memory_s": 0}]}})
+
+
+def test_max_rate_only_where_the_nearest_return_is_read_unplaced() -> None:
+    topics = parse_config({"ros2": {"topics": [{**SCAN, "max_rate_hz": 10}]}}).ros2.topics
+    assert topics[0].max_rate_hz == 10.0
+    assert parse_config({"ros2": {"topics": [SCAN]}}).ros2.topics[0].max_rate_hz is None
+    depth = {
+        "topic": "/camera/depth",
+        "type": "sensor_msgs/msg/Image",
+        "source": "depth",
+        "camera_info": "/camera/camera_info",
+        "max_rate_hz": 15,
+    }
+    assert parse_config({"ros2": {"topics": [depth]}}).ros2.topics[0].max_rate_hz == 15.0
+    for bad in (
+        {**SCAN, "type": "sensor_msgs/msg/PointCloud2"},
+        {**SCAN, "memory_s": 2.0},
+        {**{k: v for k, v in SCAN.items() if k != "mount"}, "frame": "map_enu"},
+        {**SCAN, "max_rate_hz": 0},
+        {**SCAN, "max_rate_hz": -5},
+        {**SCAN, "max_rate_hz": "fast"},
+    ):
+        errors = errors_of({"ros2": {"topics": [{"max_rate_hz": 10, **bad}]}})
+        assert list(errors) == ["ros2.topics[0].max_rate_hz"], (bad, errors)
+
+
+@given(ttl=st.floats(0.05, 5.0), rate=st.floats(0.1, 100.0))
+def test_max_rate_must_fuse_twice_a_ttl(ttl: float, rate: float) -> None:
+    """A held-back message ages: the message fused must not expire before the next is due, by
+    the topic's ttl_s, the source's feeds.sources ttl, or feeds.default_ttl_s."""
+    entry = {k: v for k, v in SCAN.items() if k != "ttl_s"}
+    shapes = [
+        {"ros2": {"topics": [{**entry, "ttl_s": ttl, "max_rate_hz": rate}]}},
+        {
+            "feeds": {"sources": {SCAN["source"]: {"ttl_s": ttl}}},
+            "ros2": {"topics": [{**entry, "max_rate_hz": rate}]},
+        },
+        {"feeds": {"default_ttl_s": ttl}, "ros2": {"topics": [{**entry, "max_rate_hz": rate}]}},
+    ]
+    for data in shapes:
+        if 2.0 / rate > ttl:
+            errors = errors_of(data)
+            assert list(errors) == ["ros2.topics[0].max_rate_hz"], errors
+            assert "ttl" in errors["ros2.topics[0].max_rate_hz"]
+        else:
+            assert parse_config(data).ros2.topics[0].max_rate_hz == rate
