@@ -7,13 +7,15 @@ Everything on loopback, as in benchmarks/loop.py (whose `DaemonBench` this uses)
 (`apf-companion run`, 20 Hz, the rig's base config with the status at its default 5 Hz) as its own
 process, and a publisher process.
 The stub's world is loop.py's leg (posts 4 m either side of the route every 10 m, its range
-sensor at 8 m and 10 Hz on Zenoh). The daemon reads three ROS 2 topics: loop.py's LaserScan
-(360 beams at 40 Hz, returns at 25 m over the forward half), and ros2_feeds.py's PointCloud2
+sensor at 8 m and 10 Hz on Zenoh). The daemon reads five ROS 2 topics: loop.py's LaserScan
+(360 beams at 40 Hz, returns at 25 m over the forward half), ros2_feeds.py's PointCloud2
 (30,000 points at 10 Hz) and 640 x 480 16UC1 depth image (30 Hz, with its CameraInfo), both
-mounted facing aft as there, so that no feed stands across the route.
+mounted facing aft as there, so that no feed stands across the route, and the same scan and
+depth image again on topics of their own whose entries say ``max_rate_hz: 10``.
 
 Per run (``--repeats`` runs, one daemon each): idle on the ground with no goal; then flying north,
-per shape in turn: no feed (the baseline), the scan, the depth image, the cloud, and loop.py's
+per shape in turn: no feed (the baseline), the scan, the scan at max_rate_hz 10, the depth image,
+that at max_rate_hz 10, the cloud, and loop.py's
 1,000 small reports/s from 10 sources (a fresh stamp in each, each source repeating its
 obstacles). Each shape: a settling time, then a window over which the daemon's CPU is its utime +
 stime from /proc/<pid>/stat, with its route planner's child process, over wall time (100 % =
@@ -76,6 +78,9 @@ CONTROL_HZ = 20.0
 STATUS_HZ = StatusConfig().rate_hz
 STATE_HZ = FleetConfig().state_rate_hz
 SCAN_HZ = 40.0
+SLOW_SCAN_TOPIC = "/scan_slow"  # the "scan10" shape's: its entry says max_rate_hz: 10
+SLOW_DEPTH_TOPIC = "/depth_slow"  # the "depth10" shape's, likewise
+SLOW_CAMERA_INFO_TOPIC = "/depth_slow/camera_info"
 DEPTH = "sensor_msgs/msg/Image"
 CLOUD = "sensor_msgs/msg/PointCloud2"
 REPORTS_HZ = TARGET_FEED.rate_hz
@@ -85,15 +90,18 @@ SETTLE_S = 1.5  # after a feed starts, and the last one's returns expired (ttl 1
 SHAPES: tuple[tuple[str, str, str], ...] = (
     ("flying at the defaults, no feed", "none", "<= 3 %"),
     ("+ ROS 2 LaserScan 360 beams at 40 Hz", "scan", "<= 3 %"),
+    ("+ that LaserScan, max_rate_hz: 10", "scan10", "(a setting)"),
     ("+ depth 640 x 480 at 30 Hz", "depth", "<= 6 %"),
+    ("+ that depth image, max_rate_hz: 10", "depth10", "(a setting)"),
     ("+ PointCloud2 30,000 points at 10 Hz", "cloud", "<= 6 %"),
     ("+ 1,000 small reports/s from 10 sources", "reports", "<= bare subscriber + 3 %"),
 )
 
 
 def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
-    """For each shape name received ("none", "scan", "depth", "cloud", "reports"): publish it at
-    its rate until "stop" comes, then send back how many messages went out."""
+    """For each shape name received ("none", "scan", "scan10", "depth", "depth10", "cloud",
+    "reports"): publish it at its rate until "stop" comes, then send back how many messages went
+    out."""
     import zenoh
 
     rng = np.random.default_rng(2)
@@ -106,12 +114,18 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
         topics = ros2_feeds.DAEMON_TOPICS
         pubs = {
             "scan": session.declare_publisher(ros2_msgs.key(0, SCAN_TOPIC, SCAN_TYPE)),
+            "scan10": session.declare_publisher(ros2_msgs.key(0, SLOW_SCAN_TOPIC, SCAN_TYPE)),
             "depth": session.declare_publisher(ros2_msgs.key(0, topics[DEPTH][0], DEPTH)),
+            "depth10": session.declare_publisher(ros2_msgs.key(0, SLOW_DEPTH_TOPIC, DEPTH)),
             "cloud": session.declare_publisher(ros2_msgs.key(0, topics[CLOUD][0], CLOUD)),
         }
-        info = session.declare_publisher(
-            ros2_msgs.key(0, ros2_feeds.CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
-        )
+        infos = {
+            shape: session.declare_publisher(ros2_msgs.key(0, topic, "sensor_msgs/msg/CameraInfo"))
+            for shape, topic in (
+                ("depth", ros2_feeds.CAMERA_INFO_TOPIC),
+                ("depth10", SLOW_CAMERA_INFO_TOPIC),
+            )
+        }
         reports = [
             session.declare_publisher(
                 f"apf/{VID}/obstacles/feed{i}",
@@ -120,7 +134,14 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
             )
             for i in range(REPORT_SOURCES)
         ]
-        rates = {"scan": SCAN_HZ, "depth": 30.0, "cloud": 10.0, "reports": REPORTS_HZ}
+        rates = {
+            "scan": SCAN_HZ,
+            "scan10": SCAN_HZ,
+            "depth": 30.0,
+            "depth10": 30.0,
+            "cloud": 10.0,
+            "reports": REPORTS_HZ,
+        }
         conn.send("ready")
         while not stop.is_set():
             if not conn.poll(0.1):
@@ -128,8 +149,8 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
             shape: str = conn.recv()
             start = time.monotonic()
             due: dict[str, float] = {} if shape == "none" else {shape: start}
-            if shape == "depth":
-                due = {"info": start, "depth": start + 0.2}  # its CameraInfo first
+            if shape in infos:
+                due = {"info": start, shape: start + 0.2}  # its CameraInfo first
             count = 0
             while not conn.poll(0) and not stop.is_set():
                 if not due:
@@ -142,15 +163,13 @@ def publisher(endpoint: str, conn: Connection, stop: EventType) -> None:
                     continue
                 stamp = time.time()
                 if name == "info":
-                    info.put(ros2_feeds.stamped(info_message, stamp))
+                    infos[shape].put(ros2_feeds.stamped(info_message, stamp))
                     due[name] += 1.0
                     continue
-                if name == "scan":
-                    pubs["scan"].put(ros2_msgs.laser_scan(scan_ranges, stamp))
-                elif name == "depth":
-                    pubs["depth"].put(
-                        ros2_feeds.stamped(depth_pool[count % len(depth_pool)], stamp)
-                    )
+                if name in ("scan", "scan10"):
+                    pubs[name].put(ros2_msgs.laser_scan(scan_ranges, stamp))
+                elif name in infos:
+                    pubs[name].put(ros2_feeds.stamped(depth_pool[count % len(depth_pool)], stamp))
                 elif name == "cloud":
                     pubs["cloud"].put(
                         ros2_feeds.stamped(cloud_pool[count % len(cloud_pool)], stamp)
@@ -350,7 +369,11 @@ class BudgetBench(DaemonBench):
             ekf_delay_s=0.5,
             max_speed_m_s=5.0,
         )
-        topics: list[dict[str, Any]] = [{"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"}]
+        topics: list[dict[str, Any]] = [
+            {"topic": SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan"},
+            # the same scanner on a topic of its own, fused at most 10 times a second
+            {"topic": SLOW_SCAN_TOPIC, "type": SCAN_TYPE, "source": "scan10", "max_rate_hz": 10.0},
+        ]
         for typename in (DEPTH, CLOUD):
             topic, source, mount = ros2_feeds.DAEMON_TOPICS[typename]
             entry: dict[str, Any] = {
@@ -361,6 +384,9 @@ class BudgetBench(DaemonBench):
             }
             if typename == DEPTH:
                 entry["camera_info"] = ros2_feeds.CAMERA_INFO_TOPIC
+                # the same camera on topics of its own, fused at most 10 times a second
+                slow = {"topic": SLOW_DEPTH_TOPIC, "source": "depth10", "max_rate_hz": 10.0}
+                topics.append({**entry, **slow, "camera_info": SLOW_CAMERA_INFO_TOPIC})
             topics.append(entry)
         config = {
             "control": {"rate_hz": CONTROL_HZ},
@@ -414,7 +440,7 @@ class BudgetBench(DaemonBench):
         status = self.latest()
         if status["state"] != "navigating":
             raise RuntimeError(f"no longer flying the leg after {shape}: {status}")
-        source = {"scan": "scan", "depth": "depth", "cloud": "points"}.get(shape)
+        source = {"cloud": "points"}.get(shape, shape)
         if source is not None and source not in status["sources"]:
             raise RuntimeError(f"the daemon did not take {shape} in: {status}")
         rate = sent / (started - t0 + SETTLE_S) if shape != "none" else 0.0
