@@ -440,7 +440,7 @@ class BudgetBench(DaemonBench):
         status = self.latest()
         if status["state"] != "navigating":
             raise RuntimeError(f"no longer flying the leg after {shape}: {status}")
-        source = {"cloud": "points"}.get(shape, shape)
+        source = {"cloud": "points", "none": None, "reports": None}.get(shape, shape)
         if source is not None and source not in status["sources"]:
             raise RuntimeError(f"the daemon did not take {shape} in: {status}")
         rate = sent / (started - t0 + SETTLE_S) if shape != "none" else 0.0
