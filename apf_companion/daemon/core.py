@@ -24,13 +24,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
 from apf_companion import service
 from apf_companion.codec.messages import decode_goal, decode_state, encode_state, encode_status
-from apf_companion.codec.reports import JSON_ENCODINGS, BoundCache
+from apf_companion.codec.reports import JSON_ENCODINGS, BoundCache, ObstacleReport
 from apf_companion.config import Config, Ros2TopicConfig
 from apf_companion.daemon.bringup import SEVERITY_WARNING, BringUp
 from apf_companion.daemon.inputs import (
@@ -102,6 +102,16 @@ def proximity_rates(flavor: str) -> dict[int, float]:
 # same surfaces samples them elsewhere, up to a voxel nearer with nothing coming closer; else a
 # moving lidar earns a tick of its own every period, twice the planning for nothing new).
 CLOSER_M = 0.01
+
+
+class _WaitingRos2(NamedTuple):
+    """A ROS 2 message let wait (`Daemon._ros2_message`): the next tick takes it if it may
+    bring an obstacle closer (``closer``), else the first tick its topic's ``max_rate_hz``
+    allows; ``report``: what it makes, when it was decoded to tell (else None)."""
+
+    raw: RawRos2
+    closer: bool
+    report: ObstacleReport | None = None
 
 
 class Clock(Protocol):
@@ -197,9 +207,8 @@ class Daemon:
         # nearest_bound of each report for `_urgent`, a repeat with a new stamp without a parse
         self._bounds = BoundCache()
         self._fleet_cache: tuple[ServiceSettings, FleetParams] | None = None  # _fleet_params
-        # ROS 2 messages let wait (`_ros2_waits`), the last a topic, each with whether it may
-        # bring an obstacle closer (then the next tick takes it whatever the topic's rate)
-        self._waiting_ros2: dict[int, tuple[RawRos2, bool]] = {}
+        # ROS 2 messages let wait (`_ros2_message`), the last of each topic
+        self._waiting_ros2: dict[int, _WaitingRos2] = {}
         # when each topic with a max_rate_hz last had a message fused (monotonic s)
         self._ros2_fused_m: dict[int, float] = {}
         self.ready = threading.Event()  # set once the links are up (READY=1)
@@ -521,22 +530,18 @@ class Daemon:
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected report: %s", self.fusion.last_error)
         now_m = self.clock.monotonic()
-        for raw_ros2 in self._ros2_in_turn(inbound.ros2, wake, now_m):
+        for raw_ros2, held in self._ros2_in_turn(inbound.ros2, wake, now_m):
             rejected_before = self.fusion.rejected_reports
             entry = self.config.ros2.topics[raw_ros2.index]
-            closer = None
+            version = self.fusion.version
             if raw_ros2.camera_info:
                 self.fusion.ros2_camera_info(entry, raw_ros2.payload, now_w)
+            elif held is not None:
+                self._fuse_ros2(entry, raw_ros2, held.report, now_w, now_m)
             else:
-                closer = self._ros2_waits(entry, raw_ros2, judge, wake, now_w, now_m)
-            if closer is not None:
-                self._waiting_ros2[raw_ros2.index] = (raw_ros2, closer)
-            elif not raw_ros2.camera_info:
-                version = self.fusion.version
-                if self.fusion.ingest_ros2(entry, raw_ros2.payload, now_w):
-                    self._ros2_fused_m[raw_ros2.index] = now_m
-                if self.fusion.version != version:
-                    changed.append(entry.source)
+                self._ros2_message(entry, raw_ros2, judge, wake, now_w, now_m)
+            if self.fusion.version != version:
+                changed.append(entry.source)
             if self.fusion.rejected_reports != rejected_before:
                 log.warning("rejected ROS 2 message: %s", self.fusion.last_error)
         origin = self._mav.state().global_origin if inbound.states else None
@@ -562,38 +567,35 @@ class Daemon:
 
     def _ros2_in_turn(
         self, fresh: tuple[RawRos2, ...], wake: bool, now_m: float
-    ) -> tuple[RawRos2, ...]:
-        """The ROS 2 messages to take now: on a wake those just delivered; on a tick those
-        and the ones waiting that are due (`_ros2_due`, or that may bring an obstacle closer),
-        a topic's CameraInfo before its data. A waiting message whose topic delivered a newer
-        one is superseded (counted, as the link counts its own)."""
+    ) -> list[tuple[RawRos2, _WaitingRos2 | None]]:
+        """The ROS 2 messages to take now, each with its wait if it waited (then it is fused;
+        a fresh one is judged): on a wake those just delivered; on a tick those and the ones
+        waiting that may bring an obstacle closer or whose topic's rate allows one now
+        (`_ros2_due`), a topic's CameraInfo before its data. A waiting message whose topic
+        delivered a newer one is superseded (counted, as the link counts its own)."""
         for raw in fresh:
             if not raw.camera_info and self._waiting_ros2.pop(raw.index, None) is not None:
                 self._drop_inbound("ros2_superseded")
+        taken: list[tuple[RawRos2, _WaitingRos2 | None]] = [(raw, None) for raw in fresh]
         if wake or not self._waiting_ros2:
-            return fresh
+            return taken
         topics = self.config.ros2.topics
-        taken = [
-            raw
-            for index, (raw, closer) in self._waiting_ros2.items()
-            if closer or self._ros2_due(topics[index], index, now_m)
-        ]
-        if not taken:
-            return fresh
-        for raw in taken:
-            del self._waiting_ros2[raw.index]
-        return tuple(sorted((*taken, *fresh), key=lambda r: (r.index, not r.camera_info)))
+        for index, waiting in list(self._waiting_ros2.items()):
+            if waiting.closer or self._ros2_due(topics[index], index, now_m):
+                del self._waiting_ros2[index]
+                taken.append((waiting.raw, waiting))
+        return sorted(taken, key=lambda t: (t[0].index, not t[0].camera_info))
 
     def _ros2_due(self, entry: Ros2TopicConfig, index: int, now_m: float) -> bool:
-        """Whether a tick may fuse a message of ``entry`` now under its ``max_rate_hz``: a
-        period of that rate since its last, less half a control period (the ticks that fall
-        due are whole periods apart, give or take their jitter)."""
+        """Whether ``entry``'s ``max_rate_hz`` lets a message of it be fused now: a period of
+        that rate since its last, less half a control period (the ticks that fall due are
+        whole control periods apart, give or take their jitter)."""
         if entry.max_rate_hz is None:
             return True
         since = now_m - self._ros2_fused_m.get(index, -math.inf)
         return since >= 1.0 / entry.max_rate_hz - 0.5 / self.config.control.rate_hz
 
-    def _ros2_waits(
+    def _ros2_message(
         self,
         entry: Ros2TopicConfig,
         raw: RawRos2,
@@ -601,31 +603,64 @@ class Daemon:
         wake: bool,
         now_w: float,
         now_m: float,
-    ) -> bool | None:
-        """Whether a ROS 2 message may wait instead of being decoded now: None when it may
-        not; else it waits (`_waiting_ros2`) and the value says whether it may bring an
-        obstacle closer than the last tick's picture, by `Fusion.ros2_reach` (its nearest
-        range, its sensor's pose).
+    ) -> None:
+        """A ROS 2 message as it comes: fused now, or let wait (`_waiting_ros2`, a newer one
+        of its topic replacing it), by whether it may bring an obstacle closer than the last
+        tick's picture at the last tick's position (the judge of `_ingest`).
 
-        On a wake it may wait for the next tick when it brings nothing closer (the judge of
-        `_ingest` could not answer True), or when this wake judges nothing (the period's extra
-        tick was spent): so a 40 Hz scan is decoded once a period, not twice. On a tick it
-        may wait only under its topic's ``max_rate_hz`` (`_ros2_due`), and only when it brings
-        nothing closer. A newer message of its topic replaces a waiting one. A message the
-        reach cannot tell (not a LaserScan, malformed, no pose) is decoded now, so an error is
-        counted when it comes."""
-        if not wake and self._ros2_due(entry, raw.index, now_m):
-            return None
+        It is first looked at (`Fusion.ros2_reach`: a LaserScan's nearest range or a depth
+        image's least depth, less the sensor's distance from that position), which tells
+        "not closer" for the price of reading its ranges. On a wake such a message waits for
+        the next tick (so a 40 Hz scan is decoded once a period, not twice); one that may be
+        closer is fused now when this wake judges, else it waits for the next tick. Under its
+        topic's ``max_rate_hz`` (`_ros2_due` says not yet), one that the look cannot clear is
+        decoded and measured exactly (`Fusion.nearest_ros2`): closer, it is fused now (or on
+        the next tick, as above); not, it waits decoded for its topic's turn. A message the
+        look cannot tell (a cloud, a Range, a memory, malformed, no pose) is otherwise decoded
+        now, so that an error is counted when it comes."""
+        held_back = entry.max_rate_hz is not None and not self._ros2_due(entry, raw.index, now_m)
         here = None if self.last_input is None else self.last_input.position
-        if here is None:
-            return None
+        if (not wake and not held_back) or here is None:
+            self._fuse_ros2(entry, raw, None, now_w, now_m)
+            return
+        nearest = self._nearest_at(here) - CLOSER_M
         reach = self.fusion.ros2_reach(entry, raw.payload, now_w, here)
-        if reach == -math.inf:
-            return None
-        closer = reach < self._nearest_at(here) - CLOSER_M
-        if closer and (judge or not wake):
-            return None
-        return closer
+        if reach >= nearest:
+            self._waiting_ros2[raw.index] = _WaitingRos2(raw, False)
+            return
+        report = None
+        if held_back:
+            report = self.fusion.ros2_report(entry, raw.payload, now_w)
+            if report is None:
+                return  # rejected: counted and named
+            closer = self.fusion.nearest_ros2(report, here) < nearest
+            if not closer:
+                self._waiting_ros2[raw.index] = _WaitingRos2(raw, False, report)
+                return
+        elif reach == -math.inf:
+            self._fuse_ros2(entry, raw, None, now_w, now_m)
+            return
+        if judge or not wake:
+            self._fuse_ros2(entry, raw, report, now_w, now_m)
+        else:
+            self._waiting_ros2[raw.index] = _WaitingRos2(raw, True, report)
+
+    def _fuse_ros2(
+        self,
+        entry: Ros2TopicConfig,
+        raw: RawRos2,
+        report: ObstacleReport | None,
+        now_w: float,
+        now_m: float,
+    ) -> None:
+        """Make a ROS 2 message its source's report in force (``report``: what it makes,
+        decoded already; else decoded here), or reject it (counted)."""
+        if report is None:
+            accepted = self.fusion.ingest_ros2(entry, raw.payload, now_w)
+        else:
+            accepted = self.fusion.accept_ros2(entry, report, now_w)
+        if accepted:
+            self._ros2_fused_m[raw.index] = now_m
 
     def _nearest_at(self, position: np.ndarray) -> float:
         """The nearest obstacle surface to ``position`` in the picture the last tick planned on

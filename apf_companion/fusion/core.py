@@ -229,6 +229,14 @@ class Fusion:
         """A ROS 2 message of ``entry``'s topic (CDR, as rmw_zenoh carries it), placed in local
         NED by `fusion.ros2` (its stamp held to the rules of every report), made the report in
         force for ``entry.source``, or rejected and counted."""
+        report = self.ros2_report(entry, payload, now)
+        return report is not None and self.accept_ros2(entry, report, now)
+
+    def ros2_report(
+        self, entry: Ros2TopicConfig, payload: bytes, now: float
+    ) -> ObstacleReport | None:
+        """The first half of `ingest_ros2`: the report the message makes, not yet in force
+        (`accept_ros2` puts it there), or None when it is rejected (counted, named)."""
         try:
             report = self._ros2.report(
                 entry, payload, now, self.default_ttl_s(entry.source), self._poses
@@ -236,8 +244,19 @@ class Fusion:
             self._check_extent(report.obstacles)
         except ReportError as exc:
             self.reject(entry.source, exc, now)
-            return False
+            return None
+        return report
+
+    def accept_ros2(self, entry: Ros2TopicConfig, report: ObstacleReport, now: float) -> bool:
+        """The second half of `ingest_ros2`: a report of `ros2_report` made the one in force for
+        ``entry.source`` (False: refused, as `accept` says)."""
         return self.accept(entry.source, report, now, resolution_m=ROS2_RESOLUTION_M)
+
+    @staticmethod
+    def nearest_ros2(report: ObstacleReport, position: np.ndarray) -> float:
+        """What `nearest_report` + `resolution_m` would be at ``position`` were ``report`` (of
+        `ros2_report`) in force: the "came closer" rule's measure, before the accept."""
+        return distance_to(report.obstacles, position) + ROS2_RESOLUTION_M
 
     def ros2_reach(
         self, entry: Ros2TopicConfig, payload: bytes, now: float, position: np.ndarray

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from apf_companion.geometry import Primitive
 from tests import ros2_msgs
@@ -128,7 +129,14 @@ def post_world(tmp: Path) -> Path:
     return world_file(tmp, "post", [Primitive("sphere", POST_C[np.newaxis, :], POST_R)])
 
 
-def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("rate_hz", "max_rate_hz"), [(20.0, None), (40.0, 4.0)])
+def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(
+    tmp_path: Path, rate_hz: float, max_rate_hz: float | None
+) -> None:
+    """The scanner at 20 Hz, and at 40 Hz on an entry with ``max_rate_hz: 4``: flying at the
+    post, scans that bring it no closer than the picture's wait for the topic's turn (decoded,
+    measured exactly: the look at the nearest range alone cannot clear a scan of a surface
+    the vehicle flies at), and the flight is as safe."""
     with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
         mount_frd = np.array([MOUNT["xyz"][0], -MOUNT["xyz"][1]])
 
@@ -143,10 +151,21 @@ def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(tmp_path: Pat
             return ros2_msgs.laser_scan(scan_ranges(at, yaw), time.time(), frame_id="laser")
 
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
-        with publishing(r, key, scan, rate_hz=20.0):
-            statuses, log, truth = fly(r, scan_entry(MOUNT))
+        entry = scan_entry(MOUNT)
+        if max_rate_hz is not None:
+            entry["max_rate_hz"] = max_rate_hz
+        with publishing(r, key, scan, rate_hz=rate_hz):
+            statuses, log, truth = fly(r, entry)
 
     judge(statuses, log, truth, "lidar")
+    if max_rate_hz is None:
+        return
+    flying = [s for s in statuses if s["state"] == "navigating" and "lidar" in s["sources"]]
+    stamps = {round(s["stamp"] - s["sources"]["lidar"]["age"], 3) for s in flying}
+    span_s = flying[-1]["stamp"] - flying[0]["stamp"]
+    # at most about 4 scans a second fused, but those that came closer (on its way in)
+    assert len(stamps) < 0.8 * len(flying), (len(stamps), len(flying), span_s)
+    assert statuses[-1]["dropped"].get("ros2_superseded", 0) > 2 * span_s * rate_hz / 4
 
 
 def test_flies_round_a_post_from_a_ros2_point_cloud2_in_map_enu(tmp_path: Path) -> None:

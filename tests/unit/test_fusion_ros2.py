@@ -387,6 +387,36 @@ def test_a_depth_image_before_its_camera_info_cannot_be_told() -> None:
     assert not f.ingest_ros2(entry, bad, T0)
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(reading, min_size=1, max_size=120),
+    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+    st.floats(-math.pi, math.pi),
+)
+def test_a_report_made_then_accepted_is_the_ingest_of_the_message(
+    readings: list[float], offset: tuple[float, float, float], yaw: float
+) -> None:
+    """`ros2_report` then `accept_ros2` (a held-back message decoded to be measured, made the
+    report in force later) is `ingest_ros2`, and `nearest_ros2` of the report before the
+    accept is what `nearest_report` + `resolution_m` measure after it."""
+    payload = ros2_msgs.laser_scan(np.array(readings), T0)
+    here = np.array([10.0, 20.0, -5.0]) + np.array(offset)
+    whole, halves = fusion_at(yaw), fusion_at(yaw)
+    assert whole.ingest_ros2(SCAN, payload, T0)
+    report = halves.ros2_report(SCAN, payload, T0)
+    assert report is not None
+    measured = halves.nearest_ros2(report, here)
+    assert halves.nearest_report("lidar", here) == math.inf  # not in force yet
+    assert halves.accept_ros2(SCAN, report, T0)
+    assert measured == halves.nearest_report("lidar", here) + halves.resolution_m("lidar")
+    assert measured == whole.nearest_report("lidar", here) + whole.resolution_m("lidar")
+    a, b = whole.snapshot(T0).obstacles, halves.snapshot(T0).obstacles
+    assert [p.points.tolist() for p in a.primitives] == [p.points.tolist() for p in b.primitives]
+    # a message the ingest rejects is rejected (counted) by the first half alone
+    assert halves.ros2_report(SCAN, payload[:-30], T0) is None
+    assert halves.rejected_reports == 1
+
+
 def test_reach_of_a_centred_scanner_is_its_nearest_range() -> None:
     f = fusion_at()
     payload = ros2_msgs.laser_scan(beams(d90=3.0, d0=7.0, dm90=math.nan), T0)
