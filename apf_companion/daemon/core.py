@@ -82,6 +82,12 @@ GROUND_IDLE_RATES_HZ = {
     32: 10.0,  # LOCAL_POSITION_NED
     30: 5.0,  # ATTITUDE
 }
+# After a look at a ROS 2 message (Fusion.ros2_reach) that could not tell it brings nothing
+# closer, the next this many of its topic are taken without one: where the vehicle flies at
+# what the sensor sees, the nearest range less the sensor's travel since the last tick clears
+# no message, and the look (a quarter of a decode, cold: docs/benchmarks.md) would be paid on
+# every one for nothing; one look in four then.
+ROS2_UNLOOKED = 3
 _HOLD_STATES = ("holding", "idle", "reached")
 NO_VEHICLE_WARNING_S = 5.0  # no HEARTBEAT this long after start: say there is no vehicle
 _FLAVOR_NAMES = {"ardupilot": "ArduPilot", "px4": "PX4"}
@@ -211,6 +217,8 @@ class Daemon:
         self._waiting_ros2: dict[int, _WaitingRos2] = {}
         # when each topic with a max_rate_hz last had a message fused (monotonic s)
         self._ros2_fused_m: dict[int, float] = {}
+        # messages of each topic still to take without a look (`_ros2_message`)
+        self._ros2_unlooked: dict[int, int] = {}
         self.ready = threading.Event()  # set once the links are up (READY=1)
         # the flight recorder (record.*; off by default); ``record_name``: its files' base name
         self.recorder: Recorder | None = None
@@ -610,7 +618,8 @@ class Daemon:
 
         It is first looked at (`Fusion.ros2_reach`: a LaserScan's nearest range or a depth
         image's least depth, less the sensor's distance from that position), which tells
-        "not closer" for the price of reading its ranges. On a wake such a message waits for
+        "not closer" for the price of reading its ranges, but for the ROS2_UNLOOKED messages of
+        its topic after a look that could not tell. On a wake such a message waits for
         the next tick (so a 40 Hz scan is decoded once a period, not twice); one that may be
         closer is fused now when this wake judges, else it waits for the next tick. Under its
         topic's ``max_rate_hz`` (`_ros2_due` says not yet), one that the look cannot clear is
@@ -624,10 +633,16 @@ class Daemon:
             self._fuse_ros2(entry, raw, None, now_w, now_m)
             return
         nearest = self._nearest_at(here) - CLOSER_M
-        reach = self.fusion.ros2_reach(entry, raw.payload, now_w, here)
-        if reach >= nearest:
-            self._waiting_ros2[raw.index] = _WaitingRos2(raw, False)
-            return
+        unlooked = self._ros2_unlooked.get(raw.index, 0)
+        if unlooked:
+            self._ros2_unlooked[raw.index] = unlooked - 1
+            reach = -math.inf
+        else:
+            reach = self.fusion.ros2_reach(entry, raw.payload, now_w, here)
+            if reach >= nearest:
+                self._waiting_ros2[raw.index] = _WaitingRos2(raw, False)
+                return
+            self._ros2_unlooked[raw.index] = ROS2_UNLOOKED
         report = None
         if held_back:
             report = self.fusion.ros2_report(entry, raw.payload, now_w)
