@@ -129,6 +129,9 @@ ros2:
   #    memory_s: null                 # LaserScan / Image on frame: sensor: keep returns in the world
   #                                   #   this long after they leave the view (cleared where the
   #                                   #   sensor sees free space through them), s; default none
+  #    max_rate_hz: null              # LaserScan / Image on frame: sensor, no memory_s: fuse at most
+  #                                   #   this many a second (one that brings an obstacle closer at
+  #                                   #   once; at least 2 / ttl), Hz; default none (every tick)
 
 fleet:
   # The other vehicles (their apf/<vid>/state) and how this one gives way to them (README, "A
