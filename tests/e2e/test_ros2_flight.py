@@ -246,26 +246,31 @@ def test_flies_round_a_post_only_a_60_degree_depth_camera_sees(tmp_path: Path) -
     assert all(s["nearest_obstacle"] is not None and s["nearest_obstacle"] < 2.5 for s in abreast)
 
 
+def noisy_scanner(r: Rig, rng: np.random.Generator, nearer: threading.Event) -> Callable[[], bytes]:
+    """A scanner at the vehicle's true pose (no mount offset) seeing the post with +-3 cm of
+    range noise; once ``nearer`` is set, one of its returns 1 m nearer than the post."""
+
+    def scan() -> bytes:
+        truth = r.sitl.truth()
+        ranges = scan_ranges(np.array(truth.position[:2]), truth.yaw_rad)
+        ranges = ranges + rng.uniform(-0.03, 0.03, ranges.shape)
+        if nearer.is_set():
+            hit = np.flatnonzero(np.isfinite(ranges))
+            ranges[hit[len(hit) // 2]] -= 1.0
+        return ros2_msgs.laser_scan(ranges, time.time(), frame_id="laser")
+
+    return scan
+
+
 def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_path: Path) -> None:
     """Hovering, a mounted lidar at 40 Hz with +-3 cm of range noise sees the same post over and
     over: no scan earns an immediate tick of its own (each lands in the next periodic tick), and
     a scan its ranges show brings nothing closer waits for that tick undecoded, where the next
     scan of the period supersedes it (counted in the status's dropped). A return 1 m nearer than
     the post earns a tick at once."""
-    rng = np.random.default_rng(13)
     nearer = threading.Event()
     with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
-
-        def scan() -> bytes:
-            truth = r.sitl.truth()
-            at, yaw = np.array(truth.position[:2]), truth.yaw_rad
-            ranges = scan_ranges(at, yaw)
-            ranges = ranges + rng.uniform(-0.03, 0.03, ranges.shape)
-            if nearer.is_set():
-                hit = np.flatnonzero(np.isfinite(ranges))
-                ranges[hit[len(hit) // 2]] -= 1.0
-            return ros2_msgs.laser_scan(ranges, time.time(), frame_id="laser")
-
+        scan = noisy_scanner(r, np.random.default_rng(13), nearer)
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=40.0):
             entry = scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]})
@@ -306,19 +311,9 @@ def test_a_max_rate_holds_a_fast_scanner_back_but_not_a_nearer_return(tmp_path: 
     statuses, changes less than half as often as the 10 Hz status), the source never
     expires in between (ttl 0.5 s), and a return 1 m nearer than the post is still fused
     at once with a tick of its own."""
-    rng = np.random.default_rng(17)
     nearer = threading.Event()
     with rig(tmp_path, post_world(tmp_path), sitl_extra=NO_SENSOR) as r:
-
-        def scan() -> bytes:
-            truth = r.sitl.truth()
-            ranges = scan_ranges(np.array(truth.position[:2]), truth.yaw_rad)
-            ranges = ranges + rng.uniform(-0.03, 0.03, ranges.shape)
-            if nearer.is_set():
-                hit = np.flatnonzero(np.isfinite(ranges))
-                ranges[hit[len(hit) // 2]] -= 1.0
-            return ros2_msgs.laser_scan(ranges, time.time(), frame_id="laser")
-
+        scan = noisy_scanner(r, np.random.default_rng(17), nearer)
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=40.0):
             entry = {

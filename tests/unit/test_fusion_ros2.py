@@ -279,9 +279,10 @@ reading = st.one_of(
 angle = st.floats(-math.pi, math.pi)
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(
-    st.lists(reading, min_size=1, max_size=120),
+    st.sampled_from(["scan", "depth"]),
+    st.lists(reading, min_size=48, max_size=120),
     st.tuples(*[st.floats(-1.0, 1.0)] * 3),
     st.tuples(*[st.floats(-180.0, 180.0)] * 3),
     st.tuples(angle, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
@@ -290,6 +291,7 @@ angle = st.floats(-math.pi, math.pi)
     st.sampled_from([None, 0.3]),
 )
 def test_reach_is_never_beyond_what_the_ingest_then_measures(
+    kind: str,
     readings: list[float],
     xyz: tuple[float, float, float],
     rpy: tuple[float, float, float],
@@ -298,77 +300,56 @@ def test_reach_is_never_beyond_what_the_ingest_then_measures(
     cropped: bool,
     min_height: float | None,
 ) -> None:
-    """`Fusion.ros2_reach` of a scan, told from its ranges alone, is at most the nearest return
-    + the resolution that the ingest of the same scan then measures (the daemon's "came closer"
-    rule), whatever the mount, the attitude (interpolated at the stamp), the crop box and the
-    minimum height; a scan it tells is one the ingest accepts."""
-    entry = Ros2TopicConfig(
-        "/scan",
-        "sensor_msgs/msg/LaserScan",
-        "lidar",
-        mount=Mount(xyz, rpy),
-        crop_box=((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)) if cropped else None,
-        min_height_m=min_height,
-    )
+    """`Fusion.ros2_reach` of a scan or a depth image (8 x 6, its first 48 readings), told from
+    its nearest range or least depth alone, is at most the nearest return + the resolution
+    that the ingest of the same message then measures (the daemon's "came closer" rule),
+    whatever the mount, the attitude (interpolated at the stamp), the crop box and the
+    minimum height; a message it tells is one the ingest accepts."""
+    crop = ((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)) if cropped else None
     f = Fusion(FeedsConfig(), 1.0)
-    yaw, roll, pitch = attitude
-    f.record_pose(T0 - 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
-    f.record_pose(T0 + 0.1, np.array([11.0, 19.0, -4.0]), -yaw, pitch, roll)
-    here = np.array([10.5, 19.5, -4.5]) + np.array(offset)
-    payload = ros2_msgs.laser_scan(np.array(readings), T0)
-    reach = f.ros2_reach(entry, payload, T0, here)
-    assert reach > -math.inf  # a well-formed scan of a sensor topic with a pose is told
-    assert f.ingest_ros2(entry, payload, T0), f.last_error
-    assert f.nearest_report("lidar", here) + f.resolution_m("lidar") >= reach - 1e-9
+    if kind == "scan":
+        entry = Ros2TopicConfig(
+            "/scan",
+            "sensor_msgs/msg/LaserScan",
+            "lidar",
+            mount=Mount(xyz, rpy),
+            crop_box=crop,
+            min_height_m=min_height,
+        )
+        payload = ros2_msgs.laser_scan(np.array(readings), T0)
+    else:
+        entry = Ros2TopicConfig(
+            "/depth",
+            "sensor_msgs/msg/Image",
+            "depth",
+            mount=Mount(xyz, rpy),
+            camera_info="/depth/camera_info",
+            crop_box=crop,
+            min_height_m=min_height,
+        )
+        assert f.ros2_camera_info(entry, ros2_msgs.camera_info(8, 6, 4.0, 3.0, 4.5, 2.0), T0)
+        payload = ros2_msgs.depth_image(np.array(readings[:48]).reshape(6, 8), T0)
+    reach_then_ingest(f, entry, payload, attitude, offset)
 
 
-depth_reading = st.one_of(
-    st.floats(0.0, 30.0, width=32), st.sampled_from([math.inf, -math.inf, math.nan])
-)
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    st.lists(depth_reading, min_size=48, max_size=48),
-    st.tuples(*[st.floats(-1.0, 1.0)] * 3),
-    st.tuples(*[st.floats(-180.0, 180.0)] * 3),
-    st.tuples(angle, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
-    st.tuples(*[st.floats(-3.0, 3.0)] * 3),
-    st.booleans(),
-    st.sampled_from([None, 0.3]),
-)
-def test_a_depth_images_reach_is_never_beyond_what_the_ingest_then_measures(
-    readings: list[float],
-    xyz: tuple[float, float, float],
-    rpy: tuple[float, float, float],
+def reach_then_ingest(
+    f: Fusion,
+    entry: Ros2TopicConfig,
+    payload: bytes,
     attitude: tuple[float, float, float],
     offset: tuple[float, float, float],
-    cropped: bool,
-    min_height: float | None,
 ) -> None:
-    """As for a scan: `Fusion.ros2_reach` of a depth image, told from its least depth, is at
-    most the nearest return + the resolution the ingest of the same image then measures,
-    whatever the mount, the attitude, the crop box and the minimum height."""
-    entry = Ros2TopicConfig(
-        "/depth",
-        "sensor_msgs/msg/Image",
-        "depth",
-        mount=Mount(xyz, rpy),
-        camera_info="/depth/camera_info",
-        crop_box=((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)) if cropped else None,
-        min_height_m=min_height,
-    )
-    f = Fusion(FeedsConfig(), 1.0)
-    assert f.ros2_camera_info(entry, ros2_msgs.camera_info(8, 6, 4.0, 3.0, 4.5, 2.0), T0)
+    """The reach of ``payload`` at a position ``offset`` from the vehicle's, its attitude
+    interpolated between two poses at the stamp: told, and never beyond the nearest return +
+    the resolution that the ingest of the same message then measures."""
     yaw, roll, pitch = attitude
     f.record_pose(T0 - 0.1, np.array([10.0, 20.0, -5.0]), yaw, roll, pitch)
     f.record_pose(T0 + 0.1, np.array([11.0, 19.0, -4.0]), -yaw, pitch, roll)
     here = np.array([10.5, 19.5, -4.5]) + np.array(offset)
-    payload = ros2_msgs.depth_image(np.array(readings).reshape(6, 8), T0)
     reach = f.ros2_reach(entry, payload, T0, here)
-    assert reach > -math.inf  # a well-formed image of a sensor topic with a pose is told
+    assert reach > -math.inf  # a well-formed message of a sensor topic with a pose is told
     assert f.ingest_ros2(entry, payload, T0), f.last_error
-    assert f.nearest_report("depth", here) + f.resolution_m("depth") >= reach - 1e-9
+    assert f.nearest_report(entry.source, here) + f.resolution_m(entry.source) >= reach - 1e-9
 
 
 def test_a_depth_image_before_its_camera_info_cannot_be_told() -> None:
