@@ -38,6 +38,14 @@ class FeedsConfig:
     max_future_s: float = 2.0  # a stamp further ahead of our clock than this is rejected, s
     max_coordinate_m: float = 1e6  # a coordinate or radius farther from 0 is rejected, m
 
+    def ttl_of(self, source: str) -> float:
+        """The ttl of ``source``'s reports that carry none: its ``sources`` entry's, else the
+        default."""
+        conf = self.sources.get(source)
+        if conf is not None and conf.ttl_s is not None:
+            return conf.ttl_s
+        return self.default_ttl_s
+
 
 def _feeds(r: _Reader, data: Any) -> FeedsConfig:
     path = "feeds"

@@ -29,9 +29,17 @@ ROS2_TYPES = (
 _ROS2_TOPIC = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 # The types whose messages say where the sensor saw free space (to clear a memory with).
 _MEMORY_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
-# The types whose nearest return is read without placing the points (fusion.ros2.Ros2Returns.
-# reach): the only ones a max_rate_hz can hold back, for only they can be told not to come closer.
-_THROTTLED_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
+# The types whose nearest return is read without placing the points (`reach_readable`).
+_REACH_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image")
+
+
+def reach_readable(kind: str, frame: str, memory_s: float | None) -> bool:
+    """Whether a message of such a topic tells how near its returns are without placing its
+    points (fusion.ros2.Ros2Returns.reach): a LaserScan or a depth Image mounted on the vehicle
+    (``sensor``: a map_enu scan has no sensor position) without a memory (which keeps older
+    points). Only these can be told not to bring an obstacle closer, so only these wait
+    undecoded, and only these take a ``max_rate_hz``."""
+    return kind in _REACH_TYPES and frame == "sensor" and memory_s is None
 
 
 @dataclass(frozen=True)
@@ -65,10 +73,14 @@ class Ros2TopicConfig:
     min_height_m: float | None = None
     # at most this many of the topic's messages fused a second, a message that may bring an
     # obstacle closer excepted (which is fused at once); the others wait and a newer one
-    # replaces them. Only where the nearest return can be read without placing the points
-    # (_THROTTLED_TYPES on frame: sensor without memory_s). None: every control tick takes the
-    # newest message
+    # replaces them. Only where `reach_readable`. None: every control tick takes the newest
+    # message
     max_rate_hz: float | None = None
+
+    @property
+    def reach_readable(self) -> bool:
+        """`reach_readable` of this entry."""
+        return reach_readable(self.type, self.frame, self.memory_s)
 
     @property
     def key_topic(self) -> str:
@@ -147,9 +159,7 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
         if memory is not None and (frame != "sensor" or kind not in _MEMORY_TYPES):
             r.fail(f"{where}.memory_s", "only for a LaserScan or an Image on frame: sensor")
         max_rate = r.optional_number(e, "max_rate_hz", where, minimum=0.0, exclusive=True)
-        if max_rate is not None and (
-            frame != "sensor" or memory is not None or kind not in _THROTTLED_TYPES
-        ):
+        if max_rate is not None and not reach_readable(kind, frame, memory):
             r.fail(
                 f"{where}.max_rate_hz",
                 "only for a LaserScan or a depth Image on frame: sensor without memory_s "
@@ -184,7 +194,7 @@ def _ros2(r: _Reader, data: Any, feeds: FeedsConfig) -> tuple[Ros2Config, FeedsC
                 sources[source] = replace(conf, ttl_s=ttl)
         if max_rate is not None:
             # a held-back message ages: the one fused must not expire before the next is due
-            held_ttl = sources.get(source, SourceConfig()).ttl_s or feeds.default_ttl_s
+            held_ttl = replace(feeds, sources=sources).ttl_of(source)
             if 2.0 / max_rate > held_ttl:
                 r.fail(
                     f"{where}.max_rate_hz",

@@ -624,12 +624,13 @@ class Daemon:
         closer is fused now when this wake judges, else it waits for the next tick. Under its
         topic's ``max_rate_hz`` (`_ros2_due` says not yet), one that the look cannot clear is
         decoded and measured exactly (`Fusion.nearest_ros2`): closer, it is fused now (or on
-        the next tick, as above); not, it waits decoded for its topic's turn. A message the
-        look cannot tell (a cloud, a Range, a memory, malformed, no pose) is otherwise decoded
-        now, so that an error is counted when it comes."""
+        the next tick, as above); not, it waits decoded for its topic's turn. A message of a
+        topic that is not `Ros2TopicConfig.reach_readable` (a cloud, a Range, a memory), and
+        one the look cannot tell (malformed, no pose), is otherwise decoded now, so that an
+        error is counted when it comes."""
         held_back = entry.max_rate_hz is not None and not self._ros2_due(entry, raw.index, now_m)
         here = None if self.last_input is None else self.last_input.position
-        if (not wake and not held_back) or here is None:
+        if not entry.reach_readable or (not wake and not held_back) or here is None:
             self._fuse_ros2(entry, raw, None, now_w, now_m)
             return
         nearest = self._nearest_at(here) - CLOSER_M

@@ -141,10 +141,7 @@ class Fusion:
         return conf.policy if conf is not None else "optional"
 
     def default_ttl_s(self, source: str) -> float:
-        conf = self._feeds.sources.get(source)
-        if conf is not None and conf.ttl_s is not None:
-            return conf.ttl_s
-        return self._feeds.default_ttl_s
+        return self._feeds.ttl_of(source)
 
     def accept(
         self,

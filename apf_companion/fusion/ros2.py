@@ -72,12 +72,7 @@ class Ros2Returns:
                 "payload", f"{len(payload)} bytes, more than {limits.max_payload_bytes}"
             )
         if entry.type == ros2.IMAGE:
-            camera = self._cameras.get(entry.source)
-            if camera is None:
-                raise ReportError(
-                    "camera_info", f"no CameraInfo on {entry.camera_info} yet: K unknown"
-                )
-            stride = max(1, math.ceil(camera.width / DEPTH_COLUMNS))
+            camera, stride = self._camera(entry)
             message = ros2.decode_depth_image(payload, camera, stride, limits.max_points)
         else:
             message = ros2.decode(entry.type, payload, limits.max_points)
@@ -114,25 +109,20 @@ class Ros2Returns:
         are its payload)."""
         limits = self.limits
         if (
-            entry.type not in (ros2.LASER_SCAN, ros2.IMAGE)
-            or entry.frame == "map_enu"
-            or entry.memory_s is not None
+            not entry.reach_readable
             or position.shape != (3,)
             or len(payload) > limits.max_payload_bytes
         ):
             return -math.inf
-        if entry.type == ros2.IMAGE:
-            camera = self._cameras.get(entry.source)
-            if camera is None:
-                return -math.inf
-            stride = max(1, math.ceil(camera.width / DEPTH_COLUMNS))
-            read = ros2.depth_image_reach(payload, camera, stride, limits.max_points)
-        else:
-            read = ros2.laser_scan_reach(payload, limits.max_points)
-        if read is None:
-            return -math.inf
-        header_stamp, nearest, farthest = read
         try:
+            if entry.type == ros2.IMAGE:
+                camera, stride = self._camera(entry)
+                read = ros2.depth_image_reach(payload, camera, stride, limits.max_points)
+            else:
+                read = ros2.laser_scan_reach(payload, limits.max_points)
+            if read is None:
+                return -math.inf
+            header_stamp, nearest, farthest = read
             stamp = self._stamp(entry, header_stamp, now, ttl_s)
             where, yaw, roll, pitch = poses.at(stamp, f"{entry.topic} message")
         except ReportError:
@@ -170,6 +160,14 @@ class Ros2Returns:
                 "simulated time? then set stamp: receipt)",
             )
         return stamp
+
+    def _camera(self, entry: Ros2TopicConfig) -> tuple[ros2.CameraModel, int]:
+        """A depth entry's camera (its last CameraInfo) and the pixel stride its images are
+        read at; ReportError before the first CameraInfo."""
+        camera = self._cameras.get(entry.source)
+        if camera is None:
+            raise ReportError("camera_info", f"no CameraInfo on {entry.camera_info} yet: K unknown")
+        return camera, max(1, math.ceil(camera.width / DEPTH_COLUMNS))
 
     def _mount(self, entry: Ros2TopicConfig) -> tuple[np.ndarray, np.ndarray]:
         """The entry's mount (R, t): sensor frame -> body FRD, made once a source."""

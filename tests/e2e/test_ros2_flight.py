@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from apf_companion.daemon import Daemon
 from apf_companion.geometry import Primitive
 from tests import ros2_msgs
 from tests.e2e.rig import Rig, rig, world_file
@@ -165,7 +166,8 @@ def test_flies_round_a_post_seen_only_by_a_mounted_ros2_laser_scan(
     span_s = flying[-1]["stamp"] - flying[0]["stamp"]
     # at most about 4 scans a second fused, but those that came closer (on its way in)
     assert len(stamps) < 0.8 * len(flying), (len(stamps), len(flying), span_s)
-    assert statuses[-1]["dropped"].get("ros2_superseded", 0) > 2 * span_s * rate_hz / 4
+    # more than half of the scans published while it flew waited and were replaced
+    assert statuses[-1]["dropped"].get("ros2_superseded", 0) > span_s * rate_hz / 2
 
 
 def test_flies_round_a_post_from_a_ros2_point_cloud2_in_map_enu(tmp_path: Path) -> None:
@@ -262,6 +264,27 @@ def noisy_scanner(r: Rig, rng: np.random.Generator, nearer: threading.Event) -> 
     return scan
 
 
+def hover(r: Rig, extra: dict[str, Any]) -> Daemon:
+    """The daemon (a thread) hovering 1 m from the start with the unmounted lidar on /scan
+    (its entry with ``extra``), once it has reached the goal and taken a scan in."""
+    entry = {**scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]}), **extra}
+    daemon = r.start_daemon_thread({"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}})
+    r.wait_state("reached")
+    r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
+    return daemon
+
+
+def replans_for_a_nearer_return(daemon: Daemon, nearer: threading.Event) -> int:
+    """The ticks of their own the daemon gave the scans (`noisy_scanner`'s) once one of their
+    returns came 1 m nearer: waits up to 30 s for the first."""
+    replans = daemon.counters.replans
+    nearer.set()
+    deadline = time.monotonic() + 30.0
+    while daemon.counters.replans == replans and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return daemon.counters.replans - replans
+
+
 def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_path: Path) -> None:
     """Hovering, a mounted lidar at 40 Hz with +-3 cm of range noise sees the same post over and
     over: no scan earns an immediate tick of its own (each lands in the next periodic tick), and
@@ -273,12 +296,7 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
         scan = noisy_scanner(r, np.random.default_rng(13), nearer)
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=40.0):
-            entry = scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]})
-            daemon = r.start_daemon_thread(
-                {"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}}
-            )
-            r.wait_state("reached")
-            r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
+            daemon = hover(r, {})
             replans, ticks = daemon.counters.replans, daemon.counters.ticks
             superseded = daemon.counters.inbound_dropped.get("ros2_superseded", 0)
             # 60 periods of scans at twice the control rate, counted, however long they take
@@ -292,12 +310,7 @@ def test_a_rescanned_surface_earns_no_extra_tick_and_a_nearer_return_does(tmp_pa
             r.wait_status(
                 lambda s: s["dropped"].get("ros2_superseded", 0) >= total, "superseded scans"
             )
-            replans = daemon.counters.replans
-            nearer.set()
-            deadline = time.monotonic() + 30.0
-            while daemon.counters.replans == replans and time.monotonic() < deadline:
-                time.sleep(0.01)
-            answered = daemon.counters.replans - replans
+            answered = replans_for_a_nearer_return(daemon, nearer)
     # ~120 scans in ~60 periods: the noise alone earned a tick in 17 of 77 (a 1 cm rule)
     assert rescanned[1] >= 60 and rescanned[0] <= 2, rescanned
     # two scans a period: the first superseded as it waited (each decoded on its wake before)
@@ -316,27 +329,14 @@ def test_a_max_rate_holds_a_fast_scanner_back_but_not_a_nearer_return(tmp_path: 
         scan = noisy_scanner(r, np.random.default_rng(17), nearer)
         key = ros2_msgs.key(0, "/scan", "sensor_msgs/msg/LaserScan")
         with publishing(r, key, scan, rate_hz=40.0):
-            entry = {
-                **scan_entry({"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 0.0]}),
-                "max_rate_hz": 4.0,
-            }
-            daemon = r.start_daemon_thread(
-                {"mission": {"goal": [1.0, 0.0]}, "ros2": {"topics": [entry]}}
-            )
-            r.wait_state("reached")
-            r.wait_status(lambda s: s["sources"].get("lidar", {}).get("count", 0) > 0, "scans")
+            daemon = hover(r, {"max_rate_hz": 4.0})
             first = len(r.status.all())
             deadline = time.monotonic() + 60.0
             while len(r.status.all()) - first < 40:
                 assert time.monotonic() < deadline, "no 40 statuses in a minute"
                 time.sleep(0.05)
             window = r.status.all()[first:]
-            replans = daemon.counters.replans
-            nearer.set()
-            deadline = time.monotonic() + 30.0
-            while daemon.counters.replans == replans and time.monotonic() < deadline:
-                time.sleep(0.01)
-            answered = daemon.counters.replans - replans
+            answered = replans_for_a_nearer_return(daemon, nearer)
             after = r.wait_status(
                 lambda s: (
                     (s["nearest_obstacle"] or math.inf) < window[-1]["nearest_obstacle"] - 0.5
